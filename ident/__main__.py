@@ -1,0 +1,3 @@
+from ident.cli import main
+
+raise SystemExit(main())

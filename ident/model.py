@@ -1,0 +1,436 @@
+"""The first-order motion model, once.
+
+Every other module calls these functions; none restates the equations.
+
+Notes
+-----
+Velocity ``v`` follows the commanded velocity ``u`` with one time constant::
+
+    dv/dt = (u - v) / tau,        u = f * VMAX * d,  |d| = 1,  0 <= f <= 1
+
+For a command held constant from ``t0`` on::
+
+    v(t) = u + (v0 - u) * exp(-(t - t0) / tau)
+    x(t) = x0 + u (t - t0) + (v0 - u) * tau * (1 - exp(-(t - t0) / tau))
+
+EVE's parameters (tau in s, mass M in kg, inertia modifier I in s per million kg)::
+
+    tau = I * M / 1e6,   a_max = VMAX / tau,   drag = M / tau = 1e6 / I  (kg/s)
+    thrust at full speed = drag * VMAX (N),    align time = tau * ln 4
+
+A propulsion module (afterburner, microwarpdrive) of mass ``M_mod``, thrust ``F``
+and speed factor ``g`` (a fraction) gives::
+
+    VMAX_mod = VMAX_base * (1 + g * F / (M + M_mod)),   tau_mod = I * (M + M_mod) / 1e6
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "ALIGN_FRACTION",
+    "LN4",
+    "align_time",
+    "align_time_ticks",
+    "drag_coefficient",
+    "euler_update",
+    "exact_update",
+    "inertia_from_module_taus",
+    "inertia_from_tau",
+    "mass_from_module_speeds",
+    "mass_from_module_taus",
+    "max_acceleration",
+    "piecewise_response",
+    "propulsion_tau",
+    "propulsion_vmax",
+    "step_position",
+    "step_velocity",
+    "step_velocity_jacobian",
+    "tau_from_inertia",
+    "thrust_at_full_speed",
+]
+
+#: Fraction of VMAX at which a ship may enter warp.
+ALIGN_FRACTION = 0.75
+#: ln 4: align time in units of tau (from rest to 75 % of VMAX).
+LN4 = math.log(4.0)
+
+
+# --------------------------------------------------------------------------- step responses
+
+
+def step_velocity(t: ArrayLike, t0: float, v0: ArrayLike, u: ArrayLike, tau: float) -> NDArray:
+    """Velocity after a command ``u`` held from ``t0``.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s (>= t0 for the formula to mean a response).
+    t0 : float
+        Time the command takes effect, s.
+    v0 : array_like, shape () or (k,)
+        Velocity at ``t0``, m/s (a scalar or one value per axis).
+    u : array_like, shape () or (k,)
+        Commanded velocity, m/s.
+    tau : float
+        Time constant, s (> 0).
+
+    Returns
+    -------
+    ndarray, shape (n,) or (n, k)
+
+    Notes
+    -----
+    ``v(t) = u + (v0 - u) exp(-(t - t0)/tau)``.
+
+    Examples
+    --------
+    >>> float(step_velocity([2.0], 0.0, 0.0, 100.0, 2.0)[0])  # one tau: 63.2 %
+    63.21205588285577
+    """
+    t = np.asarray(t, dtype=float)
+    v0 = np.asarray(v0, dtype=float)
+    u = np.asarray(u, dtype=float)
+    e = np.exp(-(t - t0) / tau)
+    if v0.ndim or u.ndim:
+        e = e[:, None]
+    return u + (v0 - u) * e
+
+
+def step_position(
+    t: ArrayLike, t0: float, x0: ArrayLike, v0: ArrayLike, u: ArrayLike, tau: float
+) -> NDArray:
+    """Position after a command ``u`` held from ``t0`` (see :func:`step_velocity`).
+
+    ``x(t) = x0 + u (t - t0) + (v0 - u) tau (1 - exp(-(t - t0)/tau))``, m.
+    """
+    t = np.asarray(t, dtype=float)
+    x0 = np.asarray(x0, dtype=float)
+    v0 = np.asarray(v0, dtype=float)
+    u = np.asarray(u, dtype=float)
+    h = t - t0
+    e = np.exp(-h / tau)
+    if x0.ndim or v0.ndim or u.ndim:
+        h = h[:, None]
+        e = e[:, None]
+    return x0 + u * h + (v0 - u) * tau * (1.0 - e)
+
+
+def step_velocity_jacobian(
+    t: ArrayLike, t0: float, v0: float, u: float, tau: float
+) -> NDArray:
+    """Analytic Jacobian of the scalar velocity step response.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        Columns: dv/dtau (m/s per s), dv/du (1), dv/dv0 (1).
+
+    Notes
+    -----
+    With ``e = exp(-(t - t0)/tau)``::
+
+        dv/dtau = (v0 - u) e (t - t0) / tau**2,   dv/du = 1 - e,   dv/dv0 = e
+    """
+    t = np.asarray(t, dtype=float)
+    h = t - t0
+    e = np.exp(-h / tau)
+    return np.column_stack([(v0 - u) * e * h / tau**2, 1.0 - e, e])
+
+
+# --------------------------------------------------------------------------- server ticks
+
+
+def exact_update(
+    v: ArrayLike, x: ArrayLike, u: ArrayLike, dt: float, tau: float
+) -> tuple[NDArray, NDArray]:
+    """One server tick of the exact solution (what EVE's server does).
+
+    Parameters
+    ----------
+    v, x, u : array_like, shape (k,)
+        Velocity (m/s), position (m) and commanded velocity (m/s) at the tick start.
+    dt : float
+        Tick length, s.
+    tau : float
+        Time constant, s (> 0).
+
+    Notes
+    -----
+    ``k = exp(-dt/tau)``, ``v' = u - (u - v) k``, ``x' = x + u dt - (u - v)(1 - k) tau``.
+    """
+    v = np.asarray(v, dtype=float)
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    k = math.exp(-dt / tau)
+    return u - (u - v) * k, x + u * dt - (u - v) * (1.0 - k) * tau
+
+
+def euler_update(
+    v: ArrayLike, x: ArrayLike, u: ArrayLike, dt: float, tau: float
+) -> tuple[NDArray, NDArray]:
+    """One tick of the (biased) forward-Euler update: ``v' = v + (u - v) dt / tau``.
+
+    Position advances with the old velocity, ``x' = x + v dt``. This is not EVE's
+    update; it exists to produce a faulty server's trace.
+    """
+    v = np.asarray(v, dtype=float)
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    return v + (u - v) * (dt / tau), x + v * dt
+
+
+# --------------------------------------------------------------------------- EVE formulas
+
+
+def tau_from_inertia(inertia_modifier: float, mass_kg: float) -> float:
+    """Time constant, s: ``tau = I * M / 1e6`` (I in s per million kg, M in kg)."""
+    return inertia_modifier * mass_kg / 1e6
+
+
+def inertia_from_tau(tau_s: float, mass_kg: float) -> float:
+    """Inertia modifier, s per million kg: ``I = 1e6 * tau / M``."""
+    return 1e6 * tau_s / mass_kg
+
+
+def max_acceleration(vmax_mps: float, tau_s: float) -> float:
+    """Acceleration from rest at full command, m/s^2: ``a_max = VMAX / tau``."""
+    return vmax_mps / tau_s
+
+
+def drag_coefficient(inertia_modifier: float) -> float:
+    """Drag coefficient, kg/s: ``M / tau = 1e6 / I``."""
+    return 1e6 / inertia_modifier
+
+
+def thrust_at_full_speed(vmax_mps: float, inertia_modifier: float) -> float:
+    """Thrust balancing drag at full speed, N: ``drag * VMAX``."""
+    return drag_coefficient(inertia_modifier) * vmax_mps
+
+
+def align_time(tau_s: float) -> float:
+    """Time from rest to 75 % of VMAX, s: ``tau * ln 4``."""
+    return tau_s * LN4
+
+
+def align_time_ticks(tau_s: float, tick_s: float = 1.0) -> int:
+    """Number of whole ticks from rest until speed reaches 75 % of VMAX.
+
+    With the exact update, speed after ``n`` ticks is ``VMAX (1 - k**n)`` with
+    ``k = exp(-tick/tau)``; warp starts on the first tick with ``k**n <= 1/4``,
+    i.e. ``n = ceil(ln 4 * tau / tick)``. A Rifter (tau 2.294 s) aligns in 3.18 s
+    and enters warp at tick 4.
+    """
+    ratio = LN4 * tau_s / tick_s
+    n = math.ceil(ratio - 1e-9 * max(1.0, ratio))
+    return max(n, 1)
+
+
+def propulsion_vmax(
+    vmax_base_mps: float,
+    speed_factor: float,
+    thrust_n: float,
+    mass_kg: float,
+    mass_addition_kg: float,
+) -> float:
+    """VMAX with a propulsion module active, m/s.
+
+    ``VMAX_mod = VMAX_base * (1 + g * F / (M + M_mod))``; ``g`` is a fraction
+    (EVE's speedFactor / 100), ``F`` in N, masses in kg.
+
+    Examples
+    --------
+    >>> propulsion_vmax(300.0, 1.26, 15e6, 1e6, 5e6)  # the seed's 10MN example
+    1245.0
+    """
+    return vmax_base_mps * (1.0 + speed_factor * thrust_n / (mass_kg + mass_addition_kg))
+
+
+def propulsion_tau(inertia_modifier: float, mass_kg: float, mass_addition_kg: float) -> float:
+    """Time constant with a propulsion module active, s: ``I (M + M_mod) / 1e6``."""
+    return tau_from_inertia(inertia_modifier, mass_kg + mass_addition_kg)
+
+
+def mass_from_module_taus(tau_base_s: float, tau_mod_s: float, mass_addition_kg: float) -> float:
+    """Hull mass from the two time constants, kg: ``M_mod tau_base / (tau_mod - tau_base)``."""
+    return mass_addition_kg * tau_base_s / (tau_mod_s - tau_base_s)
+
+
+def inertia_from_module_taus(
+    tau_base_s: float, tau_mod_s: float, mass_addition_kg: float
+) -> float:
+    """Inertia modifier from the two time constants: ``1e6 (tau_mod - tau_base) / M_mod``."""
+    return 1e6 * (tau_mod_s - tau_base_s) / mass_addition_kg
+
+
+def mass_from_module_speeds(
+    vmax_base_mps: float,
+    vmax_mod_mps: float,
+    speed_factor: float,
+    thrust_n: float,
+    mass_addition_kg: float,
+) -> float:
+    """Hull mass from the two terminal speeds, kg: ``g F / (VMAX_mod/VMAX_base - 1) - M_mod``."""
+    return speed_factor * thrust_n / (vmax_mod_mps / vmax_base_mps - 1.0) - mass_addition_kg
+
+
+# --------------------------------------------------------------------------- piecewise commands
+
+
+def piecewise_response(
+    t: ArrayLike,
+    change_times: ArrayLike,
+    u: ArrayLike,
+    tau: ArrayLike,
+    v0: ArrayLike,
+    x0: ArrayLike | None = None,
+    *,
+    sensitivities: dict[str, ArrayLike] | None = None,
+) -> dict[str, NDArray]:
+    """Response of the first-order model to a piecewise-constant command.
+
+    The command ``u[j]`` and time constant ``tau[j]`` hold on
+    ``[change_times[j], change_times[j+1])``; the last interval is open-ended.
+    Velocity is continuous across changes (the state carries over), which is what
+    lets per-tick commands such as an orbit be fitted.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s, sorted, all ``>= change_times[0]``.
+    change_times : array_like, shape (m,)
+        Times the command (or time constant) changes, s, strictly increasing.
+    u : array_like, shape (m, k)
+        Commanded velocity per interval, m/s (k axes).
+    tau : array_like, shape (m,)
+        Time constant per interval, s (> 0).
+    v0 : array_like, shape (k,)
+        Velocity at ``change_times[0]``, m/s.
+    x0 : array_like, shape (k,), optional
+        Position at ``change_times[0]``, m; when given, positions are returned too.
+    sensitivities : dict, optional
+        Forward-mode derivatives to propagate. Keys (each optional):
+
+        ``"u"``  : shape (m, k, p) -- du[j]/dparams
+        ``"tau"``: shape (m, p)    -- dtau[j]/dparams
+        ``"v0"`` : shape (k, p)    -- dv0/dparams
+        ``"x0"`` : shape (k, p)    -- dx0/dparams
+        ``"shift"``: shape (m, p)  -- d change_times[j]/dparams (for a dead time)
+
+        All must share the same ``p``.
+
+    Returns
+    -------
+    dict
+        ``"v"``: shape (n, k); ``"x"`` if ``x0`` was given; ``"dv"`` (n, k, p) and
+        ``"dx"`` if sensitivities were given.
+
+    Notes
+    -----
+    Within interval j, with ``e = exp(-(t - T_j)/tau_j)``::
+
+        v(t) = u_j + (v_j - u_j) e
+        x(t) = x_j + u_j (t - T_j) + (v_j - u_j) tau_j (1 - e)
+
+    Moving a change time ``T_j`` later by ``d`` changes the state just after it by
+    ``d * (a_before - a_after)`` with ``a = (u - v)/tau`` the accelerations either
+    side, a perturbation that then decays like any other.
+    """
+    t = np.asarray(t, dtype=float)
+    T = np.asarray(change_times, dtype=float)
+    U = np.asarray(u, dtype=float)
+    TAU = np.asarray(tau, dtype=float)
+    v = np.array(v0, dtype=float)
+    m, k = U.shape
+    want_x = x0 is not None
+    x = np.array(x0, dtype=float) if want_x else np.zeros(k)
+    n = t.size
+
+    out_v = np.empty((n, k))
+    out_x = np.empty((n, k)) if want_x else None
+
+    sens = sensitivities is not None
+    if sens:
+        p = next(np.shape(s)[-1] for s in sensitivities.values())
+        dU = np.asarray(sensitivities.get("u", np.zeros((m, k, p))), dtype=float)
+        dTAU = np.asarray(sensitivities.get("tau", np.zeros((m, p))), dtype=float)
+        dshift = np.asarray(sensitivities.get("shift", np.zeros((m, p))), dtype=float)
+        Sv = np.array(sensitivities.get("v0", np.zeros((k, p))), dtype=float)
+        Sx = np.array(sensitivities.get("x0", np.zeros((k, p))), dtype=float)
+        out_dv = np.empty((n, k, p))
+        out_dx = np.empty((n, k, p)) if want_x else None
+
+    # sample index ranges per interval
+    edges = np.searchsorted(t, T, side="left")
+    edges = np.append(edges, n)
+    edges[0] = 0
+
+    for j in range(m):
+        uj = U[j]
+        tj = TAU[j]
+        lo, hi = edges[j], edges[j + 1]
+        t_end = T[j + 1] if j + 1 < m else None
+        # evaluation times: the samples in this interval, then the next change time
+        if t_end is None:
+            h = t[lo:hi] - T[j]
+        else:
+            h = np.append(t[lo:hi] - T[j], t_end - T[j])
+        e = np.exp(-h / tj)[:, None]
+        dvu = v - uj
+        vv = uj + dvu * e
+        if want_x:
+            xx = x + uj * h[:, None] + dvu * tj * (1.0 - e)
+        if sens:
+            # de/dp = e * h / tau^2 * dtau/dp
+            de = (e * (h[:, None] / tj**2))[:, :, None] * dTAU[j][None, None, :]  # (q,1,p)
+            dvv = (
+                dU[j][None] * (1.0 - e)[:, :, None]
+                + Sv[None] * e[:, :, None]
+                + dvu[None, :, None] * de
+            )
+            if want_x:
+                dxx = (
+                    Sx[None]
+                    + dU[j][None] * h[:, None, None]
+                    + (Sv - dU[j])[None] * (tj * (1.0 - e))[:, :, None]
+                    + dvu[None, :, None]
+                    * ((1.0 - e)[:, :, None] * dTAU[j][None, None, :] - tj * de)
+                )
+        q = hi - lo
+        out_v[lo:hi] = vv[:q]
+        if want_x:
+            out_x[lo:hi] = xx[:q]
+        if sens:
+            out_dv[lo:hi] = dvv[:q]
+            if want_x:
+                out_dx[lo:hi] = dxx[:q]
+        if t_end is None:
+            break
+        v_new = vv[-1]
+        if want_x:
+            x = xx[-1]
+        if sens:
+            Sv_new = dvv[-1]
+            if want_x:
+                Sx = dxx[-1]
+            # shifting T_{j+1}: state jump (a_before - a_after) * d T_{j+1}
+            a_before = (uj - v_new) / tj
+            a_after = (U[j + 1] - v_new) / TAU[j + 1]
+            Sv = Sv_new + (a_before - a_after)[:, None] * dshift[j + 1][None, :]
+            # the start of the interval also moves: d(t - T_j)/dT_j = -1 is already
+            # inside the jump term; the time shift of interval j's own start only
+            # matters through that jump, so nothing else to add here.
+        v = v_new
+
+    result = {"v": out_v}
+    if want_x:
+        result["x"] = out_x
+    if sens:
+        result["dv"] = out_dv
+        if want_x:
+            result["dx"] = out_dx
+    return result
