@@ -120,9 +120,7 @@ def step_position(
     return x0 + u * h + (v0 - u) * tau * (1.0 - e)
 
 
-def step_velocity_jacobian(
-    t: ArrayLike, t0: float, v0: float, u: float, tau: float
-) -> NDArray:
+def step_velocity_jacobian(t: ArrayLike, t0: float, v0: float, u: float, tau: float) -> NDArray:
     """Analytic Jacobian of the scalar velocity step response.
 
     Returns
@@ -260,9 +258,7 @@ def mass_from_module_taus(tau_base_s: float, tau_mod_s: float, mass_addition_kg:
     return mass_addition_kg * tau_base_s / (tau_mod_s - tau_base_s)
 
 
-def inertia_from_module_taus(
-    tau_base_s: float, tau_mod_s: float, mass_addition_kg: float
-) -> float:
+def inertia_from_module_taus(tau_base_s: float, tau_mod_s: float, mass_addition_kg: float) -> float:
     """Inertia modifier from the two time constants: ``1e6 (tau_mod - tau_base) / M_mod``."""
     return 1e6 * (tau_mod_s - tau_base_s) / mass_addition_kg
 

@@ -91,9 +91,7 @@ class LogWriter:
             sid = self._writer.register_schema(
                 name=name, encoding="jsonschema", data=schema_bytes(topic)
             )
-            cid = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=sid
-            )
+            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
             self._channels[topic] = cid
         return cid
 

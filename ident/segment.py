@@ -1,0 +1,437 @@
+"""segment: cut a log into stretches of constant command and module state.
+
+A segment is a stretch of constant command (direction, fraction) and constant
+module state. Segments come from ``/ship/command`` and ``/ship/module`` where the
+log has them; without a command topic they come from the data alone (steps in the
+smoothed speed, see :func:`blind_segments`).
+
+When a command takes effect depends on the server: a tick-based server (EVE's
+1 s ticks) applies a command at the next tick boundary; another system may react
+after a continuous dead time. :func:`command_timeline` builds the change times for
+either timing model, and :func:`build_experiment` turns them, with the samples,
+into the :class:`ident.fit.Experiment` the fitter solves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ident.fit import Experiment
+
+__all__ = [
+    "Configuration",
+    "Segment",
+    "Timeline",
+    "blind_segments",
+    "build_experiment",
+    "clean_samples",
+    "command_timeline",
+    "detect_tick",
+    "quantise_to_tick",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class Configuration:
+    """One module state: the set of active modules and what they add.
+
+    Attributes
+    ----------
+    modules : tuple of str
+        Names of the active modules, sorted (empty: the bare hull).
+    mass_addition_kg, thrust_n : float
+        Sums over the active modules, kg and N.
+    speed_factor : float
+        Speed factor of the active module (a fraction); with several active, the sum.
+    """
+
+    modules: tuple[str, ...]
+    mass_addition_kg: float = 0.0
+    thrust_n: float = 0.0
+    speed_factor: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    """A stretch of constant command and module state.
+
+    Attributes
+    ----------
+    t_start_s, t_end_s : float
+        When the command takes effect and when the next one does (or the data end), s.
+    t_issued_s : float
+        When the command was issued (logged), s.
+    direction : tuple of float
+        Unit commanded direction (zeros: stop).
+    speed_fraction : float
+        Commanded fraction of VMAX.
+    mode : str
+        The command's mode ("" if none given).
+    configuration : int
+        Index into the timeline's configurations.
+    """
+
+    t_start_s: float
+    t_end_s: float
+    t_issued_s: float
+    direction: tuple[float, float, float]
+    speed_fraction: float
+    mode: str
+    configuration: int
+
+
+@dataclass(frozen=True, slots=True)
+class Timeline:
+    """Change points of an entity's command and module state.
+
+    Attributes
+    ----------
+    t_issued_s : ndarray, shape (m,)
+        Times the changes were issued, s.
+    t_effective_s : ndarray, shape (m,)
+        Times they take effect under the timing model, s (before any fitted dead
+        time).
+    w : ndarray, shape (m, 3)
+        Fraction times unit direction in force from each change.
+    configuration : ndarray of int, shape (m,)
+        Module configuration in force from each change.
+    configurations : tuple of Configuration
+    modes : tuple of str
+    timing : {"tick", "dead_time", "immediate"}
+    tick_s : float or None
+    """
+
+    t_issued_s: NDArray
+    t_effective_s: NDArray
+    w: NDArray
+    configuration: NDArray
+    configurations: tuple[Configuration, ...]
+    modes: tuple[str, ...]
+    timing: str
+    tick_s: float | None
+    tick_phase_s: float = 0.0
+
+
+# --------------------------------------------------------------------------- samples
+
+
+def clean_samples(t: NDArray, y: NDArray) -> tuple[NDArray, list[str]]:
+    """Mask of samples fit to use, and a note for each fault found.
+
+    Non-finite values, repeated timestamps (all but the first kept) and timestamps
+    that go backwards are excluded and reported by sample index; nothing is dropped
+    without a note.
+    """
+    n = t.size
+    keep = np.ones(n, dtype=bool)
+    notes: list[str] = []
+    bad = ~np.all(np.isfinite(y), axis=1) | ~np.isfinite(t)
+    if bad.any():
+        idx = np.flatnonzero(bad)
+        notes.append(
+            f"{idx.size} sample(s) with NaN or infinite values excluded ({_ranges(idx, t)})"
+        )
+        keep &= ~bad
+    tt = np.where(np.isfinite(t), t, -np.inf)
+    running = np.maximum.accumulate(tt)
+    back = np.zeros(n, dtype=bool)
+    back[1:] = tt[1:] < running[:-1]
+    if back.any():
+        idx = np.flatnonzero(back)
+        notes.append(f"{idx.size} sample(s) with time going backwards excluded ({_ranges(idx, t)})")
+        keep &= ~back
+    dup = np.zeros(n, dtype=bool)
+    dup[1:] = (tt[1:] == running[:-1]) & ~back[1:]
+    if dup.any():
+        idx = np.flatnonzero(dup)
+        notes.append(f"{idx.size} sample(s) with duplicate timestamps excluded ({_ranges(idx, t)})")
+        keep &= ~dup
+    return keep, notes
+
+
+def _ranges(idx: NDArray, t: NDArray, limit: int = 3) -> str:
+    """'samples 4-6 (t=0.4-0.6 s), 19 (t=1.9 s)' for a sorted index array."""
+    if idx.size == 0:
+        return ""
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.r_[idx[0], idx[breaks + 1]]
+    ends = np.r_[idx[breaks], idx[-1]]
+    parts = []
+    for a, b in zip(starts[:limit], ends[:limit], strict=False):
+        ta, tb = t[a], t[b]
+        if a == b:
+            parts.append(f"sample {a} (t={ta:.6g} s)")
+        else:
+            parts.append(f"samples {a}-{b} (t={ta:.6g}-{tb:.6g} s)")
+    more = len(starts) - limit
+    return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
+
+
+# --------------------------------------------------------------------------- timing
+
+
+def detect_tick(t: NDArray, *, rel_tol: float = 1e-6) -> tuple[float | None, float]:
+    """Tick length and phase of tick-sampled data, or ``(None, 0)``.
+
+    Samples are tick-based when every sample time lies on one regular grid (gaps of
+    whole ticks allowed, for dropped samples).
+    """
+    t = t[np.isfinite(t)]
+    if t.size < 3:
+        return None, 0.0
+    d = np.diff(t)
+    d = d[d > 0]
+    if d.size == 0:
+        return None, 0.0
+    tick = float(np.median(d))
+    # round to a 'nice' value when it is one (1.0 s rather than 0.9999999998)
+    nice = float(f"{tick:.6g}")
+    tick = nice if abs(nice - tick) <= 1e-9 * tick else tick
+    phase = float(t[0] % tick)
+    k = (t - t[0]) / tick
+    if np.max(np.abs(k - np.round(k))) > max(rel_tol * np.max(np.abs(k)), 1e-6):
+        return None, 0.0
+    return tick, phase
+
+
+def quantise_to_tick(t_s: NDArray, tick_s: float, phase_s: float = 0.0) -> NDArray:
+    """First tick boundary at or after each time (a command acts from the next tick)."""
+    k = np.ceil((np.asarray(t_s, dtype=float) - phase_s) / tick_s - 1e-9)
+    return phase_s + k * tick_s
+
+
+def command_timeline(
+    commands: pd.DataFrame,
+    modules: pd.DataFrame,
+    *,
+    timing: str,
+    tick_s: float | None = None,
+    tick_phase_s: float = 0.0,
+) -> Timeline:
+    """Change points of the command and module state, under a timing model.
+
+    Parameters
+    ----------
+    commands : DataFrame
+        Columns ``t_s, dx, dy, dz, speed_fraction`` (and optional ``mode``); the
+        direction is a unit vector or zero.
+    modules : DataFrame
+        Columns ``t_s, module, active, mass_addition_kg, thrust_n, speed_factor``.
+    timing : {"tick", "dead_time", "immediate"}
+        ``tick``: a change acts from the next tick boundary; otherwise from when it
+        was issued (a fitted dead time may then shift it).
+    """
+    events = []  # (t_issued, order, kind, payload)
+    for i, row in enumerate(commands.itertuples(index=False)):
+        d = (float(row.dx), float(row.dy), float(row.dz))
+        f = float(row.speed_fraction)
+        mode = getattr(row, "mode", "") or ""
+        events.append((float(row.t_s), 0, i, "command", (d, f, str(mode))))
+    for i, row in enumerate(modules.itertuples(index=False)):
+        events.append(
+            (
+                float(row.t_s),
+                1,
+                i,
+                "module",
+                (
+                    str(row.module),
+                    bool(row.active),
+                    float(row.mass_addition_kg),
+                    float(row.thrust_n),
+                    float(row.speed_factor),
+                ),
+            )
+        )
+    events.sort(key=lambda e: (e[0], e[1], e[2]))
+    direction: tuple[float, float, float] | None = None
+    fraction = 0.0
+    mode = ""
+    active: dict[str, tuple[float, float, float]] = {}
+    configs: dict[tuple[str, ...], int] = {}
+    config_list: list[Configuration] = []
+
+    def config_index() -> int:
+        key = tuple(sorted(active))
+        if key not in configs:
+            configs[key] = len(config_list)
+            config_list.append(
+                Configuration(
+                    modules=key,
+                    mass_addition_kg=sum(active[m][0] for m in key),
+                    thrust_n=sum(active[m][1] for m in key),
+                    speed_factor=sum(active[m][2] for m in key),
+                )
+            )
+        return configs[key]
+
+    config_index()  # the bare hull is configuration 0
+    issued, w, cfg, modes = [], [], [], []
+    for t_i, _, _, kind, payload in events:
+        if kind == "command":
+            direction, fraction, mode = payload
+        else:
+            name, on, mass, thrust, g = payload
+            if on:
+                active[name] = (mass, thrust, g)
+            else:
+                active.pop(name, None)
+        if direction is None:
+            continue  # no command yet: the state is unknown, nothing to model
+        issued.append(t_i)
+        w.append(np.asarray(direction) * fraction)
+        cfg.append(config_index())
+        modes.append(mode)
+    t_issued = np.asarray(issued, dtype=float)
+    if timing == "tick":
+        if tick_s is None:
+            raise ValueError("tick timing needs tick_s")
+        t_eff = quantise_to_tick(t_issued, tick_s, tick_phase_s)
+    else:
+        t_eff = t_issued.copy()
+    # several changes acting at the same instant: the last one wins
+    if t_eff.size:
+        last = np.r_[t_eff[1:] != t_eff[:-1], True]
+    else:
+        last = np.zeros(0, dtype=bool)
+    return Timeline(
+        t_issued_s=t_issued[last],
+        t_effective_s=t_eff[last],
+        w=np.asarray(w, dtype=float).reshape(-1, 3)[last],
+        configuration=np.asarray(cfg, dtype=int)[last],
+        configurations=tuple(config_list),
+        modes=tuple(m for m, keep in zip(modes, last, strict=True) if keep),
+        timing=timing,
+        tick_s=tick_s,
+        tick_phase_s=tick_phase_s,
+    )
+
+
+def build_experiment(
+    t: NDArray,
+    y: NDArray,
+    measured: str,
+    timeline: Timeline,
+    *,
+    max_dead_time_s: float | None = None,
+) -> tuple[Experiment | None, NDArray, list[Segment]]:
+    """The fitter's experiment for samples ``(t, y)`` under a timeline.
+
+    Samples before the first change takes effect have no known command and are not
+    fitted. The data form one continuous stretch (velocity is continuous).
+
+    Returns
+    -------
+    experiment : Experiment or None
+        None when no sample falls after the first change.
+    used : ndarray of bool, shape (n,)
+        Which samples the experiment holds.
+    segments : list of Segment
+        One per change, in time order.
+    """
+    T = timeline.t_effective_s
+    m = T.size
+    segments: list[Segment] = []
+    t_end_data = float(t[-1]) if t.size else 0.0
+    for j in range(m):
+        end = float(T[j + 1]) if j + 1 < m else max(t_end_data, float(T[j]))
+        d = timeline.w[j]
+        f = float(np.linalg.norm(d))
+        unit = tuple(float(c) for c in (d / f if f > 0 else d))
+        segments.append(
+            Segment(
+                t_start_s=float(T[j]),
+                t_end_s=end,
+                t_issued_s=float(timeline.t_issued_s[j]),
+                direction=unit,
+                speed_fraction=f,
+                mode=timeline.modes[j],
+                configuration=int(timeline.configuration[j]),
+            )
+        )
+    if m == 0:
+        return None, np.zeros(t.size, dtype=bool), segments
+    used = t >= T[0]
+    if used.sum() < 2:
+        return None, used, segments
+    tu = t[used]
+    # intervals: the one in force at the first used sample, then every later change
+    first = int(np.searchsorted(T, tu[0], side="right") - 1)
+    idx = np.arange(first, m)
+    dead = timeline.timing == "dead_time"
+    n_iv = idx.size
+    shift_group = np.full(n_iv, -1)
+    bounds = np.zeros((0, 2))
+    if dead:
+        shift_group[1:] = 0
+        gaps = np.diff(T)
+        hi = max_dead_time_s
+        if hi is None:
+            hi = 0.5 * float(np.min(gaps)) if gaps.size else 1.0
+            hi = min(hi, 0.25 * float(np.ptp(tu)))
+        bounds = np.array([[0.0, max(hi, 1e-6)]])
+    ex = Experiment(
+        t=tu,
+        y=y[used],
+        measured=measured,
+        sample_stretch=np.zeros(tu.size, dtype=int),
+        change_times=T[idx],
+        interval_stretch=np.zeros(n_iv, dtype=int),
+        w=timeline.w[idx],
+        tau_group=timeline.configuration[idx],
+        gain_group=timeline.configuration[idx],
+        shift_group=shift_group,
+        shift_bounds=bounds,
+    )
+    return ex, used, segments
+
+
+# --------------------------------------------------------------------------- blind
+
+
+def blind_segments(
+    t: NDArray, speed: NDArray, acceleration: NDArray, *, accel_std: float
+) -> list[tuple[float, float]]:
+    """Response windows found from the smoothed speed alone.
+
+    A response starts where the smoothed acceleration leaves its quiet band (a step
+    in the command) and runs until the next one starts. Returns ``(t_start, t_end)``
+    pairs, s.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+    speed, acceleration : ndarray, shape (n,)
+        Smoothed speed (m/s) and its rate (m/s^2).
+    accel_std : float
+        Standard deviation of the smoothed acceleration when nothing happens, m/s^2.
+    """
+    if t.size < 4:
+        return []
+    a = np.abs(acceleration)
+    peak = float(np.max(a))
+    thresh = max(5.0 * accel_std, 0.05 * peak)
+    active = a > thresh
+    if not active.any():
+        return []
+    starts = np.flatnonzero(active & ~np.r_[False, active[:-1]])
+    # also split where the acceleration changes sign while active (a new command
+    # before the last one settled)
+    sign = np.sign(acceleration)
+    flips = np.flatnonzero(active[1:] & active[:-1] & (sign[1:] != sign[:-1])) + 1
+    starts = np.unique(np.r_[starts, flips])
+    # back off to the last quiet sample: the step happened before the threshold
+    windows = []
+    for i, s in enumerate(starts):
+        j = int(s)
+        while j > 0 and a[j - 1] > 0.5 * thresh and not (i and j - 1 <= starts[i - 1]):
+            j -= 1
+        t0 = float(t[max(j - 1, 0)])
+        t1 = float(t[starts[i + 1] - 1]) if i + 1 < starts.size else float(t[-1])
+        if t1 > t0:
+            windows.append((t0, t1))
+    return windows
