@@ -1,0 +1,152 @@
+"""fit: recovery of known parameters, calibrated errors, efficiency, bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ident.fit import Experiment, fit_experiment, tau_profile_bounds
+from ident.model import piecewise_response
+
+
+def step_experiment(t, y, change_times, w, *, measured="velocity", shift=None, groups=None):
+    m = len(change_times)
+    groups = np.zeros(m, dtype=int) if groups is None else np.asarray(groups)
+    return Experiment(
+        t=t,
+        y=y,
+        measured=measured,
+        sample_stretch=np.zeros(t.size, dtype=int),
+        change_times=np.asarray(change_times, dtype=float),
+        interval_stretch=np.zeros(m, dtype=int),
+        w=np.asarray(w, dtype=float),
+        tau_group=groups,
+        gain_group=groups,
+        shift_group=np.r_[-1, np.zeros(m - 1, dtype=int)] if shift else np.full(m, -1),
+        shift_bounds=np.array([shift]) if shift else np.zeros((0, 2)),
+    )
+
+
+T3 = [0.0, 3.0, 15.0]
+W3 = [[0, 0, 0], [1, 0, 0], [0, 0.5, 0]]
+
+
+def truth_velocity(t, tau=2.29, vmax=441.0, delay=0.0):
+    T = np.asarray(T3) + np.r_[0.0, delay, delay]
+    return piecewise_response(t, T, np.asarray(W3) * vmax, np.full(3, tau), np.zeros(3))["v"]
+
+
+def test_noise_free_recovery_is_exact():
+    t = np.arange(0.0, 30.0, 0.1)
+    r = fit_experiment(step_experiment(t, truth_velocity(t), T3, W3))
+    assert r.success
+    assert r.tau_s[0] == pytest.approx(2.29, rel=1e-9)
+    assert r.gain[0] == pytest.approx(441.0, rel=1e-9)
+    assert r.sigma < 1e-9
+
+
+def test_dead_time_is_recovered():
+    t = np.arange(0.0, 30.0, 0.1)
+    y = truth_velocity(t, delay=0.37)
+    r = fit_experiment(step_experiment(t, y, T3, W3, shift=(0.0, 1.0)))
+    assert r.shift_s[0] == pytest.approx(0.37, abs=1e-8)
+    assert r.tau_s[0] == pytest.approx(2.29, rel=1e-8)
+
+
+def test_two_configurations_share_nothing_but_the_fit():
+    t = np.arange(0.0, 60.0, 0.5)
+    T = [0.0, 2.0, 20.0, 40.0]
+    W = [[0, 0, 0], [1, 0, 0], [1, 0, 0], [0, 0, 0]]
+    taus = np.array([2.0, 2.0, 5.0, 5.0])
+    gains = np.array([300.0, 300.0, 900.0, 900.0])
+    v = piecewise_response(t, T, np.asarray(W) * gains[:, None], taus, np.zeros(3))["v"]
+    r = fit_experiment(step_experiment(t, v, T, W, groups=[0, 0, 1, 1]))
+    np.testing.assert_allclose(r.tau_s, [2.0, 5.0], rtol=1e-9)
+    np.testing.assert_allclose(r.gain, [300.0, 900.0], rtol=1e-9)
+
+
+def test_position_only_fit():
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 30.0, 0.1)
+    T = np.asarray(T3)
+    x = piecewise_response(t, T, np.asarray(W3) * 441.0, np.full(3, 2.29), np.zeros(3), np.zeros(3))
+    y = x["x"] + 3.0 * rng.standard_normal(x["x"].shape)
+    r = fit_experiment(step_experiment(t, y, T3, W3, measured="position"))
+    assert abs(r.tau_s[0] - 2.29) < 4 * r.tau_stderr[0]
+    assert r.tau_stderr[0] < 0.01
+
+
+def test_analytic_jacobian_matches_finite_differences():
+    from ident.fit import _Layout, _simulate
+
+    t = np.arange(0.0, 30.0, 0.1)
+    ex = step_experiment(t, truth_velocity(t), T3, W3, shift=(0.0, 1.0))
+    lay = _Layout(ex)
+    theta = np.array([2.1, 430.0, 0.21, 5.0, -3.0, 1.0])
+    _, J = _simulate(ex, lay, theta, want_jac=True)
+    for i in range(theta.size):
+        h = 1e-6 * max(1.0, abs(theta[i]))
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        fd = (_simulate(ex, lay, tp, False)[0] - _simulate(ex, lay, tm, False)[0]) / (2 * h)
+        np.testing.assert_allclose(J[..., i], fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
+
+
+def monte_carlo(n_runs, seed):
+    """SPEC section 5's case: a 2.3 s tau step from rest at 10 Hz with 5 m/s noise."""
+    tau, vmax, sigma = 2.3, 441.0, 5.0
+    t = np.arange(0.0, 15.0, 0.1)
+    clean = vmax * (1.0 - np.exp(-t / tau))
+    ex0 = step_experiment(t, clean[:, None], [0.0], [[1.0]])
+    rng = np.random.default_rng(seed)
+    est, se = [], []
+    for _ in range(n_runs):
+        y = clean + sigma * rng.standard_normal(t.size)
+        ex = Experiment(
+            **{**{f: getattr(ex0, f) for f in ex0.__dataclass_fields__}, "y": y[:, None]}
+        )
+        r = fit_experiment(ex)
+        est.append(r.tau_s[0])
+        se.append(r.tau_stderr[0])
+    # Cramér–Rao bound: sigma^2 (J^T J)^-1 at the truth, parameters (tau, vmax, v0)
+    x = t / tau
+    e = np.exp(-x)
+    J = np.column_stack([-vmax * e * t / tau**2, 1.0 - e, e])
+    crlb = sigma**2 * np.linalg.inv(J.T @ J)[0, 0]
+    est, se = np.asarray(est), np.asarray(se)
+    return est, se, crlb, tau
+
+
+def test_errors_are_calibrated_and_efficient():
+    est, se, crlb, tau = monte_carlo(200, seed=11)
+    covered = np.mean(np.abs(est - tau) <= 1.96 * se)
+    assert 0.92 <= covered <= 0.98
+    rmse = np.sqrt(np.mean((est - tau) ** 2))
+    assert rmse / np.sqrt(crlb) < 1.10
+    assert abs(np.mean(est) - tau) < 3 * np.sqrt(crlb / est.size)
+
+
+def test_tau_below_the_sample_interval_is_only_bounded():
+    t = np.arange(0.0, 40.0, 1.0)
+    T = [0.0, 5.0, 20.0]
+    W = [[0, 0, 0], [1, 0, 0], [0, 0, 0]]
+    v = piecewise_response(t, T, np.asarray(W) * 300.0, np.full(3, 0.06), np.zeros(3))["v"]
+    ex = step_experiment(t, v, T, W)
+    r = fit_experiment(ex)
+    assert r.gain[0] == pytest.approx(300.0, rel=1e-9)
+    lower, upper = tau_profile_bounds(ex, r, 0, sigma_floor=1e-6 * 300.0)
+    assert lower == 0.0
+    assert 0.06 <= upper < 0.2
+
+
+def test_a_well_determined_tau_has_a_two_sided_interval():
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 30.0, 0.1)
+    y = truth_velocity(t) + 5.0 * rng.standard_normal((t.size, 3))
+    ex = step_experiment(t, y, T3, W3)
+    r = fit_experiment(ex)
+    lower, upper = tau_profile_bounds(ex, r, 0)
+    assert lower < r.tau_s[0] < upper
+    # the profile interval agrees with the Jacobian's on a well-behaved problem
+    assert (upper - lower) / 2 == pytest.approx(1.96 * r.tau_stderr[0], rel=0.1)
