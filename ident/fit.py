@@ -27,7 +27,13 @@ from scipy import optimize, stats
 
 from ident.model import piecewise_response
 
-__all__ = ["Experiment", "FitResult", "fit_experiment", "tau_profile_bounds"]
+__all__ = [
+    "Experiment",
+    "FitResult",
+    "fit_experiment",
+    "fit_second_order",
+    "tau_profile_bounds",
+]
 
 _TAU_MIN = 1e-6
 
@@ -61,8 +67,12 @@ class Experiment:
     shift_bounds : ndarray, shape (n_shift, 2)
         Bounds of each dead-time parameter, s.
     offset : bool
-        If true, ``y = offset + state`` with the state starting at zero (a process
-        at rest); otherwise the initial state of each stretch is free.
+        If true, ``y = offset + state`` and the command is relative to the offset (a
+        process gain around an operating point).
+    free_initial : bool
+        With ``offset``: the state's initial value is free too (a process not at rest
+        when the log starts); otherwise it starts at zero. Without ``offset`` the
+        initial state of each stretch is always free.
     """
 
     t: NDArray
@@ -77,6 +87,7 @@ class Experiment:
     shift_group: NDArray
     shift_bounds: NDArray = field(default_factory=lambda: np.zeros((0, 2)))
     offset: bool = False
+    free_initial: bool = False
 
     @property
     def n_tau(self) -> int:
@@ -167,7 +178,7 @@ class _Layout:
         k = ex.k
         self.k = k
         if ex.offset:
-            self.n_init = k
+            self.n_init = k * (1 + ex.n_stretch * ex.free_initial)
         else:
             per = 2 * k if ex.measured == "position" else k
             self.n_init = per * ex.n_stretch
@@ -207,7 +218,7 @@ def _simulate(
         W = ex.w[iv]
         U = W * gain[gg][:, None]
         if ex.offset:
-            v0 = np.zeros(k)
+            v0 = init[k * (1 + s) : k * (2 + s)] if ex.free_initial else np.zeros(k)
             x0 = None
         elif pos:
             base = s * 2 * k
@@ -229,6 +240,9 @@ def _simulate(
             dshift[rows, lay.shift.start + sg[rows]] = 1.0
             Sv = np.zeros((k, p))
             Sx = np.zeros((k, p))
+            if ex.offset and ex.free_initial:
+                base = lay.init.start + k * (1 + s)
+                Sv[np.arange(k), base + np.arange(k)] = 1.0
             if not ex.offset:
                 if pos:
                     base = lay.init.start + s * 2 * k
@@ -246,7 +260,7 @@ def _simulate(
         if want_jac:
             jac[samples] = out["d" + key]
     if ex.offset:
-        yhat = yhat + init[None, :]
+        yhat = yhat + init[None, :k]
         if want_jac:
             jac[:, np.arange(k), lay.init.start + np.arange(k)] = 1.0
     return yhat, jac
@@ -470,3 +484,152 @@ def tau_profile_bounds(
             break
         a, b = b, b * 2.0
     return lower, upper
+
+
+def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResult:
+    """Fit a second-order model: two first-order modes with their own time constants.
+
+    The output is ``c * m1 + (1 - c) * m2`` where ``m1`` and ``m2`` are first-order
+    responses (:func:`ident.model.piecewise_response`) to the same command with time
+    constants ``tau1`` and ``tau2``, one ``c`` per time-constant group. This is the
+    general second-order transfer function with one zero; two lags in series are the
+    case ``c = tau1 / (tau1 - tau2)``. It is the alternative the model-order check
+    weighs the first-order model against.
+
+    Parameters
+    ----------
+    ex : Experiment
+        Velocity-like output only.
+    first : FitResult, optional
+        The first-order fit, the starting point.
+
+    Returns
+    -------
+    FitResult
+        ``tau_s`` holds ``[tau1..., tau2...]`` and ``gain`` the gains followed by the
+        mixing weights ``c``; ``n_params``, ``sse``, ``aic`` and ``bic`` are comparable
+        with the first-order fit's.
+    """
+    if ex.measured != "velocity":
+        raise ValueError("second-order fits need a velocity-like output")
+    first = first or fit_experiment(ex)
+    lay = _Layout(ex)
+    nt, k = ex.n_tau, ex.k
+    p1 = lay.p
+    # theta = [first-order layout for mode 1 | tau2 (nt) | c (nt) | mode-2 initial states]
+    n_init2 = 0 if (ex.offset and not ex.free_initial) else lay.n_init - (k if ex.offset else 0)
+    p = p1 + 2 * nt + n_init2
+    mask = np.isfinite(ex.y)
+    n_obs = int(mask.sum())
+
+    def model(theta: NDArray) -> NDArray:
+        th1 = theta[:p1]
+        th2 = th1.copy()
+        th2[lay.tau] = theta[p1 : p1 + nt]
+        init2 = theta[p1 + 2 * nt :]
+        if n_init2:
+            start = lay.init.start + (k if ex.offset else 0)
+            th2[start : start + n_init2] = init2
+        c = theta[p1 + nt : p1 + 2 * nt]
+        y1, _ = _simulate(ex, lay, th1, want_jac=False)
+        y2, _ = _simulate(ex, lay, th2, want_jac=False)
+        if ex.offset:
+            off = th1[lay.init][:k]
+            y1, y2 = y1 - off, y2 - off
+        ci = c[_sample_group(ex)][:, None]
+        out = ci * y1 + (1.0 - ci) * y2
+        return out + (th1[lay.init][:k] if ex.offset else 0.0)
+
+    def fun(theta: NDArray) -> NDArray:
+        return (model(theta) - ex.y)[mask]
+
+    duration = float(np.ptp(ex.t)) or 1.0
+    lower = np.full(p, -np.inf)
+    upper = np.full(p, np.inf)
+    for sl in (lay.tau, slice(p1, p1 + nt)):
+        lower[sl], upper[sl] = _TAU_MIN, 1e3 * duration
+    if lay.n_shift:
+        lower[lay.shift] = ex.shift_bounds[:, 0]
+        upper[lay.shift] = ex.shift_bounds[:, 1]
+    theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
+    init2 = theta1[lay.init.start + (k if ex.offset else 0) :][:n_init2]
+    best = None
+    for ratio, c in ((0.2, 1.2), (0.2, 0.8), (0.05, 1.05), (3.0, 0.8)):
+        theta0 = np.r_[theta1, first.tau_s * ratio, np.full(nt, c), init2]
+        theta0 = np.clip(theta0, lower + 1e-9, upper - 1e-9)
+        try:
+            sol = optimize.least_squares(
+                fun, theta0, bounds=(lower, upper), x_scale="jac", max_nfev=100 * p, method="trf"
+            )
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    if best is None:
+        return _failed(ex, p, n_obs, "second-order fit failed")
+    theta = best.x
+    yhat = model(theta)
+    resid = ex.y - yhat
+    r = resid[mask]
+    sse = float(r @ r)
+    sigma = math.sqrt(sse / max(n_obs - p, 1))
+    try:
+        cov = np.linalg.pinv(best.jac.T @ best.jac) * sigma**2
+    except np.linalg.LinAlgError:
+        cov = np.full((p, p), np.nan)
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    tau_idx = np.r_[np.arange(lay.tau.start, lay.tau.stop), np.arange(p1, p1 + nt)]
+    gain_idx = np.r_[np.arange(lay.gain.start, lay.gain.stop), np.arange(p1 + nt, p1 + 2 * nt)]
+    init_idx = np.r_[np.arange(lay.init.start, lay.init.stop), np.arange(p1 + 2 * nt, p)]
+    return FitResult(
+        tau_s=theta[tau_idx],
+        tau_stderr=se[tau_idx],
+        gain=theta[gain_idx],
+        gain_stderr=se[gain_idx],
+        shift_s=theta[lay.shift],
+        shift_stderr=se[lay.shift],
+        initial=theta[init_idx],
+        yhat=yhat,
+        residuals=resid,
+        sigma=sigma,
+        sse=sse,
+        n_obs=n_obs,
+        n_params=p,
+        success=bool(best.success),
+        message=str(best.message),
+        cov=cov,
+        nfev=int(best.nfev),
+    )
+
+
+def _sample_group(ex: Experiment) -> NDArray:
+    """Time-constant group in force at each sample (per stretch, by change time)."""
+    out = np.zeros(ex.t.size, dtype=int)
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        j = np.searchsorted(ex.change_times[iv], ex.t[samples], side="right") - 1
+        out[samples] = ex.tau_group[iv][np.clip(j, 0, iv.size - 1)]
+    return out
+
+
+def _failed(ex: Experiment, p: int, n_obs: int, message: str) -> FitResult:
+    nan = np.full(p, np.nan)
+    return FitResult(
+        tau_s=nan[:0],
+        tau_stderr=nan[:0],
+        gain=nan[:0],
+        gain_stderr=nan[:0],
+        shift_s=nan[:0],
+        shift_stderr=nan[:0],
+        initial=nan[:0],
+        yhat=np.full_like(ex.y, np.nan),
+        residuals=np.full_like(ex.y, np.nan),
+        sigma=math.nan,
+        sse=math.inf,
+        n_obs=n_obs,
+        n_params=p,
+        success=False,
+        message=message,
+        cov=np.full((p, p), np.nan),
+    )

@@ -359,6 +359,11 @@ def piecewise_response(
         Sx = np.array(sensitivities.get("x0", np.zeros((k, p))), dtype=float)
         out_dv = np.empty((n, k, p))
         out_dx = np.empty((n, k, p)) if want_x else None
+        # moving the first change time T_0 later with (v0, x0) held at T_0 moves the
+        # whole first interval: dv = -a(T_0) dT_0 and dx = -v0 dT_0 at T_0
+        a0 = (U[0] - v) / TAU[0]
+        Sv = Sv - a0[:, None] * dshift[0][None, :]
+        Sx = Sx - v[:, None] * dshift[0][None, :]
 
     # sample index ranges per interval
     edges = np.searchsorted(t, T, side="left")

@@ -621,11 +621,14 @@ def identify(
 # --------------------------------------------------------------------------- tables
 
 
-def fopdt_experiment(t: NDArray, u: NDArray, y: NDArray, max_dead_time_s: float) -> Experiment:
+def fopdt_experiment(
+    t: NDArray, u: NDArray, y: NDArray, max_dead_time_s: float, *, at_rest: bool = True
+) -> Experiment:
     """First order plus dead time: ``dy/dt = (K (u(t - theta) - u0) + y0 - y) / tau``.
 
-    The input is held between samples (zero-order hold) and delayed by ``theta``; the
-    output starts at rest at ``y0``.
+    The input is held between samples (zero-order hold) and delayed by ``theta``. With
+    ``at_rest`` the output starts at rest at ``y0``; otherwise its initial value is
+    free too (a process still settling when the log starts).
     """
     u0 = float(u[0])
     change = np.r_[True, u[1:] != u[:-1]]
@@ -645,7 +648,31 @@ def fopdt_experiment(t: NDArray, u: NDArray, y: NDArray, max_dead_time_s: float)
         shift_group=np.r_[-1, np.zeros(m - 1, dtype=int)],
         shift_bounds=np.array([[0.0, max_dead_time_s]]),
         offset=True,
+        free_initial=not at_rest,
     )
+
+
+def _starts_at_rest(t: NDArray, u: NDArray, y: NDArray) -> tuple[bool, float]:
+    """Whether the output is at rest before the input first changes, and its drift.
+
+    The drift is the change of a straight line fitted to the output over the samples
+    before the first input change; it is significant when it exceeds three times its
+    standard error and 5 % of the output's range.
+    """
+    first_change = int(np.argmax(u != u[0])) if np.any(u != u[0]) else u.size
+    if first_change < 4:
+        return True, 0.0
+    tt, yy = t[:first_change], y[:first_change]
+    A = np.column_stack([np.ones_like(tt), tt - tt[0]])
+    coef, *_ = np.linalg.lstsq(A, yy, rcond=None)
+    resid = yy - A @ coef
+    dof = max(tt.size - 2, 1)
+    s2 = float(resid @ resid) / dof
+    se_slope = math.sqrt(s2 / max(float(np.sum((tt - tt.mean()) ** 2)), 1e-300))
+    span = float(np.ptp(tt))
+    drift = float(coef[1]) * span
+    significant = abs(drift) > 3.0 * se_slope * span and abs(drift) > 0.05 * float(np.ptp(y))
+    return not significant, drift
 
 
 def identify_table(
@@ -677,8 +704,14 @@ def identify_table(
     duration = float(np.ptp(t))
     if max_dead_time_s is None:
         max_dead_time_s = 0.25 * duration
-    ex = fopdt_experiment(t, u, y, max_dead_time_s)
+    at_rest, drift = _starts_at_rest(t, u, y)
+    ex = fopdt_experiment(t, u, y, max_dead_time_s, at_rest=at_rest)
     res = fit_experiment(ex, robust=robust)
+    if not at_rest:
+        notes.append(
+            f"the output drifts by {drift:.4g} before the input first changes: it is not at "
+            "rest when the log starts, so its initial value is fitted too"
+        )
     dt = float(np.median(np.diff(t)))
     scale = float(np.sqrt(np.mean((y - y.mean()) ** 2))) or 1.0
     tau, tnotes = _tau_estimate(ex, res, 0, dt, REL_NOISE_FLOOR * scale, output)
