@@ -32,6 +32,7 @@ __all__ = [
     "FitResult",
     "fit_experiment",
     "fit_second_order",
+    "model_output",
     "tau_profile_bounds",
 ]
 
@@ -422,6 +423,25 @@ def fit_experiment(
         cov=cov,
         nfev=nfev,
     )
+
+
+def model_output(
+    ex: Experiment,
+    tau_s: NDArray,
+    gain: NDArray,
+    shift_s: NDArray,
+    initial: NDArray,
+) -> NDArray:
+    """The model's output for an experiment at given parameters (no fitting).
+
+    Used to predict new data with a fitted model. Parameter shapes follow
+    :class:`FitResult`.
+    """
+    lay = _Layout(ex)
+    theta = np.r_[tau_s, gain, shift_s, initial].astype(float)
+    if theta.size != lay.p:
+        raise ValueError(f"expected {lay.p} parameters, got {theta.size}")
+    return _simulate(ex, lay, theta, want_jac=False)[0]
 
 
 def tau_profile_bounds(

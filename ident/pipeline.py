@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from ident import segment as seg
 from ident.derive import Estimate, derive_mass_inertia
 from ident.errors import EntityNotFoundError, InsufficientDataError
-from ident.fit import Experiment, FitResult, fit_experiment, tau_profile_bounds
+from ident.fit import Experiment, FitResult, fit_experiment, model_output, tau_profile_bounds
 from ident.logformat import STATE_TOPIC
 from ident.results import (
     ConfigurationResult,
@@ -27,7 +27,14 @@ from ident.results import (
     SegmentResult,
 )
 
-__all__ = ["identify", "identify_entity", "identify_log", "identify_table"]
+__all__ = [
+    "fopdt_experiment",
+    "identify",
+    "identify_entity",
+    "identify_log",
+    "identify_table",
+    "predict_table",
+]
 
 #: Relative noise floor for noise-free data: differences below this fraction of the
 #: signal's scale are not evidence (JSON round-trips and float arithmetic).
@@ -777,3 +784,36 @@ def identify_table(
         sample_segment=sample_seg,
     )
     return FileResult(path=str(path), entities=(entity,))
+
+
+def predict_table(
+    entity: EntityResult,
+    path: str | os.PathLike,
+    *,
+    time: str,
+    input: str,  # noqa: A002
+    output: str,
+) -> pd.DataFrame:
+    """Predict another table's output with a fitted first-order-plus-dead-time model.
+
+    The model keeps its gain, time constant and dead time; the new data's first output
+    sample is its rest level (the process is assumed at rest when that log starts).
+
+    Returns
+    -------
+    DataFrame
+        Columns ``t_s, u, y, yhat`` for the usable rows.
+    """
+    from ident.read import read_table
+
+    if entity.kind != "table" or entity.fit is None:
+        raise ValueError("predict_table needs the result of identify_table")
+    df = read_table(path, time=time, input=input, output=output)
+    t_all = df["t_s"].to_numpy(dtype=float)
+    uy = df[["u", "y"]].to_numpy(dtype=float)
+    keep, _ = seg.clean_samples(t_all, uy)
+    t, u, y = t_all[keep], uy[keep, 0], uy[keep, 1]
+    ex = fopdt_experiment(t, u, y, max_dead_time_s=float(np.ptp(t)), at_rest=True)
+    fit = entity.fit
+    yhat = model_output(ex, fit.tau_s, fit.gain, fit.shift_s, np.array([y[0]]))
+    return pd.DataFrame({"t_s": t, "u": u, "y": y, "yhat": yhat[:, 0]})
