@@ -85,26 +85,29 @@ def cmd_ships(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from ident import simulate
+    from ident import ships, simulate
 
-    plan = simulate.load_plan(args.plan) if args.plan else None
+    catalogue = ships.load_catalogue(args.catalogue) if args.catalogue else ships.SEED_FLEET
+    plan = simulate.load_plan(args.plan, catalogue) if args.plan else None
     names = [s.strip() for s in args.ships.split(",") if s.strip()] if args.ships else None
     kwargs = dict(
         ships=names,
         plan=plan,
+        catalogue=catalogue,
         tick_s=args.tick,
         scheme=args.scheme,
         rate_hz=args.rate,
         noise_v=args.noise_v,
         noise_x=args.noise_x,
         seed=args.seed,
+        drop=args.drop,
+        plates_kg=args.plates,
+        module_kind=args.module,
     )
     if args.states:
         kwargs["states"] = args.states
-    if args.catalogue:
-        from ident import ships
-
-        kwargs["catalogue"] = ships.load_catalogue(args.catalogue)
+    if args.duration:
+        kwargs["duration"] = args.duration
     simulate.simulate(args.out, **kwargs)
     return EXIT_OK
 
@@ -232,6 +235,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-v", type=float, default=0.0, metavar="SIG", help="m/s")
     p.add_argument("--noise-x", type=float, default=0.0, metavar="SIG", help="m")
     p.add_argument("--states", choices=["both", "velocity", "position"], default=None)
+    p.add_argument("--drop", type=float, default=0.0, help="fraction of state samples dropped")
+    p.add_argument("--plates", type=float, default=0.0, metavar="KG", help="armour plates, kg")
+    p.add_argument("--module", choices=["afterburner", "microwarpdrive"], default="afterburner")
+    p.add_argument("--duration", type=float, default=None, metavar="S")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("fit", help="fit tau, VMAX, inertia and mass")

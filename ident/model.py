@@ -89,8 +89,8 @@ def step_velocity(t: ArrayLike, t0: float, v0: ArrayLike, u: ArrayLike, tau: flo
 
     Examples
     --------
-    >>> float(step_velocity([2.0], 0.0, 0.0, 100.0, 2.0)[0])  # one tau: 63.2 %
-    63.21205588285577
+    >>> round(float(step_velocity([2.0], 0.0, 0.0, 100.0, 2.0)[0]), 6)  # one tau: 63.2 %
+    63.212056
     """
     t = np.asarray(t, dtype=float)
     v0 = np.asarray(v0, dtype=float)

@@ -71,13 +71,13 @@ def _fit_candidates(
     if timing in ("auto", "tick"):
         if tick_s is not None:
             candidates.append(("tick", tick_s, det_phase if det_tick == tick_s else 0.0))
-        elif det_tick is not None:
-            candidates.append(("tick", det_tick, det_phase))
-        elif timing == "auto" and np.ptp(t) > 4.0:
-            # a client-rate trace of a server with EVE's 1 s ticks, counted from the log start
-            candidates.append(("tick", 1.0, 0.0))
-        elif timing == "tick":
-            candidates.append(("tick", 1.0, 0.0))
+        else:
+            if det_tick is not None:
+                candidates.append(("tick", det_tick, det_phase))
+            if det_tick != 1.0 and (timing == "tick" or np.ptp(t) > 4.0):
+                # a client-rate trace of a server with EVE's 1 s ticks, counted from
+                # the log start
+                candidates.append(("tick", 1.0, 0.0))
     if timing in ("auto", "dead_time"):
         candidates.append(("dead_time", None, 0.0))
     if timing == "immediate":
