@@ -308,7 +308,7 @@ def _segment_results(
     configs = tl.configurations
     # samples before the first command: reported, not modelled
     t_keep = t_all[keep]
-    n_before = int((~used).sum())
+    n_before = int((t_keep < segments[0].t_start_s).sum()) if segments else int(t_keep.size)
     if n_before:
         out.append(
             SegmentResult(
@@ -330,7 +330,15 @@ def _segment_results(
         bad = int(((excluded_t >= s.t_start_s) & ((excluded_t < s.t_end_s) | last)).sum())
         rms = float(np.sqrt(np.nanmean(res.residuals[idx] ** 2))) if n else None
         status, detail = "ok", ""
-        if not res.success:
+        finite_cmd = np.all(np.isfinite(s.direction)) and math.isfinite(s.speed_fraction)
+        if not finite_cmd:
+            n = int(((t_keep >= s.t_start_s) & ((t_keep < s.t_end_s) | last)).sum())
+            status = "bad_command"
+            detail = (
+                "the command has a non-finite direction or fraction: its samples are not "
+                "modelled and the data after it are fitted with a fresh initial state"
+            )
+        elif not res.success:
             status, detail = "fit_failed", res.message
         elif n == 0:
             status = "no_samples"

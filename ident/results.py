@@ -99,8 +99,8 @@ class SegmentResult:
 
     ``status`` is ``ok``, ``no_excitation`` (already at the command: informs the
     level, not tau), ``bad_samples`` (some samples excluded, the rest fitted),
-    ``no_samples``, ``no_command`` (before the first command: not modelled) or
-    ``fit_failed``.
+    ``no_samples``, ``no_command`` (before the first command: not modelled),
+    ``bad_command`` (non-finite command: its samples not modelled) or ``fit_failed``.
     """
 
     t_start_s: float
@@ -127,9 +127,9 @@ class SegmentResult:
         if self.detail:
             d["detail"] = self.detail
         if self.direction:
-            d["direction"] = [float(c) for c in self.direction]
+            d["direction"] = [_num(c) for c in self.direction]
         if self.speed_fraction is not None:
-            d["speed_fraction"] = float(self.speed_fraction)
+            d["speed_fraction"] = _num(self.speed_fraction)
         if self.mode:
             d["mode"] = self.mode
         if self.t_issued_s is not None:

@@ -283,7 +283,8 @@ def command_timeline(
         if direction is None:
             continue  # no command yet: the state is unknown, nothing to model
         issued.append(t_i)
-        w.append(np.asarray(direction) * fraction)
+        with np.errstate(invalid="ignore", over="ignore"):
+            w.append(np.asarray(direction) * fraction)
         cfg.append(config_index())
         modes.append(mode)
     t_issued = np.asarray(issued, dtype=float)
@@ -322,7 +323,9 @@ def build_experiment(
     """The fitter's experiment for samples ``(t, y)`` under a timeline.
 
     Samples before the first change takes effect have no known command and are not
-    fitted. The data form one continuous stretch (velocity is continuous).
+    fitted. The data form one continuous stretch (velocity is continuous), except
+    that a command that cannot be modelled (non-finite values) leaves its samples
+    out and starts a new stretch, with a fresh initial state, after it.
 
     Returns
     -------
@@ -340,8 +343,9 @@ def build_experiment(
     for j in range(m):
         end = float(T[j + 1]) if j + 1 < m else max(t_end_data, float(T[j]))
         d = timeline.w[j]
-        f = float(np.linalg.norm(d))
-        unit = tuple(float(c) for c in (d / f if f > 0 else d))
+        with np.errstate(invalid="ignore", over="ignore"):
+            f = float(np.linalg.norm(d))
+            unit = tuple(float(c) for c in (d / f if f > 0 and np.isfinite(f) else d))
         segments.append(
             Segment(
                 t_start_s=float(T[j]),
@@ -355,35 +359,59 @@ def build_experiment(
         )
     if m == 0:
         return None, np.zeros(t.size, dtype=bool), segments
-    used = t >= T[0]
-    if used.sum() < 2:
+    # a command that cannot be modelled (non-finite direction or fraction) breaks the
+    # data: its samples are left out and the state after it starts a new stretch
+    iv_ok = np.all(np.isfinite(timeline.w), axis=1)
+    j_of = np.searchsorted(T, t, side="right") - 1
+    used = (j_of >= 0) & iv_ok[np.clip(j_of, 0, m - 1)]
+    stretch_of_iv = np.cumsum(~iv_ok)  # bumps after every bad interval
+    t_list, y_list, ss_list = [], [], []
+    T_list, w_list, cfg_list, is_list, first_list = [], [], [], [], []
+    n_stretch = 0
+    for sid in np.unique(stretch_of_iv[iv_ok]):
+        ivs = np.flatnonzero(iv_ok & (stretch_of_iv == sid))
+        samples = np.flatnonzero(used & np.isin(j_of, ivs))
+        if samples.size < 2:
+            used[samples] = False
+            continue
+        ts = t[samples[0]]
+        ends = np.r_[T[1:], np.inf][ivs]
+        ivs = ivs[ends > ts]  # drop intervals that ended before the stretch's first sample
+        t_list.append(t[samples])
+        y_list.append(y[samples])
+        ss_list.append(np.full(samples.size, n_stretch))
+        T_list.append(T[ivs])
+        w_list.append(timeline.w[ivs])
+        cfg_list.append(timeline.configuration[ivs])
+        is_list.append(np.full(ivs.size, n_stretch))
+        first_list.append(np.r_[True, np.zeros(ivs.size - 1, dtype=bool)])
+        n_stretch += 1
+    if n_stretch == 0:
         return None, used, segments
-    tu = t[used]
-    # intervals: the one in force at the first used sample, then every later change
-    first = int(np.searchsorted(T, tu[0], side="right") - 1)
-    idx = np.arange(first, m)
-    dead = timeline.timing == "dead_time"
-    n_iv = idx.size
+    tu = np.concatenate(t_list)
+    first = np.concatenate(first_list)
+    n_iv = first.size
     shift_group = np.full(n_iv, -1)
     bounds = np.zeros((0, 2))
-    if dead:
-        shift_group[1:] = 0
+    if timeline.timing == "dead_time":
+        shift_group[~first] = 0
         gaps = np.diff(T)
         hi = max_dead_time_s
         if hi is None:
             hi = 0.5 * float(np.min(gaps)) if gaps.size else 1.0
             hi = min(hi, 0.25 * float(np.ptp(tu)))
         bounds = np.array([[0.0, max(hi, 1e-6)]])
+    cfg = np.concatenate(cfg_list)
     ex = Experiment(
         t=tu,
-        y=y[used],
+        y=np.concatenate(y_list),
         measured=measured,
-        sample_stretch=np.zeros(tu.size, dtype=int),
-        change_times=T[idx],
-        interval_stretch=np.zeros(n_iv, dtype=int),
-        w=timeline.w[idx],
-        tau_group=timeline.configuration[idx],
-        gain_group=timeline.configuration[idx],
+        sample_stretch=np.concatenate(ss_list),
+        change_times=np.concatenate(T_list),
+        interval_stretch=np.concatenate(is_list),
+        w=np.concatenate(w_list),
+        tau_group=cfg,
+        gain_group=cfg,
         shift_group=shift_group,
         shift_bounds=bounds,
     )
