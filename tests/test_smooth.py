@@ -1,0 +1,388 @@
+"""Tests of ident.smooth: noise estimates, velocity from positions, glitches, fast path."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from ident.errors import IdentError, InsufficientDataError, InvalidDataError
+from ident.model import piecewise_response, step_position, step_velocity
+from ident.smooth import Glitch, Smoothed, estimate_noise, smooth
+
+TAU = 2.29  # Rifter, s
+VMAX = 441.0  # m/s
+DIRECTION = np.array([0.6, 0.64, 0.48])  # unit vector
+
+
+def rifter_step(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity and position of a full-speed step from rest along DIRECTION."""
+    u = VMAX * DIRECTION
+    return step_velocity(t, 0.0, np.zeros(3), u, TAU), step_position(
+        t, 0.0, np.zeros(3), np.zeros(3), u, TAU
+    )
+
+
+def manoeuvres(t: np.ndarray, seed: int, period: float = 15.0):
+    """Velocity and position under a new random command every ``period`` s."""
+    rng = np.random.default_rng(seed)
+    change = np.arange(0.0, t[-1], period)
+    d = rng.standard_normal((change.size, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    u = d * VMAX * rng.uniform(0.2, 1.0, (change.size, 1))
+    r = piecewise_response(t, change, u, np.full(change.size, TAU), np.zeros(3), np.zeros(3))
+    return r["v"], r["x"]
+
+
+def rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(a))))
+
+
+T10 = np.arange(0.0, 60.0, 0.1)  # 10 Hz, 600 samples
+
+
+# --------------------------------------------------------------------------- noise
+
+
+def test_estimate_noise_within_ten_percent_velocity_and_position():
+    # 600 samples: the estimate's relative standard error is about 4 %, so 10 % is
+    # 2.5 standard errors on each of six independent axes
+    rng = np.random.default_rng(1)
+    v, x = rifter_step(T10)
+    sv = estimate_noise(T10, v + 5.0 * rng.standard_normal(v.shape))
+    sx = estimate_noise(T10, x + 3.0 * rng.standard_normal(x.shape), order=4)
+    assert sv.shape == (3,) and sx.shape == (3,)
+    np.testing.assert_allclose(sv, 5.0, rtol=0.10)
+    np.testing.assert_allclose(sx, 3.0, rtol=0.10)
+
+
+def test_estimate_noise_is_robust_to_outliers_and_irregular_steps():
+    rng = np.random.default_rng(2)
+    t = np.cumsum(rng.uniform(0.05, 0.15, 800))
+    v = step_velocity(t, 0.0, 0.0, VMAX, TAU) + 5.0 * rng.standard_normal(t.size)
+    v[::50] += 300.0  # 2 % wild samples
+    s = estimate_noise(t, v)
+    assert isinstance(s, float)
+    assert s == pytest.approx(5.0, rel=0.10)
+
+
+def test_smooth_reports_measurement_noise_within_ten_percent():
+    rng = np.random.default_rng(3)
+    v, _ = rifter_step(T10)
+    sm = smooth(T10, velocity=v + 5.0 * rng.standard_normal(v.shape))
+    assert sm.position is None and sm.position_noise_std is None
+    np.testing.assert_allclose(sm.velocity_noise_std, 5.0, rtol=0.10)
+    np.testing.assert_array_equal(sm.measurement_std, sm.velocity_noise_std)
+    assert np.all(sm.process_noise > 0) and np.isfinite(sm.log_likelihood)
+    assert sm.glitches == ()
+    # smoothing: well inside the measurement noise
+    assert rms(sm.velocity - v) < 2.0
+
+
+# --------------------------------------------------------------------------- velocity
+
+
+def test_velocity_from_noisy_positions_beats_finite_differences():
+    rng = np.random.default_rng(4)
+    v, x = manoeuvres(T10, seed=40)
+    z = x + 3.0 * rng.standard_normal(x.shape)
+    sm = smooth(T10, position=z)
+    naive = np.gradient(z, T10, axis=0)
+    err, err_naive = rms(sm.velocity - v), rms(naive - v)
+    assert err_naive > 20.0  # 3 m noise at 10 Hz: ~21 m/s
+    assert err < 0.2 * err_naive
+    np.testing.assert_allclose(sm.measurement_std, 3.0, rtol=0.10)
+    assert sm.measured == "position" and sm.position is not None
+    assert sm.speed.shape == (T10.size,)
+    np.testing.assert_allclose(sm.speed, np.linalg.norm(sm.velocity, axis=1))
+    # the reported uncertainty is honest: errors mostly within 3 standard deviations
+    inside = np.abs(sm.velocity - v) < 3.0 * sm.velocity_std
+    assert inside.mean() > 0.9
+
+
+def test_command_changes_are_not_glitches():
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 90.0, 0.1)
+    v, x = manoeuvres(t, seed=50, period=10.0)
+    for kw in (
+        {"velocity": v + 5.0 * rng.standard_normal(v.shape)},
+        {"position": x + 3.0 * rng.standard_normal(x.shape)},
+    ):
+        assert smooth(t, **kw).glitches == ()
+
+
+def test_irregular_time_steps():
+    rng = np.random.default_rng(6)
+    t = np.cumsum(rng.uniform(0.05, 0.15, 600))
+    v, x = manoeuvres(t, seed=60)
+    z = x + 3.0 * rng.standard_normal(x.shape)
+    sm = smooth(t, position=z)
+    assert sm.method == "filterpy"
+    assert sm.glitches == ()
+    assert rms(sm.velocity - v) < 0.2 * rms(np.gradient(z, t, axis=0) - v)
+
+
+def test_position_and_velocity_together():
+    rng = np.random.default_rng(7)
+    v, x = manoeuvres(T10, seed=70)
+    sm = smooth(
+        T10,
+        position=x + 3.0 * rng.standard_normal(x.shape),
+        velocity=v + 5.0 * rng.standard_normal(v.shape),
+    )
+    assert sm.measured == "position+velocity"
+    np.testing.assert_allclose(sm.position_noise_std, 3.0, rtol=0.10)
+    np.testing.assert_allclose(sm.velocity_noise_std, 5.0, rtol=0.10)
+    assert rms(sm.velocity - v) < 2.0
+
+
+# --------------------------------------------------------------------------- glitches
+
+
+def test_dropped_samples_flagged_at_the_sample_after_the_gap():
+    rng = np.random.default_rng(8)
+    v, _ = rifter_step(T10)
+    z = v + 5.0 * rng.standard_normal(v.shape)
+    keep = np.r_[0:300, 320 : T10.size]  # 20 samples lost
+    sm = smooth(T10[keep], velocity=z[keep])
+    assert [(g.kind, g.index) for g in sm.glitches] == [("dropped_samples", 300)]
+    assert sm.glitches[0].t_s == pytest.approx(32.0)
+    assert "about 20 samples missing" in sm.glitches[0].detail
+    assert rms(sm.velocity - v[keep]) < 2.0
+
+
+def test_teleport_flagged_and_velocity_kept():
+    rng = np.random.default_rng(9)
+    v, x = manoeuvres(T10, seed=90)
+    z = x + 3.0 * rng.standard_normal(x.shape)
+    z[350:] += np.array([5000.0, -2000.0, 100.0])
+    sm = smooth(T10, position=z)
+    assert [(g.kind, g.index) for g in sm.glitches] == [("jump", 350)]
+    assert "position jumped" in sm.glitches[0].detail
+    # a teleport moves the ship, not its velocity: the smoothed velocity stays good
+    assert rms(sm.velocity - v) < 5.0
+    assert np.max(np.abs(sm.velocity - v)) < 25.0
+
+
+def test_outlier_flagged_and_skipped():
+    rng = np.random.default_rng(10)
+    v, _ = manoeuvres(T10, seed=100)
+    z = v + 5.0 * rng.standard_normal(v.shape)
+    z[200, 1] += 100.0
+    sm = smooth(T10, velocity=z)
+    assert [(g.kind, g.index) for g in sm.glitches] == [("outlier", 200)]
+    assert abs(sm.velocity[200, 1] - v[200, 1]) < 10.0
+
+
+def test_nan_samples_predicted_over_and_reported():
+    rng = np.random.default_rng(11)
+    v, _ = rifter_step(T10)
+    z = v + 5.0 * rng.standard_normal(v.shape)
+    z[100:103] = np.nan
+    sm = smooth(T10, velocity=z)
+    assert [(g.kind, g.index) for g in sm.glitches] == [("missing", 100)]
+    assert "3 samples" in sm.glitches[0].detail
+    assert np.all(np.isfinite(sm.velocity)) and np.all(np.isfinite(sm.velocity_std))
+    assert np.all(sm.velocity_std[101] > sm.velocity_std[90])
+    assert np.max(np.abs(sm.velocity[100:103] - v[100:103])) < 10.0
+
+
+def test_noise_free_trace_smooths_without_glitches_or_warnings():
+    v, x = manoeuvres(T10, seed=110)
+    sm = smooth(T10, velocity=v)
+    assert sm.glitches == ()
+    assert np.max(np.abs(sm.velocity - v)) < 1e-3 * VMAX
+    assert np.all(sm.velocity_noise_std > 0)
+
+
+# --------------------------------------------------------------------------- fast path
+
+
+@pytest.fixture(scope="module")
+def long_trace():
+    rng = np.random.default_rng(12)
+    t = np.arange(0.0, 240.0, 0.1)  # 2400 regular samples
+    v, x = manoeuvres(t, seed=120, period=20.0)
+    return t, v, x + 3.0 * rng.standard_normal(x.shape)
+
+
+def _fixed(t, z):
+    # the same noise for every method, and no glitch search: the filters themselves
+    return smooth(
+        t,
+        position=z,
+        method="filterpy",
+        position_noise_std=3.0,
+        process_noise=400.0,
+        detect_glitches=False,
+    )
+
+
+def test_steady_state_equals_filterpy_away_from_the_ends(long_trace):
+    t, v, z = long_trace
+    ref = _fixed(t, z)
+    fast = smooth(
+        t,
+        position=z,
+        method="steady_state",
+        position_noise_std=3.0,
+        process_noise=400.0,
+        detect_glitches=False,
+    )
+    assert ref.method == "filterpy" and fast.method == "steady_state"
+    # the filter's time constant is a few samples; 300 samples is dozens of them
+    inner = slice(300, -300)
+    for name in ("position", "velocity", "acceleration", "velocity_std", "acceleration_std"):
+        a, b = getattr(ref, name), getattr(fast, name)
+        scale = np.max(np.abs(a))
+        np.testing.assert_allclose(b[inner], a[inner], rtol=0, atol=1e-6 * scale, err_msg=name)
+    assert fast.log_likelihood == pytest.approx(ref.log_likelihood, rel=1e-3)
+
+
+def test_auto_chains_fast_path_to_filterpy_exactly(long_trace):
+    t, v, z = long_trace
+    ref = _fixed(t, z)
+    auto = smooth(
+        t,
+        position=z,
+        method="auto",
+        position_noise_std=3.0,
+        process_noise=400.0,
+        detect_glitches=False,
+    )
+    assert auto.method == "mixed"
+    for name in ("position", "velocity", "acceleration", "position_std", "velocity_std"):
+        a, b = getattr(ref, name), getattr(auto, name)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-6 * np.max(np.abs(a)), err_msg=name)
+    assert auto.log_likelihood == pytest.approx(ref.log_likelihood, rel=1e-9)
+
+
+def test_auto_with_a_gap_and_estimated_noise(long_trace):
+    t, v, z = long_trace
+    keep = np.r_[0:1200, 1210 : t.size]
+    sm = smooth(t[keep], position=z[keep])
+    assert sm.method == "mixed"
+    assert [(g.kind, g.index) for g in sm.glitches] == [("dropped_samples", 1200)]
+    np.testing.assert_allclose(sm.position_noise_std, 3.0, rtol=0.10)
+    assert rms(sm.velocity - v[keep]) < 3.0
+
+
+# --------------------------------------------------------------------------- results
+
+
+def test_result_is_immutable_and_prints_and_serialises():
+    rng = np.random.default_rng(13)
+    v, _ = rifter_step(T10)
+    z = v + 5.0 * rng.standard_normal(v.shape)
+    z[:3] = np.nan
+    sm = smooth(T10, velocity=z)
+    assert isinstance(sm, Smoothed)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sm.method = "x"
+    with pytest.raises(ValueError):
+        sm.velocity[0, 0] = 1.0
+    text = str(sm)
+    assert "velocity noise std" in text and "missing" in text
+    d = json.loads(json.dumps(sm.to_dict(arrays=True)))
+    assert d["glitches"][0] == {
+        "index": 0,
+        "t_s": 0.0,
+        "kind": "missing",
+        "detail": sm.glitches[0].detail,
+    }
+    assert len(d["velocity"]) == T10.size
+    assert isinstance(sm.glitches[0], Glitch)
+
+
+def test_one_dimensional_input():
+    rng = np.random.default_rng(14)
+    y = step_velocity(T10, 0.0, 0.0, 100.0, TAU) + rng.standard_normal(T10.size)
+    sm = smooth(T10, velocity=y)
+    assert sm.velocity.shape == (T10.size, 1)
+    np.testing.assert_allclose(sm.speed, np.abs(sm.velocity[:, 0]))
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_too_few_samples():
+    t = np.arange(4.0)
+    with pytest.raises(InsufficientDataError, match="at least 5"):
+        smooth(t, velocity=np.ones((4, 3)))
+    z = np.ones((6, 3))
+    z[1:3] = np.nan
+    with pytest.raises(InsufficientDataError, match="got 4 of 6"):
+        smooth(np.arange(6.0), velocity=z)
+
+
+@pytest.mark.parametrize(
+    ("t", "match"),
+    [
+        ([0.0, 0.1, 0.2, 0.15, 0.4, 0.5], "backwards at sample 3"),
+        ([0.0, 0.1, 0.2, 0.2, 0.4, 0.5], "repeats at sample 3"),
+        ([0.0, 0.1, np.nan, 0.3, 0.4, 0.5], "sample 2 is not finite"),
+    ],
+)
+def test_bad_time(t, match):
+    with pytest.raises(InvalidDataError, match=match):
+        smooth(np.array(t), velocity=np.zeros((6, 3)))
+    with pytest.raises(InvalidDataError, match=match):
+        estimate_noise(np.array(t), np.zeros(6))
+
+
+def test_bad_measurements():
+    t = np.arange(10.0)
+    with pytest.raises(InvalidDataError, match="needs velocity, position or both"):
+        smooth(t)
+    with pytest.raises(InvalidDataError, match="shape"):
+        smooth(t, velocity=np.zeros((9, 3)))
+    z = np.zeros((10, 3))
+    z[4, 2] = np.inf
+    with pytest.raises(InvalidDataError, match="sample 4, axis 2 is infinite"):
+        smooth(t, position=z)
+    with pytest.raises(InvalidDataError, match="must match"):
+        smooth(t, position=np.zeros((10, 3)), velocity=np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="method"):
+        smooth(t, velocity=np.zeros((10, 3)), method="fast")
+
+
+def test_steady_state_refuses_irregular_sampling():
+    t = np.r_[np.arange(0.0, 5.0, 0.1), np.arange(5.5, 10.0, 0.1)]
+    z = np.random.default_rng(15).standard_normal((t.size, 3))
+    with pytest.raises(InvalidDataError, match="before sample 50"):
+        smooth(t, velocity=z, method="steady_state")
+    with pytest.raises(IdentError):
+        smooth(t, velocity=z, method="steady_state")
+
+
+def test_riccati_solution_matches_scipy():
+    from scipy.linalg import solve_discrete_are
+
+    from ident.smooth import _riccati, _transition
+
+    for d, dt in ((3, 0.1), (3, 1.0), (2, 0.1), (2, 1.0)):
+        F, Q1 = _transition(np.array([dt]), d)
+        H = np.eye(1, d)
+        q = np.array([1e-10, 1.0, 1e4])
+        R = np.array([[[9.0]], [[25.0]], [[0.01]]])
+        P = _riccati(F[0], H, q[:, None, None] * Q1[0], R)
+        for a in range(3):
+            ref = solve_discrete_are(F[0].T, H.T, q[a] * Q1[0], R[a])
+            np.testing.assert_allclose(P[a], ref, rtol=1e-8, atol=1e-12 * np.abs(ref).max())
+
+
+def test_steady_state_with_missing_samples_and_a_short_trace():
+    rng = np.random.default_rng(16)
+    v, x = rifter_step(T10)
+    z = x + 3.0 * rng.standard_normal(x.shape)
+    z[:2] = np.nan
+    z[100] = np.nan
+    sm = smooth(T10, position=z, method="steady_state")
+    assert sm.method == "steady_state"
+    assert np.all(np.isfinite(sm.velocity))
+    assert rms(sm.velocity[50:-50] - v[50:-50]) < 3.0
+    # five samples: enough to run, with what little noise estimate they allow
+    short = smooth(T10[:5], position=z[2:7])
+    assert short.velocity.shape == (5, 3)
