@@ -542,26 +542,44 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
     mask = np.isfinite(ex.y)
     n_obs = int(mask.sum())
 
-    def model(theta: NDArray) -> NDArray:
+    groups = _sample_group(ex)
+    init2_cols = np.arange(n_init2) + lay.init.start + (k if ex.offset else 0)
+    own2 = np.zeros(p1, dtype=bool)  # columns of mode 1 that mode 2 replaces
+    own2[lay.tau] = True
+    own2[init2_cols] = True
+    cache: dict = {}
+
+    def evaluate(theta: NDArray) -> tuple[NDArray, NDArray]:
+        key = theta.tobytes()
+        if key in cache:
+            return cache[key]
         th1 = theta[:p1]
         th2 = th1.copy()
         th2[lay.tau] = theta[p1 : p1 + nt]
-        init2 = theta[p1 + 2 * nt :]
-        if n_init2:
-            start = lay.init.start + (k if ex.offset else 0)
-            th2[start : start + n_init2] = init2
-        c = theta[p1 + nt : p1 + 2 * nt]
-        y1, _ = _simulate(ex, lay, th1, want_jac=False)
-        y2, _ = _simulate(ex, lay, th2, want_jac=False)
-        if ex.offset:
-            off = th1[lay.init][:k]
-            y1, y2 = y1 - off, y2 - off
-        ci = c[_sample_group(ex)][:, None]
-        out = ci * y1 + (1.0 - ci) * y2
-        return out + (th1[lay.init][:k] if ex.offset else 0.0)
+        th2[init2_cols] = theta[p1 + 2 * nt :]
+        c = theta[p1 + nt : p1 + 2 * nt][groups][:, None]
+        y1, J1 = _simulate(ex, lay, th1, want_jac=True)
+        y2, J2 = _simulate(ex, lay, th2, want_jac=True)
+        out = c * y1 + (1.0 - c) * y2
+        J = np.zeros(out.shape + (p,))
+        cc = c[..., None]
+        J[..., :p1] = cc * J1 + (1.0 - cc) * J2 * ~own2
+        J[..., p1 : p1 + nt] = (1.0 - cc) * J2[..., lay.tau]
+        onehot = (groups[:, None] == np.arange(nt)[None, :]).astype(float)
+        J[..., p1 + nt : p1 + 2 * nt] = (y1 - y2)[..., None] * onehot[:, None, :]
+        J[..., p1 + 2 * nt :] = (1.0 - cc) * J2[..., init2_cols]
+        cache.clear()
+        cache[key] = (out, J)
+        return out, J
+
+    def model(theta: NDArray) -> NDArray:
+        return evaluate(theta)[0]
 
     def fun(theta: NDArray) -> NDArray:
         return (model(theta) - ex.y)[mask]
+
+    def jac(theta: NDArray) -> NDArray:
+        return evaluate(theta)[1][mask]
 
     duration = float(np.ptp(ex.t)) or 1.0
     lower = np.full(p, -np.inf)
@@ -579,7 +597,13 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
         theta0 = np.clip(theta0, lower + 1e-9, upper - 1e-9)
         try:
             sol = optimize.least_squares(
-                fun, theta0, bounds=(lower, upper), x_scale="jac", max_nfev=100 * p, method="trf"
+                fun,
+                theta0,
+                jac=jac,
+                bounds=(lower, upper),
+                x_scale="jac",
+                max_nfev=200,
+                method="trf",
             )
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             continue
