@@ -397,9 +397,7 @@ def _identify_blind(
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = np.where(speed[:, None] > 0, sm.velocity / speed[:, None], 0.0)
     accel = np.sum(sm.acceleration * unit, axis=1)
-    accel_std = float(
-        np.median(np.linalg.norm(getattr(sm, "acceleration_std", np.zeros((1, 3))), axis=1))
-    )
+    accel_std = float(np.median(np.linalg.norm(sm.acceleration_std, axis=1)))
     windows = seg.blind_segments(t, speed, accel, accel_std=accel_std)
     notes = list(notes) + [
         "no /ship/command topic: segments found from steps in the smoothed speed; "
@@ -438,7 +436,13 @@ def _identify_blind(
     scale = float(np.sqrt(np.mean(ex.y**2))) or 1.0
     tau, tnotes = _tau_estimate(ex, res, 0, dt, REL_NOISE_FLOOR * scale, "all segments")
     notes += tnotes
-    top = int(np.argmax(np.abs(res.gain)))
+    # VMAX: the highest terminal speed among segments long enough to show it settle
+    ends = np.r_[T[1:] if T.size > 1 else [], t[-1]]
+    long_enough = (ends - T) >= 3.0 * float(res.tau_s[0])
+    determined = res.gain_stderr <= 0.05 * np.abs(res.gain) + 1e-12
+    good = np.flatnonzero(long_enough & determined)
+    pool = good if good.size else np.arange(res.gain.size)
+    top = int(pool[np.argmax(np.abs(res.gain[pool]))])
     cfg = ConfigurationResult(
         modules=(),
         tau_s=tau,

@@ -446,20 +446,27 @@ def blind_segments(
     active = a > thresh
     if not active.any():
         return []
-    starts = np.flatnonzero(active & ~np.r_[False, active[:-1]])
-    # also split where the acceleration changes sign while active (a new command
-    # before the last one settled)
+    # a response starts where the acceleration rises out of its quiet band ...
+    starts = list(np.flatnonzero(active & ~np.r_[False, active[:-1]]))
+    # ... or reverses strongly while active (a new command before the last settled)
     sign = np.sign(acceleration)
-    flips = np.flatnonzero(active[1:] & active[:-1] & (sign[1:] != sign[:-1])) + 1
-    starts = np.unique(np.r_[starts, flips])
-    # back off to the last quiet sample: the step happened before the threshold
+    strong = a > 0.3 * peak
+    flips = np.flatnonzero(strong[1:] & active[:-1] & (sign[1:] != sign[:-1])) + 1
+    starts = sorted(set(starts) | set(flips.tolist()))
+    # merge starts closer than a few samples (noise around the threshold)
+    merged: list[int] = []
+    for s in starts:
+        if merged and s - merged[-1] < 4:
+            continue
+        merged.append(int(s))
     windows = []
-    for i, s in enumerate(starts):
-        j = int(s)
-        while j > 0 and a[j - 1] > 0.5 * thresh and not (i and j - 1 <= starts[i - 1]):
+    for i, s in enumerate(merged):
+        j = s
+        prev = merged[i - 1] if i else -1
+        while j - 1 > prev and a[j - 1] > 0.5 * thresh:
             j -= 1
         t0 = float(t[max(j - 1, 0)])
-        t1 = float(t[starts[i + 1] - 1]) if i + 1 < starts.size else float(t[-1])
+        t1 = float(t[merged[i + 1] - 1]) if i + 1 < len(merged) else float(t[-1])
         if t1 > t0:
             windows.append((t0, t1))
     return windows

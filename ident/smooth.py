@@ -1312,8 +1312,9 @@ def _noise_std(name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order
     order = min(order, int(keep.sum()) - 2)  # very short traces: what they allow
     s = np.atleast_1d(estimate_noise(t[keep], z[keep], order=order)).astype(float)
     # noise-free data: a floor relative to the data keeps the filter well posed
-    scale = np.nanmax(np.abs(z[keep] - z[keep][:1]), axis=0) + np.nanmax(np.abs(z[keep]), axis=0)
-    return np.maximum(np.nan_to_num(s, nan=0.0), 1e-9 * scale + 1e-12)
+    # (one scale for all axes: an axis that never moves is as precise as the others)
+    scale = float(np.nanmax(np.abs(z[keep] - z[keep][:1])) + np.nanmax(np.abs(z[keep])))
+    return np.maximum(np.nan_to_num(s, nan=0.0), 1e-7 * scale + 1e-9)
 
 
 def smooth(

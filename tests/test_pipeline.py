@@ -270,3 +270,30 @@ def test_summary_reads_well(logs_dir):
     assert "tau [s]" in text and "1MN Afterburner II" in text
     assert "[1]" in text
     np.testing.assert_equal(text, str(identify(logs_dir / "rifter_ab.mcap")))
+
+
+def test_without_a_command_topic_steps_are_found_in_the_data(tmp_path):
+    """An observed ship: no /ship/command, so segments come from the smoothed speed."""
+    from ident.pipeline import identify_entity
+    from ident.read import read_log
+    from ident.simulate import parse_plan
+
+    actions = [
+        {"t": 1.3, "do": "command", "direction": [1, 0, 0], "fraction": 1.0},
+        {"t": 25, "do": "stop"},
+        {"t": 50.4, "do": "command", "direction": [0, 1, 0], "fraction": 0.5},
+        {"t": 75.6, "do": "stop"},
+    ]
+    plan = parse_plan({"entities": [{"entity": "r", "ship": "Rifter", "actions": actions}]})
+    path = tmp_path / "observed.mcap"
+    simulate(path, plan=plan, noise_v=3.0, seed=2, states="velocity", rate_hz=10.0)
+    e = read_log(path).entities["r"]
+    r = identify_entity("r", e.states, e.commands.iloc[:0], e.modules.iloc[:0], {})
+    assert r.timing == "blind"
+    starts = [s.t_start_s for s in r.segments]
+    assert len(starts) == 5
+    np.testing.assert_allclose(starts[1:], [2.0, 25.0, 51.0, 76.0], atol=0.15)
+    (c,) = r.configurations
+    assert c.tau_s.value == pytest.approx(2.294, rel=0.05)
+    assert c.vmax_mps.value == pytest.approx(441.0, rel=0.02)
+    assert any("no /ship/command topic" in n for n in r.notes)
