@@ -155,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
         f"false-alarm rate (any check failed): {len(failed)}/{len(trials)} = {100 * rate:.1f} % "
         f"(95 % upper bound {100 * upper_bound(len(failed), len(trials)):.1f} %; target <= 2 %)"
     )
+    fits = [tr.validation.check("fit_percent").value for tr in trials]
+    fits = [f for f in fits if f is not None]
+    if fits:
+        print(f"lowest fit: {min(fits):.1f} % (threshold {Thresholds().fit_percent_min:g} %)")
     print(f"{'check':<26}{'applied':>8}{'failed':>8}")
     for name in CHECK_NAMES:
         print(f"{name:<26}{n_applied[name]:>8}{by_check[name]:>8}")

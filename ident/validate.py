@@ -12,12 +12,15 @@ apply, with the reason in ``detail``):
     of each axis that moves, summed over the axes, against chi-square with
     ``25 * axes`` degrees of freedom.
 ``model_order``
-    First order against second order (two time constants in series,
-    :func:`ident.fit.fit_second_order`) by BIC; a decisively better second order
-    (``BIC_1 - BIC_2 > 10``) rejects the first-order model.
+    First order against second order (two time constants per configuration,
+    :func:`ident.fit.fit_second_order`, which includes two lags in series) by BIC, AIC
+    in the detail; a decisively better second order (``BIC_1 - BIC_2 > 10``) rejects
+    the first-order model.
 ``symmetry``
     tau from accelerating intervals against tau from decelerating ones (a refit with
-    separate time constants), and tau from each moving axis alone against the others.
+    separate time constants, z-test with their covariance), and tau from each moving
+    axis alone (a refit per axis; one chi-square homogeneity test per configuration,
+    reported as the equivalent two-sided z).
 ``module_mass_consistency``
     The two mass estimates of a propulsion-module segment -- from the time constants
     and from the terminal speeds -- agree, i.e. ``tau_mod / tau_base = (M + M_mod) / M``
@@ -27,7 +30,11 @@ apply, with the reason in ``detail``):
     ``/ship/attributes`` declaration and/or an expected catalogue entry.
 ``integration_scheme``
     On tick-based traces: the exact-exponential tick update against forward Euler,
-    named ``exact``, ``euler`` or ``unknown``.
+    named ``exact``, ``euler`` or ``unknown``. On velocity samples at ticks both are
+    geometric sequences (Euler with tau is exact with ``-dt / ln(1 - dt/tau)``), so
+    the evidence is the positions where the log has them (the measured increments
+    against ``u dt - (u - v)(1 - k) tau`` and ``v dt``), else the declared tau
+    (``k = exp(-dt/tau)`` against ``1 - dt/tau``, against the fitted ``k``).
 ``align_time``
     ``ln 4 * tau`` and the whole-tick align time; where a segment starts from rest at
     full speed, the data must reach 75 % of VMAX where the fitted model does.
@@ -43,6 +50,9 @@ fleets). Every comparison of two estimates is a z-test on their standard errors,
 typical entity), with a relative floor (:attr:`Thresholds.rel_floor`, 1e-6 of the
 compared values) in the denominator so that noise-free data, whose standard errors
 vanish, are not failed by float rounding. The whiteness test runs at level 0.2 %.
+Measured over 2 x 200 simulated ships (seeds 0 and 1 of the benchmark: every seed
+hull, exact ticks or a 2 Hz client, noise up to 3 % of VMAX, afterburner or
+microwarpdrive): 1 of 200 each time, 0.5 %.
 The BIC margin of 10 ("very strong evidence" on Kass and Raftery's scale) makes the
 model-order test's false-alarm rate far below that: for nested models with ``q``
 extra parameters it needs a likelihood-ratio statistic above ``10 + q ln N``.
@@ -138,7 +148,7 @@ class Thresholds:
         a trace that does not move) rather than the test of the model's form, which
         whiteness and model order are. 50 % passes any trace whose noise is below half
         the spread of the signal; the simulated fleet of the false-alarm benchmark
-        (noise up to 5 % of VMAX) fits at 95 % or better.
+        (velocity noise up to 3 % of VMAX) fits at 90 % or better.
     whiteness_lags : int
         Number of lags of the Ljung--Box statistic (default 25, SPEC section 6).
     whiteness_alpha : float
@@ -953,14 +963,17 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
                 f"{labels.get(g, g)} per axis: "
                 + ", ".join(f"{axis_names[a]} {t:.4g} ± {se:.2g} s" for a, t, se in lst)
             )
-            for i in range(len(lst)):
-                for j in range(i + 1, len(lst)):
-                    a1, t1, s1 = lst[i]
-                    a2, t2, s2 = lst[j]
-                    z = _zstat(t1 - t2, math.hypot(s1, s2), th.rel_floor * max(t1, t2))
-                    comparisons.append(
-                        (f"{labels.get(g, g)} {axis_names[a1]}/{axis_names[a2]}", t1, t2, z)
-                    )
+            # homogeneity of the axes' estimates: one chi-square test per configuration
+            taus = np.array([t for _, t, _ in lst])
+            var = np.array([se**2 + (th.rel_floor * t) ** 2 for _, t, se in lst])
+            mean = float(np.sum(taus / var) / np.sum(1.0 / var))
+            q = float(np.sum((taus - mean) ** 2 / var))
+            p = float(stats.chi2.sf(q, len(lst) - 1))
+            z = float(stats.norm.isf(p / 2.0)) if p > 0 else math.inf
+            lo, hi = int(np.argmin(taus)), int(np.argmax(taus))
+            pair = f"{axis_names[lst[hi][0]]}/{axis_names[lst[lo][0]]}"
+            comparisons.append((f"{labels.get(g, g)} {pair}", taus[hi], taus[lo], z))
+            parts[-1] += f" (chi2({len(lst) - 1}) = {q:.2f}, p = {p:.2g}, z = {z:.2f})"
     if not comparisons:
         return Check(
             name,
@@ -1088,15 +1101,22 @@ def _rounding_tol(value: float) -> float:
     return 0.5 * unit / abs(value)
 
 
-def _expected_sources(er, expected_ship) -> list[tuple[str, dict]]:
-    """(label, {mass_kg, inertia_modifier, max_velocity_mps}) to compare with."""
-    out = []
+def _expected_sources(er, expected_ship) -> tuple[list[tuple[str, dict]], list[str]]:
+    """(label, {mass_kg, inertia_modifier, max_velocity_mps}) to compare with, and notes.
+
+    A declared value that is not a positive finite number is left out, with a note.
+    """
+    out, notes = [], []
     attrs = dict(getattr(er, "attributes", {}) or {})
-    declared = {
-        k: attrs.get(k)
-        for k in ("mass_kg", "inertia_modifier", "max_velocity_mps")
-        if isinstance(attrs.get(k), (int, float)) and not isinstance(attrs.get(k), bool)
-    }
+    declared = {}
+    for k in ("mass_kg", "inertia_modifier", "max_velocity_mps"):
+        v = attrs.get(k)
+        if v is None:
+            continue
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0:
+            declared[k] = float(v)
+        else:
+            notes.append(f"declared {k} {v!r} is not a positive number: ignored")
     if declared:
         out.append(("declared", declared))
     if expected_ship is not None:
@@ -1110,7 +1130,7 @@ def _expected_sources(er, expected_ship) -> list[tuple[str, dict]]:
                 },
             )
         )
-    return out
+    return out, notes
 
 
 def _check_declared(
@@ -1119,7 +1139,7 @@ def _check_declared(
     name = "declared_attributes"
     if catalogue_miss:
         return Check(name, None, th.z_max, False, catalogue_miss)
-    sources = _expected_sources(er, expected_ship)
+    sources, bad_values = _expected_sources(er, expected_ship)
     if sources and getattr(er, "timing", "") == "blind":
         return Check(
             name,
@@ -1130,11 +1150,10 @@ def _check_declared(
             "fitted values cannot be set against the declaration",
         )
     if not sources:
-        return Check(name, None, th.z_max, None, "no declared attributes (/ship/attributes)")
-    if fit is None:
-        return Check(name, None, th.z_max, None, "not fitted")
+        why = "; ".join(bad_values) or "no declared attributes (/ship/attributes)"
+        return Check(name, None, th.z_max, None, why)
     rows: list[tuple[str, float, float, float, float, float]] = []  # label, fit, se, decl, tol, z
-    notes: list[str] = []
+    notes: list[str] = list(bad_values)
 
     def compare(label: str, est_value, est_se, decl: float, tol_rel: float) -> None:
         if est_value is None or not math.isfinite(est_value):
@@ -1175,8 +1194,7 @@ def _check_declared(
         declared_mass_used = (
             mass_from_data
             and er.mass_kg.stderr == 0.0
-            and m is not None
-            and er.mass_kg.value == float(dict(er.attributes or {}).get("mass_kg", math.nan))
+            and er.mass_kg.value == sources[0][1].get("mass_kg")
         )
         if mass_from_data and not declared_mass_used:
             if m is not None:
@@ -1386,7 +1404,10 @@ def _name_scheme(z_exact: float, z_euler: float, z_max: float) -> str:
 def _reference_tau(er, expected_ship) -> tuple[float, str, float] | None:
     attrs = dict(getattr(er, "attributes", {}) or {})
     m, i_mod = attrs.get("mass_kg"), attrs.get("inertia_modifier")
-    if isinstance(m, (int, float)) and isinstance(i_mod, (int, float)) and m > 0 and i_mod > 0:
+    if all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+        for x in (m, i_mod)
+    ):
         return model.tau_from_inertia(i_mod, m), "declared", _rounding_tol(i_mod) + _rounding_tol(m)
     if expected_ship is not None:
         s = expected_ship

@@ -475,11 +475,10 @@ def _benchmark():
 def test_false_alarms_on_good_ships():
     """A reduced run of benchmarks/false_alarms.py (the full one: >= 200 ships).
 
-    Tick-sampled ships only (the fastest). At the target rate of 2 %, 3 or more
-    failures among 20 ships happen with probability 0.7 %; the seed is fixed, so this
-    guards against regressions.
+    At the target rate of 2 %, 4 or more failures among 40 ships happen with
+    probability 0.8 %; the seed is fixed, so this guards against regressions.
     """
     bench = _benchmark()
-    trials = bench.run(20, seed=2024, rates=(None,))
+    trials = bench.run(40, seed=2024)
     failed = [(t.ship, t.failed) for t in trials if t.failed]
-    assert len(failed) <= 2, failed
+    assert len(failed) <= 3, failed
