@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Iterable, Sequence
@@ -158,18 +159,20 @@ def identify_entity(
     robust : bool
         Soft-L1 loss, for outliers.
     """
-    attributes = dict(attributes or {})
+    attributes, attr_notes = _declared(attributes)
     if len(states) == 0:
         raise InsufficientDataError(f"entity {entity!r}: no samples on {STATE_TOPIC}")
     t_all, y_all, measured, units = _state_arrays(states)
     keep, notes = seg.clean_samples(t_all, y_all)
+    notes = attr_notes + notes
     t, y = t_all[keep], y_all[keep]
     if t.size < 3:
         raise InsufficientDataError(
             f"entity {entity!r}: {t.size} usable sample(s); at least 3 are needed"
         )
     if len(commands) == 0:
-        return _identify_blind(entity, t, y, measured, units, notes, attributes, t_all, keep)
+        blind = _identify_blind(entity, t, y, measured, units, notes, attributes, t_all, keep)
+        return dataclasses.replace(blind, states=states)
 
     tl, ex, used, segments, res, more = _fit_candidates(
         t, y, measured, commands, modules, timing, tick_s, robust
@@ -283,7 +286,28 @@ def identify_entity(
         experiment=ex,
         fit=res,
         sample_segment=sample_seg,
+        states=states,
     )
+
+
+def _declared(attributes: dict | None) -> tuple[dict, list[str]]:
+    """Declared attributes with unusable numbers set aside (and said so)."""
+    out = dict(attributes or {})
+    notes = []
+    for key in ("mass_kg", "inertia_modifier", "max_velocity_mps"):
+        value = out.get(key)
+        if value is None:
+            continue
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if ok and math.isfinite(float(value)) and float(value) > 0:
+            out[key] = float(value)
+            continue
+        notes.append(f"declared {key} {value!r} is not a positive number: ignored")
+        out[key] = None
+    if out.get("type_name") is not None and not isinstance(out["type_name"], str):
+        notes.append(f"declared type_name {out['type_name']!r} is not a string: ignored")
+        out["type_name"] = None
+    return out, notes
 
 
 def _sample_segments(t: NDArray, segments: Sequence[seg.Segment]) -> NDArray:

@@ -163,6 +163,7 @@ class EntityResult:
     experiment: Experiment | None = None
     fit: FitResult | None = None
     sample_segment: NDArray | None = None
+    states: pd.DataFrame | None = None
 
     @property
     def passed_fit(self) -> bool:
@@ -186,7 +187,11 @@ class EntityResult:
             "segments": [s.to_dict() for s in self.segments],
         }
         if self.attributes:
-            d["declared"] = {k: v for k, v in self.attributes.items() if v is not None}
+            d["declared"] = {
+                k: (_num(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
+                for k, v in self.attributes.items()
+                if v is not None
+            }
         return d
 
     def summary(self) -> str:
