@@ -7,6 +7,7 @@ is not first order). Expensive identifications are module-scoped fixtures.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -161,10 +162,13 @@ def test_model_helper_reproduces_the_fit(good, heating):
 
 
 def test_without_positions_the_declared_tau_names_the_scheme(good, euler):
-    v = validate_entity(good[0])  # no raw states: positions unknown
+    def velocity_only(er):
+        return dataclasses.replace(er, states=None)  # no raw states: positions unknown
+
+    v = validate_entity(velocity_only(good[0]))
     assert v.check("integration_scheme").passed is True
     assert "per-tick factor" in v.check("integration_scheme").detail
-    v = validate_entity(euler[0])
+    v = validate_entity(velocity_only(euler[0]))
     check = v.check("integration_scheme")
     assert check.passed is False and "Euler update detected" in check.detail
 
@@ -184,6 +188,7 @@ def test_euler_server_fails_integration_scheme(euler):
 
 def test_euler_velocity_only_without_declaration_is_not_applicable():
     st, cm, md, _ = tick_tables(STEPS, 80, 2.294, 441.0, scheme="euler", noise_v=3.0, seed=4)
+    st = st.assign(x=np.nan, y=np.nan, z=np.nan)  # a velocity-only log
     check = validate_entity(identify_entity("e", st, cm, md)).check("integration_scheme")
     assert check.passed is None
     assert "geometric" in check.detail
