@@ -87,9 +87,9 @@ class ConfigurationResult:
         d["n_segments"] = self.n_segments
         d["n_samples"] = self.n_samples
         if self.modules:
-            d["mass_addition_kg"] = self.mass_addition_kg
-            d["thrust_n"] = self.thrust_n
-            d["speed_factor"] = self.speed_factor
+            d["mass_addition_kg"] = _num(self.mass_addition_kg)
+            d["thrust_n"] = _num(self.thrust_n)
+            d["speed_factor"] = _num(self.speed_factor)
         return d
 
 
