@@ -282,7 +282,12 @@ def _linear_solve(
     cols = np.r_[np.arange(lay.gain.start, lay.gain.stop), np.arange(lay.init.start, lay.init.stop)]
     A = jac[..., cols][mask]
     b = ex.y[mask] - yhat0[mask]
-    beta, *_ = np.linalg.lstsq(A, b, rcond=None)
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+        return theta, math.inf
+    try:
+        beta, *_ = np.linalg.lstsq(A, b, rcond=None)
+    except np.linalg.LinAlgError:
+        return theta, math.inf
     r = b - A @ beta
     theta[cols] = beta
     return theta, float(r @ r)
@@ -295,7 +300,7 @@ def _initial_guess(ex: Experiment, lay: _Layout, mask: NDArray, tau_grid: NDArra
     shift0 = np.array([g[0] for g in shift_grids]) if shift_grids else np.zeros(0)
     for tau in tau_grid:
         theta, sse = _linear_solve(ex, lay, np.full(lay.n_tau, tau), shift0, mask)
-        if sse < best[0]:
+        if sse < best[0] or best[1] is None:
             best = (sse, theta)
     theta = best[1]
     # refine the dead times one at a time on their grids
@@ -335,6 +340,17 @@ def fit_experiment(
         ``success=False`` with a message when the optimiser fails; never raises for
         numerical trouble.
     """
+    # overflow on hostile data makes a non-finite fit, reported as success=False
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        return _fit_experiment(ex, tau_bounds, robust, tau_grid)
+
+
+def _fit_experiment(
+    ex: Experiment,
+    tau_bounds: tuple[float, float] | None,
+    robust: bool,
+    tau_grid: NDArray | None,
+) -> FitResult:
     lay = _Layout(ex)
     mask = np.isfinite(ex.y)
     n_obs = int(mask.sum())
@@ -402,8 +418,8 @@ def fit_experiment(
     except np.linalg.LinAlgError:
         cov = np.full((lay.p, lay.p), np.nan)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    if not np.all(np.isfinite(theta)):
-        success, message = False, "non-finite parameters"
+    if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
+        success, message = False, "non-finite parameters or residuals"
     return FitResult(
         tau_s=theta[lay.tau].copy(),
         tau_stderr=se[lay.tau].copy(),

@@ -170,6 +170,8 @@ def identify_entity(
         raise InsufficientDataError(
             f"entity {entity!r}: {t.size} usable sample(s); at least 3 are needed"
         )
+    commands, cmd_notes = _usable_commands(commands)
+    notes += cmd_notes
     if len(commands) == 0:
         blind = _identify_blind(entity, t, y, measured, units, notes, attributes, t_all, keep)
         return dataclasses.replace(blind, states=states)
@@ -288,6 +290,43 @@ def identify_entity(
         sample_segment=sample_seg,
         states=states,
     )
+
+
+def _usable_commands(commands: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """Commands the model can follow; the others are marked (direction NaN) and noted.
+
+    A speed fraction outside [0, 1] (SPEC section 4) or a non-finite direction or
+    fraction cannot be modelled: the segment it starts is reported as
+    ``bad_command`` and its samples are left out, never fitted silently.
+    """
+    if len(commands) == 0:
+        return commands, []
+    f = commands["speed_fraction"].to_numpy(dtype=float)
+    d = commands[["dx", "dy", "dz"]].to_numpy(dtype=float)
+    bad_f = ~np.isfinite(f) | (f < 0.0) | (f > 1.0)
+    bad_d = ~np.all(np.isfinite(d), axis=1)
+    bad = bad_f | bad_d
+    if not bad.any():
+        return commands, []
+    t = commands["t_s"].to_numpy(dtype=float)
+    notes = []
+    if bad_f.any():
+        idx = np.flatnonzero(bad_f)
+        shown = ", ".join(f"{f[i]!r} at t={t[i]:.6g} s" for i in idx[:3])
+        notes.append(
+            f"{idx.size} command(s) with speed_fraction outside [0, 1] ({shown}"
+            + (" ..." if idx.size > 3 else "")
+            + "): their segments are not modelled"
+        )
+    if (bad_d & ~bad_f).any():
+        idx = np.flatnonzero(bad_d & ~bad_f)
+        notes.append(
+            f"{idx.size} command(s) with a non-finite direction (first at t={t[idx[0]]:.6g} s): "
+            "their segments are not modelled"
+        )
+    out = commands.copy()
+    out.loc[bad, ["dx", "dy", "dz"]] = np.nan
+    return out, notes
 
 
 def _declared(attributes: dict | None) -> tuple[dict, list[str]]:

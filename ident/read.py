@@ -469,6 +469,8 @@ def _walk_chunk(
     while pos + 9 <= n:
         op, length = head(data, pos)
         body = pos + 9
+        if op == 0:  # reserved by the MCAP specification: never written, so damage
+            return pos, bodies, payloads, f"reserved opcode 0x00 at byte {pos} of the chunk"
         if length > n - body:
             return (
                 pos,
@@ -1320,7 +1322,7 @@ def _unit_rows(direction: np.ndarray) -> np.ndarray:
     Rows are divided by their largest component first, so directions like
     ``[1e308, 1e308, 0]`` normalise instead of overflowing.
     """
-    with np.errstate(invalid="ignore"):  # inf components: NaN, for the fit to report
+    with np.errstate(invalid="ignore", over="ignore"):  # inf components: NaN, for the fit
         scale = np.max(np.abs(direction), axis=1)
         scaled = direction / np.where(scale > 0, scale, 1.0)[:, None]
         norm = np.sqrt(np.sum(scaled * scaled, axis=1))

@@ -71,8 +71,10 @@ class ConfigurationResult:
         if self.vmax_mps is None or self.vmax_mps.value is None or self.tau_s.value is None:
             return None
         v, t = self.vmax_mps.value, self.tau_s.value
-        rel = math.hypot((self.vmax_mps.stderr or 0.0) / v, (self.tau_s.stderr or 0.0) / t)
-        return Estimate(v / t, abs(v / t) * rel)
+        if not t > 0.0:
+            return None
+        se = math.hypot((self.vmax_mps.stderr or 0.0) / t, v * (self.tau_s.stderr or 0.0) / t**2)
+        return Estimate(v / t, se)
 
     def to_dict(self) -> dict:
         d: dict = {"modules": list(self.modules), "tau_s": self.tau_s.to_dict()}

@@ -118,6 +118,10 @@ class Timeline:
 
 # --------------------------------------------------------------------------- samples
 
+#: Largest magnitude accepted for a sample, in SI units (m or m/s): 1e15 m is about
+#: 7000 AU, beyond any solar system; larger values are corruption, not data.
+MAX_ABS_VALUE = 1e15
+
 
 def clean_samples(t: NDArray, y: NDArray) -> tuple[NDArray, list[str]]:
     """Mask of samples fit to use, and a note for each fault found.
