@@ -753,7 +753,7 @@ def test_coverage_guided_fuzzing_bounded_run(tmp_path, target, runs):
     """A short atheris run of tests/fuzz/fuzz_ident.py finds no crash."""
     if not _atheris_available():
         pytest.fail(
-            "atheris is not installed: pip install -e '.[fuzz]' "
+            "atheris is not installed: pip install -e '.[test]' "
             "(the bounded coverage-guided run is part of the suite)"
         )
     corpus = tmp_path / "corpus"
