@@ -19,7 +19,8 @@ Usage (see README.md in this directory)::
 Without a corpus directory the seed corpus (``seeds.py``) is written to a temporary
 one; an empty corpus directory is filled with it. ``--write-seeds DIR`` only writes
 the seeds and exits. ``-rss_limit_mb`` defaults to 2048 and ``-timeout`` to 20 s.
-``--target`` may also be given as ``IDENT_FUZZ_TARGET``. With
+``-dict`` defaults to ``ident.dict`` (JSON tokens and hostile numbers, which byte-level
+mutations would rarely spell). ``--target`` may also be given as ``IDENT_FUZZ_TARGET``. With
 ``IDENT_FUZZ_KEEP_GOING=DIR`` a crash does not stop the run: its input and traceback
 go to ``DIR/<signature>/`` (the signature is the exception type and the innermost
 ident frame; three inputs are kept per signature) and ``DIR/signatures.txt`` counts
@@ -163,6 +164,8 @@ def _prepare_argv(argv: list[str]) -> list[str]:
         flags.append("-rss_limit_mb=2048")
     if not any(f.startswith("-timeout") for f in flags):
         flags.append("-timeout=20")
+    if not any(f.startswith("-dict") for f in flags):
+        flags.append(f"-dict={HERE / 'ident.dict'}")
     reproducing = any(Path(d).is_file() for d in dirs)  # libFuzzer: run these inputs
     if not reproducing:
         if not dirs:
