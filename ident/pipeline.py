@@ -817,14 +817,10 @@ def identify_table(
         f"first order plus dead time: y0 = {res.initial[0]:.6g}, u0 = {u[0]:.6g} "
         f"({input} -> {output})"
     )
-    sample_seg = _sample_segments(
-        t,
-        [
-            seg.Segment(float(s), 0.0, float(s), (), 0.0, "", 0)
-            for s in ex.change_times + np.r_[0.0, np.full(ex.change_times.size - 1, res.shift_s[0])]
-        ],
-    )
     T_eff = ex.change_times + np.r_[0.0, np.full(ex.change_times.size - 1, res.shift_s[0])]
+    sample_seg = _sample_segments(
+        t, [seg.Segment(float(s), 0.0, float(s), (), 0.0, "", 0) for s in T_eff]
+    )
     seg_results = []
     for j in range(T_eff.size):
         idx = np.flatnonzero(sample_seg == j)
