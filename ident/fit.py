@@ -412,11 +412,7 @@ def _fit_experiment(
     sse = float(r @ r)
     dof = max(n_obs - lay.p, 1)
     sigma = math.sqrt(sse / dof)
-    Jm = J[mask]
-    try:
-        cov = np.linalg.pinv(Jm.T @ Jm) * sigma**2
-    except np.linalg.LinAlgError:
-        cov = np.full((lay.p, lay.p), np.nan)
+    cov = _covariance(J[mask], sigma)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
         success, message = False, "non-finite parameters or residuals"
@@ -439,6 +435,22 @@ def _fit_experiment(
         cov=cov,
         nfev=nfev,
     )
+
+
+def _covariance(J: NDArray, sigma: float) -> NDArray:
+    """``sigma^2 (J^T J)^+``, or NaN where it cannot be computed.
+
+    Non-finite entries are checked first: LAPACK's SVD can loop on them.
+    """
+    p = J.shape[1]
+    with np.errstate(over="ignore", invalid="ignore"):
+        info = J.T @ J
+    if not (np.all(np.isfinite(info)) and math.isfinite(sigma)):
+        return np.full((p, p), np.nan)
+    try:
+        return np.linalg.pinv(info) * sigma**2
+    except np.linalg.LinAlgError:
+        return np.full((p, p), np.nan)
 
 
 def model_output(
@@ -633,10 +645,7 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
     r = resid[mask]
     sse = float(r @ r)
     sigma = math.sqrt(sse / max(n_obs - p, 1))
-    try:
-        cov = np.linalg.pinv(best.jac.T @ best.jac) * sigma**2
-    except np.linalg.LinAlgError:
-        cov = np.full((p, p), np.nan)
+    cov = _covariance(best.jac, sigma)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     tau_idx = np.r_[np.arange(lay.tau.start, lay.tau.stop), np.arange(p1, p1 + nt)]
     gain_idx = np.r_[np.arange(lay.gain.start, lay.gain.stop), np.arange(p1 + nt, p1 + 2 * nt)]

@@ -303,23 +303,41 @@ def _usable_commands(commands: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
         return commands, []
     f = commands["speed_fraction"].to_numpy(dtype=float)
     d = commands[["dx", "dy", "dz"]].to_numpy(dtype=float)
+    t = commands["t_s"].to_numpy(dtype=float)
     bad_f = ~np.isfinite(f) | (f < 0.0) | (f > 1.0)
     bad_d = ~np.all(np.isfinite(d), axis=1)
-    bad = bad_f | bad_d
+    # commands issued at the same instant with different content: which one held is
+    # ambiguous (log order across chunks is not guaranteed), so none is modelled
+    key = np.column_stack([d, f])
+    same_t = np.zeros(t.size, dtype=bool)
+    order = np.argsort(t, kind="stable")
+    ts, ks = t[order], key[order]
+    clash = (ts[1:] == ts[:-1]) & ~np.all(
+        (ks[1:] == ks[:-1]) | (np.isnan(ks[1:]) & np.isnan(ks[:-1])), axis=1
+    )
+    same_t[order[1:][clash]] = True
+    same_t[order[:-1][clash]] = True
+    bad = bad_f | bad_d | same_t
     if not bad.any():
         return commands, []
-    t = commands["t_s"].to_numpy(dtype=float)
     notes = []
-    if bad_f.any():
-        idx = np.flatnonzero(bad_f)
+    if same_t.any():
+        idx = np.flatnonzero(same_t)
+        shown = ", ".join(f"t={v:.6g} s" for v in np.unique(t[idx])[:3])
+        notes.append(
+            f"{idx.size} commands issued at the same time with different content ({shown}): "
+            "which one held is ambiguous, so their segments are not modelled"
+        )
+    if (bad_f & ~same_t).any():
+        idx = np.flatnonzero(bad_f & ~same_t)
         shown = ", ".join(f"{f[i]!r} at t={t[i]:.6g} s" for i in idx[:3])
         notes.append(
             f"{idx.size} command(s) with speed_fraction outside [0, 1] ({shown}"
             + (" ..." if idx.size > 3 else "")
             + "): their segments are not modelled"
         )
-    if (bad_d & ~bad_f).any():
-        idx = np.flatnonzero(bad_d & ~bad_f)
+    if (bad_d & ~bad_f & ~same_t).any():
+        idx = np.flatnonzero(bad_d & ~bad_f & ~same_t)
         notes.append(
             f"{idx.size} command(s) with a non-finite direction (first at t={t[idx[0]]:.6g} s): "
             "their segments are not modelled"

@@ -614,7 +614,8 @@ def _scale(y: NDArray) -> float:
 
 
 def _zstat(diff: float, se: float, floor: float) -> float:
-    return abs(diff) / math.sqrt(se * se + floor * floor) if (se or floor) else math.inf
+    scale = math.hypot(se, floor)  # hypot: no overflow for huge values
+    return abs(diff) / scale if scale > 0 else math.inf
 
 
 def _sigma_eff(fit: FitResult, ex: Experiment, th: Thresholds) -> float:
@@ -1160,6 +1161,9 @@ def _check_declared(
             notes.append(f"{label}: not identified")
             return
         se = est_se if est_se is not None and math.isfinite(est_se) else math.inf
+        if not math.isfinite(decl):
+            rows.append((label, float(est_value), se, decl, math.inf, math.inf))
+            return
         tol = max(th.declared_rel_tol, tol_rel) * abs(decl)
         excess = max(abs(est_value - decl) - tol, 0.0)
         z = _zstat(excess, se, th.rel_floor * abs(decl)) if excess > 0 else 0.0

@@ -165,3 +165,38 @@ def test_too_few_samples(tmp_path, capsys):
     code, _, err = run(["fit", path], capsys)
     assert code == 2
     one_line_error(err, path, "'s'", "sample")
+
+
+def test_commands_at_the_same_instant_are_ambiguous_and_reported(tmp_path, capsys):
+    import math
+
+    path = tmp_path / "same_time.mcap"
+    with LogWriter(path) as log:
+        log.command(0, "s", direction=(1, 0, 0), speed_fraction=1.0)
+        log.command(30_000_000_000, "s", direction=(0, 0, 0), speed_fraction=0.0)
+        log.command(30_000_000_000, "s", direction=(0, 1, 1), speed_fraction=1.0)
+        for n in range(60):
+            v = 300 * (1 - math.exp(-n / 2.0)) if n <= 30 else 50.0 * (n % 3)
+            log.state(n * 1_000_000_000, "s", velocity=(v, 0, 0))
+    code, out, err = run(["fit", path, "--format", "json"], capsys)
+    assert code == 0, err
+    (e,) = json.loads(out)["files"][0]["entities"]
+    assert any("same time with different content (t=30 s)" in n for n in e["notes"])
+    assert [s["status"] for s in e["segments"]] == ["ok", "bad_command"]
+    (c,) = e["configurations"]
+    assert c["tau_s"]["value"] == pytest.approx(2.0, rel=1e-6)
+    assert c["vmax_mps"]["value"] == pytest.approx(300.0, rel=1e-6)
+
+
+def test_absurd_declared_speed_fails_the_declared_check(logs_dir):
+    import dataclasses
+
+    from ident.pipeline import identify_entity
+    from ident.read import read_log
+    from ident.validate import validate_entity
+
+    e = read_log(logs_dir / "rifter_ab.mcap").entities["rifter-1"]
+    attributes = {**e.attributes, "max_velocity_mps": 1e308}
+    r = identify_entity("r", e.states, e.commands, e.modules, attributes)
+    check = validate_entity(dataclasses.replace(r)).check("declared_attributes")
+    assert check.passed is False
