@@ -59,6 +59,11 @@ class Estimate:
         return s
 
 
+def finite_or_none(x: float | None) -> float | None:
+    """``x`` as a float when finite, else None (JSON has no NaN or infinity)."""
+    return _f(x)
+
+
 def _f(x: float | None) -> float | None:
     if x is None:
         return None

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ident.derive import Estimate
+from ident.derive import Estimate, finite_or_none
 from ident.fit import Experiment, FitResult
 
 __all__ = [
@@ -26,11 +26,7 @@ __all__ = [
 ]
 
 
-def _num(x: float | None) -> float | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
+_num = finite_or_none
 
 
 @dataclass(frozen=True, slots=True)

@@ -84,7 +84,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from ident import model
-from ident.derive import propagate
+from ident.derive import finite_or_none, propagate
 from ident.errors import ConfigError
 from ident.fit import Experiment, FitResult, fit_experiment
 from ident.model import piecewise_response
@@ -326,11 +326,7 @@ def load_thresholds(
 # --------------------------------------------------------------------------- results
 
 
-def _num(x: Any) -> float | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
+_num = finite_or_none
 
 
 @dataclass(frozen=True, slots=True)
