@@ -1,4 +1,4 @@
-"""The ident log format, version 1 (SPEC section 4): topics, schema names, JSON Schemas.
+"""The ident log format, version 1.1 (SPEC section 4): topics, schema names, JSON Schemas.
 
 An ident log is an MCAP file of JSON messages with JSON Schema schemas. A message's
 time is its MCAP ``log_time`` (integer ns). Units are SI.
@@ -6,13 +6,19 @@ time is its MCAP ``log_time`` (integer ns). Units are SI.
 =====================  ======================  ============================================
 topic                  schema name             fields
 =====================  ======================  ============================================
-``/ship/state``        ``ident.ShipState``     entity; velocity [m/s] and/or position [m]
+``/ship/state``        ``ident.ShipState``     entity; velocity [m/s] and/or position [m];
+                                               tick? (1.1: server tick number)
 ``/ship/command``      ``ident.ShipCommand``   entity; direction; speed_fraction; mode?
 ``/ship/module``       ``ident.ModuleEvent``   entity; module; active; mass_addition_kg;
                                                thrust_n; speed_factor
 ``/ship/attributes``   ``ident.ShipAttributes`` entity; type_name?, mass_kg?,
                                                inertia_modifier?, max_velocity_mps?
 =====================  ======================  ============================================
+
+Version 1.1 adds the optional integer ``tick`` to ``/ship/state`` (the server's tick
+number; simulation time = tick * tick length, exact under time dilation) and the
+command mode ``warp``. It is backwards compatible: a 1.0 reader ignores the field, and
+1.0 logs (without it) are valid 1.1 logs.
 
 This module holds no I/O; :mod:`ident.write` and :mod:`ident.read` use it.
 """
@@ -22,6 +28,8 @@ from __future__ import annotations
 import json
 
 FORMAT_VERSION = 1
+#: Full version of the format, ``major.minor`` (minor revisions are backwards compatible).
+FORMAT_REVISION = "1.1"
 PROFILE = "ident"
 
 STATE_TOPIC = "/ship/state"
@@ -29,7 +37,7 @@ COMMAND_TOPIC = "/ship/command"
 MODULE_TOPIC = "/ship/module"
 ATTRIBUTES_TOPIC = "/ship/attributes"
 
-MODES = ("goto", "align", "approach", "orbit", "stop", "keep_range")
+MODES = ("goto", "align", "approach", "orbit", "stop", "keep_range", "warp")
 
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _ENTITY = {"type": ["string", "integer"], "description": "entity id"}
@@ -43,6 +51,11 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
                 "entity": _ENTITY,
                 "velocity": {**_VEC3, "description": "m/s"},
                 "position": {**_VEC3, "description": "m"},
+                "tick": {
+                    "type": "integer",
+                    "minimum": 0,
+                    "description": "server tick number (format 1.1); sim time = tick * tick length",
+                },
             },
             "required": ["entity"],
             "anyOf": [{"required": ["velocity"]}, {"required": ["position"]}],

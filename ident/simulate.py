@@ -121,6 +121,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -132,7 +133,22 @@ from typing import Any
 import numpy as np
 
 from ident import model
+from ident.disturb import (
+    AU_M,
+    SESSION_JUMP_M,
+    UNITS,
+    WARP_ALIGN_FRACTION,
+    WARP_PEAK_AU_S,
+    Disturbance,
+    TidiClock,
+    TidiStretch,
+    TruthEvent,
+    parse_disturb,
+    parse_tidi,
+    warp_state,
+)
 from ident.errors import CatalogueError, ConfigError
+from ident.logformat import MODES
 from ident.ships import (
     SEED_FLEET,
     PropulsionModule,
@@ -166,7 +182,8 @@ ARRIVED_M = 1.0
 _ACTIONS = ("command", "stop", "module_on", "module_off", "orbit", "approach")
 _SCHEMES = ("exact", "euler")
 _STATES = ("both", "velocity", "position")
-_MODES = ("goto", "align", "approach", "orbit", "stop", "keep_range")
+#: Command modes of a plan; a warp is a disturbance (``disturb="warp"``), not a plan command.
+_MODES = tuple(m for m in MODES if m != "warp")
 
 Vec3 = tuple[float, float, float]
 
@@ -628,9 +645,13 @@ class EntityTruth:
         The modules used, by name.
     segments : tuple of TruthSegment
     end_s : float
-        Last state sample time, s.
+        Last state sample time, simulation s (after any inserted warp or session change).
     declared : bool
         Whether attributes were written.
+    events : tuple of TruthEvent
+        The injected disturbances, in time order (log times).
+    disturbed : bool
+        Whether disturbances were asked for this entity (``events`` is then in the dict).
     """
 
     entity: str
@@ -645,6 +666,8 @@ class EntityTruth:
     segments: tuple[TruthSegment, ...]
     end_s: float
     declared: bool
+    events: tuple[TruthEvent, ...] = ()
+    disturbed: bool = False
 
     @property
     def tau_s(self) -> float:
@@ -670,6 +693,7 @@ class EntityTruth:
             "n_segments": len(self.segments),
             "end_s": self.end_s,
             "declared": self.declared,
+            **({"events": [e.to_dict() for e in self.events]} if self.disturbed else {}),
         }
 
 
@@ -677,7 +701,11 @@ class EntityTruth:
 class SimulationTruth:
     """The true parameters of a simulated log, for checking what a fit recovers.
 
-    Index it by entity: ``truth["rifter-1"].tau_s``.
+    Index it by entity: ``truth["rifter-1"].tau_s``. ``tick_field``: states carry the
+    tick number; ``tidi``: the time-dilation stretches (factor, simulation and log
+    times); ``files``: the rotated files (name, log-time window, message count). The
+    dict holds these keys only when they are set, so logs made without them keep
+    their truth files.
     """
 
     entities: Mapping[str, EntityTruth] = field(hash=False)
@@ -693,6 +721,10 @@ class SimulationTruth:
     drop: float
     seed: int
     n_messages: Mapping[str, int] = field(hash=False)
+    tick_field: bool = False
+    tidi: tuple[Mapping, ...] = ()
+    rotate_s: float | None = None
+    files: tuple[Mapping, ...] = ()
 
     def __getitem__(self, entity: str) -> EntityTruth:
         return self.entities[entity]
@@ -713,6 +745,13 @@ class SimulationTruth:
             "seed": self.seed,
             "n_messages": dict(self.n_messages),
             "entities": [e.to_dict() for e in self.entities.values()],
+            **({"tick_field": True} if self.tick_field else {}),
+            **({"tidi": [dict(s) for s in self.tidi]} if self.tidi else {}),
+            **(
+                {"rotate_s": self.rotate_s, "files": [dict(f) for f in self.files]}
+                if self.rotate_s is not None
+                else {}
+            ),
         }
 
     def summary(self) -> str:
@@ -734,6 +773,19 @@ class SimulationTruth:
                 lines.append(
                     f"    {' + '.join(mods) or 'base':24s} tau {tau:.4f} s  vmax {vmax:.2f} m/s"
                 )
+            for ev in e.events:
+                lines.append(
+                    f"    {ev.kind} at {ev.t_start_s:g}-{ev.t_end_s:g} s, {ev.size:.4g} {ev.unit}"
+                )
+        for st in self.tidi:
+            lines.append(
+                f"time dilation {st['factor']:g} over {st['t_start_s']:g}-{st['t_end_s']:g} s "
+                f"(simulation {st['sim_start_s']:g}-{st['sim_end_s']:g} s)"
+            )
+        for f in self.files:
+            lines.append(
+                f"file {f['path']}: {f['t_start_s']:g}-{f['t_end_s']:g} s, {f['n_messages']} messages"
+            )
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -803,7 +855,13 @@ def _orbit_direction(x: np.ndarray, action: Action) -> np.ndarray:
 
 @dataclass(slots=True)
 class _Run:
-    """Per-entity simulation output (internal)."""
+    """Per-entity simulation output (internal).
+
+    ``tick_v``/``tick_x`` are the states sampled at each tick; ``start_v``/``start_x``
+    the states each tick starts from (different after a collision or teleport);
+    ``warps`` maps a tick to its warp (start tick, v0, x0, direction, peak, T);
+    ``hidden`` lists open simulation-ns intervals without samples.
+    """
 
     tick_v: np.ndarray
     tick_x: np.ndarray
@@ -811,15 +869,84 @@ class _Run:
     tick_tau: np.ndarray
     messages: list  # (ns, rank, seq, topic, kwargs)
     truth: EntityTruth
+    start_v: np.ndarray | None = None
+    start_x: np.ndarray | None = None
+    warps: dict = field(default_factory=dict)
+    hidden: list = field(default_factory=list)
+    events: list = field(default_factory=list)  # (kind, sim_start_ns, sim_end_ns, size, detail)
 
 
 _RANK = {"attributes": 0, "state": 1, "module": 2, "command": 3}
 
 
-def _run_entity(pe: PlannedEntity, end_ns: int, tick_ns: int, scheme: str) -> _Run:
+def _random_unit(rng: np.random.Generator) -> np.ndarray:
+    while True:
+        e = rng.normal(size=3)
+        norm = float(np.linalg.norm(e))
+        if norm > 1e-6:
+            return e / norm
+
+
+def _effect_ticks(pe: PlannedEntity, end_ns: int, tick_ns: int) -> list[int]:
+    ticks = []
+    for action in pe.actions:
+        issue_ns = _ns(action.t_s)
+        if issue_ns <= end_ns:
+            eff = -(-issue_ns // tick_ns)
+            ticks.append(eff)
+            if action.kind in ("orbit", "approach"):
+                ticks.append(eff + max(1, -(-_ns(action.duration_s) // tick_ns)))
+    return ticks
+
+
+def _schedule(
+    pe: PlannedEntity,
+    wanted: Sequence[Disturbance],
+    end_ns: int,
+    tick_ns: int,
+    rng: np.random.Generator,
+) -> list[tuple[int, str, float]]:
+    """Plan ticks of the entity's disturbances: (tick, kind, size), in tick order."""
+    dt = tick_ns / 1e9
+    n_plan = max(1, -(-end_ns // tick_ns))
+    tau = pe.ship.configuration(None, pe.plates_kg)[0]
+    margin = max(2, math.ceil(2 * tau / dt))
+    free = np.zeros(n_plan, bool)
+    free[margin : max(margin, n_plan - margin)] = True
+    for eff in _effect_ticks(pe, end_ns, tick_ns):
+        free[max(0, eff - margin) : eff + margin + 1] = False
+    chosen = []
+    for d in wanted:
+        for _ in range(d.draw_count(rng)):
+            span = round(d.value / dt) if d.kind == "gap" else 0
+            ok = free.copy()
+            if span:  # the whole gap and a margin after it must be free
+                ok[:n_plan] &= np.array(
+                    [free[k : k + span + margin + 1].all() for k in range(n_plan)]
+                )
+            candidates = np.flatnonzero(ok)
+            if candidates.size == 0:
+                raise ConfigError(
+                    f"{pe.entity}: no room for another {d.kind} (each needs {margin} ticks "
+                    f"clear of actions and other disturbances; lengthen the flight or ask fewer)"
+                )
+            k = int(candidates[rng.integers(candidates.size)])
+            free[max(0, k - margin) : k + span + margin + 1] = False
+            chosen.append((k, d.kind, d.value))
+    return sorted(chosen)
+
+
+def _run_entity(
+    pe: PlannedEntity,
+    end_ns: int,
+    tick_ns: int,
+    scheme: str,
+    scheduled: Sequence[tuple[int, str, float]] = (),
+    rng: np.random.Generator | None = None,
+) -> _Run:
     ship = pe.ship
     dt = tick_ns / 1e9
-    n_ticks = max(1, -(-end_ns // tick_ns))
+    n_plan = max(1, -(-end_ns // tick_ns))
     update = model.exact_update if scheme == "exact" else model.euler_update
 
     configs: dict[tuple[str, ...], tuple[float, float]] = {
@@ -832,7 +959,7 @@ def _run_entity(pe: PlannedEntity, end_ns: int, tick_ns: int, scheme: str) -> _R
     def log(ns: int, kind: str, **kwargs) -> None:
         nonlocal seq
         seq += 1
-        messages.append((ns, _RANK[kind], seq, kind, kwargs))
+        messages.append([ns, _RANK[kind], seq, kind, kwargs])
 
     if pe.declare:
         log(
@@ -844,8 +971,10 @@ def _run_entity(pe: PlannedEntity, end_ns: int, tick_ns: int, scheme: str) -> _R
             max_velocity_mps=ship.max_velocity_mps,
         )
 
-    # events by effective tick (issue order kept within a tick)
+    # events by effective plan tick (issue order kept within a tick); logged up front
+    # (so the message order is the plan's) and moved later by the ticks inserted before
     events: dict[int, list[Action]] = {}
+    logged: list[tuple[list, int]] = []  # (message, effective plan tick)
     for action in pe.actions:
         issue_ns = _ns(action.t_s)
         if issue_ns > end_ns:
@@ -862,39 +991,128 @@ def _run_entity(pe: PlannedEntity, end_ns: int, tick_ns: int, scheme: str) -> _R
             log(issue_ns, "module", module=m.name, active=action.kind == "module_on",
                 mass_addition_kg=m.mass_addition_kg, thrust_n=m.thrust_n,
                 speed_factor=m.speed_factor)  # fmt: skip
-        events.setdefault(-(-issue_ns // tick_ns), []).append(action)
+        pk = -(-issue_ns // tick_ns)
+        if action.kind in ("command", "stop", "module_on", "module_off"):
+            logged.append((messages[-1], pk))
+        events.setdefault(pk, []).append(action)
+    disturbances: dict[int, list[tuple[str, float]]] = {}
+    for k, kind, size in scheduled:
+        disturbances.setdefault(k, []).append((kind, size))
 
-    V = np.empty((n_ticks + 1, 3))
-    X = np.empty((n_ticks + 1, 3))
-    U = np.empty((n_ticks, 3))
-    TAU = np.empty(n_ticks)
+    V = [np.asarray(pe.velocity_mps, float)]
+    X = [np.asarray(pe.position_m, float)]
+    VS: list[np.ndarray] = []
+    XS: list[np.ndarray] = []
+    U: list[np.ndarray] = []
+    TAU: list[float] = []
     config_index: list[tuple[str, ...]] = []
-    V[0] = pe.velocity_mps
-    X[0] = pe.position_m
+    flying: list[bool] = []  # False inside a warp or a session change
+    warps: dict = {}
+    hidden: list = []
+    injected: list = []
+    inserted: list[tuple[int, int]] = []  # (plan tick, ticks inserted before it)
 
     direction = np.zeros(3)
     fraction = 0.0
+    mode: str | None = None
     active: tuple[str, ...] = ()
     program: Action | None = None
     program_end = 0
-    for k in range(n_ticks):
-        for action in events.get(k, ()):
+    offset = 0
+
+    def step(v0, x0, u, tau, k_flying=True):
+        VS.append(v0)
+        XS.append(x0)
+        U.append(u)
+        TAU.append(tau)
+        config_index.append(active)
+        flying.append(k_flying)
+        v1, x1 = update(v0, x0, u, dt, tau)
+        V.append(v1)
+        X.append(x1)
+
+    def resume(k: int) -> None:
+        if program is None:
+            log(k * tick_ns, "command", direction=tuple(direction), speed_fraction=fraction,
+                mode=mode)  # fmt: skip
+
+    for p in range(n_plan):
+        for kind, size in disturbances.get(p, ()):
+            k = p + offset
+            tau, vmax = configs[active]
+            if kind == "warp":
+                d = _random_unit(rng)
+                log(k * tick_ns, "command", direction=tuple(d), speed_fraction=1.0, mode="align")
+                while V[-1] @ d < WARP_ALIGN_FRACTION * vmax:
+                    if len(V) - 1 - k > 10_000:  # pragma: no cover - VMAX > 0 always aligns
+                        raise ConfigError(f"{pe.entity}: cannot align for warp")
+                    step(V[-1], X[-1], vmax * d, tau)
+                j = len(V) - 1
+                log(j * tick_ns, "command", direction=tuple(d), speed_fraction=1.0, mode="warp")
+                W = max(2, round(size))
+                T = W * dt
+                peak = WARP_PEAK_AU_S * AU_M
+                v0, x0 = V[j], X[j]
+                for i in range(W):
+                    warps[j + i] = (j, v0, x0, d, peak, T)
+                    VS.append(V[-1])
+                    XS.append(X[-1])
+                    U.append(np.full(3, np.nan))
+                    TAU.append(tau)
+                    config_index.append(active)
+                    flying.append(False)
+                    v1, x1 = warp_state((i + 1) * dt, v0, x0, d, peak, T)
+                    V.append(v1)
+                    X.append(x1)
+                V[-1] = np.zeros(3)
+                land = j + W
+                injected.append(("warp", j * tick_ns, land * tick_ns, peak,
+                                 {"align_start_s": k * dt, "direction": d.tolist(),
+                                  "distance_m": float(np.linalg.norm(X[-1] - x0)),
+                                  "ticks": W}))  # fmt: skip
+                resume(land)
+                offset += land - k
+            elif kind == "session_change":
+                D = max(2, round(size / dt))
+                jump = _random_unit(rng) * SESSION_JUMP_M
+                x_back = X[k] + jump
+                speed = float(np.linalg.norm(V[k]))
+                hidden.append((k * tick_ns, (k + D) * tick_ns))
+                for _ in range(D):
+                    VS.append(np.zeros(3))
+                    XS.append(x_back)
+                    U.append(np.zeros(3))
+                    TAU.append(tau)
+                    config_index.append(active)
+                    flying.append(False)
+                    V.append(np.zeros(3))
+                    X.append(x_back)
+                injected.append(("session_change", k * tick_ns, (k + D) * tick_ns,
+                                 SESSION_JUMP_M, {"speed_before_mps": speed,
+                                                  "jump": jump.tolist(), "missing_ticks": D - 1}))  # fmt: skip
+                resume(k + D)
+                offset += D
+        if offset and (not inserted or inserted[-1][1] != offset):
+            inserted.append((p, offset))
+        k = p + offset
+        for action in events.get(p, ()):
             if action.kind == "command":
                 direction, fraction, program = (
                     _unit(np.asarray(action.direction, float)),
                     action.fraction,
                     None,
                 )
+                mode = action.mode
             elif action.kind == "stop":
-                direction, fraction, program = np.zeros(3), 0.0, None
+                direction, fraction, program, mode = np.zeros(3), 0.0, None, "stop"
             elif action.kind == "module_on":
                 active = (action.module.name,)
             elif action.kind == "module_off":
                 active = ()
             else:
                 program = action
-                program_end = k + max(1, -(-_ns(action.duration_s) // tick_ns))
-        if program is not None and k < program_end:
+                program_end = p + max(1, -(-_ns(action.duration_s) // tick_ns))
+        if program is not None and p < program_end:
             if program.kind == "orbit":
                 direction = _orbit_direction(X[k], program)
             else:
@@ -903,34 +1121,63 @@ def _run_entity(pe: PlannedEntity, end_ns: int, tick_ns: int, scheme: str) -> _R
                     _unit(to_target) if np.linalg.norm(to_target) > ARRIVED_M else np.zeros(3)
                 )
             fraction = program.fraction
+            mode = program.kind
             log(k * tick_ns, "command", direction=tuple(direction), speed_fraction=fraction,
                 mode=program.kind)  # fmt: skip
         tau, vmax = configs[active]
-        U[k] = fraction * vmax * direction
-        TAU[k] = tau
-        config_index.append(active)
-        V[k + 1], X[k + 1] = update(V[k], X[k], U[k], dt, tau)
+        v0, x0 = V[k], X[k]
+        for kind, size in disturbances.get(p, ()):
+            if kind == "collision":
+                kick = size * vmax * _random_unit(rng)
+                v0 = v0 + kick
+                injected.append(("collision", k * tick_ns, k * tick_ns, float(size * vmax),
+                                 {"kick_mps": kick.tolist(), "fraction_of_vmax": size}))  # fmt: skip
+            elif kind == "teleport":
+                jump = size * _random_unit(rng)
+                x0 = x0 + jump
+                injected.append(("teleport", k * tick_ns, k * tick_ns, float(size),
+                                 {"jump_m": jump.tolist()}))  # fmt: skip
+            elif kind == "gap":
+                G = max(1, round(size / dt))
+                hidden.append((k * tick_ns, (k + G + 1) * tick_ns))
+                injected.append(("gap", k * tick_ns, (k + G + 1) * tick_ns, (G + 1) * dt,
+                                 {"missing_ticks": G}))  # fmt: skip
+        step(v0, x0, fraction * vmax * direction, tau)
 
-    # run-length segments of (u, tau, modules)
+    # move the logged plan messages by the ticks inserted before their effect
+    if inserted:
+        for message, pk in logged:
+            shift = 0
+            for p, off in inserted:
+                if p <= pk:
+                    shift = off
+            message[0] += shift * tick_ns
+
+    n_ticks = len(TAU)
+    Va, Xa, Ua, TAUa = np.array(V), np.array(X), np.array(U), np.array(TAU)
+    VSa, XSa = np.array(VS), np.array(XS)
+    # run-length segments of (u, tau, modules) over the flown ticks
     segments = []
     start = 0
     for k in range(1, n_ticks + 1):
         if (
             k == n_ticks
+            or flying[k] != flying[start]
             or config_index[k] != config_index[start]
-            or not np.array_equal(U[k], U[start])
+            or not np.array_equal(Ua[k], Ua[start], equal_nan=True)
         ):
-            tau, vmax = configs[config_index[start]]
-            segments.append(
-                TruthSegment(
-                    start * dt,
-                    k * dt,
-                    tuple(float(c) for c in U[start]),
-                    tau,
-                    vmax,
-                    config_index[start],
-                )  # fmt: skip
-            )
+            if flying[start]:
+                tau, vmax = configs[config_index[start]]
+                segments.append(
+                    TruthSegment(
+                        start * dt,
+                        k * dt,
+                        tuple(float(c) for c in Ua[start]),
+                        tau,
+                        vmax,
+                        config_index[start],
+                    )  # fmt: skip
+                )
             start = k
     truth = EntityTruth(
         entity=pe.entity,
@@ -943,32 +1190,47 @@ def _run_entity(pe: PlannedEntity, end_ns: int, tick_ns: int, scheme: str) -> _R
         configurations=MappingProxyType(configs),
         modules=MappingProxyType(modules),
         segments=tuple(segments),
-        end_s=end_ns / 1e9,
+        end_s=(end_ns + offset * tick_ns) / 1e9,
         declared=pe.declare,
     )
-    return _Run(V, X, U, TAU, messages, truth)
+    return _Run(Va, Xa, Ua, TAUa, [tuple(m) for m in messages], truth, VSa, XSa, warps,
+                hidden, injected)  # fmt: skip
 
 
 def _samples(
-    run: _Run, end_ns: int, tick_ns: int, scheme: str, rate_hz: float | None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sample times (ns from start) and noise-free velocity/position there."""
+    run: _Run,
+    end_ns: int,
+    tick_ns: int,
+    scheme: str,
+    rate_hz: float | None,
+    clock: TidiClock | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sample times (log ns from start), noise-free velocity/position, simulation ns."""
     V, X, U, TAU = run.tick_v, run.tick_x, run.tick_u, run.tick_tau
+    VS = run.tick_v[:-1] if run.start_v is None else run.start_v
+    XS = run.tick_x[:-1] if run.start_x is None else run.start_x
     n_ticks = len(TAU)
     if rate_hz is None:
         ns = np.arange(n_ticks + 1, dtype=np.int64) * tick_ns
         keep = ns <= max(end_ns, 0)
         keep[0] = True
-        return ns[keep], V[keep], X[keep]
-    n = int(math.floor(end_ns * rate_hz / 1e9 + 1e-9)) + 1
-    ns = np.array([round(j * 1e9 / rate_hz) for j in range(n)], dtype=np.int64)
-    ns = ns[ns <= end_ns]
+        keep &= ~_hidden(ns, run.hidden)
+        ns = ns[keep]
+        wall = ns if clock is None else clock.wall_ns(ns)
+        return wall, V[keep], X[keep], ns
+    end_wall = end_ns if clock is None else int(clock.wall_ns(end_ns))
+    n = int(math.floor(end_wall * rate_hz / 1e9 + 1e-9)) + 1
+    wall = np.array([round(j * 1e9 / rate_hz) for j in range(n)], dtype=np.int64)
+    wall = wall[wall <= end_wall]
+    ns = wall if clock is None else clock.sim_ns(wall)
+    keep = ~_hidden(ns, run.hidden)
+    wall, ns = wall[keep], ns[keep]
     t = ns / 1e9
     tick_t = np.arange(n_ticks + 1) * (tick_ns / 1e9)
     if scheme == "euler":
         v = np.column_stack([np.interp(t, tick_t, V[:, i]) for i in range(3)])
         x = np.column_stack([np.interp(t, tick_t, X[:, i]) for i in range(3)])
-        return ns, v, x
+        return wall, v, x, ns
     k = np.minimum(ns // tick_ns, n_ticks - 1)
     v = np.empty((ns.size, 3))
     x = np.empty((ns.size, 3))
@@ -978,12 +1240,24 @@ def _samples(
         if lo == hi:
             continue
         t0 = tick_t[j]
-        v[lo:hi] = model.step_velocity(t[lo:hi], t0, V[j], U[j], TAU[j])
-        x[lo:hi] = model.step_position(t[lo:hi], t0, X[j], V[j], U[j], TAU[j])
+        if j in run.warps:
+            j0, v0, x0, d, peak, T = run.warps[j]
+            v[lo:hi], x[lo:hi] = warp_state(t[lo:hi] - tick_t[j0], v0, x0, d, peak, T)
+            continue
+        v[lo:hi] = model.step_velocity(t[lo:hi], t0, VS[j], U[j], TAU[j])
+        x[lo:hi] = model.step_position(t[lo:hi], t0, XS[j], VS[j], U[j], TAU[j])
     on_tick = ns % tick_ns == 0
     v[on_tick] = V[ns[on_tick] // tick_ns]
     x[on_tick] = X[ns[on_tick] // tick_ns]
-    return ns, v, x
+    return wall, v, x, ns
+
+
+def _hidden(ns: np.ndarray, intervals: Sequence[tuple[int, int]]) -> np.ndarray:
+    """Which simulation times fall strictly inside one of the open intervals."""
+    out = np.zeros(ns.shape, bool)
+    for lo, hi in intervals:
+        out |= (ns > lo) & (ns < hi)
+    return out
 
 
 def simulate(
@@ -1007,6 +1281,10 @@ def simulate(
     module_kind: str = "afterburner",
     start_ns: int = START_NS,
     compression: str = "zstd",
+    disturb: str | Iterable | Mapping | None = None,
+    tidi: str | TidiStretch | Iterable | None = None,
+    tick_field: bool | None = None,
+    rotate_s: float | None = None,
 ) -> SimulationTruth:
     """Simulate ships on a server and write the trace as an ident log.
 
@@ -1052,6 +1330,25 @@ def simulate(
         MCAP log_time of t = 0, ns.
     compression : {"zstd", "lz4", "none"}
         Chunk compression when ``out`` is a path.
+    disturb : str, sequence of Disturbance, or Mapping, optional
+        Disturbances of a live server (:mod:`ident.disturb`): a spec such as
+        ``"collision,warp:2,gap:1:30"`` for every entity, or a mapping entity -> spec.
+        Their draws come from their own stream (seeded by ``seed``), so the noise of
+        a run does not change when disturbances are added. Each injected event is in
+        the truth (:attr:`EntityTruth.events`).
+    tidi : str, TidiStretch or sequence of them, optional
+        Time dilation, ``"FACTOR[:START:END]"`` with EVE's factor ``0 < FACTOR <= 1``
+        (0.3: a tick takes 1 / 0.3 = 3.33 s of wall time); START, END in simulation s.
+        Messages are logged at wall-clock time; the stretches are in the truth.
+    tick_field : bool, optional
+        Write the server tick number ``tick`` on ``/ship/state`` (log format 1.1);
+        default on for tick-rate logs. Not available with ``rate_hz``.
+    rotate_s : float, optional
+        Split the recording into files of this much log time each (like
+        ``ros2 bag record --max-bag-duration``): ``out`` ``flight.mcap`` becomes
+        ``flight_0.mcap``, ``flight_1.mcap``, ...; every file after the first starts
+        with the attributes of each entity it holds, logged again at its start time.
+        The files are in the truth (:attr:`SimulationTruth.files`).
 
     Returns
     -------
@@ -1091,6 +1388,15 @@ def simulate(
             raise ConfigError(f"duration must be positive, got {duration!r}")
     if not isinstance(start_ns, int) or start_ns < 0:
         raise ConfigError(f"start_ns must be a non-negative integer, got {start_ns!r}")
+    if tick_field is None:
+        tick_field = rate_hz is None
+    elif tick_field and rate_hz is not None:
+        raise ConfigError("the tick field is for tick-rate logs; it cannot be used with rate_hz")
+    if rotate_s is not None:
+        _check_number("rotate_s", rotate_s)
+        if _ns(rotate_s) <= 0:
+            raise ConfigError(f"rotate_s must be positive, got {rotate_s!r}")
+    stretches = parse_tidi(tidi) if tidi is not None else ()
     catalogue = tuple(catalogue)
 
     if plan is None:
@@ -1105,16 +1411,35 @@ def simulate(
         raise ConfigError(f"plan must be a Plan, a dict or a path, got {type(plan).__name__}")
 
     rng = np.random.default_rng(seed)
-    all_messages: list = []
-    truths: dict[str, EntityTruth] = {}
-    for index, pe in enumerate(plan.entities):
+    rng_disturb = np.random.default_rng([seed, 0x5EED])
+    per_entity = _resolve_disturb(disturb, plan)
+    runs = []
+    for pe in plan.entities:
         end_s = duration if duration is not None else pe.duration_s or plan.duration_s
         if end_s is None:
             end_s = _settled_end(pe, tick_ns)
         end_ns = _ns(end_s)
-        run = _run_entity(pe, end_ns, tick_ns, scheme)
-        truths[pe.entity] = run.truth
-        ns, v, x = _samples(run, end_ns, tick_ns, scheme, rate_hz)
+        wanted = per_entity.get(pe.entity, ())
+        scheduled = _schedule(pe, wanted, end_ns, tick_ns, rng_disturb) if wanted else ()
+        run = _run_entity(pe, end_ns, tick_ns, scheme, scheduled, rng_disturb)
+        runs.append((pe, _ns(run.truth.end_s), run))
+    clock = None
+    if stretches:
+        clock = TidiClock(stretches, tick_ns, max(len(r.tick_tau) for _, _, r in runs) + 1)
+
+    def wall(ns: int) -> int:
+        return ns if clock is None else int(clock.wall_ns(ns))
+
+    all_messages: list = []
+    truths: dict[str, EntityTruth] = {}
+    for index, (pe, end_ns, run) in enumerate(runs):
+        events = tuple(
+            TruthEvent(kind, wall(a) / 1e9, wall(b) / 1e9, size, UNITS[kind],
+                       MappingProxyType({**detail, "sim_start_s": a / 1e9, "sim_end_s": b / 1e9}))
+            for kind, a, b, size, detail in run.events
+        )  # fmt: skip
+        truths[pe.entity] = _with_events(run.truth, events, per_entity.get(pe.entity) is not None)
+        ns, v, x, sim_ns = _samples(run, end_ns, tick_ns, scheme, rate_hz, clock)
         if states != "position" and noise_v > 0:
             v = v + rng.normal(0.0, noise_v, v.shape)
         if states != "velocity" and noise_x > 0:
@@ -1124,21 +1449,37 @@ def simulate(
         if quantize_x > 0:
             x = np.round(x / quantize_x) * quantize_x
         keep = rng.random(ns.size) >= drop if drop > 0 else np.ones(ns.size, bool)
-        for ns_i, v_i, x_i in zip(
-            ns[keep].tolist(), v[keep].tolist(), x[keep].tolist(), strict=True
+        ticks = (sim_ns // tick_ns)[keep].tolist() if tick_field else [None] * int(keep.sum())
+        for ns_i, v_i, x_i, tick_i in zip(
+            ns[keep].tolist(), v[keep].tolist(), x[keep].tolist(), ticks, strict=True
         ):
             state = {}
             if states != "position":
                 state["velocity"] = v_i
             if states != "velocity":
                 state["position"] = x_i
+            if tick_i is not None:
+                state["tick"] = tick_i
             run.messages.append((ns_i, _RANK["state"], 0, "state", state))
-        all_messages.extend((m[0], m[1], index, m[2], pe.entity, m[3], m[4]) for m in run.messages)
+        for m in run.messages:
+            t = m[0] if m[3] == "state" else wall(m[0])
+            all_messages.append((t, m[1], index, m[2], pe.entity, m[3], m[4]))
 
     all_messages.sort(key=lambda m: m[:4])
     counts = {kind: 0 for kind in _RANK}
     for m in all_messages:
         counts[m[5]] += 1
+    parts = _rotate(all_messages, _ns(rotate_s)) if rotate_s is not None else None
+    files: tuple = ()
+    if parts is not None:
+        names = _rotated_names(out, len(parts)) if isinstance(out, (str, os.PathLike)) else None
+        files = tuple(
+            MappingProxyType({
+                "path": None if names is None else os.path.basename(names[i]),
+                "t_start_s": lo / 1e9, "t_end_s": hi / 1e9, "n_messages": len(msgs),
+            })
+            for i, (lo, hi, msgs) in enumerate(parts)
+        )  # fmt: skip
     truth = SimulationTruth(
         entities=MappingProxyType(truths),
         tick_s=tick_ns / 1e9,
@@ -1153,15 +1494,93 @@ def simulate(
         drop=float(drop),
         seed=seed,
         n_messages=MappingProxyType(counts),
+        tick_field=bool(tick_field),
+        tidi=tuple(MappingProxyType(s) for s in clock.truth()) if clock is not None else (),
+        rotate_s=None if rotate_s is None else float(rotate_s),
+        files=files,
     )
     if out is None:
         return truth
     if isinstance(out, LogWriter):
+        if parts is not None:
+            raise ConfigError("rotate_s needs an output path (files are named from it)")
         _write(out, all_messages, start_ns)
+    elif parts is not None:
+        _write_rotated(names, parts, start_ns, compression)
     else:
         with LogWriter(out, compression=compression) as writer:
             _write(writer, all_messages, start_ns)
     return truth
+
+
+def _resolve_disturb(disturb, plan: Plan) -> dict[str, tuple[Disturbance, ...]]:
+    """Disturbances per entity from a spec for all of them or a mapping by entity."""
+    if disturb is None:
+        return {}
+    if isinstance(disturb, Mapping):
+        names = {pe.entity for pe in plan.entities}
+        unknown = sorted(set(disturb) - names)
+        if unknown:
+            raise ConfigError(f"disturb names unknown entities: {', '.join(unknown)}")
+        return {str(k): parse_disturb(v) for k, v in disturb.items()}
+    spec = parse_disturb(disturb)
+    return {pe.entity: spec for pe in plan.entities}
+
+
+def _with_events(truth: EntityTruth, events: tuple, disturbed: bool) -> EntityTruth:
+    if not disturbed and not events:
+        return truth
+    values = {name: getattr(truth, name) for name in EntityTruth.__slots__}
+    values["events"] = events
+    values["disturbed"] = True
+    return EntityTruth(**values)
+
+
+def _rotate(messages: list, rotate_ns: int) -> list[tuple[int, int, list]]:
+    """Split time-sorted messages into files of ``rotate_ns`` log time each.
+
+    Every file after the first starts with the attributes of each entity it holds,
+    logged again at the file's start time. Windows without messages make no file.
+    """
+    attributes = {m[4]: m for m in messages if m[5] == "attributes"}
+    windows: dict[int, list] = {}
+    for m in messages:
+        windows.setdefault(m[0] // rotate_ns, []).append(m)
+    parts = []
+    for w in sorted(windows):
+        msgs = windows[w]
+        lo = w * rotate_ns
+        if parts:
+            present = []
+            for m in msgs:
+                if m[4] in attributes and m[4] not in present and m[5] != "attributes":
+                    present.append(m[4])
+            repeated = [(lo, *attributes[e][1:]) for e in present]
+            msgs = sorted(repeated + [m for m in msgs if m[5] != "attributes" or m[0] > lo],
+                          key=lambda m: m[:4])  # fmt: skip
+        parts.append((lo, lo + rotate_ns, msgs))
+    return parts
+
+
+def _rotated_names(out: str | os.PathLike, n: int) -> list[str]:
+    """``flight.mcap`` -> ``flight_0.mcap``, ``flight_1.mcap``, ..."""
+    root, ext = os.path.splitext(os.fspath(out))
+    return [f"{root}_{i}{ext or '.mcap'}" for i in range(n)]
+
+
+def _write_rotated(names: list[str], parts: list, start_ns: int, compression: str) -> None:
+    """Write every part, or (on an error) none of them."""
+    done = []
+    try:
+        for name, (_, _, msgs) in zip(names, parts, strict=True):
+            with LogWriter(name, compression=compression) as writer:
+                _write(writer, msgs, start_ns)
+            done.append(name)
+    except BaseException:
+        for name in done:
+            with contextlib.suppress(OSError):
+                os.unlink(name)
+        raise
 
 
 def _settled_end(pe: PlannedEntity, tick_ns: int) -> float:

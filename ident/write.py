@@ -114,8 +114,9 @@ class LogWriter:
         *,
         velocity: Sequence[float] | None = None,
         position: Sequence[float] | None = None,
+        tick: int | None = None,
     ) -> None:
-        """A state sample: velocity (m/s) and/or position (m)."""
+        """A state sample: velocity (m/s) and/or position (m); ``tick``: server tick number."""
         if velocity is None and position is None:
             raise ValueError("a state needs velocity or position")
         msg: dict = {"entity": str(entity)}
@@ -123,6 +124,8 @@ class LogWriter:
             msg["velocity"] = _vec(velocity)
         if position is not None:
             msg["position"] = _vec(position)
+        if tick is not None:
+            msg["tick"] = int(tick)
         self.write(STATE_TOPIC, log_time_ns, msg)
 
     def command(

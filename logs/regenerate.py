@@ -49,8 +49,12 @@ RECIPES: dict[str, dict] = {
 
 
 def build(name: str, out_dir: Path) -> SimulationTruth:
-    """Write ``out_dir/NAME.mcap`` and ``out_dir/NAME.truth.json`` for one recipe."""
-    kwargs = dict(RECIPES[name])
+    """Write ``out_dir/NAME.mcap`` and ``out_dir/NAME.truth.json`` for one recipe.
+
+    The sample logs predate log format 1.1: they are made without the ``tick`` field
+    (``tick_field=False``), so they stay 1.0 logs that every reader must accept.
+    """
+    kwargs = {"tick_field": False, **RECIPES[name]}
     if "plan" in kwargs:
         kwargs["plan"] = HERE / kwargs["plan"]
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -355,7 +355,7 @@ def test_noise_quantisation_and_drop(tmp_path):
 def test_states_option(tmp_path, states):
     _, log = run(tmp_path, "Rifter", states=states)
     keys = {tuple(sorted(k for k in p if k != "entity")) for _, p in log["/ship/state"]}
-    assert keys == {(states,)}
+    assert keys == {tuple(sorted((states, "tick")))}
 
 
 def test_plates_add_flown_mass_but_not_declared_mass(tmp_path):
