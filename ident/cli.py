@@ -108,7 +108,24 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         kwargs["states"] = args.states
     if args.duration:
         kwargs["duration"] = args.duration
-    simulate.simulate(args.out, **kwargs)
+    kwargs.update(tidi=args.tidi, tick_field=args.tick_field, rotate_s=args.rotate)
+    if args.fleet is not None:
+        for key in ("ships", "plan", "noise_v", "noise_x", "seed", "plates_kg", "module_kind"):
+            kwargs.pop(key)
+        truth = simulate.simulate_disturbed_fleet(
+            args.out,
+            args.fleet,
+            args.fraction,
+            [k for k in (args.disturb or "collision,warp,gap,teleport,session_change").split(",")
+             if k.strip()],
+            args.noise_v,
+            args.seed,
+            **kwargs,
+        )  # fmt: skip
+    else:
+        truth = simulate.simulate(args.out, disturb=args.disturb, **kwargs)
+    if args.truth:
+        write_atomic(args.truth, json.dumps(truth.to_dict(), indent=1, sort_keys=True) + "\n")
     return EXIT_OK
 
 
@@ -239,6 +256,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plates", type=float, default=0.0, metavar="KG", help="armour plates, kg")
     p.add_argument("--module", choices=["afterburner", "microwarpdrive"], default="afterburner")
     p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument(
+        "--disturb",
+        metavar="KIND[:N[:SIZE]],...",
+        help="live-server disturbances per ship: collision, warp, teleport, gap, "
+        "session_change (N per ship, default 1; SIZE in the kind's unit, see ident.disturb)",
+    )
+    p.add_argument(
+        "--tidi",
+        action="append",
+        metavar="FACTOR[:START:END]",
+        help="time dilation, EVE's factor 0 < FACTOR <= 1 (0.3: a 1 s tick takes 3.33 s of "
+        "log time), START-END in simulation s (default all); repeatable",
+    )
+    p.add_argument(
+        "--rotate",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="split into files of this much log time: OUT_0.mcap, OUT_1.mcap, ...",
+    )
+    p.add_argument(
+        "--tick-field",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="write the server tick number on /ship/state (log format 1.1; "
+        "default on for tick-rate logs)",
+    )
+    p.add_argument(
+        "--fleet",
+        type=int,
+        default=None,
+        metavar="N",
+        help="N catalogue ships with --noise-v noise (m/s and m), a --fraction of them "
+        "meeting one --disturb event each (kinds dealt in turn)",
+    )
+    p.add_argument("--fraction", type=float, default=0.75, help="with --fleet (default 0.75)")
+    p.add_argument("--truth", metavar="FILE", help="write the ground truth (JSON) here")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("fit", help="fit tau, VMAX, inertia and mass")

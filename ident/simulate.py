@@ -170,6 +170,7 @@ __all__ = [
     "load_plan",
     "parse_plan",
     "simulate",
+    "simulate_disturbed_fleet",
 ]
 
 #: Default MCAP log_time of t = 0, ns.
@@ -906,23 +907,34 @@ def _schedule(
     tick_ns: int,
     rng: np.random.Generator,
 ) -> list[tuple[int, str, float]]:
-    """Plan ticks of the entity's disturbances: (tick, kind, size), in tick order."""
+    """Plan ticks of the entity's disturbances: (tick, kind, size), in tick order.
+
+    A disturbance starts at least ``margin = max(2, ceil(2 tau / tick))`` ticks from
+    any action's effect, from the ends, and from the other disturbances (a gap's
+    dropped ticks may cover an action: it is bridged across the command change).
+    """
     dt = tick_ns / 1e9
     n_plan = max(1, -(-end_ns // tick_ns))
     tau = pe.ship.configuration(None, pe.plates_kg)[0]
     margin = max(2, math.ceil(2 * tau / dt))
-    free = np.zeros(n_plan, bool)
-    free[margin : max(margin, n_plan - margin)] = True
+    inside = np.zeros(n_plan, bool)
+    inside[margin : max(margin, n_plan - margin)] = True
+    clear = inside.copy()  # away from actions
     for eff in _effect_ticks(pe, end_ns, tick_ns):
-        free[max(0, eff - margin) : eff + margin + 1] = False
+        clear[max(0, eff - margin) : eff + margin + 1] = False
+    undisturbed = np.ones(n_plan, bool)
     chosen = []
     for d in wanted:
         for _ in range(d.draw_count(rng)):
-            span = round(d.value / dt) if d.kind == "gap" else 0
-            ok = free.copy()
-            if span:  # the whole gap and a margin after it must be free
-                ok[:n_plan] &= np.array(
-                    [free[k : k + span + margin + 1].all() for k in range(n_plan)]
+            span = max(1, round(d.value / dt)) if d.kind == "gap" else 0
+            ok = clear & undisturbed
+            if span:  # the dropped ticks and a margin after them: inside, undisturbed
+                ok &= np.array(
+                    [
+                        k + span + margin < n_plan
+                        and (inside & undisturbed)[k : k + span + margin + 1].all()
+                        for k in range(n_plan)
+                    ]
                 )
             candidates = np.flatnonzero(ok)
             if candidates.size == 0:
@@ -931,7 +943,7 @@ def _schedule(
                     f"clear of actions and other disturbances; lengthen the flight or ask fewer)"
                 )
             k = int(candidates[rng.integers(candidates.size)])
-            free[max(0, k - margin) : k + span + margin + 1] = False
+            undisturbed[max(0, k - margin) : k + span + margin + 1] = False
             chosen.append((k, d.kind, d.value))
     return sorted(chosen)
 
@@ -1513,16 +1525,86 @@ def simulate(
     return truth
 
 
+def simulate_disturbed_fleet(
+    out: str | os.PathLike | LogWriter | None,
+    n_ships: int = 40,
+    fraction_disturbed: float = 0.75,
+    kinds: Sequence[str] = ("collision", "warp", "gap", "teleport", "session_change"),
+    noise: float = 1.0,
+    seed: int = 0,
+    *,
+    catalogue: Iterable[Ship] = SEED_FLEET,
+    **kwargs: Any,
+) -> SimulationTruth:
+    """A fleet from the catalogue where a given fraction of ships meets one event each.
+
+    The acceptance fleet of real-server traces: ``n_ships`` ships, the catalogue's
+    ships in turn (40 ships: the seed's 20 twice), each through the default scenario
+    with 1 s ticks, Gaussian noise ``noise`` m/s on velocity and ``noise`` m on
+    position; exactly ``round(fraction_disturbed * n_ships)`` ships, drawn at random,
+    meet one disturbance each, the kinds dealt in turn (``kinds`` repeated) over a
+    random order of those ships.
+
+    Parameters
+    ----------
+    out : str, PathLike, LogWriter or None
+        Where the log goes (as :func:`simulate`).
+    n_ships : int
+        Number of ships (>= 1).
+    fraction_disturbed : float
+        Fraction of ships with one event, in [0, 1].
+    kinds : sequence of str
+        Disturbance kinds dealt, each ``KIND[:COUNT[:SIZE]]`` (:mod:`ident.disturb`).
+    noise : float
+        Noise standard deviation, m/s on velocity and m on position.
+    seed : int
+        Seed of the choice of ships and of :func:`simulate`.
+    catalogue : iterable of Ship
+    **kwargs
+        More :func:`simulate` options (``tidi``, ``rotate_s``, ``states``, ...).
+
+    Returns
+    -------
+    SimulationTruth
+        Every entity has ``events`` (empty for the clean ships).
+    """
+    catalogue = tuple(catalogue)
+    if isinstance(n_ships, bool) or not isinstance(n_ships, int) or n_ships < 1:
+        raise ConfigError(f"n_ships must be a positive integer, got {n_ships!r}")
+    _check_number("fraction_disturbed", fraction_disturbed)
+    if fraction_disturbed > 1:
+        raise ConfigError(f"fraction_disturbed must be in [0, 1], got {fraction_disturbed!r}")
+    kinds = [str(k) for k in ([kinds] if isinstance(kinds, str) else kinds)]
+    for kind in kinds:
+        parse_disturb(kind)
+    if not kinds and fraction_disturbed > 0:
+        raise ConfigError("no disturbance kinds to deal")
+    _check_number("noise", noise)
+    if not catalogue:
+        raise ConfigError("an empty catalogue")
+    plan = default_plan(
+        [catalogue[i % len(catalogue)] for i in range(n_ships)], catalogue=catalogue
+    )
+    rng = np.random.default_rng([seed, 0xF1EE7])
+    n_disturbed = round(fraction_disturbed * n_ships)
+    chosen = rng.permutation(n_ships)[:n_disturbed]
+    disturb = {plan.entities[int(j)].entity: kinds[i % len(kinds)] for i, j in enumerate(chosen)}
+    kwargs.setdefault("noise_v", noise)
+    kwargs.setdefault("noise_x", noise)
+    return simulate(out, plan=plan, catalogue=catalogue, seed=seed, disturb=disturb, **kwargs)
+
+
 def _resolve_disturb(disturb, plan: Plan) -> dict[str, tuple[Disturbance, ...]]:
     """Disturbances per entity from a spec for all of them or a mapping by entity."""
     if disturb is None:
         return {}
     if isinstance(disturb, Mapping):
         names = {pe.entity for pe in plan.entities}
-        unknown = sorted(set(disturb) - names)
+        unknown = sorted(set(map(str, disturb)) - names)
         if unknown:
             raise ConfigError(f"disturb names unknown entities: {', '.join(unknown)}")
-        return {str(k): parse_disturb(v) for k, v in disturb.items()}
+        given = {str(k): parse_disturb(v) for k, v in disturb.items()}
+        return {pe.entity: given.get(pe.entity, ()) for pe in plan.entities}
     spec = parse_disturb(disturb)
     return {pe.entity: spec for pe in plan.entities}
 
