@@ -767,3 +767,330 @@ def test_sample_client_log_is_noisy_positions_at_10hz():
     np.testing.assert_allclose(np.diff(t), 0.1, atol=1e-9)
     truth = json.loads((LOGS / "client_10hz_position_noisy.truth.json").read_text())
     assert truth["noise_x"] == 3.0 and truth["rate_hz"] == 10.0
+
+
+# --------------------------------------------------------------------------- live-server traces
+
+
+def entity_states(log, entity):
+    """[(t_s, payload)] of one entity's states, in file order."""
+    return [(t, p) for t, p in log["/ship/state"] if p["entity"] == entity]
+
+
+def test_tick_field_is_written_and_read_back_with_plain_mcap(tmp_path):
+    truth, log = run(tmp_path, "Rifter")
+    assert truth.tick_field and truth.to_dict()["tick_field"] is True
+    rows = entity_states(log, "rifter-1")
+    ticks = [p["tick"] for _, p in rows]
+    assert ticks == list(range(len(rows)))
+    assert all(isinstance(p["tick"], int) for _, p in rows)
+    np.testing.assert_allclose([t for t, _ in rows], np.array(ticks) * truth.tick_s, atol=1e-9)
+    # the schema in the file declares it (format 1.1) and the mode warp
+    with open(tmp_path / "log.mcap", "rb") as fh:
+        schemas = {
+            s.name: json.loads(s.data) for s in make_reader(fh).get_summary().schemas.values()
+        }
+    assert schemas["ident.ShipState"]["properties"]["tick"]["type"] == "integer"
+    assert "warp" in schemas["ident.ShipCommand"]["properties"]["mode"]["enum"]
+    # off on request; never on client-rate logs
+    _, log = run(tmp_path, "Rifter", name="no.mcap", tick_field=False)
+    assert not any("tick" in p for _, p in log["/ship/state"])
+    _, log = run(tmp_path, "Rifter", name="client.mcap", rate_hz=5.0)
+    assert not any("tick" in p for _, p in log["/ship/state"])
+    with pytest.raises(ConfigError, match="tick field"):
+        simulate(None, "Rifter", rate_hz=5.0, tick_field=True)
+
+
+def test_tick_field_counts_simulation_ticks_with_a_longer_tick(tmp_path):
+    _, log = run(tmp_path, "Rifter", tick_s=2.0)
+    rows = entity_states(log, "rifter-1")
+    assert [p["tick"] for _, p in rows] == list(range(len(rows)))
+    np.testing.assert_allclose([t for t, _ in rows], 2.0 * np.arange(len(rows)), atol=1e-9)
+
+
+def test_collision_is_an_unlogged_kick_then_the_same_tau(tmp_path):
+    clean, clean_log = run(tmp_path, "Rifter", name="clean.mcap")
+    truth, log = run(tmp_path, "Rifter", disturb="collision", seed=5)
+    (ev,) = truth["rifter-1"].events
+    assert ev.kind == "collision" and ev.t_start_s == ev.t_end_s and ev.unit == "m/s"
+    kick = np.array(ev.detail["kick_mps"])
+    assert ev.size == pytest.approx(0.4 * 441.0) == pytest.approx(np.linalg.norm(kick))
+    assert truth.n_messages == clean.n_messages  # no message added, none logged for it
+    assert log["/ship/command"] == clean_log["/ship/command"]
+    t, v = states_of(log, "rifter-1")
+    _, v0 = states_of(clean_log, "rifter-1")
+    k = round(ev.t_start_s)
+    np.testing.assert_array_equal(v[: k + 1], v0[: k + 1])  # sampled before the kick
+    # after the kick the difference relaxes with the same tau (exact update, same command)
+    factor = math.exp(-1.0 / truth["rifter-1"].tau_s)
+    seg_end = next(s.end_s for s in truth["rifter-1"].segments if s.start_s <= k < s.end_s)
+    for n in range(1, int(seg_end) - k + 1):
+        np.testing.assert_allclose(v[k + n] - v0[k + n], kick * factor**n, atol=1e-9)
+    d = json.loads(json.dumps(truth.to_dict()))["entities"][0]["events"]
+    assert d[0]["kind"] == "collision" and d[0]["size"] == pytest.approx(176.4)
+
+
+def test_teleport_jumps_the_position_only(tmp_path):
+    clean, clean_log = run(tmp_path, "Rifter", name="clean.mcap")
+    truth, log = run(tmp_path, "Rifter", disturb="teleport:1:5000")
+    (ev,) = truth["rifter-1"].events
+    assert ev.kind == "teleport" and ev.size == 5000.0 and ev.unit == "m"
+    k = round(ev.t_start_s)
+    _, v = states_of(log, "rifter-1")
+    _, v0 = states_of(clean_log, "rifter-1")
+    np.testing.assert_array_equal(v, v0)
+    _, x = states_of(log, "rifter-1", "position")
+    _, x0 = states_of(clean_log, "rifter-1", "position")
+    np.testing.assert_array_equal(x[: k + 1], x0[: k + 1])
+    jump = np.broadcast_to(ev.detail["jump_m"], x0[k + 1 :].shape)
+    np.testing.assert_allclose(x[k + 1 :] - x0[k + 1 :], jump, atol=1e-6)
+    assert np.linalg.norm(ev.detail["jump_m"]) == pytest.approx(5000.0)
+
+
+def test_gap_drops_exactly_its_samples(tmp_path):
+    clean, clean_log = run(tmp_path, "Rifter", name="clean.mcap")
+    truth, log = run(tmp_path, "Rifter", disturb="gap:1:7", seed=2)
+    (ev,) = truth["rifter-1"].events
+    assert ev.kind == "gap" and ev.detail["missing_ticks"] == 7 and ev.size == 8.0
+    t, v = states_of(log, "rifter-1")
+    t0, v0 = states_of(clean_log, "rifter-1")
+    assert truth.n_messages["state"] == clean.n_messages["state"] - 7 == t.size
+    missing = sorted(set(np.round(t0).astype(int)) - set(np.round(t).astype(int)))
+    assert missing == list(range(round(ev.t_start_s) + 1, round(ev.t_end_s)))
+    keep = ~np.isin(np.round(t0).astype(int), missing)
+    np.testing.assert_array_equal(v, v0[keep])  # the motion goes on unchanged
+
+
+def test_warp_aligns_warps_lands_at_rest_and_resumes(tmp_path):
+    truth, log = run(tmp_path, "Rifter", disturb="warp", seed=1)
+    e = truth["rifter-1"]
+    (ev,) = e.events
+    assert ev.kind == "warp" and ev.detail["ticks"] == 20 and ev.t_end_s - ev.t_start_s == 20
+    cmds = [(t, p) for t, p in log["/ship/command"] if p["entity"] == "rifter-1"]
+    modes = [p.get("mode") for _, p in cmds]
+    i = modes.index("align")
+    align_t, align = cmds[i]
+    warp_t, warp = cmds[i + 1]
+    assert (
+        warp["mode"] == "warp" and warp_t == ev.t_start_s and align_t == ev.detail["align_start_s"]
+    )
+    assert warp["direction"] == align["direction"] and warp["speed_fraction"] == 1.0
+    resumed_t, resumed = cmds[i + 2]
+    assert resumed_t == ev.t_end_s and resumed == cmds[i - 1][1]  # the command before, again
+    t, v = states_of(log, "rifter-1")
+    by_t = dict(zip(np.round(t).astype(int).tolist(), v, strict=True))
+    d = np.array(warp["direction"])
+    # aligned: first tick at >= 75 % VMAX along the warp direction
+    ticks = range(round(align_t), round(warp_t) + 1)
+    along = [by_t[k] @ d for k in ticks]
+    vmax = next(s.vmax_mps for s in e.segments if s.start_s <= align_t < s.end_s)
+    assert along[-1] >= 0.75 * vmax and all(a < 0.75 * vmax for a in along[:-1])
+    speeds = [np.linalg.norm(by_t[k]) for k in range(round(warp_t) + 1, round(ev.t_end_s))]
+    assert max(speeds) == pytest.approx(3 * 1.496e11, rel=1e-3) and min(speeds) > 441
+    assert np.linalg.norm(by_t[round(ev.t_end_s)]) == 0.0
+    assert ev.detail["distance_m"] > 5 * 1.496e11
+    # the rest of the plan is shifted by the inserted ticks; the warp is no truth segment
+    shift = round(ev.t_end_s) - round(align_t)
+    clean = simulate(None, "Rifter")
+    assert e.end_s == clean["rifter-1"].end_s + shift
+    assert all(s.end_s <= warp_t or s.start_s >= ev.t_end_s for s in e.segments)
+
+
+def test_session_change_stops_samples_and_resumes_at_rest_elsewhere(tmp_path):
+    clean = simulate(None, "Rifter")
+    truth, log = run(tmp_path, "Rifter", disturb="session_change:1:30", seed=4)
+    e = truth["rifter-1"]
+    (ev,) = e.events
+    assert ev.kind == "session_change" and ev.t_end_s - ev.t_start_s == 30
+    assert ev.detail["missing_ticks"] == 29 and ev.detail["speed_before_mps"] > 1
+    t, v = states_of(log, "rifter-1")
+    _, x = states_of(log, "rifter-1", "position")
+    i = int(np.flatnonzero(np.round(t) == round(ev.t_start_s))[0])
+    assert t[i + 1] - t[i] == pytest.approx(30.0)
+    np.testing.assert_array_equal(v[i + 1], 0.0)
+    np.testing.assert_allclose(x[i + 1] - x[i], ev.detail["jump"], rtol=1e-9)
+    assert np.linalg.norm(ev.detail["jump"]) == pytest.approx(1e7)
+    assert e.end_s == clean["rifter-1"].end_s + 30
+    assert truth.n_messages["state"] == clean.n_messages["state"] + 30 - 29
+    resumed = [p for tc, p in log["/ship/command"] if tc == ev.t_end_s]
+    assert len(resumed) == 1
+
+
+def test_several_disturbances_and_counts(tmp_path):
+    truth = simulate(
+        None, ["Rokh", "Rokh"], disturb="collision:2,teleport,gap:0", seed=3, noise_v=1.0
+    )
+    for e in truth.entities.values():
+        kinds = sorted(ev.kind for ev in e.events)
+        assert kinds == ["collision", "collision", "teleport"]
+        starts = [ev.t_start_s for ev in e.events]
+        assert starts == sorted(starts) and len(set(starts)) == 3
+    # a fractional count: one event with that probability
+    fleet = simulate(None, [s.name for s in SEED_FLEET] * 5, disturb="collision:0.5", seed=1)
+    hit = sum(bool(e.events) for e in fleet.entities.values())
+    assert 30 <= hit <= 70
+    assert {len(e.events) for e in fleet.entities.values()} == {0, 1}
+
+
+def test_disturbances_do_not_change_the_noise_draws(tmp_path):
+    _, clean = run(tmp_path, "Rifter", name="a.mcap", noise_v=2.0, seed=8)
+    _, kicked = run(tmp_path, "Rifter", name="b.mcap", noise_v=2.0, seed=8, disturb="teleport")
+    _, v0 = states_of(clean, "rifter-1")
+    _, v1 = states_of(kicked, "rifter-1")
+    np.testing.assert_array_equal(v0, v1)
+
+
+@pytest.mark.parametrize(
+    ("spec", "match"),
+    [
+        ("bump", "unknown disturbance 'bump'"),
+        ("collision:x", "COUNT and SIZE must be numbers"),
+        ("collision:-1", "count must be >= 0"),
+        ("gap:1:0", "size must be positive"),
+        ("collision:1:1:1", "expected KIND"),
+        ("collision:40", "no room for another collision"),
+    ],
+)
+def test_bad_disturb_specs(spec, match):
+    with pytest.raises(ConfigError, match=match):
+        simulate(None, "Rifter", disturb=spec)
+
+
+def test_disturb_by_entity():
+    truth = simulate(None, ["Rifter", "Thorax"], disturb={"thorax-1": "warp"})
+    assert truth["rifter-1"].events == () and [e.kind for e in truth["thorax-1"].events] == ["warp"]
+    assert truth.to_dict()["entities"][0]["events"] == []
+    with pytest.raises(ConfigError, match="unknown entities: nobody"):
+        simulate(None, "Rifter", disturb={"nobody": "warp"})
+
+
+def test_time_dilation_stretches_the_ticks_in_log_time(tmp_path):
+    truth, log = run(tmp_path, "Rifter", tidi="0.3:40:80")
+    rows = entity_states(log, "rifter-1")
+    t = np.array([r[0] for r in rows])
+    ticks = np.array([r[1]["tick"] for r in rows])
+    assert ticks.tolist() == list(range(len(rows)))  # every tick still logged
+    dt = np.diff(t)
+    dilated = (ticks[:-1] >= 40) & (ticks[:-1] < 80)
+    np.testing.assert_allclose(dt[dilated], 1 / 0.3, atol=1e-9)
+    np.testing.assert_allclose(dt[~dilated], 1.0, atol=1e-9)
+    assert dilated.sum() == 40
+    (st,) = truth.tidi
+    assert st["factor"] == 0.3 and st["sim_start_s"] == 40 and st["sim_end_s"] == 80
+    assert st["t_start_s"] == 40.0 and st["t_end_s"] == pytest.approx(40 + 40 / 0.3, abs=1e-7)
+    # the physics is in simulation time: the samples equal the undilated run's
+    _, plain = run(tmp_path, "Rifter", name="plain.mcap")
+    _, v0 = states_of(plain, "rifter-1")
+    np.testing.assert_array_equal(np.array([r[1]["velocity"] for r in rows]), v0)
+    # a command issued mid-tick inside the stretch is logged at its wall-clock time
+    cmd_t = [tc for tc, p in log["/ship/command"]]
+    clean_t = [tc for tc, p in plain["/ship/command"]]
+    for tw, ts in zip(cmd_t, clean_t, strict=True):
+        expected = ts if ts <= 40 else (40 + (min(ts, 80) - 40) / 0.3 + max(ts - 80, 0))
+        assert tw == pytest.approx(expected, abs=1e-7)
+
+
+def test_time_dilation_whole_log_and_events_in_log_time(tmp_path):
+    truth, log = run(tmp_path, "Rifter", tidi="0.5", disturb="collision", seed=2)
+    (ev,) = truth["rifter-1"].events
+    assert ev.t_start_s == pytest.approx(2 * ev.detail["sim_start_s"])
+    t, _ = states_of(log, "rifter-1")
+    np.testing.assert_allclose(np.diff(t), 2.0, atol=1e-9)
+    for bad in ("0", "1.5", "0.3:50:10", "0.3:1", "x"):
+        with pytest.raises(ConfigError, match="time dilation"):
+            simulate(None, "Rifter", tidi=bad)
+    with pytest.raises(ConfigError, match="overlap"):
+        simulate(None, "Rifter", tidi=["0.3:0:50", "0.5:40:60"])
+
+
+def test_client_rate_under_time_dilation_samples_wall_clock(tmp_path):
+    truth, log = run(tmp_path, "Rifter", rate_hz=2.0, tidi="0.25:10:20")
+    t, v = states_of(log, "rifter-1")
+    np.testing.assert_allclose(np.diff(t), 0.5, atol=1e-9)  # the client's clock is the wall's
+    # 10 dilated ticks take 40 s of wall time: end at 124 + 30 s
+    assert t[-1] == pytest.approx(truth["rifter-1"].end_s + 30, abs=0.5)
+    # a sample at wall time 30 s is at simulation 10 + 20 / 4 = 15 s
+    _, plain = run(tmp_path, "Rifter", name="plain.mcap", rate_hz=2.0)
+    tp, vp = states_of(plain, "rifter-1")
+    np.testing.assert_allclose(v[np.isclose(t, 30.0)], vp[np.isclose(tp, 15.0)], atol=1e-9)
+
+
+def _messages(paths):
+    out = []
+    for path in paths:
+        with open(path, "rb") as fh:
+            for schema, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+                out.append((channel.topic, schema.name, message.log_time, message.data))
+    return out
+
+
+def test_rotated_files_split_by_time_and_repeat_the_attributes(tmp_path):
+    kwargs = dict(ships=["Rifter", "Thorax"], noise_v=1.0, seed=6, disturb="collision")
+    whole = simulate(tmp_path / "whole.mcap", **kwargs)
+    truth = simulate(tmp_path / "flight.mcap", rotate_s=50, **kwargs)
+    names = [f["path"] for f in truth.files]
+    end = max(e.end_s for e in whole.entities.values())
+    assert names == [f"flight_{i}.mcap" for i in range(math.ceil((end + 1e-9) / 50))]
+    assert not (tmp_path / "flight.mcap").exists()
+    assert truth.to_dict()["rotate_s"] == 50.0
+    attrs = []
+    rest = []
+    for i, name in enumerate(names):
+        msgs = _messages([tmp_path / name])
+        assert len(msgs) == truth.files[i]["n_messages"]
+        lo, hi = START_NS + i * 50_000_000_000, START_NS + (i + 1) * 50_000_000_000
+        assert all(lo <= m[2] < hi for m in msgs), name
+        head = [m for m in msgs if m[0] == "/ship/attributes"]
+        entities = {json.loads(m[3])["entity"] for m in msgs if m[0] != "/ship/attributes"}
+        assert {json.loads(m[3])["entity"] for m in head} == entities
+        assert msgs[: len(head)] == head and all(m[2] == lo for m in head)  # at the top
+        attrs.append(head)
+        rest.extend(m if i == 0 else m for m in msgs if i == 0 or m[0] != "/ship/attributes")
+    # the same attributes in every file
+    payload = {json.loads(m[3])["entity"]: m[3] for m in attrs[0]}
+    assert all(payload[json.loads(m[3])["entity"]] == m[3] for h in attrs for m in h)
+    # concatenated, without the repeats, the files are the unrotated run
+    assert rest == _messages([tmp_path / "whole.mcap"])
+    assert whole.to_dict()["entities"] == truth.to_dict()["entities"]
+
+
+def test_rotation_through_the_cli_writes_truth(tmp_path, capsys):
+    from ident.cli import main
+
+    out = tmp_path / "f.mcap"
+    code = main(["simulate", "-o", str(out), "--disturb", "gap,warp", "--tidi", "0.3:30:60",
+                 "--rotate", "60", "--truth", str(tmp_path / "f.truth.json")])  # fmt: skip
+    assert code == 0
+    truth = json.loads((tmp_path / "f.truth.json").read_text())
+    assert [f["path"] for f in truth["files"]] == sorted(p.name for p in tmp_path.glob("f_*.mcap"))
+    assert sorted(e["kind"] for e in truth["entities"][0]["events"]) == ["gap", "warp"]
+    assert truth["tidi"][0]["factor"] == 0.3 and truth["tick_field"] is True
+    assert main(["simulate", "-o", str(out), "--rotate", "-1"]) == 2
+    assert "rotate_s must be" in capsys.readouterr().err
+
+
+def test_disturbed_fleet_for_the_acceptance(tmp_path):
+    from ident.simulate import simulate_disturbed_fleet
+
+    truth = simulate_disturbed_fleet(tmp_path / "fleet.mcap", seed=1)
+    ents = list(truth.entities.values())
+    assert len(ents) == 40 and truth.tick_s == 1.0
+    assert truth.noise_v == 1.0 and truth.noise_x == 1.0
+    assert sorted({e.ship_name for e in ents}) == sorted(s.name for s in SEED_FLEET)
+    hit = [e for e in ents if e.events]
+    assert len(hit) == 30 and all(len(e.events) == 1 for e in hit)
+    from collections import Counter
+
+    assert Counter(e.events[0].kind for e in hit) == {
+        k: 6 for k in ("collision", "warp", "gap", "teleport", "session_change")
+    }
+    log = read_log(tmp_path / "fleet.mcap")
+    assert len({p["entity"] for _, p in log["/ship/state"]}) == 40
+    again = simulate_disturbed_fleet(None, seed=1)
+    assert again.to_dict() == truth.to_dict()
+    other = simulate_disturbed_fleet(None, seed=2)
+    assert other.to_dict() != truth.to_dict()
+    clean = simulate_disturbed_fleet(None, fraction_disturbed=0.0)
+    assert all(e.events == () for e in clean.entities.values())
+    with pytest.raises(ConfigError, match="fraction_disturbed"):
+        simulate_disturbed_fleet(None, fraction_disturbed=1.5)
