@@ -181,7 +181,7 @@ def fleet_log(
                     x + noise_x * rng.standard_normal(x.shape),
                 ]
             ).tolist()
-            for name, row in zip(names, obs):
+            for name, row in zip(names, obs, strict=True):
                 add(STATE_TOPIC, ns, (_STATE % (name, *row)).encode())
             n_states += n_ships
             while w_next < issue_s.size and issue_s[w_next] < k + 1:

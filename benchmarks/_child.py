@@ -1,0 +1,115 @@
+"""One measured step of ``benchmarks/run.py``, run in its own process.
+
+``run.py`` starts each step as ``python benchmarks/_child.py STEP SIDE ARG`` and
+reads the peak RSS of that process from the OS; the step prints its own timings
+(seconds, excluding interpreter start-up and imports) as one JSON line::
+
+    read  ident|naive LOG        {"seconds": ...}
+    fit   ident|naive LOG        {"read_s": ..., "fit_s": ..., "n_entities": ...}
+    smooth ident-auto|ident-steady_state|naive N   {"seconds": ..., "samples": N}
+
+``fit ident`` is :func:`ident.identify` on the log minus :func:`ident.read.read_log`
+on it (the read, timed separately in the same process).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+#: the smoother's trace: 10 Hz positions, 3 m noise per axis, jerk PSD q (m^2/s^5)
+SMOOTH_DT_S, SMOOTH_NOISE_M, SMOOTH_Q = 0.1, 3.0, 400.0
+
+
+def smooth_trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Noisy 3-axis positions of a ship (tau 2.29 s, VMAX 441 m/s), a new command every 20 s."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * SMOOTH_DT_S
+    decay, tau = np.exp(-SMOOTH_DT_S / 2.29), 2.29
+    x, v, u = np.zeros((n, 3)), np.zeros(3), np.zeros(3)
+    p = np.zeros(3)
+    for i in range(n):
+        if i % 200 == 0:
+            d = rng.standard_normal(3)
+            u = d / np.linalg.norm(d) * 441.0 * rng.uniform(0.2, 1.0)
+        x[i] = p
+        dv = u - v
+        p = p + u * SMOOTH_DT_S - dv * (1 - decay) * tau
+        v = u - dv * decay
+    return t, x + SMOOTH_NOISE_M * rng.standard_normal(x.shape)
+
+
+def main(argv: list[str]) -> int:
+    step, side, arg = argv
+    out: dict = {}
+    if step == "read":
+        if side == "ident":
+            from ident.read import read_log
+
+            t0 = time.perf_counter()
+            log = read_log(arg)
+            out["n_entities"] = len(log.entities)
+        else:
+            import naive
+
+            t0 = time.perf_counter()
+            states, _, _ = naive.read_tables(arg)
+            out["n_entities"] = len(states)
+        out["seconds"] = time.perf_counter() - t0
+    elif step == "fit":
+        if side == "ident":
+            import ident
+            from ident.read import read_log
+
+            t0 = time.perf_counter()
+            read_log(arg)
+            t1 = time.perf_counter()
+            result = ident.identify(arg)
+            t2 = time.perf_counter()
+            out["n_entities"] = sum(len(f.entities) for f in result.files)
+            out["read_s"], out["fit_s"] = t1 - t0, (t2 - t1) - (t1 - t0)
+        else:
+            import naive
+
+            t0 = time.perf_counter()
+            tables = naive.read_tables(arg)
+            t1 = time.perf_counter()
+            taus = naive.fit_all(*tables)
+            t2 = time.perf_counter()
+            out["n_entities"] = len(taus)
+            out["read_s"], out["fit_s"] = t1 - t0, t2 - t1
+    elif step == "smooth":
+        n = int(arg)
+        t, z = smooth_trace(n)
+        if side.startswith("ident-"):
+            from ident.smooth import smooth
+
+            method = side.removeprefix("ident-")
+            t0 = time.perf_counter()
+            smooth(
+                t,
+                position=z,
+                method=method,
+                position_noise_std=SMOOTH_NOISE_M,
+                process_noise=SMOOTH_Q,
+            )
+        else:
+            import naive
+
+            t0 = time.perf_counter()
+            naive.smooth(t, z, SMOOTH_NOISE_M**2, SMOOTH_Q)
+        out["seconds"], out["samples"] = time.perf_counter() - t0, n
+    else:
+        raise SystemExit(f"unknown step {step!r}")
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
