@@ -1,0 +1,250 @@
+"""The innovation test: glitches in a trace (smooth stage, part 4).
+
+A normalised innovation beyond :data:`JUMP_SIGMA` standard deviations is tested
+against local least-squares models of the raw samples around it (a low-order
+polynomial plus one shape): a command change (a first-order response starting at or
+before the sample, any time constant from half a step up) is no glitch; a single
+sample off the track is an outlier (its update is skipped); a step that persists is a
+jump in the measured quantity and re-opens that state component (a teleport keeps
+its velocity); a ramp from the sample (a velocity jump, in positions), a kick that
+decays as a first-order response does (a collision), or anything the local models fit
+poorly re-opens the whole state. Dropped and missing samples come from the time
+steps and the non-finite samples (:func:`_structural_glitches`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ident.smooth_kalman import JUMP_SIGMA, _counted, _Data
+from ident.smooth_steady import _all_gains, _forward, _Gains
+
+__all__ = ["GAP_FACTOR", "JUMP_SIGMA", "Glitch"]
+
+#: A time step longer than this many median steps is reported as dropped samples.
+GAP_FACTOR = 1.5
+_MAX_PASSES = 8
+
+
+@dataclass(frozen=True, slots=True)
+class Glitch:
+    """Something in the trace the kinematic model does not explain.
+
+    Attributes
+    ----------
+    index : int
+        Sample index (into the arrays given to :func:`smooth`) where it shows.
+    t_s : float
+        Time of that sample, s.
+    kind : str
+        ``"dropped_samples"`` (the step before this sample is more than
+        :data:`GAP_FACTOR` median steps), ``"missing"`` (a run of non-finite samples
+        from here; the filter only predicts over it), ``"outlier"`` (one sample more
+        than :data:`JUMP_SIGMA` off the track, the samples after it back on it; its
+        update is skipped) or ``"jump"`` (a step that persists: a teleport, a warp, a
+        reset; the filter's state is re-opened there). A command change, however
+        sharp, is not a glitch.
+    detail : str
+        One line for a person, with the sizes involved.
+    """
+
+    index: int
+    t_s: float
+    kind: str
+    detail: str
+
+    def to_dict(self) -> dict:
+        return {"index": self.index, "t_s": self.t_s, "kind": self.kind, "detail": self.detail}
+
+
+def _settle(gains: list[_Gains] | None, data: _Data) -> int:
+    """Samples for a disturbance of the filter to fall to 1 % (at the median step)."""
+    if gains is None:
+        return 10 * data.d
+    rho = max(g.rho for g in gains)
+    if rho <= 0.0:
+        return data.d + 1
+    return int(min(max(math.ceil(math.log(0.01) / math.log(rho)) + data.d, data.d + 2), data.n))
+
+
+def _detect(data: _Data, q: NDArray, method: str, glitches: dict[int, Glitch]) -> None:
+    """Find outliers and jumps from the innovations, pass after pass, marking ``data``."""
+    gains = _all_gains(data, q)
+    window = _settle(gains, data)
+    for _ in range(_MAX_PASSES):
+        fw = _forward(data, q, method, gains=gains if method != "filterpy" else None)
+        zn = np.abs(fw.zn)
+        zn = np.where(np.isfinite(zn), zn, 0.0)  # (k, m, n)
+        score = np.max(zn, axis=(0, 1))
+        score[~_counted(data)] = 0.0
+        for i in (*glitches, *data.cleared):
+            score[i] = 0.0
+        cand = np.flatnonzero(score > JUMP_SIGMA)
+        if cand.size == 0:
+            return
+        allowed = -1
+        for i in cand.tolist():
+            if i < allowed:
+                continue
+            axis = int(np.argmax(np.max(zn[:, :, i], axis=1)))
+            g = _classify(data, i, axis, float(score[i]))
+            if g is None:
+                data.cleared.add(i)  # a change of command: the model's own business
+            else:
+                glitches[i] = g
+                allowed = i + window  # the innovations after it are stale until re-run
+
+
+# Local models around a candidate (in units of noise standard deviations): a step in the
+# command shows as a first-order response starting at a knot (a kink in velocity, a bend
+# in position) and is no glitch; a spike is an outlier; a step (or, in positions, a ramp
+# from this sample) a jump.
+_LOCAL_HALF = 4
+_LOCAL_MARGIN = 9.0  # a glitch model must beat the kink by 3 sigma
+_LOCAL_REL = 0.2  # ... and by a fifth of the command change's misfit
+_LOCAL_MISFIT = 9.0  # a glitch model this poor (mean squared residual): a runaway
+
+
+# time constants (in samples) of the command-change shapes tried, and a pure kink
+_LOCAL_TAUS = 0.5 * 2.0 ** (np.arange(29) / 4.0)
+
+
+def _responses(tau: NDArray, knots: NDArray, deg: int) -> NDArray:
+    """Shapes of a first-order response to a command change at each knot, (B, n).
+
+    For a change at ``c`` and ``x = tau - c`` samples after it: in velocity
+    (``deg = 1``) ``tr (1 - exp(-x/tr))``, a kink that bends over, and the pure kink
+    ``x``; in position (``deg = 2``) their integrals. Zero before the change.
+    """
+    x = np.maximum(tau[None, :] - knots[:, None], 0.0)[:, None, :]  # (c, 1, n)
+    tr = _LOCAL_TAUS[None, :, None]
+    bend = tr * -np.expm1(-x / tr)
+    kink = x if deg == 1 else 0.5 * x**2
+    shapes = np.concatenate([bend if deg == 1 else x - bend, kink], axis=1)
+    return shapes.reshape(-1, tau.size)
+
+
+def _fits(X: NDArray, y: NDArray) -> tuple[NDArray, NDArray]:
+    """Least squares of ``y`` on each design of the stack ``X`` (B, n, p): (rss, coef)."""
+    G = np.einsum("bni,bnj->bij", X, X)
+    G += 1e-12 * np.trace(G, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[2])
+    coef = np.linalg.solve(G, np.einsum("bni,n->bi", X, y)[..., None])[..., 0]
+    r = y - np.einsum("bni,bi->bn", X, coef)
+    return np.sum(r**2, axis=1), coef
+
+
+def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
+    """Test a large innovation at sample ``i`` (axis ``a``) against a command change.
+
+    Returns None for a command change, else the glitch (and marks ``data``).
+    """
+    t = data.t
+    deg = data.d - 1  # local polynomial: linear in velocity, quadratic in position
+    lo, hi = max(0, i - _LOCAL_HALF - 1), min(data.n, i + _LOCAL_HALF + 1)
+    idx = lo + np.flatnonzero(data.usable[lo:hi])
+    unit = "m" if data.d == 3 else "m/s"
+    what = "position" if data.d == 3 else "velocity"
+    if int(np.sum(idx > i)) == 0 or idx.size < deg + 4:
+        data.skip[i] = True
+        return Glitch(
+            i,
+            float(t[i]),
+            "outlier",
+            f"{sigma:.3g} sigma off the track with too few samples after it to tell an outlier "
+            "from a jump; update skipped",
+        )
+    sd = math.sqrt(data.r_var[a, 0])
+    tau = (t[idx] - t[i]) / data.dt0
+    y = data.z[idx, a, 0] / sd
+    base = np.vander(tau, deg + 1, increasing=True)
+    extra = {"outlier": (idx == i).astype(float), "step": (idx >= i).astype(float)}
+    if data.d == 3:
+        extra["ramp"] = np.maximum(tau, 0.0)
+    names = list(extra)
+    X = np.stack([np.column_stack([base, extra[k]]) for k in names])
+    rss, coef = _fits(X, y)
+    # a command change: a first-order response from a knot at or before this sample
+    knots = np.unique(np.r_[tau[tau <= 0.0], 0.5 * (tau[1:] + tau[:-1])[tau[1:] <= 0.0]])
+    shapes = _responses(tau, knots, deg)
+    Xk = np.concatenate(
+        [np.broadcast_to(base, (shapes.shape[0], *base.shape)), shapes[:, :, None]], axis=2
+    )
+    rss_kink = float(np.min(_fits(Xk, y)[0]))
+    b = int(np.argmin(rss))
+    best, rss_best = names[b], float(rss[b])
+    size = abs(float(coef[b, -1])) * sd
+    # a glitch model must explain the samples clearly better than a command change
+    # (relatively so at high signal-to-noise, where no local shape is exact)
+    if rss_best > rss_kink - max(_LOCAL_MARGIN, _LOCAL_REL * rss_kink):
+        return None
+    runaway = rss_best / max(idx.size - deg - 2, 1) > _LOCAL_MISFIT
+    if best == "outlier" and not runaway:
+        data.skip[i] = True
+        return Glitch(
+            i,
+            float(t[i]),
+            "outlier",
+            f"off the track by {size:.4g} {unit} ({sigma:.3g} sigma), the samples after it back "
+            "on it; update skipped",
+        )
+    add = np.zeros((data.k, data.d))
+    if best == "step" and not runaway:
+        prev = idx[idx < i]
+        dz = np.abs(data.z[i, :, 0] - data.z[prev[-1], :, 0]) if prev.size else size
+        add[:, 0] = (10.0 * dz) ** 2 + 100.0 * data.r_var[:, 0]
+        detail = (
+            f"{what} jumped by {size:.4g} {unit} ({sigma:.3g} sigma) and stayed; the filter "
+            f"re-acquired the {what}"
+        )
+    else:
+        add[:] = data.diffuse
+        data.reset.add(i)
+        if best == "ramp" and not runaway:
+            detail = (
+                f"velocity jumped by {size * data.dt0**-1:.4g} m/s at this sample "
+                f"({sigma:.3g} sigma); the filter restarted"
+            )
+        else:
+            detail = (
+                f"ran away from the model at this sample ({sigma:.3g} sigma, {what} off by about "
+                f"{size:.4g} {unit}): a warp or a reset; the filter restarted"
+            )
+    data.inflate[i] = add
+    return Glitch(i, float(t[i]), "jump", detail)
+
+
+def _structural_glitches(t: NDArray, ok: NDArray, dt0: float) -> list[Glitch]:
+    out = []
+    steps = np.diff(t)
+    for i in np.flatnonzero(steps > GAP_FACTOR * dt0) + 1:
+        gap = float(steps[i - 1])
+        out.append(
+            Glitch(
+                int(i),
+                float(t[i]),
+                "dropped_samples",
+                f"a gap of {gap:.4g} s before this sample, {gap / dt0:.3g} times the median "
+                f"step {dt0:.4g} s (about {max(round(gap / dt0) - 1, 1)} samples missing)",
+            )
+        )
+    bad = ~ok
+    starts = np.flatnonzero(bad & ~np.r_[False, bad[:-1]])
+    for s in starts:
+        e = s
+        while e + 1 < t.size and bad[e + 1]:
+            e += 1
+        count = e - s + 1
+        out.append(
+            Glitch(
+                int(s),
+                float(t[s]),
+                "missing",
+                f"{count} sample{'s' if count > 1 else ''} not finite (to sample {e}); "
+                "the filter predicted over them",
+            )
+        )
+    return out

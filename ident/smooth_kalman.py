@@ -1,0 +1,316 @@
+"""The smoother's model, its data and the filterpy path (the pipeline's smooth stage, part 1).
+
+:mod:`ident.smooth` chains four parts: this one (the white-noise-jerk model, the
+trace prepared for filtering, and the Kalman filter and RTS smoother run by filterpy
+over any stretch, regular or not), :mod:`ident.smooth_steady` (the steady-state path
+for regular stretches, chained state to state to this one), :mod:`ident.smooth_noise`
+(measurement and process noise from the data) and :mod:`ident.smooth_glitches` (the
+innovation test). filterpy is imported here only.
+
+Notes
+-----
+The model per axis is a white-noise-jerk (Wiener-process acceleration) model. With
+state ``[p, v, a]`` (position measured) or ``[v, a]`` (velocity only) and a step
+``dt`` between samples::
+
+    F = [[1, dt, dt^2/2],        Q = q [[dt^5/20, dt^4/8, dt^3/6],
+         [0,  1, dt    ],               [dt^4/8,  dt^3/3, dt^2/2],
+         [0,  0, 1     ]]               [dt^3/6,  dt^2/2, dt    ]]
+
+(the lower-right 2 x 2 blocks for ``[v, a]``); ``q`` is the jerk's power spectral
+density, m^2/s^5. Everything here is internal to the smoother.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from numpy.typing import NDArray
+
+from ident.errors import InvalidDataError
+
+#: A normalised innovation beyond this many standard deviations is a glitch.
+JUMP_SIGMA = 6.0
+#: Steps within this relative tolerance of the median step count as regular.
+REGULAR_RTOL = 1e-4
+
+
+def _check_time(t: NDArray) -> None:
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise InvalidDataError(f"time at sample {bad[0]} is not finite ({t[bad[0]]})")
+    step = np.diff(t)
+    bad = np.flatnonzero(step <= 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        what = "repeats" if step[bad[0]] == 0.0 else "goes backwards"
+        raise InvalidDataError(
+            f"time {what} at sample {i}: t[{i - 1}] = {t[i - 1]!r} s, t[{i}] = {t[i]!r} s"
+        )
+
+
+# --------------------------------------------------------------------------- the model
+
+
+def _transition(dt: NDArray, d: int) -> tuple[NDArray, NDArray]:
+    """State transition ``F`` and unit-intensity process noise ``Q`` per step.
+
+    ``dt`` has shape (n,); returns two arrays of shape (n, d, d). ``dt = 0`` gives
+    ``F = I`` and ``Q = 0``.
+    """
+    dt = np.asarray(dt, dtype=float)
+    n = dt.size
+    F = np.zeros((n, d, d))
+    idx = np.arange(d)
+    F[:, idx, idx] = 1.0
+    F[:, idx[:-1], idx[1:]] = dt[:, None]
+    if d == 3:
+        F[:, 0, 2] = 0.5 * dt**2
+        c = np.array(
+            [
+                [1 / 20, 1 / 8, 1 / 6],
+                [1 / 8, 1 / 3, 1 / 2],
+                [1 / 6, 1 / 2, 1.0],
+            ]
+        )
+        p = np.array([[5, 4, 3], [4, 3, 2], [3, 2, 1]])
+    else:
+        c = np.array([[1 / 3, 1 / 2], [1 / 2, 1.0]])
+        p = np.array([[3, 2], [2, 1]])
+    Q = c * dt[:, None, None] ** p
+    return F, Q
+
+
+def _blockdiag(blocks: NDArray) -> NDArray:
+    """(..., k, r, c) per-axis blocks -> (..., k r, k c) block-diagonal matrices."""
+    *lead, k, r, c = blocks.shape
+    out = np.zeros((*lead, k, r, k, c))
+    idx = np.arange(k)
+    out[..., idx, :, idx, :] = np.moveaxis(blocks, -3, 0)
+    return out.reshape(*lead, k * r, k * c)
+
+
+def _diagblocks(big: NDArray, k: int) -> NDArray:
+    """(..., k r, k r) -> its (..., k, r, r) diagonal blocks."""
+    *lead, kr, _ = big.shape
+    r = kr // k
+    idx = np.arange(k)
+    return np.moveaxis(big.reshape(*lead, k, r, k, r)[..., idx, :, idx, :], 0, -3)
+
+
+# --------------------------------------------------------------------------- the data
+
+
+class _Data:
+    """One trace prepared for filtering (internal; mutable glitch bookkeeping)."""
+
+    def __init__(self, t: NDArray, z: NDArray, d: int, H: NDArray, r_var: NDArray, ref: NDArray):
+        self.t = t
+        self.n = t.size
+        self.dt = np.r_[np.nan, np.diff(t)]
+        self.z = z  # (n, k, m), centred
+        self.zt = np.ascontiguousarray(z.transpose(1, 2, 0))  # (k, m, n)
+        self.k = z.shape[1]
+        self.m = z.shape[2]
+        self.d = d
+        self.H = H  # (m, d)
+        self.r_var = r_var  # (k, m)
+        self.ref = ref  # (k, m) added back to the measured state components
+        self.ok = np.all(np.isfinite(z), axis=(1, 2))
+        steps = self.dt[1:]
+        self.dt0 = float(np.median(steps)) if steps.size else 1.0
+        self.regular = np.r_[False, np.abs(steps - self.dt0) <= REGULAR_RTOL * self.dt0]
+        self.skip = np.zeros(self.n, dtype=bool)  # outliers: update skipped
+        self.inflate: dict[int, NDArray] = {}  # jumps: (k, d) variances added to Q
+        self.reset: set[int] = set()  # jumps that re-open the whole state
+        self.cleared: set[int] = set()  # large innovations explained by a command change
+        self.diffuse = self._diffuse_variances()
+
+    @property
+    def usable(self) -> NDArray:
+        return self.ok & ~self.skip
+
+    def _diffuse_variances(self) -> NDArray:
+        """Prior variances that let the first samples decide the state, (k, d)."""
+        k, d = self.k, self.d
+        out = np.empty((k, d))
+        t = self.t[self.ok]
+        z = self.z[self.ok]  # (n_ok, k, m)
+        dt = np.diff(t)[:, None]
+
+        def big(x: NDArray) -> NDArray:  # per-axis robust size of x (rows, k)
+            if x.shape[0] == 0:
+                return np.ones(k)
+            x = x[:: max(1, x.shape[0] // 10_000)]  # a rough scale is all a prior needs
+            return 10.0 * np.quantile(np.abs(x), 0.99, axis=0) + 1e-9
+
+        zeroth = z[:, :, 0]  # state column 0 is the first measured quantity
+        out[:, 0] = (big(zeroth - zeroth[:1]) + 100.0 * np.sqrt(self.r_var[:, 0])) ** 2
+        rate = np.diff(zeroth, axis=0) / dt
+        out[:, 1] = big(rate) ** 2
+        if d == 3:
+            if self.m == 2:
+                rate = np.diff(z[:, :, 1], axis=0) / dt
+                out[:, 2] = big(rate) ** 2
+            else:
+                out[:, 2] = big(np.diff(rate, axis=0) / dt[1:]) ** 2
+        return out
+
+    def first_state(self, lo: int) -> NDArray:
+        """Prior mean at the first usable sample from ``lo``: measured values, zero rates."""
+        x = np.zeros((self.k, self.d))
+        idx = np.flatnonzero(self.usable[lo:])
+        if idx.size:
+            z = self.z[lo + idx[0]]
+            if self.d == 3:
+                x[:, : self.m] = z
+            else:
+                x[:, 0] = z[:, 0]
+        return x
+
+    def poly_state(self, lo: int, hi: int) -> NDArray:
+        """State one step before ``lo`` from a polynomial fit to the first samples."""
+        deg = self.d - 1
+        idx = lo + np.flatnonzero(self.usable[lo:hi])[: max(6 * self.d, 20)]
+        if idx.size <= deg:
+            return self.first_state(lo)
+        tt = self.t[idx] - (self.t[lo] - self.dt0)
+        z = self.z[idx, :, 0]  # (n, k)
+        V = np.vander(tt, deg + 1, increasing=True)
+        coef, *_ = np.linalg.lstsq(V, z, rcond=None)  # (deg+1, k)
+        x = np.zeros((self.k, self.d))
+        fact = [1.0, 1.0, 2.0]
+        for j in range(self.d):
+            x[:, j] = coef[j] * fact[j]
+        return x
+
+
+# --------------------------------------------------------------------------- passes
+
+
+@dataclass
+class _Pass:
+    """Forward (and, after the backward pass, smoothed) results over the trace."""
+
+    # arrays are axis-major and time-last, so that each axis's signals are contiguous
+    xf: NDArray  # (k, d, n) filtered mean
+    zn: NDArray  # (k, m, n) innovations over their standard deviations (NaN: no update)
+    mahal: NDArray  # (k, n) normalised squared innovation per axis
+    logdet: NDArray  # (k, n) log det(2 pi S) per axis
+    P_end: dict = field(default_factory=dict)  # last index of a piece -> (k, d, d) covariance
+    pieces: list = field(default_factory=list)
+    xs: NDArray | None = None  # (k, d, n) smoothed mean
+    var_s: NDArray | None = None  # (k, d, n) smoothed variances
+
+
+@dataclass
+class _Piece:
+    kind: str  # "filterpy" | "steady"
+    lo: int
+    hi: int
+    fresh: bool  # starts from the diffuse prior (or a polynomial fit): no chaining
+    store: dict = field(default_factory=dict)
+
+
+def _step_matrices(data: _Data, q: NDArray, lo: int, hi: int, fresh_first: bool):
+    """Per-step (n, k, d, d) F and Q for samples lo..hi-1 (Q with jump inflation)."""
+    dt = data.dt[lo:hi].copy()
+    if fresh_first:
+        dt[0] = 0.0
+    F1, Q1 = _transition(dt, data.d)
+    F = np.broadcast_to(F1[:, None], (hi - lo, data.k, data.d, data.d))
+    Q = q[None, :, None, None] * Q1[:, None]
+    for i, add in data.inflate.items():
+        if lo <= i < hi and not (fresh_first and i == lo):
+            Q[i - lo] += add[:, :, None] * np.eye(data.d)
+    return F, Q
+
+
+def _fp_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> None:
+    lo, hi = piece.lo, piece.hi
+    k, d, m = data.k, data.d, data.m
+    fresh = prev is None
+    F, Q = _step_matrices(data, q, lo, hi, fresh)
+    Fbig = _blockdiag(F)
+    Qbig = _blockdiag(Q)
+    kf = KalmanFilter(dim_x=k * d, dim_z=k * m)
+    if fresh:
+        kf.x = data.first_state(lo).reshape(-1)
+        kf.P = np.diag(data.diffuse.reshape(-1))
+    else:
+        kf.x = prev[0].reshape(-1).copy()
+        kf.P = _blockdiag(prev[1])
+    kf.H = _blockdiag(np.broadcast_to(data.H, (k, m, d)))
+    kf.R = np.diag(data.r_var.reshape(-1))
+    usable = data.usable[lo:hi]
+    zflat = data.z[lo:hi].reshape(hi - lo, k * m)
+    zs = [zflat[i] if usable[i] else None for i in range(hi - lo)]
+    means, covs, means_p, covs_p = kf.batch_filter(zs, Fs=Fbig, Qs=Qbig)
+    xp = means_p.reshape(hi - lo, k, d)
+    Pp = _diagblocks(covs_p, k)
+    out.xf[:, :, lo:hi] = means.reshape(hi - lo, k, d).transpose(1, 2, 0)
+    out.P_end[hi - 1] = _diagblocks(covs[-1], k)
+    H = data.H
+    nu = data.z[lo:hi] - np.einsum("md,nkd->nkm", H, xp)
+    nu[~usable] = np.nan
+    S = np.einsum("md,nkde,le->knml", H, Pp, H) + _rdiag(data)[:, None]
+    _innovation_terms(nu.transpose(1, 2, 0), S, out, lo, hi)
+    piece.store = {"means": means, "covs": covs, "Fbig": Fbig, "Qbig": Qbig}
+
+
+def _innovation_terms(nu: NDArray, S: NDArray, out: _Pass, lo: int, hi: int) -> None:
+    """Store normalised innovations, Mahalanobis terms and log-determinants of a piece.
+
+    ``nu`` (k, m, n); ``S`` (k, n, m, m) or, constant over the piece, (k, m, m).
+    """
+    const = S.ndim == 3
+    sd = np.sqrt(np.diagonal(S, axis1=-2, axis2=-1))  # (k, m) or (k, n, m)
+    out.zn[:, :, lo:hi] = nu / (sd[:, :, None] if const else sd.transpose(0, 2, 1))
+    if nu.shape[1] == 1:
+        s00 = S[:, 0, 0, None] if const else S[:, :, 0, 0]
+        out.mahal[:, lo:hi] = nu[:, 0] ** 2 / s00
+        out.logdet[:, lo:hi] = np.log(2.0 * np.pi * s00)
+    else:
+        Sinv = np.linalg.inv(S)
+        sub = "kin,kij,kjn->kn" if const else "kin,knij,kjn->kn"
+        out.mahal[:, lo:hi] = np.einsum(sub, nu, Sinv, nu)
+        logdet = np.linalg.slogdet(2.0 * np.pi * S)[1]
+        out.logdet[:, lo:hi] = logdet[:, None] if const else logdet
+
+
+def _rdiag(data: _Data) -> NDArray:
+    return data.r_var[:, :, None] * np.eye(data.m)  # (k, m, m)
+
+
+def _fp_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
+    lo, hi = piece.lo, piece.hi
+    k, d = data.k, data.d
+    st = piece.store
+    Xs, Ps, Fs, Qs = st["means"], st["covs"], st["Fbig"], st["Qbig"]
+    if nxt is not None:
+        F, Q = _step_matrices(data, q, hi, hi + 1, False)
+        Xs = np.vstack([Xs, nxt[0].reshape(1, -1)])
+        Ps = np.concatenate([Ps, _blockdiag(nxt[1])[None]])
+        Fs = np.concatenate([Fs, _blockdiag(F)])
+        Qs = np.concatenate([Qs, _blockdiag(Q)])
+    kf = KalmanFilter(dim_x=k * d, dim_z=k * data.m)
+    xs, Pss, _, _ = kf.rts_smoother(Xs, Ps, Fs=Fs, Qs=Qs)
+    xs, Pss = xs[: hi - lo], Pss[: hi - lo]
+    fw.xs[:, :, lo:hi] = xs.reshape(hi - lo, k, d).transpose(1, 2, 0)
+    blocks = _diagblocks(Pss, k)
+    fw.var_s[:, :, lo:hi] = np.diagonal(blocks, axis1=-2, axis2=-1).transpose(1, 2, 0)
+    return fw.xs[:, :, lo].copy(), blocks[0].copy()
+
+
+def _counted(data: _Data) -> NDArray:
+    """Samples whose innovations enter the log-likelihood (not the diffuse start)."""
+    use = data.usable.copy()
+    opens = [0, *sorted(data.reset)]
+    for i0 in opens:
+        idx = np.flatnonzero(use[i0:])[: data.d]
+        use[i0 + idx] = False
+    for i in data.inflate:
+        use[i] = False
+    return use

@@ -1,0 +1,249 @@
+"""Noise estimated from the data: measurement noise and process noise (smooth stage, part 3).
+
+The measurement variance ``R`` comes from a robust estimate over high-order divided
+differences (:func:`estimate_noise`); the process noise ``q`` maximises the filter's
+log-likelihood (innovations form) given ``R``, per axis: a log-spaced grid over the
+filter's bandwidth, then parabolic refinement (:func:`_search_q`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ident.errors import InsufficientDataError, InvalidDataError
+from ident.smooth_kalman import JUMP_SIGMA, _check_time, _counted, _Data, _Pass
+from ident.smooth_steady import _forward
+
+__all__ = ["estimate_noise"]
+
+# process-noise search: the filter's bandwidth b = (q dt^(2d-1) / R)^(1/(2d)), roughly
+# the inverse of its memory in samples, is searched over these decades
+_LOG10_BANDWIDTH = (-3.0, 2.0)
+_GRID_STEP = 0.5  # decades between grid points
+_PARABOLA_STEPS = 2  # refinements of the best grid point
+# the capped normalised squared innovation in the search's log-likelihood
+_SEARCH_CAP = JUMP_SIGMA**2
+# at most this many samples go through filterpy per log-likelihood evaluation
+_SEARCH_BUDGET = 4000
+_SEARCH_WINDOW = 1000
+# ... and a regular trace longer than this is searched over windows of the second length
+_SEARCH_MAX = 50_000
+_SEARCH_LONG_WINDOW = 10_000
+# ... and the search's steady-state stretches start after at most this burn-in (the
+# likelihood of slow filters is then a close approximation)
+_SEARCH_BURN = 100
+
+
+# E[r^2 | |r| < c] / sigma^2 for a standard normal r: undoes the trimming's shrinkage
+_TRIM_C = 3.0
+_TRIM_CORR = 1.0 - 2.0 * _TRIM_C * math.exp(-0.5 * _TRIM_C**2) / math.sqrt(2.0 * math.pi) / (
+    math.erf(_TRIM_C / math.sqrt(2.0))
+)
+
+
+def _difference_residuals(t: NDArray, z: NDArray, order: int) -> NDArray:
+    """Divided differences of ``order``, scaled to unit noise gain, shape (n - order, k)."""
+    n = t.size
+    m = n - order
+    w = np.ones((m, order + 1))
+    for j in range(order + 1):
+        for i in range(order + 1):
+            if i != j:
+                w[:, j] /= t[j : j + m] - t[i : i + m]
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    r = np.zeros((m, z.shape[1]))
+    for j in range(order + 1):
+        r += w[:, j, None] * z[j : j + m]
+    return r
+
+
+def _robust_std(r: NDArray) -> float:
+    """Standard deviation of zero-mean ``r``: MAD, then two passes of a 3-sigma trim."""
+    r = r[np.isfinite(r)]
+    if r.size == 0:
+        return math.nan
+    s = 1.482602218505602 * float(np.median(np.abs(r)))
+    for _ in range(2):
+        if s <= 0.0:
+            break
+        kept = r[np.abs(r) < _TRIM_C * s]
+        s = math.sqrt(float(np.mean(kept**2)) / _TRIM_CORR)
+    return s
+
+
+def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | float:
+    """Measurement-noise standard deviation of a sampled smooth signal.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s, strictly increasing (irregular steps are fine).
+    z : array_like, shape (n,) or (n, k)
+        Measurements (any units; m for positions, m/s for velocities). Non-finite
+        samples are left out.
+    order : int, optional
+        Order of the divided differences (>= 1). The signal's own ``order``-th
+        derivative must be small against the noise over ``order`` steps: 3 suits
+        velocities of first-order responses, 4 positions.
+
+    Returns
+    -------
+    float or ndarray, shape (k,)
+        Noise standard deviation in the units of ``z`` (a float for 1-D ``z``).
+
+    Raises
+    ------
+    InvalidDataError
+        Non-increasing times, or ``t`` and ``z`` of different lengths.
+    InsufficientDataError
+        Fewer than ``order + 2`` finite samples.
+
+    Notes
+    -----
+    Each window of ``order + 1`` consecutive finite samples gives the divided
+    difference ``sum_j w_j z_j`` with ``w_j = 1 / prod_{i != j} (t_j - t_i)``, which
+    cancels every polynomial of degree below ``order``; scaled by ``1 / ||w||`` its
+    noise part has the noise's variance. The scale of these residuals is taken
+    robustly (median absolute deviation, then a 3-sigma trimmed second moment with its
+    Gaussian correction), so command changes, outliers and jumps, which spoil a few
+    windows, do not inflate it.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> t = np.arange(0.0, 60.0, 0.1)
+    >>> v = 441.0 * (1.0 - np.exp(-t / 2.29)) + 5.0 * rng.standard_normal(t.size)
+    >>> round(float(estimate_noise(t, v)), 1)  # the truth: 5 m/s
+    5.1
+    """
+    t = np.asarray(t, dtype=float)
+    z = np.asarray(z, dtype=float)
+    if order < 1:
+        raise ValueError(f"order must be >= 1, got {order}")
+    one_d = z.ndim == 1
+    z2 = z[:, None] if one_d else z
+    if t.ndim != 1 or z2.ndim != 2 or z2.shape[0] != t.size:
+        raise InvalidDataError(
+            f"time has shape {t.shape} and measurements {z.shape}: expected (n,) and (n,) or (n, k)"
+        )
+    _check_time(t)
+    out = np.empty(z2.shape[1])
+    for a in range(z2.shape[1]):
+        keep = np.isfinite(z2[:, a])
+        if keep.sum() < order + 2:
+            raise InsufficientDataError(
+                f"noise estimate needs at least {order + 2} finite samples, axis {a} has "
+                f"{int(keep.sum())}"
+            )
+        r = _difference_residuals(t[keep], z2[keep, a : a + 1], order)
+        out[a] = _robust_std(r[:, 0])
+    return float(out[0]) if one_d else out
+
+
+def _loglik(data: _Data, fw: _Pass, cap: float | None) -> NDArray:
+    mahal, logdet = fw.mahal, fw.logdet
+    if cap is not None:
+        mahal = np.minimum(mahal, cap)
+    use = _counted(data)
+    return -0.5 * np.sum((mahal + logdet)[:, use], axis=1)
+
+
+def _bandwidth_to_q(data: _Data, log10_b: NDArray) -> NDArray:
+    """Jerk PSD from the dimensionless bandwidth ``b = (q dt^(2d-1) / R)^(1/(2d))``."""
+    d = data.d
+    return 10.0 ** (2 * d * log10_b) * data.r_var[:, 0] / data.dt0 ** (2 * d - 1)
+
+
+def _search_views(data: _Data) -> list[_Data]:
+    """The data the process-noise search evaluates: all of it, or evenly spaced windows.
+
+    Windows when filterpy would take more than :data:`_SEARCH_BUDGET` samples per
+    evaluation (irregular data), or the trace exceeds :data:`_SEARCH_MAX` samples.
+    """
+    joined = data.usable & np.r_[False, data.usable[:-1]] & data.regular
+    irregular = data.n - int(joined.sum())
+    if irregular > _SEARCH_BUDGET // 2 and data.n > _SEARCH_BUDGET:
+        count, length = _SEARCH_BUDGET // _SEARCH_WINDOW, _SEARCH_WINDOW
+    elif data.n > _SEARCH_MAX:
+        count, length = _SEARCH_MAX // _SEARCH_LONG_WINDOW, _SEARCH_LONG_WINDOW
+    else:
+        return [data]
+    starts = np.linspace(0, data.n - length, count).astype(int)
+    return [_window(data, int(s), int(s) + length) for s in starts]
+
+
+def _window(data: _Data, lo: int, hi: int) -> _Data:
+    w = object.__new__(_Data)
+    w.t, w.n, w.dt = data.t[lo:hi], hi - lo, data.dt[lo:hi].copy()
+    w.dt[0] = np.nan
+    w.z, w.k, w.m, w.d, w.H = data.z[lo:hi], data.k, data.m, data.d, data.H
+    w.zt = data.zt[:, :, lo:hi]
+    w.r_var, w.ref, w.ok = data.r_var, data.ref, data.ok[lo:hi]
+    w.dt0, w.regular = data.dt0, data.regular[lo:hi].copy()
+    w.regular[0] = False
+    w.skip = data.skip[lo:hi]
+    w.inflate = {i - lo: v for i, v in data.inflate.items() if lo < i < hi}
+    w.reset = {i - lo for i in data.reset if lo < i < hi}
+    w.cleared = set()
+    w.diffuse = data.diffuse
+    return w
+
+
+def _search_q(data: _Data, method: str) -> NDArray:
+    """Per-axis process noise maximising the (capped) log-likelihood."""
+    views = _search_views(data)
+    k = data.k
+
+    def score(log10_b: NDArray) -> NDArray:
+        q = _bandwidth_to_q(data, log10_b)
+        total = np.zeros(k)
+        for v in views:
+            fw = _forward(v, q, method, burn_cap=_SEARCH_BURN)
+            total += _loglik(v, fw, _SEARCH_CAP)
+        return total
+
+    lo_b, hi_b = _LOG10_BANDWIDTH
+    grid = np.arange(lo_b, hi_b + 1e-9, _GRID_STEP)
+    xs = [np.full(k, g) for g in grid]
+    ll = [score(x) for x in xs]
+    # then parabolic steps through the best point and its nearest evaluated neighbours
+    for _ in range(_PARABOLA_STEPS):
+        X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)  # (e, k)
+        new = np.empty(k)
+        for a in range(k):
+            order = np.argsort(X[:, a])
+            x, y = X[order, a], Y[order, a]
+            j = int(np.argmax(y))
+            if j == 0 or j == x.size - 1:  # at a bound of the search: stay there
+                new[a] = x[j]
+                continue
+            x0, x1, x2 = x[j - 1 : j + 2]
+            y0, y1, y2 = y[j - 1 : j + 2]
+            den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
+            if not np.isfinite(den) or den == 0.0:
+                new[a] = x1
+                continue
+            num = (x1 - x0) ** 2 * (y1 - y2) - (x1 - x2) ** 2 * (y1 - y0)
+            new[a] = float(np.clip(x1 - 0.5 * num / den, x0, x2))
+        xs.append(new)
+        ll.append(score(new))
+    X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)
+    return _bandwidth_to_q(data, X[np.argmax(Y, axis=0), np.arange(k)])
+
+
+def _noise_std(name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order: int) -> NDArray:
+    if given is not None:
+        s = np.broadcast_to(np.asarray(given, dtype=float), (z.shape[1],)).copy()
+        if not np.all(np.isfinite(s) & (s > 0)):
+            raise InvalidDataError(f"{name} must be finite and > 0, got {given!r}")
+        return s
+    keep = np.all(np.isfinite(z), axis=1)
+    order = min(order, int(keep.sum()) - 2)  # very short traces: what they allow
+    s = np.atleast_1d(estimate_noise(t[keep], z[keep], order=order)).astype(float)
+    # noise-free data: a floor relative to the data keeps the filter well posed
+    # (one scale for all axes: an axis that never moves is as precise as the others)
+    scale = float(np.nanmax(np.abs(z[keep] - z[keep][:1])) + np.nanmax(np.abs(z[keep])))
+    return np.maximum(np.nan_to_num(s, nan=0.0), 1e-7 * scale + 1e-9)

@@ -1,0 +1,365 @@
+"""The steady-state path of the smoother and its chaining to filterpy (smooth stage, part 2).
+
+On a regularly sampled stretch the Kalman filter's covariance converges within a few
+filter time constants; from then on filter and smoother are linear time-invariant.
+The Riccati equation is solved once (by structured doubling, which agrees with
+:func:`scipy.linalg.solve_discrete_are` and is its fallback) and the forward filter
+and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
+(:func:`scipy.signal.lfilter`), all axes at once. :func:`_plan` cuts a trace into
+pieces: regular stretches, after a burn-in through filterpy until the covariance has
+converged, take this path; the rest goes through :mod:`ident.smooth_kalman`; the
+pieces are chained state to state, so the result is the filterpy result to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import linalg, signal
+
+from ident.errors import InsufficientDataError
+from ident.smooth_kalman import (
+    _Data,
+    _fp_backward,
+    _fp_forward,
+    _innovation_terms,
+    _Pass,
+    _Piece,
+    _step_matrices,
+    _transition,
+)
+
+# auto: a regular stretch takes the fast path when it holds at least this many samples
+# beyond the covariance burn-in
+_STEADY_MIN = 200
+_RICCATI_TOL = 1e-12
+_DOUBLING_STEPS = 60
+_DOUBLING_TOL = 1e-14
+
+
+@dataclass(frozen=True, slots=True)
+class _Gains:
+    """Steady-state filter and smoother of one axis at one step and noise level."""
+
+    F: NDArray
+    P_post: NDArray
+    S: NDArray
+    S_inv: NDArray
+    A: NDArray  # (I - K H) F: x_post[k] = A x_post[k-1] + K z[k]
+    HF: NDArray
+    rho: float  # spectral radius of A
+    fwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): z -> x_post
+    bwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): reversed innovations -> x_s - x_post
+    Lam_inf: NDArray  # steady adjoint information (Bryson-Frazier)
+    Qm: NDArray  # F' H' S^-1 H F
+
+
+def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
+    """Steady predicted covariance of the filter, one per axis: shapes (k, d, d).
+
+    Solves ``P = F P F' - F P H' (H P H' + R)^-1 H P F' + Q`` for a stack of axes
+    (``F`` (d, d), ``H`` (m, d), ``Q`` (k, d, d), ``R`` (k, m, m)) with the structured
+    doubling algorithm, which converges quadratically; an axis on which it does not
+    converge goes to :func:`scipy.linalg.solve_discrete_are`. (scipy's solver gives
+    the same result, but spends milliseconds per 3 x 3 system in small triangular
+    solves, and the process-noise search solves hundreds.)
+
+    Notes
+    -----
+    With ``A = F'``, ``G = H' R^-1 H`` and ``X0 = Q`` the iteration is::
+
+        W = (I + G X)^-1,   A <- A W A,   G <- G + A W G A',   X <- X + A' X W A
+
+    (right-hand sides with the old values) and ``X`` converges to ``P``.
+    """
+    k, d = Q.shape[0], F.shape[0]
+    A = np.broadcast_to(F.T, (k, d, d)).copy()
+    G = H.T @ np.linalg.inv(R) @ H
+    X = Q.copy()
+    eye = np.eye(d)
+    done = np.zeros(k, dtype=bool)
+    for _ in range(_DOUBLING_STEPS):
+        W = np.linalg.inv(eye + G @ X)
+        AW = A @ W
+        At = np.swapaxes(A, 1, 2)
+        X_new = X + At @ X @ W @ A
+        G = G + AW @ G @ At
+        A = AW @ A
+        change = np.max(np.abs(X_new - X), axis=(1, 2))
+        X = X_new
+        done = change <= _DOUBLING_TOL * np.max(np.abs(X), axis=(1, 2))
+        if done.all():
+            break
+    for a in np.flatnonzero(~done | ~np.all(np.isfinite(X), axis=(1, 2))):
+        X[a] = linalg.solve_discrete_are(F.T, H.T, Q[a], R[a])
+    return 0.5 * (X + np.swapaxes(X, 1, 2))
+
+
+def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
+    """Steady-state gains of every axis at the median step."""
+    d, H = data.d, data.H
+    F, Q1 = _transition(np.array([data.dt0]), d)
+    R = data.r_var[:, :, None] * np.eye(data.m)
+    P = _riccati(F[0], H, q[:, None, None] * Q1[0], R)
+    return [_gains(F[0], H, R[a], P[a]) for a in range(data.k)]
+
+
+def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
+    """Steady filter and smoother from the steady predicted covariance ``P``."""
+    d, m = F.shape[0], H.shape[0]
+    S = H @ P @ H.T + R
+    S_inv = np.linalg.inv(S)
+    K = P @ H.T @ S_inv
+    ikh = np.eye(d) - K @ H
+    P_post = ikh @ P @ ikh.T + K @ R @ K.T
+    A = ikh @ F
+    HF = H @ F
+    Qm = HF.T @ S_inv @ HF
+    Lam_inf = linalg.solve_discrete_lyapunov(A.T, Qm)
+    Bb = -HF.T @ S_inv  # lambda[k-1] = A' lambda[k] + Bb nu[k]
+    fnum = np.empty((m, d, d + 1))
+    bnum = np.empty((m, d, d + 1))
+    for j in range(m):
+        num, fden = signal.ss2tf(A, K, A, K, input=j)
+        fnum[j] = num
+        num, bden = signal.ss2tf(A.T, Bb, -P_post, np.zeros((d, m)), input=j)
+        bnum[j] = num
+    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+    return _Gains(
+        F=F,
+        P_post=P_post,
+        S=S,
+        S_inv=S_inv,
+        A=A,
+        HF=HF,
+        rho=rho,
+        fwd=(fnum, fden),
+        bwd=(bnum, bden),
+        Lam_inf=Lam_inf,
+        Qm=Qm,
+    )
+
+
+def _powers(A: NDArray, x0: NDArray, n: int, first: int) -> NDArray:
+    """Rows ``A^(j + first) x0`` for ``j = 0, 1, ...`` until they vanish (at most n rows).
+
+    The rows after the returned ones are zero to rounding.
+    """
+    d = A.shape[0]
+    out = np.zeros((n, d))
+    scale = float(np.linalg.norm(x0))
+    if scale == 0.0 or n == 0:
+        return out[:0]
+    block = 64
+    stack = np.empty((block, d, d))
+    stack[0] = np.eye(d)
+    for j in range(1, block):
+        stack[j] = A @ stack[j - 1]
+    step = A @ stack[-1]
+    v = np.linalg.matrix_power(A, first) @ x0
+    for lo in range(0, n, block):
+        hi = min(lo + block, n)
+        out[lo:hi] = stack[: hi - lo] @ v
+        v = step @ v
+        if float(np.linalg.norm(v)) < 1e-20 * scale:
+            return out[:hi]
+    return out
+
+
+def _plan(
+    data: _Data, gains: list[_Gains] | None, method: str, burn_cap: int | None = None
+) -> list[_Piece]:
+    n = data.n
+    if method == "filterpy" or gains is None:
+        return [_Piece("filterpy", 0, n, True)]
+    if method == "steady_state":
+        cuts = sorted(i for i in data.inflate if 0 < i < n)
+        bounds = [0, *cuts, n]
+        return [
+            _Piece("steady", a, b, True)
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+            if b > a
+        ]
+    rho = max(g.rho for g in gains)
+    burn = data.d + (math.ceil(math.log(_RICCATI_TOL) / (2.0 * math.log(rho))) if rho > 0 else 1)
+    if burn_cap is not None:
+        burn = min(burn, burn_cap)
+    clean = data.usable.copy()
+    for i in data.inflate:
+        clean[i] = False
+    # runs [a, b): clean samples joined by regular steps
+    joined = clean & np.r_[False, clean[:-1]] & data.regular
+    starts = np.flatnonzero(clean & ~joined)
+    breaks = np.r_[np.flatnonzero(~joined), n]
+    ends = breaks[np.searchsorted(breaks, starts, side="right")]
+    pieces: list[_Piece] = []
+    cursor = 0
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        if b - a >= burn + _STEADY_MIN:
+            s = a + burn
+            if s > cursor:
+                pieces.append(_Piece("filterpy", cursor, s, cursor == 0))
+            pieces.append(_Piece("steady", s, b, False))
+            cursor = b
+    if cursor < n:
+        pieces.append(_Piece("filterpy", cursor, n, cursor == 0))
+    return pieces
+
+
+def _forward(
+    data: _Data,
+    q: NDArray,
+    method: str,
+    *,
+    gains: list[_Gains] | None = None,
+    burn_cap: int | None = None,
+) -> _Pass:
+    n, k, d, m = data.n, data.k, data.d, data.m
+    if gains is None and method != "filterpy":
+        gains = _all_gains(data, q)
+    pieces = _plan(data, gains, method, burn_cap)
+    out = _Pass(
+        xf=np.empty((k, d, n)),
+        zn=np.full((k, m, n), np.nan),
+        mahal=np.full((k, n), np.nan),
+        logdet=np.full((k, n), np.nan),
+        pieces=pieces,
+    )
+    for piece in pieces:
+        prev = None
+        if not piece.fresh:
+            i = piece.lo - 1
+            prev = (out.xf[:, :, i].copy(), out.P_end[i])
+        if piece.kind == "filterpy":
+            _fp_forward(data, q, piece, prev, out)
+        else:
+            _ss_forward(data, gains, piece, prev, out, method == "steady_state")
+    return out
+
+
+def _fill_missing(data: _Data, lo: int, hi: int) -> NDArray:
+    """Measurements on [lo, hi) with unusable samples linearly interpolated (k, m per row)."""
+    z = data.z[lo:hi].copy()
+    use = data.usable[lo:hi]
+    if use.all():
+        return z
+    if not use.any():
+        raise InsufficientDataError(f"no usable sample between samples {lo} and {hi - 1}")
+    t = data.t[lo:hi]
+    for a in range(data.k):
+        for c in range(data.m):
+            z[~use, a, c] = np.interp(t[~use], t[use], z[use, a, c])
+    return z
+
+
+def _ss_forward(
+    data: _Data, gains: list[_Gains], piece: _Piece, prev, out: _Pass, fill: bool
+) -> None:
+    lo, hi = piece.lo, piece.hi
+    n = hi - lo
+    z = _fill_missing(data, lo, hi).transpose(1, 2, 0) if fill else data.zt[:, :, lo:hi]
+    x_init = data.poly_state(lo, hi) if prev is None else prev[0]
+    nu = np.empty((data.k, data.m, n))
+    for a, g in enumerate(gains):
+        x = _filter_bank(g.fwd, z[a])  # (d, n)
+        h = _powers(g.A, x_init[a], n, first=1)
+        x[:, : h.shape[0]] += h.T
+        out.xf[a, :, lo:hi] = x
+        nu[a, :, 0] = z[a, :, 0] - g.HF @ x_init[a]
+        nu[a, :, 1:] = z[a, :, 1:] - _times(g.HF, x[:, :-1])
+    out.P_end[hi - 1] = np.stack([g.P_post for g in gains])
+    piece.store = {"gains": gains, "nu": nu}
+    if fill:
+        nu = nu.copy()
+        nu[:, :, ~data.usable[lo:hi]] = np.nan
+    _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
+
+
+def _times(M: NDArray, x: NDArray) -> NDArray:
+    """``M @ x`` for a small ``M`` (r, d) and long rows ``x`` (d, n), as vector sums."""
+    out = np.zeros((M.shape[0], x.shape[1]))
+    for r in range(M.shape[0]):
+        for i in range(x.shape[0]):
+            if M[r, i] != 0.0:
+                out[r] += M[r, i] * x[i]
+    return out
+
+
+def _filter_bank(tf: tuple[NDArray, NDArray], u: NDArray) -> NDArray:
+    """Outputs ``sum_j num[j, i](z) / den(z) u[j]`` for inputs ``u`` (m, n): (d, n).
+
+    The all-pole part runs once per input (:func:`scipy.signal.lfilter`); the
+    numerators, which share it, are short convolutions of its output.
+    """
+    num, den = tf
+    m, n = u.shape
+    out = np.empty((num.shape[1], n))
+    for j in range(m):
+        w = signal.lfilter([1.0], den, u[j])
+        for i in range(num.shape[1]):
+            if j:
+                out[i] += np.convolve(w, num[j, i])[:n]
+            else:
+                out[i] = np.convolve(w, num[j, i])[:n]
+    return out
+
+
+def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
+    """Smooth in place: fills ``fw.xs`` and ``fw.var_s``."""
+    n, k, d = data.n, data.k, data.d
+    fw.xs = np.empty((k, d, n))
+    fw.var_s = np.empty((k, d, n))
+    nxt = None  # (x_s, P_s) at the first sample of the following chained piece
+    for pi in range(len(fw.pieces) - 1, -1, -1):
+        piece = fw.pieces[pi]
+        if piece.kind == "filterpy":
+            first = _fp_backward(data, q, piece, nxt, fw)
+        else:
+            first = _ss_backward(data, q, piece, nxt, fw)
+        nxt = None if piece.fresh else first
+
+
+def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
+    lo, hi = piece.lo, piece.hi
+    n, k, d = hi - lo, data.k, data.d
+    gains: list[_Gains] = piece.store["gains"]
+    nu = piece.store["nu"]  # including those of interpolated samples
+    first_P = np.empty((k, d, d))
+    if nxt is not None:
+        F, Q = _step_matrices(data, q, hi, hi + 1, False)
+    for a, g in enumerate(gains):
+        P_post = g.P_post
+        lam = np.zeros(d)
+        Lam = np.zeros((d, d))
+        if nxt is not None:
+            # one RTS step from the next piece's smoothed state gives the adjoint at hi-1
+            Fb, Qb = F[0, a], Q[0, a]
+            xpost = fw.xf[a, :, hi - 1]
+            Ppred = Fb @ P_post @ Fb.T + Qb
+            G = P_post @ Fb.T @ np.linalg.inv(Ppred)
+            xs_end = xpost + G @ (nxt[0][a] - Fb @ xpost)
+            Ps_end = P_post + G @ (nxt[1][a] - Ppred) @ G.T
+            Pinv = np.linalg.inv(P_post)
+            lam = -Pinv @ (xs_end - xpost)
+            Lam = Pinv @ (P_post - Ps_end) @ Pinv
+            Lam = 0.5 * (Lam + Lam.T)
+        y = _filter_bank(g.bwd, nu[a, :, ::-1])  # (d, n), reversed in time
+        h = _powers(g.A.T, lam, n, first=0)
+        y[:, : h.shape[0]] -= P_post @ h.T
+        fw.xs[a, :, lo:hi] = fw.xf[a, :, lo:hi] + y[:, ::-1]
+        # smoothed covariance: exact from the end until it reaches its steady value
+        var = fw.var_s[a, :, lo:hi]
+        tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
+        for j in range(n - 1, -1, -1):
+            if float(np.linalg.norm(Lam - g.Lam_inf)) <= tol:
+                Lam = g.Lam_inf
+                var[:, : j + 1] = np.diagonal(P_post - P_post @ Lam @ P_post)[:, None]
+                break
+            var[:, j] = np.diagonal(P_post - P_post @ Lam @ P_post)
+            if j:
+                Lam = g.A.T @ Lam @ g.A + g.Qm
+        first_P[a] = P_post - P_post @ Lam @ P_post
+    return fw.xs[:, :, lo].copy(), first_P
