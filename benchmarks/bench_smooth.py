@@ -1,31 +1,62 @@
 """Benchmark: filterpy's batch_filter + rts_smoother against the steady-state smoother.
 
-Not a test. Run ``python benchmarks/bench_smooth.py [--samples N]``. It smooths
-synthetic position traces (3 axes, 10 Hz, 3 m noise, a new command every 20 s) and
-prints samples per second (a sample: one 3-axis measurement) and the ratios, all
-measured in the same run:
+Not a test. Run ``python benchmarks/bench_smooth.py [--samples N] [--repeat R]``. It
+smooths synthetic position traces (3 axes, 10 Hz, 3 m noise, a new command every
+20 s; a sample is one 3-axis measurement) and prints, from one run:
 
-- core: the forward filter and backward smoother alone (ident.smooth internals),
-  filterpy's ``batch_filter`` + ``rts_smoother`` against the steady-state path
-  (Riccati equation solved once, ``scipy.signal.lfilter`` forward and backward);
-- ``smooth()``: the public function with the noise given (adds input checks and
-  building the result), method ``"filterpy"`` against ``"steady_state"``;
-- ``smooth()`` end to end with everything estimated (method ``"auto"``).
+- core: the forward filter and backward smoother as :func:`ident.smooth.smooth` runs
+  them (trace preparation, filter, smoother; noise given), filterpy's
+  ``batch_filter`` + ``rts_smoother`` over every sample against the steady-state path
+  (Riccati equation solved once, :func:`scipy.signal.lfilter` forward and backward);
+- ``smooth()``: the public function with the noise given (input checks and the
+  result object added), method ``"filterpy"`` against ``"steady_state"``;
+- the steady-state path alone at other sizes, and ``smooth()`` end to end with the
+  noise estimated and the glitch search on (method ``"auto"``): throughput only, no
+  filterpy counterpart (the noise search alone would run filterpy ~20 times).
 
-The SPEC's figures: about 30 k samples/s for filterpy, the steady-state path about
-750 times faster.
+Both sides of every ratio run on the same trace (same size), the same number of
+times, interleaved (filterpy, steady, filterpy, steady, ... with the order swapped on
+every repetition), so a machine loaded by other work slows both alike. Reported: the
+median time of each side, its samples/s, and the median of the per-repetition
+ratios. CPU time of this process (:func:`time.process_time`) is the primary clock,
+because it is what contention disturbs least; wall-clock medians are printed beside
+it. BLAS is pinned to one thread on both sides.
+
+Equal output: the two sides must agree away from the ends (the steady-state path
+starts from a polynomial fit and uses the converged gains from the first sample; the
+filterpy run starts from a diffuse prior): over samples ``[300, n - 300)`` every
+smoothed quantity (position, velocity, acceleration and their standard deviations)
+must agree within ``1e-6`` times that quantity's largest absolute value. The check's
+worst relative difference is printed and the run fails (exit 1) if it is exceeded.
+
+Targets (issue 10 item 6): core ratio >= 300 and steady-state core >= 5 M samples/s.
 """
 
 from __future__ import annotations
 
-import argparse
-import time
+import os
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-import ident.smooth as sm_internals
-from ident.model import piecewise_response
-from ident.smooth import smooth
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from ident.model import piecewise_response  # noqa: E402
+from ident.smooth import _backward, _Data, _forward, smooth  # noqa: E402
+
+#: Relative tolerance of the equal-output check (times each quantity's largest value).
+EQUAL_RTOL = 1e-6
+#: Samples left out at each end of the equal-output check.
+EDGE = 300
+NOISE_M = 3.0
+Q = 400.0  # jerk PSD given to both sides, m^2/s^5
+TARGET_RATIO = 300.0
+TARGET_RATE = 5e6
 
 
 def trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -37,73 +68,147 @@ def trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     u = d * 441.0 * rng.uniform(0.2, 1.0, (change.size, 1))
     x = piecewise_response(t, change, u, np.full(change.size, 2.29), np.zeros(3), np.zeros(3))["x"]
-    return t, x + 3.0 * rng.standard_normal(x.shape)
+    return t, x + NOISE_M * rng.standard_normal(x.shape)
+
+
+def core(t: np.ndarray, z: np.ndarray, method: str):
+    """Trace preparation, filter and smoother, as :func:`smooth` runs them (noise given)."""
+    zc = (z - z[0])[:, :, None]
+    data = _Data(t, zc, 3, np.eye(1, 3), np.full((3, 1), NOISE_M**2), zc[0, :, :])
+    q = np.full(3, Q)
+    fw = _forward(data, q, method)
+    _backward(data, q, fw)
+    return fw
+
+
+def timed(fn) -> tuple[float, float]:
+    """(CPU seconds, wall seconds) of one call."""
+    c0, w0 = time.process_time(), time.perf_counter()
+    fn()
+    return time.process_time() - c0, time.perf_counter() - w0
+
+
+def interleaved(slow, fast, repeat: int) -> dict:
+    """Run ``slow`` and ``fast`` alternately ``repeat`` times each, order swapped each time."""
+    out = {"slow": [], "fast": []}
+    for r in range(repeat):
+        order = (("slow", slow), ("fast", fast)) if r % 2 == 0 else (("fast", fast), ("slow", slow))
+        for name, fn in order:
+            out[name].append(timed(fn))
+    return out
+
+
+def med(runs: list, which: int) -> float:
+    return statistics.median(r[which] for r in runs)
 
 
 def rate(n: int, seconds: float) -> str:
-    return f"{n / seconds:12,.0f} samples/s ({seconds:.4f} s for {n:,})"
+    return f"{n / seconds:13,.0f} samples/s  (median {seconds * 1e3:9.2f} ms)"
 
 
-def best_time(fn, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def core(t: np.ndarray, z: np.ndarray, method: str) -> None:
-    """Filter and smoother alone, as :func:`smooth` runs them (noise 3 m, q 400)."""
-    zc = (z - z[0])[:, :, None]
-    data = sm_internals._Data(t, zc, 3, np.eye(1, 3), np.full((3, 1), 9.0), zc[0, :, :])
-    q = np.full(3, 400.0)
-    fw = sm_internals._forward(data, q, method)
-    sm_internals._backward(data, q, fw)
-
-
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--samples", type=int, default=20_000, help="samples for filterpy")
-    p.add_argument(
-        "--steady-samples", type=int, default=200_000, help="samples for the steady path"
+def report_pair(title: str, n: int, runs: dict, labels: tuple[str, str]) -> float:
+    ratios = [s[0] / f[0] for s, f in zip(runs["slow"], runs["fast"], strict=True)]
+    wall = [s[1] / f[1] for s, f in zip(runs["slow"], runs["fast"], strict=True)]
+    ratio = statistics.median(ratios)
+    print(f"{title} ({n:,} samples, {len(ratios)} repetitions each, interleaved):")
+    print(f"  {labels[0]:<38}{rate(n, med(runs['slow'], 0))} CPU")
+    print(f"  {labels[1]:<38}{rate(n, med(runs['fast'], 0))} CPU")
+    print(f"  {'median ratio':<38}{ratio:13,.0f} x CPU   ({statistics.median(wall):,.0f} x wall)")
+    print(
+        f"  {'':<38}per-repetition CPU ratios {min(ratios):,.0f} .. {max(ratios):,.0f}; "
+        f"wall {rate(n, med(runs['fast'], 1))} for the fast side"
     )
-    p.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    return ratio
+
+
+def equal_output(t: np.ndarray, z: np.ndarray) -> float:
+    """Worst relative difference of every smoothed quantity over the interior."""
+    kw = {"position_noise_std": NOISE_M, "process_noise": Q, "detect_glitches": False}
+    fp = smooth(t, position=z, method="filterpy", **kw)
+    ss = smooth(t, position=z, method="steady_state", **kw)
+    inner = slice(EDGE, -EDGE)
+    worst = 0.0
+    for name in (
+        "position",
+        "velocity",
+        "acceleration",
+        "position_std",
+        "velocity_std",
+        "acceleration_std",
+    ):
+        a, b = getattr(fp, name), getattr(ss, name)
+        worst = max(worst, float(np.max(np.abs(a[inner] - b[inner])) / np.max(np.abs(a))))
+    return worst
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--samples", type=int, default=20_000, help="trace length for the ratios")
+    p.add_argument("--repeat", type=int, default=5, help="repetitions of each side")
+    p.add_argument(
+        "--steady-sizes",
+        default="2000,200000",
+        help="further trace lengths for the steady-state path alone (comma-separated)",
+    )
     args = p.parse_args()
+    n, repeat = args.samples, args.repeat
+    print(
+        f"bench_smooth: 3 axes, position measured, 10 Hz, {NOISE_M:g} m noise; numpy "
+        f"{np.__version__}; {os.cpu_count()} cores (shared: figures measured under load)"
+    )
 
-    fixed = {"position_noise_std": 3.0, "process_noise": 400.0, "detect_glitches": False}
+    t, z = trace(n)
+    worst = equal_output(t, z)
+    ok = worst <= EQUAL_RTOL
+    print(
+        f"equal output over samples [{EDGE}, n - {EDGE}): worst relative difference "
+        f"{worst:.2e} (tolerance {EQUAL_RTOL:g}) -> {'ok' if ok else 'FAILED'}"
+    )
 
-    t, z = trace(args.samples)
-    tl, zl = trace(args.steady_samples, seed=1)
+    core(t, z, "steady_state")  # warm caches and imports on both sides
+    core(t[:500], z[:500], "filterpy")
+    runs = interleaved(lambda: core(t, z, "filterpy"), lambda: core(t, z, "steady_state"), repeat)
+    ratio = report_pair(
+        "core: filter + smoother",
+        n,
+        runs,
+        ("filterpy batch_filter + rts_smoother", "steady state (Riccati once, lfilter)"),
+    )
+    core_rate = n / med(runs["fast"], 0)
 
-    c_fp = best_time(lambda: core(t, z, "filterpy"), 1)
-    c_ss = best_time(lambda: core(tl, zl, "steady_state"), args.repeat)
+    kw = {"position_noise_std": NOISE_M, "process_noise": Q, "detect_glitches": False}
+    runs = interleaved(
+        lambda: smooth(t, position=z, method="filterpy", **kw),
+        lambda: smooth(t, position=z, method="steady_state", **kw),
+        repeat,
+    )
+    report_pair(
+        "smooth(), noise given, no glitch search",
+        n,
+        runs,
+        ("method='filterpy'", "method='steady_state'"),
+    )
 
-    s_fp = best_time(lambda: smooth(t, position=z, method="filterpy", **fixed), 1)
-    s_ss = best_time(lambda: smooth(tl, position=zl, method="steady_state", **fixed), args.repeat)
-    fp = smooth(t, position=z, method="filterpy", **fixed)
-    ss = smooth(t, position=z, method="steady_state", **fixed)
-    inner = slice(500, -500)
-    diff = float(np.max(np.abs(fp.velocity[inner] - ss.velocity[inner])))
+    print("steady-state path alone (core), other sizes:")
+    for size in [int(s) for s in args.steady_sizes.split(",") if s]:
+        ts, zs = trace(size, seed=1)
+        cpu = statistics.median(
+            timed(lambda ts=ts, zs=zs: core(ts, zs, "steady_state"))[0] for _ in range(repeat)
+        )
+        print(f"  {size:>9,} samples                       {rate(size, cpu)} CPU")
 
-    e_auto = best_time(lambda: smooth(tl, position=zl), 1)
-
-    def ratio(fast: float, n_fast: int, slow: float, n_slow: int) -> str:
-        return f"{(n_fast / fast) / (n_slow / slow):12,.0f} x"
-
-    n, nl = args.samples, args.steady_samples
-    print("core (filter + smoother), 3 axes, position measured:")
-    print(f"  filterpy batch_filter + rts_smoother  {rate(n, c_fp)}")
-    print(f"  steady state (Riccati once, lfilter)  {rate(nl, c_ss)}")
-    print(f"  ratio                                 {ratio(c_ss, nl, c_fp, n)}")
-    print("smooth(), noise given, no glitch search:")
-    print(f"  method='filterpy'                     {rate(n, s_fp)}")
-    print(f"  method='steady_state'                 {rate(nl, s_ss)}")
-    print(f"  ratio                                 {ratio(s_ss, nl, s_fp, n)}")
-    print(f"  max |velocity difference| in the interior: {diff:.3g} m/s")
+    cpu = statistics.median(timed(lambda: smooth(t, position=z))[0] for _ in range(repeat))
     print("smooth() end to end (noise estimated, glitch search, method='auto'):")
-    print(f"  auto                                  {rate(nl, e_auto)}")
+    print(f"  {n:>9,} samples                       {rate(n, cpu)} CPU")
+
+    print(
+        f"targets: core ratio >= {TARGET_RATIO:.0f} x: {ratio:,.0f} x "
+        f"({'met' if ratio >= TARGET_RATIO else 'not met'}); steady-state core >= "
+        f"{TARGET_RATE / 1e6:g} M samples/s: {core_rate / 1e6:.2f} M "
+        f"({'met' if core_rate >= TARGET_RATE else 'not met'})"
+    )
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -118,7 +118,7 @@ class _Data:
         self.H = H  # (m, d)
         self.r_var = r_var  # (k, m)
         self.ref = ref  # (k, m) added back to the measured state components
-        self.ok = np.all(np.isfinite(z), axis=(1, 2))
+        self.ok = np.logical_and.reduce(np.isfinite(self.zt.reshape(-1, self.n)), axis=0)
         steps = self.dt[1:]
         self.dt0 = float(np.median(steps)) if steps.size else 1.0
         self.regular = np.r_[False, np.abs(steps - self.dt0) <= REGULAR_RTOL * self.dt0]
@@ -133,29 +133,42 @@ class _Data:
         return self.ok & ~self.skip
 
     def _diffuse_variances(self) -> NDArray:
-        """Prior variances that let the first samples decide the state, (k, d)."""
+        """Prior variances that let the first samples decide the state, (k, d).
+
+        A rough scale is all a prior needs: the sizes are taken over at most about
+        2,000 evenly spaced runs of consecutive usable samples.
+        """
         k, d = self.k, self.d
         out = np.empty((k, d))
-        t = self.t[self.ok]
-        z = self.z[self.ok]  # (n_ok, k, m)
-        dt = np.diff(t)[:, None]
+        o = np.flatnonzero(self.ok)
+        step = max(1, (o.size - 1) // 2_000)
 
         def big(x: NDArray) -> NDArray:  # per-axis robust size of x (rows, k)
             if x.shape[0] == 0:
                 return np.ones(k)
-            x = x[:: max(1, x.shape[0] // 10_000)]  # a rough scale is all a prior needs
             return 10.0 * np.quantile(np.abs(x), 0.99, axis=0) + 1e-9
 
-        zeroth = z[:, :, 0]  # state column 0 is the first measured quantity
-        out[:, 0] = (big(zeroth - zeroth[:1]) + 100.0 * np.sqrt(self.r_var[:, 0])) ** 2
-        rate = np.diff(zeroth, axis=0) / dt
-        out[:, 1] = big(rate) ** 2
+        def rows(lag: int) -> tuple[NDArray, NDArray]:  # sample indices, lag ahead
+            j = np.arange(0, max(o.size - lag, 0), step)
+            return o[j], o[j + lag]
+
+        zeroth = self.z[:, :, 0]  # state column 0 is the first measured quantity
+        i0, _ = rows(0)
+        out[:, 0] = (big(zeroth[i0] - zeroth[o[:1]]) + 100.0 * np.sqrt(self.r_var[:, 0])) ** 2
+        a, b = rows(1)
+        dt = (self.t[b] - self.t[a])[:, None]
+        out[:, 1] = big((zeroth[b] - zeroth[a]) / dt) ** 2
         if d == 3:
             if self.m == 2:
-                rate = np.diff(z[:, :, 1], axis=0) / dt
-                out[:, 2] = big(rate) ** 2
+                out[:, 2] = big((self.z[b, :, 1] - self.z[a, :, 1]) / dt) ** 2
             else:
-                out[:, 2] = big(np.diff(rate, axis=0) / dt[1:]) ** 2
+                a, c = rows(2)
+                b = o[np.searchsorted(o, a) + 1]
+                dt1 = (self.t[b] - self.t[a])[:, None]
+                dt2 = (self.t[c] - self.t[b])[:, None]
+                rate1 = (zeroth[b] - zeroth[a]) / dt1
+                rate2 = (zeroth[c] - zeroth[b]) / dt2
+                out[:, 2] = big((rate2 - rate1) / dt2) ** 2
         return out
 
     def first_state(self, lo: int) -> NDArray:
@@ -267,10 +280,11 @@ def _innovation_terms(nu: NDArray, S: NDArray, out: _Pass, lo: int, hi: int) -> 
     """
     const = S.ndim == 3
     sd = np.sqrt(np.diagonal(S, axis1=-2, axis2=-1))  # (k, m) or (k, n, m)
-    out.zn[:, :, lo:hi] = nu / (sd[:, :, None] if const else sd.transpose(0, 2, 1))
+    zn = out.zn[:, :, lo:hi]
+    np.divide(nu, sd[:, :, None] if const else sd.transpose(0, 2, 1), out=zn)
     if nu.shape[1] == 1:
         s00 = S[:, 0, 0, None] if const else S[:, :, 0, 0]
-        out.mahal[:, lo:hi] = nu[:, 0] ** 2 / s00
+        np.square(zn[:, 0], out=out.mahal[:, lo:hi])
         out.logdet[:, lo:hi] = np.log(2.0 * np.pi * s00)
     else:
         Sinv = np.linalg.inv(S)

@@ -120,13 +120,8 @@ def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
     Qm = HF.T @ S_inv @ HF
     Lam_inf = linalg.solve_discrete_lyapunov(A.T, Qm)
     Bb = -HF.T @ S_inv  # lambda[k-1] = A' lambda[k] + Bb nu[k]
-    fnum = np.empty((m, d, d + 1))
-    bnum = np.empty((m, d, d + 1))
-    for j in range(m):
-        num, fden = signal.ss2tf(A, K, A, K, input=j)
-        fnum[j] = num
-        num, bden = signal.ss2tf(A.T, Bb, -P_post, np.zeros((d, m)), input=j)
-        bnum[j] = num
+    fnum, fden = _transfer(A, K, A, K)
+    bnum, bden = _transfer(A.T, Bb, -P_post, np.zeros((d, m)))
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     return _Gains(
         F=F,
@@ -143,6 +138,51 @@ def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
     )
 
 
+def _transfer(A: NDArray, B: NDArray, C: NDArray, D: NDArray) -> tuple[NDArray, NDArray]:
+    """Transfer functions of ``s[k+1] = A s[k] + B u[k]``, ``y[k] = C s[k] + D u[k]``.
+
+    Returns ``num`` of shape (q, p, d + 1) (input, output, coefficients) and ``den``
+    (d + 1), in descending powers of ``z`` as :func:`scipy.signal.lfilter` takes them
+    (the layout of :func:`scipy.signal.ss2tf`, one input at a time, which this
+    replaces: its characteristic polynomials cost milliseconds per call).
+
+    Notes
+    -----
+    Faddeev-LeVerrier: ``det(zI - A) = z^d + c_1 z^(d-1) + ... + c_d`` and
+    ``adj(zI - A) = sum_k N_k z^(d-1-k)`` with ``N_0 = I``,
+    ``c_k = -tr(A N_(k-1)) / k``, ``N_k = A N_(k-1) + c_k I``; so
+    ``C adj(zI - A) B + D det(zI - A)`` is the numerator.
+    """
+    d = A.shape[0]
+    eye = np.eye(d)
+    den = np.empty(d + 1)
+    den[0] = 1.0
+    num = np.empty((B.shape[1], C.shape[0], d + 1))
+    num[:, :, 0] = D.T
+    N = eye
+    for k in range(1, d + 1):
+        AN = A @ N
+        c = -float(np.trace(AN)) / k
+        den[k] = c
+        num[:, :, k] = (C @ N @ B + D * c).T
+        N = AN + c * eye
+    return num, den
+
+
+def _power_stack(A: NDArray, count: int) -> NDArray:
+    """``A^j`` for ``j = 0 .. count - 1``, shape (count, d, d), by doubling."""
+    d = A.shape[0]
+    out = np.empty((count, d, d))
+    out[0] = np.eye(d)
+    have, Ah = 1, A
+    while have < count:
+        take = min(have, count - have)
+        out[have : have + take] = out[:take] @ Ah
+        have += take
+        Ah = Ah @ Ah
+    return out
+
+
 def _powers(A: NDArray, x0: NDArray, n: int, first: int) -> NDArray:
     """Rows ``A^(j + first) x0`` for ``j = 0, 1, ...`` until they vanish (at most n rows).
 
@@ -154,10 +194,7 @@ def _powers(A: NDArray, x0: NDArray, n: int, first: int) -> NDArray:
     if scale == 0.0 or n == 0:
         return out[:0]
     block = 64
-    stack = np.empty((block, d, d))
-    stack[0] = np.eye(d)
-    for j in range(1, block):
-        stack[j] = A @ stack[j - 1]
+    stack = _power_stack(A, block)
     step = A @ stack[-1]
     v = np.linalg.matrix_power(A, first) @ x0
     for lo in range(0, n, block):
@@ -223,9 +260,10 @@ def _forward(
     pieces = _plan(data, gains, method, burn_cap)
     out = _Pass(
         xf=np.empty((k, d, n)),
-        zn=np.full((k, m, n), np.nan),
-        mahal=np.full((k, n), np.nan),
-        logdet=np.full((k, n), np.nan),
+        # every sample belongs to one piece, which writes these
+        zn=np.empty((k, m, n)),
+        mahal=np.empty((k, n)),
+        logdet=np.empty((k, n)),
         pieces=pieces,
     )
     for piece in pieces:
@@ -241,18 +279,18 @@ def _forward(
 
 
 def _fill_missing(data: _Data, lo: int, hi: int) -> NDArray:
-    """Measurements on [lo, hi) with unusable samples linearly interpolated (k, m per row)."""
-    z = data.z[lo:hi].copy()
+    """Measurements on [lo, hi), (k, m, n), with unusable samples linearly interpolated."""
     use = data.usable[lo:hi]
     if use.all():
-        return z
+        return data.zt[:, :, lo:hi]
+    z = data.z[lo:hi].copy()
     if not use.any():
         raise InsufficientDataError(f"no usable sample between samples {lo} and {hi - 1}")
     t = data.t[lo:hi]
     for a in range(data.k):
         for c in range(data.m):
             z[~use, a, c] = np.interp(t[~use], t[use], z[use, a, c])
-    return z
+    return np.ascontiguousarray(z.transpose(1, 2, 0))
 
 
 def _ss_forward(
@@ -260,51 +298,70 @@ def _ss_forward(
 ) -> None:
     lo, hi = piece.lo, piece.hi
     n = hi - lo
-    z = _fill_missing(data, lo, hi).transpose(1, 2, 0) if fill else data.zt[:, :, lo:hi]
+    z = _fill_missing(data, lo, hi) if fill else data.zt[:, :, lo:hi]
     x_init = data.poly_state(lo, hi) if prev is None else prev[0]
     nu = np.empty((data.k, data.m, n))
     for a, g in enumerate(gains):
-        x = _filter_bank(g.fwd, z[a])  # (d, n)
+        x = _filter_bank(g.fwd, z[a], out.xf[a, :, lo:hi])  # (d, n), in place
         h = _powers(g.A, x_init[a], n, first=1)
         x[:, : h.shape[0]] += h.T
-        out.xf[a, :, lo:hi] = x
         nu[a, :, 0] = z[a, :, 0] - g.HF @ x_init[a]
-        nu[a, :, 1:] = z[a, :, 1:] - _times(g.HF, x[:, :-1])
+        np.subtract(z[a, :, 1:], np.einsum("rd,dn->rn", g.HF, x[:, :-1]), out=nu[a, :, 1:])
     out.P_end[hi - 1] = np.stack([g.P_post for g in gains])
     piece.store = {"gains": gains, "nu": nu}
-    if fill:
+    unusable = ~data.usable[lo:hi]
+    if fill and unusable.any():
         nu = nu.copy()
-        nu[:, :, ~data.usable[lo:hi]] = np.nan
+        nu[:, :, unusable] = np.nan
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
 
 
-def _times(M: NDArray, x: NDArray) -> NDArray:
-    """``M @ x`` for a small ``M`` (r, d) and long rows ``x`` (d, n), as vector sums."""
-    out = np.zeros((M.shape[0], x.shape[1]))
-    for r in range(M.shape[0]):
-        for i in range(x.shape[0]):
-            if M[r, i] != 0.0:
-                out[r] += M[r, i] * x[i]
-    return out
-
-
-def _filter_bank(tf: tuple[NDArray, NDArray], u: NDArray) -> NDArray:
-    """Outputs ``sum_j num[j, i](z) / den(z) u[j]`` for inputs ``u`` (m, n): (d, n).
+def _filter_bank(tf: tuple[NDArray, NDArray], u: NDArray, out: NDArray) -> NDArray:
+    """Outputs ``sum_j num[j, i](z) / den(z) u[j]`` for inputs ``u`` (m, n) into ``out`` (d, n).
 
     The all-pole part runs once per input (:func:`scipy.signal.lfilter`); the
-    numerators, which share it, are short convolutions of its output.
+    numerators, which share it, are short convolutions of its output, written
+    straight into ``out`` (which is returned).
     """
     num, den = tf
     m, n = u.shape
-    out = np.empty((num.shape[1], n))
     for j in range(m):
         w = signal.lfilter([1.0], den, u[j])
         for i in range(num.shape[1]):
+            c = np.convolve(w, num[j, i])[:n]
             if j:
-                out[i] += np.convolve(w, num[j, i])[:n]
+                out[i] += c
             else:
-                out[i] = np.convolve(w, num[j, i])[:n]
+                out[i] = c
     return out
+
+
+def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) -> NDArray:
+    """``diag(P (A')^p E0 A^p P)`` for ``p = 0, 1, ...`` while ``||(A')^p E0 A^p|| > tol``.
+
+    The smoothed covariance of a steady stretch, counted back from its end, is
+    ``P - P (Lam_inf + E_p) P`` with ``E_p = (A')^p E0 A^p`` (the adjoint recursion
+    ``Lam <- A' Lam A + Qm`` minus its fixed point); this returns the correction
+    rows, shape (p_stop, d), computed by stacked matrix powers instead of one step
+    at a time (at most ``n`` rows).
+    """
+    d = A.shape[0]
+    block = 64
+    rows = []
+    Ap = _power_stack(A, block)
+    step = Ap[-1] @ A
+    cur = np.eye(d)
+    for lo in range(0, n, block):
+        stack = Ap[: min(block, n - lo)] @ cur  # A^(lo + j)
+        E = np.swapaxes(stack, 1, 2) @ E0 @ stack
+        norms = np.sqrt(np.sum(E**2, axis=(1, 2)))
+        small = np.flatnonzero(norms <= tol)
+        stop = int(small[0]) if small.size else stack.shape[0]
+        rows.append(np.einsum("ij,pjk,ki->pi", P, E[:stop], P))
+        if small.size:
+            break
+        cur = step @ cur
+    return np.concatenate(rows) if rows else np.zeros((0, d))
 
 
 def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
@@ -346,20 +403,22 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
             lam = -Pinv @ (xs_end - xpost)
             Lam = Pinv @ (P_post - Ps_end) @ Pinv
             Lam = 0.5 * (Lam + Lam.T)
-        y = _filter_bank(g.bwd, nu[a, :, ::-1])  # (d, n), reversed in time
+        y = _filter_bank(g.bwd, nu[a, :, ::-1], np.empty((d, n)))  # reversed in time
         h = _powers(g.A.T, lam, n, first=0)
         y[:, : h.shape[0]] -= P_post @ h.T
-        fw.xs[a, :, lo:hi] = fw.xf[a, :, lo:hi] + y[:, ::-1]
+        np.add(fw.xf[a, :, lo:hi], y[:, ::-1], out=fw.xs[a, :, lo:hi])
         # smoothed covariance: exact from the end until it reaches its steady value
         var = fw.var_s[a, :, lo:hi]
         tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
-        for j in range(n - 1, -1, -1):
-            if float(np.linalg.norm(Lam - g.Lam_inf)) <= tol:
-                Lam = g.Lam_inf
-                var[:, : j + 1] = np.diagonal(P_post - P_post @ Lam @ P_post)[:, None]
-                break
-            var[:, j] = np.diagonal(P_post - P_post @ Lam @ P_post)
-            if j:
-                Lam = g.A.T @ Lam @ g.A + g.Qm
-        first_P[a] = P_post - P_post @ Lam @ P_post
+        E0 = Lam - g.Lam_inf
+        steady = np.diagonal(P_post - P_post @ g.Lam_inf @ P_post)
+        var[:] = steady[:, None]
+        corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end backwards
+        if corr.shape[0]:
+            var[:, n - corr.shape[0] :] -= corr[::-1].T
+        Lam_first = g.Lam_inf
+        if corr.shape[0] == n:  # not converged over the stretch: its first sample exactly
+            Apn = np.linalg.matrix_power(g.A, n - 1)
+            Lam_first = g.Lam_inf + Apn.T @ E0 @ Apn
+        first_P[a] = P_post - P_post @ Lam_first @ P_post
     return fw.xs[:, :, lo].copy(), first_P
