@@ -50,12 +50,25 @@ class Glitch:
         sharp, is not a glitch.
     detail : str
         One line for a person, with the sizes involved.
+    shape : str
+        For a jump, the local model that explained it: ``"step"`` (the measured
+        quantity jumped and stayed: in positions a teleport), ``"ramp"`` (in
+        positions, the velocity jumped and stayed), ``"kick"`` (the velocity jumped
+        and relaxed back as a first-order response does: a collision) or
+        ``"runaway"`` (no local model fits: a warp or a reset); else ``""``.
+    size : float
+        Size of the glitch in ``unit`` (NaN when not measured).
+    unit : str
+        ``"m"`` or ``"m/s"`` (``""`` with no size).
     """
 
     index: int
     t_s: float
     kind: str
     detail: str
+    shape: str = ""
+    size: float = math.nan
+    unit: str = ""
 
     def to_dict(self) -> dict:
         return {"index": self.index, "t_s": self.t_s, "kind": self.kind, "detail": self.detail}
@@ -164,6 +177,11 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     extra = {"outlier": (idx == i).astype(float), "step": (idx >= i).astype(float)}
     if data.d == 3:
         extra["ramp"] = np.maximum(tau, 0.0)
+    # a kick: the velocity jumps (half a step before this sample) and relaxes back
+    after = np.where(idx >= i, tau + 0.5, 0.0)
+    for j, tr in enumerate(_LOCAL_TAUS):
+        decay = np.where(idx >= i, np.exp(-after / tr), 0.0)
+        extra[f"kick{j}"] = decay if data.d == 2 else np.where(idx >= i, tr * (1.0 - decay), 0.0)
     names = list(extra)
     X = np.stack([np.column_stack([base, extra[k]]) for k in names])
     rss, coef = _fits(X, y)
@@ -177,6 +195,14 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     b = int(np.argmin(rss))
     best, rss_best = names[b], float(rss[b])
     size = abs(float(coef[b, -1])) * sd
+    kick_tau_s = math.nan
+    if best.startswith("kick"):
+        kick_tau_s = float(_LOCAL_TAUS[int(best[4:])]) * data.dt0
+        if data.d == 2:  # the jump at the kick itself, from the value half a step later
+            size *= math.exp(0.5 * data.dt0 / kick_tau_s)
+        else:
+            size /= data.dt0
+        best = "kick"
     # a glitch model must explain the samples clearly better than a command change
     # (relatively so at high signal-to-noise, where no local shape is exact)
     if rss_best > rss_kink - max(_LOCAL_MARGIN, _LOCAL_REL * rss_kink):
@@ -190,9 +216,26 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
             "outlier",
             f"off the track by {size:.4g} {unit} ({sigma:.3g} sigma), the samples after it back "
             "on it; update skipped",
+            "",
+            size,
+            unit,
         )
     add = np.zeros((data.k, data.d))
-    if best == "step" and not runaway:
+    shape, size_unit = ("runaway" if runaway else best), unit
+    if best == "kick" and not runaway:
+        size_unit = "m/s"
+        if data.d == 2:
+            prev = idx[idx < i]
+            dz = np.abs(data.z[i, :, 0] - data.z[prev[-1], :, 0]) if prev.size else size
+            add[:, 0] = (10.0 * dz) ** 2 + 100.0 * data.r_var[:, 0]
+        else:
+            add[:] = data.diffuse
+            data.reset.add(i)
+        detail = (
+            f"velocity kicked by {size:.4g} m/s ({sigma:.3g} sigma), relaxing back with a time "
+            f"constant of about {kick_tau_s:.3g} s: a collision; the filter re-acquired the state"
+        )
+    elif best == "step" and not runaway:
         prev = idx[idx < i]
         dz = np.abs(data.z[i, :, 0] - data.z[prev[-1], :, 0]) if prev.size else size
         add[:, 0] = (10.0 * dz) ** 2 + 100.0 * data.r_var[:, 0]
@@ -204,8 +247,9 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
         add[:] = data.diffuse
         data.reset.add(i)
         if best == "ramp" and not runaway:
+            size, size_unit = size / data.dt0, "m/s"
             detail = (
-                f"velocity jumped by {size * data.dt0**-1:.4g} m/s at this sample "
+                f"velocity jumped by {size:.4g} m/s at this sample "
                 f"({sigma:.3g} sigma); the filter restarted"
             )
         else:
@@ -214,7 +258,7 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
                 f"{size:.4g} {unit}): a warp or a reset; the filter restarted"
             )
     data.inflate[i] = add
-    return Glitch(i, float(t[i]), "jump", detail)
+    return Glitch(i, float(t[i]), "jump", detail, shape, size, size_unit)
 
 
 def _structural_glitches(t: NDArray, ok: NDArray, dt0: float) -> list[Glitch]:

@@ -1,0 +1,427 @@
+"""Events in one entity's recording: what a live server does that the model does not.
+
+:func:`detect_events` takes one entity's columns (times, velocity and/or position,
+optionally its commands' times and modes) and returns the events it finds as
+immutable :class:`Event` records, in time order. It is the smooth stage's verdict
+on a trace, built on :func:`ident.smooth.smooth` (the Kalman smoother's innovation
+test, with the noise estimated from the data); it reads nothing later in the
+pipeline. Kinds (SPEC section 2.1):
+
+``duplicate``
+    A sample repeated: the same time stamp again, or (on noisy data) exactly the
+    same values at the next time stamp. The repeat is left out of the other tests.
+``gap``
+    Missing samples: a step longer than :data:`GAP_FACTOR` median steps, or a run
+    of non-finite samples. A plain gap is bridged by the model.
+``session_change``
+    The entity gone and back: a gap longer than ``session_gap_s``, or a gap across
+    which the position moved further than any speed seen around it allows.
+``warp``
+    Speeds far beyond anything the configuration can reach (above
+    :data:`WARP_FACTOR` times ``vmax_mps`` when given, else above
+    :data:`WARP_SPEED_MPS`), or from a command with mode ``warp`` to the landing.
+``teleport``
+    The position jumped and stayed (position measured), with no gap.
+``collision``
+    The velocity jumped, far beyond the noise, with no command to explain it: a kick
+    that relaxes back (or, in positions, a velocity jump).
+``outlier``
+    A single sample off the track, the samples after it back on it.
+
+The trace is cut at warps and session changes and each piece is smoothed on its
+own, so a warp's landing is not also reported as a jump.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ident.errors import InsufficientDataError, InvalidDataError
+from ident.smooth import GAP_FACTOR, JUMP_SIGMA, MIN_SAMPLES, Glitch, estimate_noise, smooth
+
+__all__ = [
+    "EVENT_KINDS",
+    "GAP_FACTOR",
+    "SESSION_GAP_S",
+    "WARP_FACTOR",
+    "WARP_SPEED_MPS",
+    "Event",
+    "detect_events",
+]
+
+#: The kinds of :class:`Event`, in the order a report lists them.
+EVENT_KINDS = ("warp", "session_change", "teleport", "collision", "outlier", "gap", "duplicate")
+#: Speeds above this many times the configuration's VMAX are a warp.
+WARP_FACTOR = 2.0
+#: Without a VMAX, speeds above this are a warp, m/s (no ship outside warp comes near).
+WARP_SPEED_MPS = 1.0e5
+#: A gap longer than this is a session change (the entity left and came back), s.
+SESSION_GAP_S = 30.0
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """One event in an entity's recording (see :mod:`ident.events` for the kinds).
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`EVENT_KINDS`.
+    t_start_s, t_end_s : float
+        Where it is, s (the trace's own times). For a gap or a session change, the
+        last sample before it and the first after it; for a warp, from its first
+        sample (or the warp command) to the first sample after the landing; for a
+        single-sample event both are that sample's time.
+    size : float
+        How big, in ``unit``: the velocity kick (m/s), the position jump (m), the
+        outlier's distance from the track, the gap's length (s), the highest speed
+        of a warp (m/s); NaN when not measured.
+    unit : str
+        Unit of ``size``.
+    detail : str
+        One line for a person.
+    """
+
+    kind: str
+    t_start_s: float
+    t_end_s: float
+    size: float
+    unit: str
+    detail: str
+
+    def to_dict(self) -> dict:
+        """JSON-safe dict: ``kind``, ``t_start_s``, ``t_end_s``, ``detail``, ``size``, ``unit``."""
+        return {
+            "kind": self.kind,
+            "t_start_s": self.t_start_s,
+            "t_end_s": self.t_end_s,
+            "detail": self.detail,
+            "size": self.size if math.isfinite(self.size) else None,
+            "unit": self.unit,
+        }
+
+
+def _columns(name: str, a: ArrayLike | None, n: int) -> NDArray | None:
+    if a is None:
+        return None
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[0] != n:
+        raise InvalidDataError(
+            f"{name} has shape {np.shape(a)}; expected ({n},) or ({n}, k) to match the time"
+        )
+    return a
+
+
+def _duplicates(t: NDArray, cols: list[NDArray], noisy: bool) -> tuple[NDArray, list[Event]]:
+    """Samples to keep, and the duplicate events (repeats of the sample before)."""
+    same_t = np.r_[False, np.diff(t) == 0.0]
+    same_v = np.zeros(t.size, dtype=bool)
+    if noisy:
+        same_v[1:] = np.all([np.all(c[1:] == c[:-1], axis=1) for c in cols], axis=0)
+        same_v &= np.all([np.all(np.isfinite(c), axis=1) for c in cols], axis=0)
+    dup = same_t | same_v
+    events = []
+    for i in np.flatnonzero(dup).tolist():
+        equal = all(np.array_equal(c[i], c[i - 1], equal_nan=True) for c in cols)
+        what = (
+            ("the same time stamp and values" if equal else "the same time stamp, other values")
+            if same_t[i]
+            else "the same values at the next time stamp"
+        )
+        events.append(
+            Event(
+                "duplicate",
+                float(t[i]),
+                float(t[i]),
+                float(t[i] - t[i - 1]),
+                "s",
+                f"sample {i} repeats sample {i - 1} ({what}); left out",
+            )
+        )
+    return ~dup, events
+
+
+def _speeds(t: NDArray, vel: NDArray | None, pos: NDArray | None) -> NDArray:
+    """Speed at each sample, m/s: measured, else from the position step into it."""
+    if vel is not None:
+        return np.linalg.norm(vel, axis=1)
+    s = np.zeros(t.size)
+    s[1:] = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(t)
+    s[0] = s[1] if t.size > 1 else 0.0
+    return s
+
+
+def _runs(mask: NDArray) -> list[tuple[int, int]]:
+    """[start, end) index runs where ``mask`` holds."""
+    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    on, off = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
+    return list(zip(on, off, strict=True))
+
+
+def _warps(
+    t: NDArray,
+    speed: NDArray,
+    limit: float,
+    warp_t: NDArray,
+    next_t: NDArray,
+) -> tuple[NDArray, list[Event]]:
+    """Samples inside warps (excluded), and the warp events."""
+    fast = np.nan_to_num(speed, nan=0.0) > limit
+    inside = np.zeros(t.size, dtype=bool)
+    events = []
+    runs = _runs(fast)
+    used = set()
+    for tc, tn in zip(warp_t.tolist(), next_t.tolist(), strict=True):
+        # from the warp command to the end of the first run of warp speeds after it
+        run = next((r for r in runs if t[r[0]] >= tc and t[r[0]] < tn), None)
+        a = int(np.searchsorted(t, tc, side="left"))
+        if run is not None:
+            used.add(run)
+            b = run[1]
+        else:
+            b = int(np.searchsorted(t, tn, side="left"))
+        if b <= a:
+            continue
+        inside[a:b] = True
+        peak = float(np.nanmax(speed[a:b]))
+        events.append(
+            Event(
+                "warp",
+                float(tc),
+                float(t[b]) if b < t.size else float(t[-1]),
+                peak,
+                "m/s",
+                f"a command with mode warp, {b - a} samples excluded to the landing "
+                f"(top speed {peak:.4g} m/s)",
+            )
+        )
+    for a, b in runs:
+        if (a, b) in used:
+            continue
+        inside[a:b] = True
+        peak = float(np.max(speed[a:b]))
+        events.append(
+            Event(
+                "warp",
+                float(t[a]),
+                float(t[b]) if b < t.size else float(t[-1]),
+                peak,
+                "m/s",
+                f"{b - a} samples at speeds up to {peak:.4g} m/s, beyond the {limit:.4g} m/s "
+                "no configuration reaches; excluded",
+            )
+        )
+    return inside, events
+
+
+def _noise_level(t: NDArray, col: NDArray | None, order: int) -> float:
+    if col is None:
+        return 0.0
+    keep = np.all(np.isfinite(col), axis=1)
+    if keep.sum() < order + 2:
+        return 0.0
+    return float(np.max(np.atleast_1d(estimate_noise(t[keep], col[keep], order=order))))
+
+
+def detect_events(
+    t: ArrayLike,
+    *,
+    velocity: ArrayLike | None = None,
+    position: ArrayLike | None = None,
+    command_t: ArrayLike | None = None,
+    command_mode: Sequence[str] | None = None,
+    vmax_mps: float | None = None,
+    session_gap_s: float = SESSION_GAP_S,
+) -> tuple[Event, ...]:
+    """Events in one entity's trace: collisions, warps, teleports, gaps, session changes, ...
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s, non-decreasing (a repeated time is a duplicate).
+    velocity : array_like, shape (n,) or (n, k), optional
+        Measured velocity, m/s (NaN rows: missing samples).
+    position : array_like, shape (n,) or (n, k), optional
+        Measured position, m. At least one of ``velocity`` and ``position``.
+    command_t : array_like, shape (c,), optional
+        Times of the entity's commands, s (sorted).
+    command_mode : sequence of str, length c, optional
+        Their modes (``"warp"`` marks a warp; other modes are not used).
+    vmax_mps : float, optional
+        The highest speed any of the entity's configurations can reach, m/s (with
+        its propulsion modules). Speeds beyond :data:`WARP_FACTOR` times it are a
+        warp; without it, speeds beyond :data:`WARP_SPEED_MPS`.
+    session_gap_s : float, optional
+        A gap longer than this is a session change, s (default :data:`SESSION_GAP_S`).
+
+    Returns
+    -------
+    tuple of Event
+        Sorted by ``t_start_s`` (then kind); empty for a clean trace.
+
+    Raises
+    ------
+    InvalidDataError
+        Time not finite or going backwards, mismatched shapes, infinite values,
+        ``command_mode`` without ``command_t`` or of another length.
+    InsufficientDataError
+        Fewer than :data:`ident.smooth.MIN_SAMPLES` usable samples in the whole trace.
+
+    Notes
+    -----
+    Duplicates are removed first; warps are found from the speeds (and the warp
+    commands) and excluded; the trace is cut at warps and at session changes; each
+    remaining piece of at least :data:`ident.smooth.MIN_SAMPLES` samples goes
+    through :func:`ident.smooth.smooth`, whose innovation test (normalised
+    innovations beyond :data:`ident.smooth.JUMP_SIGMA`, noise estimated from the
+    data) gives the outliers, teleports (position steps) and collisions (velocity
+    kicks and jumps), and whose time steps give the gaps. A command change, however
+    sharp, is not an event.
+
+    Examples
+    --------
+    >>> from ident.model import step_velocity
+    >>> rng = np.random.default_rng(0)
+    >>> t = np.arange(0.0, 120.0)
+    >>> v = step_velocity(t, 0.0, 0.0, 441.0, 2.29) + rng.standard_normal(t.size)
+    >>> v[60:] += 180.0 * np.exp(-(t[60:] - 59.5) / 2.29)  # a collision at 59.5 s
+    >>> [(e.kind, e.t_start_s) for e in detect_events(t, velocity=v)]
+    [('collision', 60.0)]
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1:
+        raise InvalidDataError(f"time has shape {t.shape}; expected (n,)")
+    n = t.size
+    vel = _columns("velocity", velocity, n)
+    pos = _columns("position", position, n)
+    if vel is None and pos is None:
+        raise InvalidDataError("detect_events needs velocity, position or both")
+    cols = [c for c in (pos, vel) if c is not None]
+    for name, c in (("position", pos), ("velocity", vel)):
+        if c is not None and np.isinf(c).any():
+            i, a = np.argwhere(np.isinf(c))[0]
+            raise InvalidDataError(f"{name} at sample {i}, axis {a} is infinite ({c[i, a]})")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise InvalidDataError(f"time at sample {bad[0]} is not finite ({t[bad[0]]})")
+    back = np.flatnonzero(np.diff(t) < 0.0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise InvalidDataError(
+            f"time goes backwards at sample {i}: t[{i - 1}] = {t[i - 1]!r} s, t[{i}] = {t[i]!r} s"
+        )
+    if command_mode is not None and command_t is None:
+        raise InvalidDataError("command_mode needs command_t")
+    ct = np.asarray(command_t if command_t is not None else [], dtype=float).reshape(-1)
+    modes = list(command_mode) if command_mode is not None else [""] * ct.size
+    if len(modes) != ct.size:
+        raise InvalidDataError(f"{ct.size} command times but {len(modes)} command modes")
+
+    # duplicates (exactly repeated values are impossible on noisy data only)
+    ok = np.all([np.all(np.isfinite(c), axis=1) for c in cols], axis=0)
+    if int(ok.sum()) < MIN_SAMPLES:
+        raise InsufficientDataError(
+            f"event detection needs at least {MIN_SAMPLES} finite samples, got {int(ok.sum())}"
+        )
+    distinct = np.r_[True, np.diff(t) > 0.0]
+    tt = t[distinct & ok]
+    noise = max(
+        _noise_level(tt, pos[distinct & ok] if pos is not None else None, 4),
+        _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3),
+    )
+    keep, events = _duplicates(t, cols, noisy=noise > 0.0)
+    t, vel, pos = t[keep], None if vel is None else vel[keep], None if pos is None else pos[keep]
+    idx = np.flatnonzero(keep)  # original sample of each kept one (for messages)
+
+    # warps: from the speeds and the warp commands
+    speed = _speeds(t, vel, pos)
+    limit = WARP_FACTOR * float(vmax_mps) if vmax_mps is not None else WARP_SPEED_MPS
+    warp = np.array([m == "warp" for m in modes], dtype=bool)
+    next_t = np.r_[ct[1:], np.inf] if ct.size else ct
+    in_warp, warp_events = _warps(t, speed, limit, ct[warp], next_t[warp])
+    events += warp_events
+
+    # cut points: warps, and gaps that are session changes
+    steps = np.diff(t)
+    dt0 = float(np.median(steps)) if steps.size else 1.0
+    starts = [0] if not in_warp[0] else []
+    for _a, b in _runs(in_warp):
+        if b < t.size:
+            starts.append(b)
+    for i in np.flatnonzero(steps > GAP_FACTOR * dt0) + 1:
+        if in_warp[i] or in_warp[i - 1]:
+            continue
+        gap = float(steps[i - 1])
+        jump = reach = math.nan
+        if pos is not None and np.all(np.isfinite(pos[[i - 1, i]])):
+            lo, hi = max(0, i - 5), min(t.size, i + 5)
+            fastest = float(np.nanmax(speed[lo:hi])) if vel is not None else math.nan
+            if not math.isfinite(fastest):  # position only: speeds on either side
+                s_near = np.r_[speed[max(1, i - 4) : i], speed[i + 1 : hi]]
+                fastest = float(np.max(s_near)) if s_near.size else 0.0
+            jump = float(np.linalg.norm(pos[i] - pos[i - 1]))
+            reach = 1.5 * fastest * gap + JUMP_SIGMA * math.sqrt(2.0) * noise
+        if gap > session_gap_s or (math.isfinite(jump) and jump > reach):
+            moved = f", moved {jump:.4g} m" if math.isfinite(jump) else ""
+            events.append(
+                Event(
+                    "session_change",
+                    float(t[i - 1]),
+                    float(t[i]),
+                    gap,
+                    "s",
+                    f"gone for {gap:.4g} s after sample {idx[i - 1]}{moved}; the trace restarts "
+                    f"at sample {idx[i]}",
+                )
+            )
+            starts.append(int(i))
+    starts = sorted(set(starts))
+
+    # each piece through the smoother's innovation test
+    for a, b_next in zip(starts, [*starts[1:], t.size], strict=True):
+        b = a
+        while b < b_next and not in_warp[b]:
+            b += 1
+        piece = slice(a, b)
+        finite = np.all(
+            [np.all(np.isfinite(c[piece]), axis=1) for c in (pos, vel) if c is not None], axis=0
+        )
+        if int(finite.sum()) < MIN_SAMPLES:
+            continue
+        sm = smooth(
+            t[piece],
+            velocity=None if vel is None else vel[piece],
+            position=None if pos is None else pos[piece],
+        )
+        events += [_event(g, t[piece], idx[a:b], finite) for g in sm.glitches]
+    order = {k: j for j, k in enumerate(EVENT_KINDS)}
+    events.sort(key=lambda e: (e.t_start_s, order[e.kind]))
+    return tuple(events)
+
+
+def _event(g: Glitch, t: NDArray, idx: NDArray, finite: NDArray) -> Event:
+    """An event from one of the smoother's glitches over a piece (its times, samples, finite)."""
+    i = g.index
+    if g.kind == "dropped_samples":
+        gap = float(t[i] - t[i - 1])
+        return Event("gap", float(t[i - 1]), float(t[i]), gap, "s", g.detail)
+    if g.kind == "missing":
+        e = i
+        while e + 1 < t.size and not finite[e + 1]:
+            e += 1
+        t0, t1 = float(t[max(i - 1, 0)]), float(t[min(e + 1, t.size - 1)])
+        return Event("gap", t0, t1, t1 - t0, "s", g.detail)
+    if g.kind == "outlier":
+        return Event("outlier", float(t[i]), float(t[i]), g.size, g.unit, g.detail)
+    if g.shape == "step" and g.unit == "m":
+        kind = "teleport"
+    else:  # a velocity step or kick, a velocity jump in positions, a runaway
+        kind = "collision"
+    return Event(kind, float(t[i]), float(t[i]), g.size, g.unit, f"sample {idx[i]}: {g.detail}")
