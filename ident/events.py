@@ -153,7 +153,10 @@ def _speeds(t: NDArray, vel: NDArray | None, pos: NDArray | None) -> NDArray:
     if vel is not None:
         return np.linalg.norm(vel, axis=1)
     s = np.zeros(t.size)
-    s[1:] = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(t)
+    steps = np.diff(t)
+    s[1:] = np.linalg.norm(np.diff(pos, axis=0), axis=1) / steps
+    # a move across a gap is judged as a session change, not as a speed
+    s[1:][steps > GAP_FACTOR * float(np.median(steps))] = np.nan
     s[0] = s[1] if t.size > 1 else 0.0
     return s
 
@@ -400,14 +403,37 @@ def detect_events(
             velocity=None if vel is None else vel[piece],
             position=None if pos is None else pos[piece],
         )
-        events += [_event(g, t[piece], idx[a:b], finite) for g in sm.glitches]
+        events += [
+            _event(
+                g, t[piece], idx[a:b], finite, pos[piece] if pos is not None else None, speed[piece]
+            )
+            for g in sm.glitches
+            if g.shape != "undecided"  # too few samples after it to say what it is
+        ]
+    # a duplicate left out leaves a hole of one sample: not also a gap
+    dup_t = [e.t_start_s for e in events if e.kind == "duplicate"]
+    events = [
+        e
+        for e in events
+        if not (
+            e.kind == "gap"
+            and e.size <= 2.0 * dt0 * (1.0 + 1e-6)
+            and any(e.t_start_s < d < e.t_end_s or d == e.t_end_s for d in dup_t)
+        )
+    ]
     order = {k: j for j, k in enumerate(EVENT_KINDS)}
     events.sort(key=lambda e: (e.t_start_s, order[e.kind]))
     return tuple(events)
 
 
-def _event(g: Glitch, t: NDArray, idx: NDArray, finite: NDArray) -> Event:
-    """An event from one of the smoother's glitches over a piece (its times, samples, finite)."""
+def _event(
+    g: Glitch, t: NDArray, idx: NDArray, finite: NDArray, pos: NDArray | None, speed: NDArray
+) -> Event:
+    """An event from one of the smoother's glitches over a piece.
+
+    ``t``, ``idx``, ``finite``, ``pos``, ``speed``: the piece's times, original sample
+    numbers, finite mask, positions (or None) and speeds.
+    """
     i = g.index
     if g.kind == "dropped_samples":
         gap = float(t[i] - t[i - 1])
@@ -420,8 +446,13 @@ def _event(g: Glitch, t: NDArray, idx: NDArray, finite: NDArray) -> Event:
         return Event("gap", t0, t1, t1 - t0, "s", g.detail)
     if g.kind == "outlier":
         return Event("outlier", float(t[i]), float(t[i]), g.size, g.unit, g.detail)
-    if g.shape == "step" and g.unit == "m":
-        kind = "teleport"
-    else:  # a velocity step or kick, a velocity jump in positions, a runaway
-        kind = "collision"
-    return Event(kind, float(t[i]), float(t[i]), g.size, g.unit, f"sample {idx[i]}: {g.detail}")
+    kind, size, unit = "collision", g.size, g.unit
+    if pos is not None and i > 0 and finite[i - 1]:
+        # a position step no speed around it can make is a teleport, whatever the shape
+        jump = float(np.linalg.norm(pos[i] - pos[i - 1]))
+        near = speed[max(i - 4, 1) : i]
+        near = near[np.isfinite(near)]
+        reach = 1.5 * (float(np.max(near)) if near.size else 0.0) * float(t[i] - t[i - 1])
+        if (g.shape == "step" and g.unit == "m") or jump > 2.0 * reach:
+            kind, size, unit = "teleport", jump, "m"
+    return Event(kind, float(t[i]), float(t[i]), size, unit, f"sample {idx[i]}: {g.detail}")

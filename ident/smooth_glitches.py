@@ -55,7 +55,8 @@ class Glitch:
         quantity jumped and stayed: in positions a teleport), ``"ramp"`` (in
         positions, the velocity jumped and stayed), ``"kick"`` (the velocity jumped
         and relaxed back as a first-order response does: a collision) or
-        ``"runaway"`` (no local model fits: a warp or a reset); else ``""``.
+        ``"runaway"`` (no local model fits: a warp or a reset); ``"undecided"`` for
+        an outlier with too few samples after it to tell it from a jump; else ``""``.
     size : float
         Size of the glitch in ``unit`` (NaN when not measured).
     unit : str
@@ -122,6 +123,8 @@ _LOCAL_REL = 0.2  # ... and by a fifth of the command change's misfit
 _LOCAL_MISFIT = 9.0  # a glitch model this poor (mean squared residual): a runaway
 
 
+# a kick (collision) relaxes no faster than this, in samples
+_KICK_MIN_TAU = 1.0
 # time constants (in samples) of the command-change shapes tried, and a pure kink
 _LOCAL_TAUS = 0.5 * 2.0 ** (np.arange(29) / 4.0)
 
@@ -169,6 +172,7 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
             "outlier",
             f"{sigma:.3g} sigma off the track with too few samples after it to tell an outlier "
             "from a jump; update skipped",
+            "undecided",
         )
     sd = math.sqrt(data.r_var[a, 0])
     tau = (t[idx] - t[i]) / data.dt0
@@ -180,6 +184,8 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     # a kick: the velocity jumps (half a step before this sample) and relaxes back
     after = np.where(idx >= i, tau + 0.5, 0.0)
     for j, tr in enumerate(_LOCAL_TAUS):
+        if tr < _KICK_MIN_TAU:  # faster than a sample: an outlier's business
+            continue
         decay = np.where(idx >= i, np.exp(-after / tr), 0.0)
         extra[f"kick{j}"] = decay if data.d == 2 else np.where(idx >= i, tr * (1.0 - decay), 0.0)
     names = list(extra)
@@ -192,7 +198,32 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
         [np.broadcast_to(base, (shapes.shape[0], *base.shape)), shapes[:, :, None]], axis=2
     )
     rss_kink = float(np.min(_fits(Xk, y)[0]))
+    # one bad sample on a curved track (a response under way): the command change's
+    # shapes plus the outlier's column
+    spike = np.broadcast_to((idx == i).astype(float)[:, None], (Xk.shape[0], idx.size, 1))
+    rss_ko, coef_ko = _fits(np.concatenate([Xk, spike], axis=2), y)
+    ko = int(np.argmin(rss_ko))
+    dof = max(idx.size - deg - 3, 1)
+    if (
+        float(rss_ko[ko]) < 0.25 * rss_kink
+        and float(rss_ko[ko]) / dof <= _LOCAL_MISFIT
+        and abs(float(coef_ko[ko, -1])) >= 2.0 * JUMP_SIGMA
+    ):
+        size = abs(float(coef_ko[ko, -1])) * sd
+        data.skip[i] = True
+        return Glitch(
+            i,
+            float(t[i]),
+            "outlier",
+            f"off the track by {size:.4g} {unit} ({sigma:.3g} sigma), the samples after it back "
+            "on it; update skipped",
+            "",
+            size,
+            unit,
+        )
     b = int(np.argmin(rss))
+    if names[b].startswith("kick") and rss[0] <= rss[b] + _LOCAL_MARGIN:
+        b = 0  # a kick must explain the samples clearly better than a single bad sample
     best, rss_best = names[b], float(rss[b])
     size = abs(float(coef[b, -1])) * sd
     kick_tau_s = math.nan
@@ -208,7 +239,9 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     if rss_best > rss_kink - max(_LOCAL_MARGIN, _LOCAL_REL * rss_kink):
         return None
     runaway = rss_best / max(idx.size - deg - 2, 1) > _LOCAL_MISFIT
-    if best == "outlier" and not runaway:
+    others = np.delete(rss, b)
+    clear = others.size and rss_best <= 0.25 * float(np.min(others))
+    if best == "outlier" and (not runaway or clear):  # a clear outlier on a curved track
         data.skip[i] = True
         return Glitch(
             i,

@@ -1,0 +1,216 @@
+"""Tests of ident.events: each event kind injected into a clean first-order trace."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from ident.errors import InsufficientDataError, InvalidDataError
+from ident.events import EVENT_KINDS, Event, detect_events
+from ident.model import exact_update
+
+TAU = 2.29  # Rifter, s
+VMAX = 441.0  # m/s
+NOISE_V = 1.0  # m/s, as in the issue's independent generator
+NOISE_X = 1.0  # m
+N = 120  # 1 s ticks
+
+
+def commands(rng: np.random.Generator, n: int, period: int = 30) -> np.ndarray:
+    """Commanded velocity per tick: a new random direction and fraction every ``period``."""
+    u = np.empty((n, 3))
+    for s in range(0, n, period):
+        d = rng.standard_normal(3)
+        u[s : s + period] = d / np.linalg.norm(d) * VMAX * rng.uniform(0.3, 1.0)
+    return u
+
+
+def flight(u: np.ndarray, kicks: dict[int, np.ndarray] | None = None):
+    """Server ticks (1 s, exact update) under commands ``u``; ``kicks``: tick -> dv added.
+
+    Returns t (n,), v (n, 3), x (n, 3), noise-free.
+    """
+    n = u.shape[0]
+    v, x = np.zeros((n, 3)), np.zeros((n, 3))
+    for i in range(1, n):
+        v[i], x[i] = exact_update(v[i - 1], x[i - 1], u[i - 1], 1.0, TAU)
+        if kicks and i in kicks:  # a collision between ticks i-1 and i, half a tick before
+            vk, xk = exact_update(v[i - 1], x[i - 1], u[i - 1], 0.5, TAU)
+            v[i], x[i] = exact_update(vk + kicks[i], xk, u[i - 1], 0.5, TAU)
+    return np.arange(float(n)), v, x
+
+
+def noisy(rng, v, x):
+    return v + NOISE_V * rng.standard_normal(v.shape), x + NOISE_X * rng.standard_normal(x.shape)
+
+
+def kinds(events):
+    return [e.kind for e in events]
+
+
+# --------------------------------------------------------------------------- each kind
+
+
+# (in positions at 1 Hz the jerk of the command changes hides such a kick: the smoother's
+# process noise is then large; velocity is what a server recorder logs)
+@pytest.mark.parametrize("measured", ["velocity"])
+def test_collision_found_with_its_time_and_size(measured):
+    rng = np.random.default_rng(1)
+    u = commands(rng, N)
+    kick = np.array([0.4 * VMAX, 0.0, 0.0])  # the issue's 0.4 VMAX kick
+    t, v, x = flight(u, {45: kick})
+    vn, xn = noisy(rng, v, x)
+    ev = detect_events(t, **{measured: vn if measured == "velocity" else xn})
+    assert kinds(ev) == ["collision"]
+    assert ev[0].t_start_s == 45.0 and ev[0].unit == "m/s"
+    # the kick's size: 176 m/s at the kick, seen half a tick later in velocity
+    assert 0.5 * 176.4 < ev[0].size < 1.5 * 176.4
+
+
+def test_warp_from_speeds_and_from_the_command():
+    rng = np.random.default_rng(2)
+    u = commands(rng, N)
+    t, v, x = flight(u)
+    au = 1.496e11
+    v[50:70] = au * np.array([1.0, 0.0, 0.0])  # 20 ticks at AU/s
+    v[70:] = 0.0  # lands at rest, then holds still until the next command at 90
+    t2, v2, x2 = flight(u[70:].copy())
+    v[70:], x[70:] = v2, x2 + 20 * au
+    vn, _ = noisy(rng, v, x)
+    ev = detect_events(t, velocity=vn, vmax_mps=VMAX)
+    assert kinds(ev) == ["warp"]
+    assert (ev[0].t_start_s, ev[0].t_end_s) == (50.0, 70.0)
+    assert ev[0].size > au
+    # without VMAX the absolute ceiling; with the warp command logged at 46 s, from there
+    assert kinds(detect_events(t, velocity=vn)) == ["warp"]
+    ev = detect_events(
+        t, velocity=vn, command_t=[0.0, 46.0, 90.0], command_mode=["goto", "warp", "goto"]
+    )
+    assert kinds(ev) == ["warp"] and (ev[0].t_start_s, ev[0].t_end_s) == (46.0, 70.0)
+
+
+def test_teleport_is_a_position_jump_not_a_collision():
+    rng = np.random.default_rng(3)
+    t, v, x = flight(commands(rng, N))
+    x[60:] += np.array([5000.0, -2000.0, 100.0])
+    _, xn = noisy(rng, v, x)
+    ev = detect_events(t, position=xn)
+    assert kinds(ev) == ["teleport"]
+    assert ev[0].t_start_s == 60.0 and ev[0].unit == "m"
+    assert ev[0].size == pytest.approx(5000.0, rel=0.1)  # the largest axis's jump
+
+
+def test_gap_is_a_plain_gap():
+    rng = np.random.default_rng(4)
+    t, v, x = flight(commands(rng, N))
+    vn, _ = noisy(rng, v, x)
+    keep = np.r_[0:50, 54:N]  # 4 samples dropped
+    ev = detect_events(t[keep], velocity=vn[keep])
+    assert kinds(ev) == ["gap"]
+    assert (ev[0].t_start_s, ev[0].t_end_s, ev[0].size) == (49.0, 54.0, 5.0)
+    # non-finite samples are a gap too
+    vm = vn.copy()
+    vm[80:83] = np.nan
+    ev = detect_events(t, velocity=vm)
+    assert kinds(ev) == ["gap"] and (ev[0].t_start_s, ev[0].t_end_s) == (79.0, 83.0)
+
+
+def test_session_change_long_absence_or_impossible_move():
+    rng = np.random.default_rng(5)
+    u = commands(rng, 200)
+    t, v, x = flight(u)
+    # docks at speed at 80 s, undocks at rest 60 s later somewhere else
+    t2, v2, x2 = flight(u[140:].copy())
+    v[140:], x[140:] = v2, x2 + 3.0e6
+    keep = np.r_[0:81, 140:200]
+    vn, xn = noisy(rng, v, x)
+    for kw in ({"velocity": vn[keep]}, {"position": xn[keep]}):
+        ev = detect_events(t[keep], **kw)
+        assert kinds(ev) == ["session_change"], kw.keys()
+        assert (ev[0].t_start_s, ev[0].t_end_s) == (80.0, 140.0)
+    # a short gap across which the ship moved 3000 km: gone and back elsewhere
+    t, v, x = flight(u)
+    _, xs = noisy(rng, v, x)
+    xs[84:] += 3.0e6
+    keep = np.r_[0:81, 84:200]
+    ev = detect_events(t[keep], position=xs[keep])
+    assert kinds(ev) == ["session_change"] and ev[0].t_start_s == 80.0
+
+
+def test_outlier_is_one_sample():
+    rng = np.random.default_rng(6)
+    t, v, x = flight(commands(rng, N))
+    vn, _ = noisy(rng, v, x)
+    vn[70, 1] += 60.0
+    ev = detect_events(t, velocity=vn)
+    assert kinds(ev) == ["outlier"]
+    assert ev[0].t_start_s == ev[0].t_end_s == 70.0
+    assert ev[0].size == pytest.approx(60.0, rel=0.15)
+
+
+def test_duplicates_same_time_or_same_values():
+    rng = np.random.default_rng(7)
+    t, v, x = flight(commands(rng, N))
+    vn, _ = noisy(rng, v, x)
+    rows = np.r_[0:40, 39, 40:N]  # sample 39 written twice
+    ev = detect_events(t[rows], velocity=vn[rows])
+    assert kinds(ev) == ["duplicate"] and ev[0].t_start_s == 39.0
+    vs = vn.copy()
+    vs[90] = vs[89]  # a stale repeat at the next time stamp
+    ev = detect_events(t, velocity=vs)
+    assert kinds(ev) == ["duplicate"] and ev[0].t_start_s == 90.0
+
+
+def test_noise_free_trace_at_rest_has_no_duplicates():
+    t, v, x = flight(np.zeros((40, 3)))  # never moves: every sample equal, but no noise
+    assert detect_events(t, velocity=v) == ()
+
+
+# --------------------------------------------------------------------------- false alarms
+
+
+@pytest.mark.parametrize("measured", ["velocity", "position"])
+def test_clean_noisy_traces_claim_events_at_most_one_percent(measured):
+    claimed = []
+    for seed in range(200):
+        rng = np.random.default_rng(1000 + seed)
+        t, v, x = flight(commands(rng, 90, period=int(rng.integers(8, 30))))
+        vn, xn = noisy(rng, v, x)
+        ev = detect_events(t, **{measured: vn if measured == "velocity" else xn})
+        if ev:
+            claimed.append((seed, kinds(ev)))
+    assert len(claimed) <= 2, claimed
+
+
+# --------------------------------------------------------------------------- records
+
+
+def test_event_records_are_immutable_and_serialise():
+    rng = np.random.default_rng(8)
+    t, v, x = flight(commands(rng, N))
+    vn, _ = noisy(rng, v, x)
+    vn[30, 0] += 80.0
+    (e,) = detect_events(t, velocity=vn)
+    assert isinstance(e, Event) and e.kind in EVENT_KINDS
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        e.kind = "x"
+    d = json.loads(json.dumps(e.to_dict()))
+    assert set(d) == {"kind", "t_start_s", "t_end_s", "detail", "size", "unit"}
+    assert d["kind"] == "outlier" and d["t_start_s"] == 30.0
+
+
+def test_bad_input():
+    t = np.arange(10.0)
+    with pytest.raises(InvalidDataError, match="velocity, position or both"):
+        detect_events(t)
+    with pytest.raises(InvalidDataError, match="backwards at sample 3"):
+        detect_events(np.array([0.0, 1, 2, 1.5, 4, 5]), velocity=np.zeros(6))
+    with pytest.raises(InvalidDataError, match="shape"):
+        detect_events(t, velocity=np.zeros((9, 3)))
+    with pytest.raises(InvalidDataError, match="command modes"):
+        detect_events(t, velocity=np.zeros(10), command_t=[0.0], command_mode=[])
+    with pytest.raises(InsufficientDataError, match="at least 5"):
+        detect_events(t[:4], velocity=np.zeros(4))
