@@ -386,3 +386,27 @@ def test_steady_state_with_missing_samples_and_a_short_trace():
     # five samples: enough to run, with what little noise estimate they allow
     short = smooth(T10[:5], position=z[2:7])
     assert short.velocity.shape == (5, 3)
+
+
+def test_closed_form_transfer_functions_match_scipy():
+    from scipy.signal import ss2tf
+
+    from ident.smooth_steady import _power_stack, _transfer
+
+    rng = np.random.default_rng(17)
+    for d, m in ((3, 1), (3, 2), (2, 1)):
+        A = 0.5 * rng.standard_normal((d, d))
+        B, C, D = (
+            rng.standard_normal((d, m)),
+            rng.standard_normal((d, d)),
+            rng.standard_normal((d, m)),
+        )
+        num, den = _transfer(A, B, C, D)
+        for j in range(m):
+            ref_num, ref_den = ss2tf(A, B, C, D, input=j)
+            np.testing.assert_allclose(num[j], ref_num, atol=1e-12)
+            np.testing.assert_allclose(den, ref_den, atol=1e-12)
+    A = 0.5 * rng.standard_normal((3, 3))
+    P = _power_stack(A, 70)
+    for j in (0, 1, 2, 33, 69):
+        np.testing.assert_allclose(P[j], np.linalg.matrix_power(A, j), atol=1e-12)
