@@ -84,6 +84,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from ident import model
+from ident import stats as st
 from ident.derive import finite_or_none, propagate
 from ident.errors import ConfigError
 from ident.fit import Experiment, FitResult, fit_experiment
@@ -182,7 +183,7 @@ class Thresholds:
     z_max: float = 3.5
     declared_rel_tol: float = 0.005
     scheme_tol: float = 0.1
-    rel_floor: float = 1e-6
+    rel_floor: float = st.REL_NOISE_FLOOR
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -597,25 +598,13 @@ def _column_mean(y: NDArray, ok: NDArray) -> NDArray:
     return np.where(ok, y, 0.0).sum(axis=0) / np.maximum(n, 1)
 
 
-def _scale(y: NDArray) -> float:
-    """Spread of the data (RMS about the mean of each axis), for relative floors."""
-    finite = np.isfinite(y)
-    if not finite.any():
-        return 1.0
-    dev = np.where(finite, y - _column_mean(y, finite), 0.0)
-    s = float(np.sqrt(np.sum(dev**2) / finite.sum()))
-    if s == 0.0:
-        s = float(np.sqrt(np.sum(np.where(finite, y, 0.0) ** 2) / finite.sum()))
-    return s or 1.0
-
-
 def _zstat(diff: float, se: float, floor: float) -> float:
     scale = math.hypot(se, floor)  # hypot: no overflow for huge values
     return abs(diff) / scale if scale > 0 else math.inf
 
 
 def _sigma_eff(fit: FitResult, ex: Experiment, th: Thresholds) -> float:
-    return max(float(fit.sigma), th.rel_floor * _scale(ex.y))
+    return max(float(fit.sigma), th.rel_floor * st.signal_scale(ex.y))
 
 
 def _moving_axes(ex: Experiment, fit: FitResult, th: Thresholds) -> list[int]:
@@ -696,33 +685,12 @@ def residual_acf(residuals: ArrayLike, nlags: int = 25) -> tuple[NDArray, NDArra
     for j in range(cols.shape[1]):
         e = cols[:, j]
         e = e[np.isfinite(e)]
-        acf[:, j] = _acf(e, nlags)
+        acf[:, j] = st.acf(e, nlags)
         if e.size:
             bound[j] = _ACF_BOUND_Z / math.sqrt(e.size)
     if one:
         return lags, acf[:, 0], float(bound[0])
     return lags, acf, bound
-
-
-def _acf(e: NDArray, nlags: int) -> NDArray:
-    n = e.size
-    out = np.full(nlags, np.nan)
-    if n < 2:
-        return out
-    d = e - e.mean()
-    r0 = float(d @ d)
-    if r0 <= 0:
-        return out
-    for k in range(1, min(nlags, n - 1) + 1):
-        out[k - 1] = float(d[:-k] @ d[k:]) / r0
-    return out
-
-
-def _ljung_box(e: NDArray, nlags: int) -> float:
-    n = e.size
-    r = _acf(e, nlags)
-    k = np.arange(1, nlags + 1)
-    return float(n * (n + 2) * np.sum(r**2 / (n - k)))
 
 
 def _check_fit_percent(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check:
@@ -782,8 +750,7 @@ def _check_fit_percent(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
 def _check_whiteness(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check:
     name = "whiteness"
     sig = float(fit.sigma)
-    floor = th.rel_floor * _scale(ex.y)
-    if sig <= floor:
+    if st.is_noise_free(sig, ex.y, th.rel_floor):
         return Check(name, 0.0, None, True, f"noise-free: residual RMS {sig:.3g} below the floor")
     axes = _moving_axes(ex, fit, th) or list(range(ex.k))
     q_total, dof, parts, n_min = 0.0, 0, [], None
@@ -794,7 +761,7 @@ def _check_whiteness(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Chec
             e = e[np.isfinite(e)]
             if e.size < 2 * lags + 5:
                 continue
-            q = _ljung_box(e, lags)
+            q = st.ljung_box(e, lags)
             q_total += q
             dof += lags
             parts.append((a, q, e.size))
@@ -803,8 +770,8 @@ def _check_whiteness(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Chec
         return Check(
             name, None, None, None, f"too few residuals for {lags} lags (need {2 * lags + 5})"
         )
-    crit = float(stats.chi2.isf(th.whiteness_alpha, dof))
-    p = float(stats.chi2.sf(q_total, dof))
+    crit = st.ljung_box_critical(th.whiteness_alpha, dof)
+    p = st.ljung_box_pvalue(q_total, dof)
     axis_names = "xyz" if ex.k == 3 else [str(i) for i in range(ex.k)]
     each = ", ".join(f"{axis_names[a]} {q:.1f}" for a, q, _ in parts)
     detail = (
@@ -830,8 +797,8 @@ def _second_order_fit(ex: Experiment, first: FitResult) -> FitResult | str:
 
 def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check:
     name = "model_order"
-    floor = th.rel_floor * _scale(ex.y)
-    if fit.sigma <= floor:
+    floor = st.noise_floor(ex.y, th.rel_floor)
+    if st.is_noise_free(fit.sigma, ex.y, th.rel_floor):
         return Check(
             name,
             0.0,
@@ -847,11 +814,8 @@ def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
     n = fit.n_obs
     sse_floor = n * floor**2
 
-    def crit(f: FitResult, penalty: float) -> float:
-        return n * math.log(max(f.sse, sse_floor, 1e-300) / n) + f.n_params * penalty
-
-    bic1, bic2 = crit(fit, math.log(n)), crit(second, math.log(n))
-    aic1, aic2 = crit(fit, 2.0), crit(second, 2.0)
+    aic1, bic1 = st.information_criteria(fit.sse, n, fit.n_params, sse_floor=sse_floor)
+    aic2, bic2 = st.information_criteria(second.sse, n, second.n_params, sse_floor=sse_floor)
     d_bic, d_aic = bic1 - bic2, aic1 - aic2
     passed = d_bic <= th.model_order_bic
     taus = ", ".join(f"{t:.4g}" for t in np.asarray(second.tau_s))
