@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ident import __version__
-from ident.errors import ConfigError, IdentError
+from ident.errors import ConfigError, IdentError, InternalError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
@@ -210,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="System identification for first-order motion (tau, VMAX, inertia, mass).",
     )
     parser.add_argument("--version", action="version", version=f"ident {__version__}")
+    parser.add_argument(
+        "--debug", action="store_true", help="print the traceback of an internal error (exit 3)"
+    )
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     p = sub.add_parser("info", help="topics, schemas, counts and entities of MCAP files")
@@ -290,12 +293,17 @@ def _run(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) ->
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
     parser = build_parser()
+    debug = "--debug" in (sys.argv[1:] if argv is None else list(argv))
     try:
         args = parser.parse_args(argv)
         if args.command is None:
             parser.print_help(sys.stderr)
             return EXIT_BAD_INPUT
         return _run(args.func, args)
+    except InternalError as exc:  # a bug in ident (e.g. inside a check): never a verdict
+        _print_traceback(debug)
+        print(f"ident: internal error: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
     except IdentError as exc:
         print(f"ident: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -304,12 +312,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return EXIT_OK
-    except Exception as exc:  # a bug in ident: still one line, never a traceback
+    except Exception as exc:  # a bug in ident: one line, the traceback only with --debug
+        _print_traceback(debug)
         print(
             f"ident: internal error ({type(exc).__name__}: {exc}); please report it",
             file=sys.stderr,
         )
         return EXIT_INTERNAL
+
+
+def _print_traceback(debug: bool) -> None:
+    if debug:
+        import traceback
+
+        traceback.print_exc(file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -86,3 +86,7 @@ class IdentWarning(UserWarning):
 
 class DataLossWarning(IdentWarning):
     """Part of a log could not be recovered (a cut or corrupt file)."""
+
+
+class InternalError(IdentError, RuntimeError):
+    """A bug in ident itself (e.g. an exception inside a check): exit 3, never a verdict."""

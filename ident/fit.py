@@ -19,6 +19,7 @@ scipy.optimize is imported here and nowhere else.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -534,7 +535,17 @@ def tau_profile_bounds(
     return lower, upper
 
 
-def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResult:
+#: Starting points ``(tau2 / tau1, c)`` of the second-order fit.
+SECOND_ORDER_STARTS = ((0.2, 1.2), (0.2, 0.8), (0.05, 1.05), (3.0, 0.8))
+
+
+def fit_second_order(
+    ex: Experiment,
+    first: FitResult | None = None,
+    *,
+    starts: Sequence[tuple[float, float]] = SECOND_ORDER_STARTS,
+    max_nfev: int = 200,
+) -> FitResult:
     """Fit a second-order model: two first-order modes with their own time constants.
 
     The output is ``c * m1 + (1 - c) * m2`` where ``m1`` and ``m2`` are first-order
@@ -550,6 +561,10 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
         Velocity-like output only.
     first : FitResult, optional
         The first-order fit, the starting point.
+    starts : sequence of (float, float), optional
+        ``(tau2 / tau1, c)`` of each start from the first-order fit; the best is kept.
+    max_nfev : int, optional
+        Function evaluations allowed per start.
 
     Returns
     -------
@@ -620,7 +635,7 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
     theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
     init2 = theta1[lay.init.start + (k if ex.offset else 0) :][:n_init2]
     best = None
-    for ratio, c in ((0.2, 1.2), (0.2, 0.8), (0.05, 1.05), (3.0, 0.8)):
+    for ratio, c in starts:
         theta0 = np.r_[theta1, first.tau_s * ratio, np.full(nt, c), init2]
         theta0 = np.clip(theta0, lower + 1e-9, upper - 1e-9)
         try:
@@ -630,7 +645,7 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
                 jac=jac,
                 bounds=(lower, upper),
                 x_scale="jac",
-                max_nfev=200,
+                max_nfev=max_nfev,
                 method="trf",
             )
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):

@@ -435,3 +435,22 @@ def piecewise_response(
         if want_x:
             result["dx"] = out_dx
     return result
+
+
+# --------------------------------------------------------------------------- per-tick factors
+
+
+def tick_factor_exact(tau_s: float, tick_s: float = 1.0) -> float:
+    """Per-tick velocity factor of the exact update, ``k = exp(-dt / tau)``.
+
+    ``v[n+1] - u = k (v[n] - u)``; a Rifter (tau 2.294 s, 1 s ticks) has 0.647.
+    """
+    return math.exp(-tick_s / tau_s)
+
+
+def tick_factor_euler(tau_s: float, tick_s: float = 1.0) -> float:
+    """Per-tick velocity factor of the forward-Euler update, ``1 - dt / tau``.
+
+    The biased update :func:`euler_update` applies; a Rifter has 0.564.
+    """
+    return 1.0 - tick_s / tau_s

@@ -137,3 +137,21 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
     assert main(["check", str(empty)]) == 2
+
+
+def test_a_crash_inside_a_check_exits_3_with_one_line(logs, monkeypatch, capsys):
+    import ident.validate as validate
+
+    good, _ = logs
+
+    def broken(*args):
+        raise IndexError("injected fault")
+
+    monkeypatch.setattr(validate, "_check_whiteness", broken)
+    assert main(["check", str(good), "-q"]) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "internal error" in err and "whiteness" in err and "injected fault" in err
+    assert main(["--debug", "check", str(good), "-q"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "IndexError: injected fault" in err

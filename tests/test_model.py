@@ -324,3 +324,16 @@ def test_piecewise_shift_of_the_first_change_time():
     np.testing.assert_allclose(
         out["dx"][:, 0, 0], ((hi["x"] - lo["x"]) / (2 * h))[:, 0], rtol=1e-5, atol=1e-4
     )
+
+
+def test_per_tick_factors_are_the_updates_decay():
+    # the SPEC's Rifter: exact 0.647, Euler 0.564 per 1 s tick
+    tau = 2.294
+    assert model.tick_factor_exact(tau) == pytest.approx(0.647, abs=5e-4)
+    assert model.tick_factor_euler(tau) == pytest.approx(0.564, abs=5e-4)
+    # what exact_update / euler_update do to the distance from the command
+    u, v = np.array([441.0, 0.0, 0.0]), np.array([100.0, 0.0, 0.0])
+    v1, _ = model.exact_update(v, np.zeros(3), u, 0.5, tau)
+    v2, _ = model.euler_update(v, np.zeros(3), u, 0.5, tau)
+    assert (v1 - u)[0] / (v - u)[0] == pytest.approx(model.tick_factor_exact(tau, 0.5))
+    assert (v2 - u)[0] / (v - u)[0] == pytest.approx(model.tick_factor_euler(tau, 0.5))

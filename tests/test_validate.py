@@ -353,17 +353,71 @@ def test_unfitted_entity_fails_with_its_reason():
     assert all(c.passed is None for c in v.checks[1:])
 
 
-def test_a_check_that_crashes_fails_alone(good, monkeypatch):
+def test_a_check_that_crashes_is_an_internal_error_not_a_verdict(good, monkeypatch):
     import ident.validate as validate
+    from ident.errors import InternalError
 
     def broken(*args):
         raise ZeroDivisionError("boom")
 
     monkeypatch.setattr(validate, "_check_align", broken)
-    v = validate_entity(good[0], states=good[1])
-    check = v.check("align_time")
-    assert check.passed is False and "internal error" in check.detail and "boom" in check.detail
-    assert all(c.passed is True for c in v.checks if c.name != "align_time")
+    with pytest.raises(InternalError, match="check align_time crashed.*ZeroDivisionError: boom"):
+        validate_entity(good[0], states=good[1])
+
+
+def test_check_api_on_a_result_and_on_a_path(good, euler, tmp_path):
+    from ident.validate import check
+
+    er, _ = good
+    result = check(er)
+    assert result.passed and result.thresholds == Thresholds()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        result.files = ()
+    frame = result.to_frame()
+    assert list(frame.index.names) == ["file", "entity", "check"]
+    assert list(frame.columns) == ["value", "threshold", "passed", "verdict", "detail"]
+    assert len(frame) == len(CHECK_NAMES)
+    assert frame.xs("rifter-1", level="entity").index.get_level_values("check").tolist() == list(
+        CHECK_NAMES
+    )
+    assert set(frame["passed"]) <= {True, None}
+    assert result.entity("rifter-1").check("whiteness") == result.files[0].entities[0].checks[1]
+    assert len(repr(result)) < 200 and "passed" in repr(result)
+    assert ET.fromstring(result.to_junit().split("\n", 1)[1]).get("failures") == "0"
+    assert result.to_dict()["passed"] is True
+    # thresholds as a mapping (dashes for underscores, as --threshold takes them)
+    strict = check(euler[0], {"z-max": 3.5, "scheme_tol": 0.1})
+    assert strict.passed is False
+    assert strict.entity("rifter-1").check("integration_scheme").passed is False
+    assert "FAILED" in repr(strict)
+    # from paths, with the CLI's options
+    path = tmp_path / "euler.mcap"
+    simulate(path, "Rifter", scheme="euler", noise_v=5.0, noise_x=5.0, seed=11)
+    by_path = check(path)
+    assert by_path.files[0].path == str(path)
+    assert by_path.entity("rifter-1", str(path)).check("integration_scheme").passed is False
+    with pytest.raises(KeyError):
+        by_path.entity("nobody")
+    with pytest.raises(TypeError):
+        check(42)
+    with pytest.raises(TypeError):
+        check(er, "z_max=3")
+    with pytest.raises(ConfigError, match="unknown threshold 'zmax'"):
+        check(er, {"zmax": 3})
+
+
+def test_configurations_map_to_fit_groups_by_module_set(good):
+    from ident.checkmodel import config_groups
+
+    er, _ = good
+    groups = config_groups(er, er.experiment)
+    labels = {c.modules for c in er.configurations}
+    assert set(groups) == labels and groups[()] == 0
+    # the mapping is by label: it holds whatever the fitted numbers are
+    shifted = dataclasses.replace(er.fit, tau_s=er.fit.tau_s * 1.5, gain=er.fit.gain + 1.0)
+    assert config_groups(dataclasses.replace(er, fit=shifted), er.experiment) == groups
+    (mod,) = [m for m in labels if m]
+    assert groups[mod] == 1
 
 
 def test_fit_percent_is_matlabs():

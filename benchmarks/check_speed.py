@@ -1,0 +1,128 @@
+"""Check time against fit time per ship (SPEC section 8: a check costs at most ~2x its fit).
+
+For every entity of a log (default ``logs/seed_fleet.mcap``, noise-free) and of a
+simulated noisy fleet (the false-alarm benchmark's good ships), times
+``identify_entity`` (the fit) and ``validate_entity`` (all checks) one after the
+other, in one run, and prints the medians and totals per ship, their ratio, and the
+time of each check.
+
+Usage::
+
+    python benchmarks/check_speed.py                 # seed fleet + 20 noisy ships
+    python benchmarks/check_speed.py -n 40 --log other.mcap
+
+Not a timed test. BLAS is pinned to one thread (as a ``--jobs`` worker would be).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import ident.validate as validate  # noqa: E402
+from ident import simulate  # noqa: E402
+from ident.pipeline import identify_entity  # noqa: E402
+from ident.read import read_log  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+_CHECKS = ("fit_percent", "whiteness", "model_order", "symmetry", "module_mass",
+           "declared", "scheme", "align")  # fmt: skip
+
+
+def _timed_checks(per: dict[str, float]) -> None:
+    """Wrap each check function of ident.validate to accumulate its time in ``per``."""
+    for name in _CHECKS:
+        attr = f"_check_{name}"
+        fun = getattr(validate, attr)
+
+        def wrapped(*args, _fun=fun, _name=name, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return _fun(*args, **kwargs)
+            finally:
+                per[_name] = per.get(_name, 0.0) + time.perf_counter() - t0
+
+        setattr(validate, attr, wrapped)
+
+
+def measure(entities) -> dict:
+    """Fit and check every ``(name, entity)``; times in s per ship."""
+    fit_t, check_t = [], []
+    for name, e in entities:
+        t0 = time.perf_counter()
+        r = identify_entity(name, e.states, e.commands, e.modules, e.attributes)
+        t1 = time.perf_counter()
+        validate.validate_entity(r, states=e.states)
+        t2 = time.perf_counter()
+        fit_t.append(t1 - t0)
+        check_t.append(t2 - t1)
+    f, c = np.array(fit_t), np.array(check_t)
+    return {
+        "n": f.size,
+        "fit_median": float(np.median(f)),
+        "check_median": float(np.median(c)),
+        "fit_mean": float(f.mean()),
+        "check_mean": float(c.mean()),
+        "ratio_total": float(c.sum() / f.sum()),
+        "ratio_median": float(np.median(c / f)),
+    }
+
+
+def noisy_fleet(n: int, seed: int, workdir: Path):
+    """The false-alarm benchmark's good noisy ships, read back from MCAP."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from false_alarms import trial_settings
+
+    out = []
+    for s in trial_settings(n, seed):
+        path = workdir / f"ship-{s['index']}.mcap"
+        simulate.simulate(path, s["ship"], rate_hz=s["rate_hz"], noise_v=s["noise_v"],
+                          noise_x=s["noise_x"], module_kind=s["module"], seed=s["seed"])  # fmt: skip
+        log = read_log(path)
+        out.extend((f"{name}#{s['index']}", e) for name, e in log.entities.items())
+    return out
+
+
+def _print(label: str, m: dict, per: dict) -> None:
+    print(
+        f"{label}: {m['n']} ships; fit {m['fit_mean'] * 1e3:.1f} ms/ship "
+        f"(median {m['fit_median'] * 1e3:.1f}), check {m['check_mean'] * 1e3:.1f} ms/ship "
+        f"(median {m['check_median'] * 1e3:.1f}); check/fit {m['ratio_total']:.2f} "
+        f"(median per ship {m['ratio_median']:.2f})"
+    )
+    for name, t in sorted(per.items(), key=lambda kv: -kv[1]):
+        print(f"    {name:<14} {t / m['n'] * 1e3:8.2f} ms/ship")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--log", default=str(ROOT / "logs" / "seed_fleet.mcap"))
+    parser.add_argument("-n", type=int, default=20, help="noisy simulated ships (0: none)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    per: dict[str, float] = {}
+    _timed_checks(per)
+    log = read_log(args.log)
+    m = measure(list(log.entities.items()))
+    _print(Path(args.log).name, m, per)
+    if args.n:
+        per.clear()
+        with tempfile.TemporaryDirectory() as tmp:
+            ships = noisy_fleet(args.n, args.seed, Path(tmp))
+            m2 = measure(ships)
+        _print(f"noisy fleet (seed {args.seed})", m2, per)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
