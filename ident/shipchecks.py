@@ -360,6 +360,11 @@ def _positions_for(er, ex: Experiment, states) -> NDArray | None:
     return out[:, : ex.k] if ex.k <= 3 else None
 
 
+#: The Euler path is built tick by tick over a stretch; a stretch with fewer samples
+#: than one per this many ticks (a clock jump, a huge gap) gives it no evidence.
+_MAX_TICKS_PER_SAMPLE = 100
+
+
 def _scheme_from_positions(
     ex: Experiment, fit: FitResult, xm: NDArray, tick: float
 ) -> tuple[float, float, int] | None:
@@ -382,8 +387,8 @@ def _scheme_from_positions(
         phase = float(np.median(np.mod(T[1:], tick))) if T.size > 1 else float(t[0] % tick)
         k0 = math.ceil((t[0] - phase) / tick - 1e-9)
         k1 = math.floor((t[-1] - phase) / tick + 1e-9)
-        if k1 - k0 < 2:
-            continue
+        if k1 - k0 < 2 or k1 - k0 > _MAX_TICKS_PER_SAMPLE * samples.size + 1000:
+            continue  # too short, or samples too sparse for a tick-by-tick Euler path
         ticks = phase + tick * np.arange(k0, k1 + 1)
         allt = np.union1d(t, ticks)
         out = _stretch_response(ex, fit, s, allt, want_x=True)

@@ -155,3 +155,24 @@ def test_a_crash_inside_a_check_exits_3_with_one_line(logs, monkeypatch, capsys)
     assert main(["--debug", "check", str(good), "-q"]) == 3
     err = capsys.readouterr().err
     assert "Traceback" in err and "IndexError: injected fault" in err
+
+
+def test_a_state_at_the_end_of_time_is_not_an_internal_error(tmp_path, capsys):
+    """Regression (found by the fuzz test once crashes stopped passing as failed checks):
+    one state logged at 2**64 - 1 ns made the scheme check build 1.8e10 ticks."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    fuzz = Path(__file__).resolve().parent / "fuzz" / "seeds.py"
+    spec = importlib.util.spec_from_file_location("ident_fuzz_seeds_cli", fuzz)
+    seeds = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = seeds
+    spec.loader.exec_module(seeds)
+    messages = seeds.flight(position=True)
+    i = next(j for j, m in enumerate(messages) if m[0] == "/ship/state")
+    messages[i] = (messages[i][0], 2**64 - 1, messages[i][2])
+    path = tmp_path / "late.mcap"
+    path.write_bytes(seeds.write_raw(messages))
+    assert main(["check", str(path), "-q"]) in (0, 1)
+    assert "internal error" not in capsys.readouterr().err
