@@ -1,0 +1,339 @@
+"""MCAP records: the byte layout, the parsers of single records, chunk decompression.
+
+The lowest level of the reader (SPEC section 4): what one MCAP record looks like (a
+1-byte opcode, a uint64 body length and a body), how a Schema, Channel, Chunk or
+Message record is parsed with every length checked against the bytes that are really
+there, how a chunk's records are decompressed in bounded pieces, and the columnar
+results (:class:`ChannelInfo`, :class:`Messages`). The walk over a whole file is in
+:mod:`ident.mcapfile`; ident logs are assembled in :mod:`ident.read`.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+import lz4.frame
+import numpy as np
+import zstandard
+from mcap.opcode import Opcode
+
+from ident.errors import CorruptLogError, LogReadError
+
+__all__ = ["MAGIC", "ChannelInfo", "Messages"]
+
+MAGIC = b"\x89MCAP0\r\n"
+
+# opcodes as plain ints: compared once per record in the hot loops
+_FOOTER = int(Opcode.FOOTER)
+_SCHEMA = int(Opcode.SCHEMA)
+_CHANNEL = int(Opcode.CHANNEL)
+_MESSAGE = int(Opcode.MESSAGE)
+_CHUNK = int(Opcode.CHUNK)
+_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+_CHUNK_INDEX = int(Opcode.CHUNK_INDEX)
+_STATISTICS = int(Opcode.STATISTICS)
+_DATA_END = int(Opcode.DATA_END)
+
+_RECORD_HEADER = struct.Struct("<BQ")  # opcode, body length
+_U16 = struct.Struct("<H").unpack_from
+_U32 = struct.Struct("<I").unpack_from
+_U64 = struct.Struct("<Q").unpack_from
+_CHUNK_HEAD = struct.Struct("<QQQI")  # start time, end time, uncompressed size, crc
+_FOOTER_BODY = struct.Struct("<QQI")  # summary start, summary offset start, summary crc
+_FOOTER_SIZE = 9 + _FOOTER_BODY.size  # the footer record, opcode and length included
+#: the fixed part of a Message record body: channel_id u16, sequence u32, log_time u64,
+#: publish_time u64; the rest of the body is the payload
+_MESSAGE_HEAD = np.dtype(
+    [("channel_id", "<u2"), ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8")]
+)
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.itemsize  # 22
+
+_PIECE = 1 << 20  # decompress in pieces of at most this many bytes
+#: a chunk that claims to inflate beyond this ratio (and 16 MiB) is treated as corrupt:
+#: it bounds what a small hostile file can make the reader allocate
+_MAX_RATIO = 2000
+
+_OPCODE_NAMES = {int(op): op.name.lower().replace("_", " ") for op in Opcode}
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True, slots=True)
+class ChannelInfo:
+    """One MCAP channel.
+
+    Attributes
+    ----------
+    id : int
+        Channel id (uint16).
+    topic : str
+        Topic name.
+    message_encoding : str
+        Encoding of the channel's messages (``"json"``, ``"cdr"``, ...).
+    schema_id : int
+        Schema id; 0 for a schemaless channel.
+    schema_name : str
+        Name of the schema (``""`` when schemaless or unknown).
+    schema_encoding : str
+        Encoding of the schema (``"jsonschema"``, ``"ros2msg"``, ...; ``""`` if none).
+    """
+
+    id: int
+    topic: str
+    message_encoding: str
+    schema_id: int = 0
+    schema_name: str = ""
+    schema_encoding: str = ""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Messages:
+    """Every message of an MCAP file, as columns, sorted by log time (stable).
+
+    The arrays are read-only and all have length ``n`` (the number of messages).
+
+    Attributes
+    ----------
+    path : str
+        The file read.
+    channels : tuple of ChannelInfo
+        The channel table, in the order the channels first appear in the file.
+    channel_id : ndarray of uint16, shape (n,)
+        Channel of each message.
+    sequence : ndarray of uint32, shape (n,)
+        Writer-assigned sequence number of each message.
+    log_time_ns : ndarray of uint64, shape (n,)
+        Log time, integer ns (MCAP ``log_time``).
+    publish_time_ns : ndarray of uint64, shape (n,)
+        Publish time, integer ns.
+    offset : ndarray of int64, shape (n,)
+        Byte offset in the file of the chunk holding each message (or of the
+        message record itself when it is not in a chunk).
+    data : tuple of bytes, length n
+        The payloads, undecoded.
+    warnings : tuple of str
+        What was lost (a cut file, skipped corrupt chunks); empty for a sound file.
+    """
+
+    path: str
+    channels: tuple[ChannelInfo, ...]
+    channel_id: np.ndarray
+    sequence: np.ndarray
+    log_time_ns: np.ndarray
+    publish_time_ns: np.ndarray
+    offset: np.ndarray
+    data: tuple[bytes, ...]
+    warnings: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def channel(self, channel_id: int) -> ChannelInfo:
+        """The channel with id ``channel_id`` (KeyError if there is none)."""
+        for info in self.channels:
+            if info.id == channel_id:
+                return info
+        raise KeyError(channel_id)
+
+    def _per_message(self, attribute: str) -> np.ndarray:
+        if not len(self.channel_id):
+            return np.empty(0, dtype=object)
+        table = np.full(int(self.channel_id.max()) + 1, "", dtype=object)
+        for info in self.channels:
+            if info.id < len(table):
+                table[info.id] = getattr(info, attribute)
+        return table[self.channel_id]
+
+    @property
+    def topic(self) -> np.ndarray:
+        """Topic of each message, ndarray of str (object), shape (n,)."""
+        return self._per_message("topic")
+
+    @property
+    def schema_name(self) -> np.ndarray:
+        """Schema name of each message's channel, ndarray of str (object), shape (n,)."""
+        return self._per_message("schema_name")
+
+    @property
+    def message_encoding(self) -> np.ndarray:
+        """Message encoding of each message, ndarray of str (object), shape (n,)."""
+        return self._per_message("message_encoding")
+
+
+# --------------------------------------------------------------------------- records
+class _Bad(Exception):
+    """A record that cannot be parsed (internal; becomes a problem or a CorruptLogError)."""
+
+
+class _Unsupported(_Bad):
+    """A chunk compressed with something this reader cannot decompress."""
+
+
+@dataclass(slots=True)
+class _Problem:
+    offset: int
+    what: str
+    kind: str = "chunk"  # chunk | framing | record | messages | section
+    channel_ids: set[int] = field(default_factory=set)
+    topics: set[str] = field(default_factory=set)
+    resumed_at: int | None = None
+    messages: int | None = None  # how many the chunk held, where known
+    error: type[LogReadError] = CorruptLogError
+
+
+@dataclass(slots=True)
+class _Part:
+    """Messages found in one buffer: the file itself, or a decompressed chunk."""
+
+    buffer: bytes
+    bodies: list[int]
+    data: list[bytes]
+    offsets: list[int] | int  # per message (top level) or the chunk's offset
+
+
+def _string(buf: bytes, p: int, end: int) -> tuple[str, int]:
+    if p + 4 > end:
+        raise _Bad("string length runs past the end of its record")
+    (n,) = _U32(buf, p)
+    p += 4
+    if n > end - p:
+        raise _Bad(f"string of {n} bytes runs past the end of its record")
+    try:
+        return buf[p : p + n].decode("utf-8"), p + n
+    except UnicodeDecodeError as exc:
+        raise _Bad(f"string is not UTF-8 ({exc.reason})") from exc
+
+
+def _parse_schema(buf: bytes, body: int, end: int) -> tuple[int, str, str]:
+    if body + 2 > end:
+        raise _Bad("schema record too short")
+    (sid,) = _U16(buf, body)
+    name, p = _string(buf, body + 2, end)
+    encoding, p = _string(buf, p, end)
+    if p + 4 > end or _U32(buf, p)[0] > end - p - 4:
+        raise _Bad(f"schema {sid} data runs past the end of its record")
+    return sid, name, encoding
+
+
+def _parse_channel(buf: bytes, body: int, end: int) -> tuple[int, int, str, str]:
+    if body + 4 > end:
+        raise _Bad("channel record too short")
+    cid, sid = struct.unpack_from("<HH", buf, body)
+    topic, p = _string(buf, body + 4, end)
+    encoding, p = _string(buf, p, end)
+    if p + 4 > end or _U32(buf, p)[0] > end - p - 4:
+        raise _Bad(f"channel {cid} metadata runs past the end of its record")
+    return cid, sid, topic, encoding
+
+
+def _parse_chunk_head(buf: bytes, body: int, end: int) -> tuple[int, str, int, int, int]:
+    """(uncompressed size, compression, crc, records start, records length)."""
+    if body + _CHUNK_HEAD.size > end:
+        raise _Bad("chunk header runs past the end of the data")
+    _, _, usize, crc = _CHUNK_HEAD.unpack_from(buf, body)
+    compression, p = _string(buf, body + _CHUNK_HEAD.size, end)
+    if p + 8 > end:
+        raise _Bad("chunk header runs past the end of the data")
+    (rlen,) = _U64(buf, p)
+    return usize, compression, crc, p + 8, rlen
+
+
+def _walk_chunk(
+    data: bytes, schemas: dict, channels: dict, strict: bool = True
+) -> tuple[int, list[int], list[bytes], str | None]:
+    """Walk the records of a decompressed chunk.
+
+    Returns (bytes consumed, message body offsets, payloads, error). Walking stops at
+    the first incomplete or malformed record; ``error`` says why (None at a clean end).
+    """
+    bodies: list[int] = []
+    payloads: list[bytes] = []
+    head = _RECORD_HEADER.unpack_from
+    n = len(data)
+    pos = 0
+    while pos + 9 <= n:
+        op, length = head(data, pos)
+        body = pos + 9
+        if op == 0:  # reserved by the MCAP specification: never written, so damage
+            return pos, bodies, payloads, f"reserved opcode 0x00 at byte {pos} of the chunk"
+        if length > n - body:
+            return (
+                pos,
+                bodies,
+                payloads,
+                (
+                    f"record at byte {pos} of the chunk claims {length} bytes, "
+                    f"only {n - body} remain"
+                ),
+            )
+        end = body + length
+        if op == _MESSAGE:
+            if length < _MESSAGE_HEAD_SIZE:
+                return pos, bodies, payloads, f"message record at byte {pos} too short"
+            bodies.append(body)
+            payloads.append(data[body + _MESSAGE_HEAD_SIZE : end])
+        elif op == _SCHEMA or op == _CHANNEL:
+            try:
+                if op == _SCHEMA:
+                    sid, name, encoding = _parse_schema(data, body, end)
+                    schemas.setdefault(sid, (name, encoding))
+                else:
+                    cid, sid, topic, encoding = _parse_channel(data, body, end)
+                    channels.setdefault(cid, (topic, encoding, sid))
+            except _Bad as exc:
+                if strict:
+                    return pos, bodies, payloads, f"byte {pos} of the chunk: {exc}"
+        pos = end
+    if pos != n:
+        return pos, bodies, payloads, f"{n - pos} stray bytes at the end of the chunk"
+    return pos, bodies, payloads, None
+
+
+def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:
+    """The fixed message fields at each body offset, as a structured array."""
+    raw = np.frombuffer(buffer, np.uint8)
+    steps = np.arange(_MESSAGE_HEAD_SIZE)
+    out = np.empty(len(bodies), _MESSAGE_HEAD)
+    block = 1 << 16  # bounds the (block, 22) index temporary
+    for start in range(0, len(bodies), block):
+        at = np.asarray(bodies[start : start + block], np.int64)
+        out[start : start + len(at)] = raw[at[:, None] + steps].view(_MESSAGE_HEAD).ravel()
+    return out
+
+
+def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> bytes:
+    """Decompress chunk records, never producing more than ``usize`` (+1) bytes.
+
+    With ``partial`` (a cut chunk), return whatever a streaming decompressor yields
+    from the bytes present and never raise for truncation.
+    """
+    if compression == "":
+        return raw
+    if compression not in ("zstd", "lz4"):
+        raise _Unsupported(f"unsupported compression {compression!r}")
+    if usize > (16 << 20) and usize > _MAX_RATIO * max(len(raw), 1):
+        raise _Bad(f"claims {usize} uncompressed bytes from {len(raw)} compressed")
+    cap = usize + 1  # one byte more than promised reveals a lying header
+    out = bytearray()
+    try:
+        if compression == "zstd":
+            # a decompressor per chunk (~20 us): instances are not thread-safe
+            reader = zstandard.ZstdDecompressor().stream_reader(raw, read_across_frames=True)
+            while len(out) < cap:
+                piece = reader.read(min(_PIECE, cap - len(out)))
+                if not piece:
+                    break
+                out += piece
+        else:
+            dec = lz4.frame.LZ4FrameDecompressor()
+            feed = raw
+            while len(out) < cap and not dec.eof:
+                piece = dec.decompress(feed, max_length=min(_PIECE, cap - len(out)))
+                feed = b""
+                if not piece:
+                    break
+                out += piece
+    except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as exc:
+        if not partial:
+            raise _Bad(f"cannot decompress {compression} data ({exc})") from exc
+    return bytes(out)
