@@ -5,9 +5,11 @@ WALKER_DOC_PLACEHOLDER
 
 from __future__ import annotations
 
+import mmap
 import os
 import warnings
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,8 +68,18 @@ class TopicInfo:
 class _Walker:
     """One pass over an MCAP file held in memory."""
 
-    def __init__(self, path: str, buf: bytes, skip_corrupt: bool) -> None:
+    def __init__(
+        self,
+        path: str,
+        buf: bytes | mmap.mmap,
+        skip_corrupt: bool,
+        sink: Callable[[_Part], None] | None = None,
+    ) -> None:
         self.path = path
+        #: with a sink, each part (a chunk's messages, or a run of top-level messages)
+        #: is handed to it in file order as soon as it is complete and then dropped
+        self.sink = sink
+        self.sunk = 0  # messages handed to the sink
         self.buf = buf
         self.size = len(buf)
         self.skip_corrupt = skip_corrupt
@@ -92,6 +104,21 @@ class _Walker:
         self.closed = False
 
     # -- registration
+    def _add_part(self, part: _Part) -> None:
+        self.parts.append(part)
+        if self.sink is not None:
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand every complete part to the sink, in file order (sink mode only)."""
+        sink, parts = self.sink, self.parts
+        if sink is None:
+            return
+        self.parts = []
+        for part in parts:
+            self.sunk += len(part.bodies)
+            sink(part)
+
     def _add_channel(self, cid: int, value: tuple[str, str, int], summary: bool) -> None:
         target = self.summary_channels if summary else self.channels
         if cid not in target:
@@ -279,7 +306,7 @@ class _Walker:
         for cid, value in channels.items():
             self._add_channel(cid, value, summary=False)
         if bodies:
-            self.parts.append(_Part(data, bodies, payloads, pos))
+            self._add_part(_Part(data, bodies, payloads, pos))
 
     def _read_summary(self) -> None:
         """Chunk indexes and channels from the summary (for naming and resyncing)."""
@@ -357,7 +384,7 @@ class _Walker:
             for cid, value in channels.items():
                 self._add_channel(cid, value, summary=False)
             if bodies:
-                self.parts.append(_Part(data, bodies, payloads, pos))
+                self._add_part(_Part(data, bodies, payloads, pos))
             recovered = len(bodies)
         except _Bad:
             pass  # the chunk header itself is cut: nothing in it can be recovered
@@ -403,7 +430,7 @@ class _Walker:
                 self.summary_channels.clear()
                 self.summary_schemas.clear()
         if not self.problems and footer is not None and self.statistics_count is not None:
-            found = sum(len(part.bodies) for part in self.parts)
+            found = self.sunk + sum(len(part.bodies) for part in self.parts)
             if found != self.statistics_count:
                 self.problems.append(
                     _Problem(
@@ -469,12 +496,28 @@ class _Walker:
         text = f"{path}: {problem.what}"
         return text + ("; read anyway" if skipped else "")
 
-    def messages(self, strict: bool) -> Messages:
-        # channel table: data-section definitions first, then the summary's
+    def channel_map(self) -> dict[int, tuple[str, str, int]]:
+        """Channel id -> (topic, encoding, schema id): data-section definitions win."""
         channels = dict(self.summary_channels)
         channels.update(self.channels)
+        return channels
+
+    def channel_table(self) -> tuple[ChannelInfo, ...]:
+        """The channels, in order of first definition, with their schemas."""
+        channels = self.channel_map()
         schemas = dict(self.summary_schemas)
         schemas.update(self.schemas)
+        table = []
+        for cid in self.channel_order:
+            if cid in channels:
+                topic, encoding, sid = channels[cid]
+                name, sencoding = schemas.get(sid, ("", "")) if sid else ("", "")
+                table.append(ChannelInfo(cid, topic, encoding, sid, name, sencoding))
+        return tuple(table)
+
+    def messages(self, strict: bool) -> Messages:
+        # channel table: data-section definitions first, then the summary's
+        channels = self.channel_map()
 
         heads, offsets, payloads = [], [], []
         for part in self.parts:
@@ -511,12 +554,6 @@ class _Walker:
         if not np.array_equal(order, np.arange(len(order))):
             head, offset = head[order], offset[order]
             payloads = [payloads[i] for i in order.tolist()]
-        table = []
-        for cid in self.channel_order:
-            if cid in channels:
-                topic, encoding, sid = channels[cid]
-                name, sencoding = schemas.get(sid, ("", "")) if sid else ("", "")
-                table.append(ChannelInfo(cid, topic, encoding, sid, name, sencoding))
         columns = []
         for name, dtype in (
             ("channel_id", np.uint16),
@@ -531,7 +568,7 @@ class _Walker:
         offset.flags.writeable = False
         return Messages(
             path=self.path,
-            channels=tuple(table),
+            channels=self.channel_table(),
             channel_id=columns[0],
             sequence=columns[1],
             log_time_ns=columns[2],
@@ -541,7 +578,7 @@ class _Walker:
             warnings=tuple(lost),
         )
 
-    def _report(self, strict: bool) -> list[str]:
+    def _report(self, strict: bool, stacklevel: int = 4) -> list[str]:
         """Raise for problems, or warn about what was skipped and lost."""
         if self.problems and not self.skip_corrupt:
             problem = self.problems[0]
@@ -555,14 +592,19 @@ class _Walker:
                 raise LogReadError(text)
         lost += self.losses
         for text in lost:
-            warnings.warn(DataLossWarning(text), stacklevel=4)
+            warnings.warn(DataLossWarning(text), stacklevel=stacklevel)
         return lost
 
 
-def _load(path: str | os.PathLike) -> bytes:
+def _load(path: str | os.PathLike) -> bytes | mmap.mmap:
+    """The file's bytes: memory-mapped (the OS pages it in and out), or read for an
+    empty file or one that cannot be mapped (a pipe)."""
     try:
         with open(path, "rb") as f:
-            return f.read()
+            try:
+                return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            except (ValueError, OSError):  # empty, or not a regular file
+                return f.read()
     except FileNotFoundError as exc:
         raise LogReadError(f"{path}: no such file") from exc
     except IsADirectoryError as exc:
@@ -625,7 +667,7 @@ def read_messages(
     if not buf:
         raise LogReadError(f"{path}: empty file")
     if buf[:8] != MAGIC:
-        if len(buf) < 8 and MAGIC.startswith(buf):
+        if len(buf) < 8 and MAGIC.startswith(bytes(buf)):
             walker = _Walker(path, buf, skip_corrupt)
             walker.losses.append(
                 f"{path}: file is cut short at {len(buf)} bytes, inside its opening magic; "
