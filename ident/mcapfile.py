@@ -687,9 +687,19 @@ def topic_infos(messages: Messages) -> tuple[TopicInfo, ...]:
     schema ``""``.
     """
     counts = np.bincount(messages.channel_id, minlength=65536) if len(messages) else None
+    per_channel = {
+        info.id: int(counts[info.id]) if counts is not None else 0 for info in messages.channels
+    }
+    return topic_infos_of(messages.channels, per_channel)
+
+
+def topic_infos_of(
+    channels: tuple[ChannelInfo, ...], counts: dict[int, int]
+) -> tuple[TopicInfo, ...]:
+    """As :func:`topic_infos`, from a channel table and message counts per channel id."""
     by_topic: dict[str, list] = {}
-    for info in messages.channels:
-        n = int(counts[info.id]) if counts is not None else 0
+    for info in channels:
+        n = counts.get(info.id, 0)
         entry = by_topic.setdefault(info.topic, [[], 0])
         if info.schema_name not in entry[0]:
             entry[0].append(info.schema_name)

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ident.columns import Fallback, StreamedLog, TopicColumns, stream_columns
 from ident.errors import EntityNotFoundError, SchemaMismatchError, TopicNotFoundError
 from ident.logformat import (
     ATTRIBUTES_TOPIC,
@@ -44,7 +45,7 @@ from ident.logformat import (
     SCHEMA_NAMES,
     STATE_TOPIC,
 )
-from ident.mcapfile import TopicInfo, read_messages, topic_infos
+from ident.mcapfile import TopicInfo, read_messages, topic_infos, topic_infos_of
 from ident.mcaprecords import ChannelInfo, Messages
 from ident.tables import read_table
 
@@ -407,9 +408,17 @@ _MODULE_COLUMNS = ("t_s", "module", "active", "mass_addition_kg", "thrust_n", "s
 _ATTRIBUTE_FIELDS = ("type_name", "mass_kg", "inertia_modifier", "max_velocity_mps")
 
 
+_EMPTY: dict[tuple[str, ...], pd.DataFrame] = {}
+
+
 def _empty(columns: tuple[str, ...]) -> pd.DataFrame:
-    dtypes = {"mode": object, "module": object, "active": bool}
-    return pd.DataFrame({c: pd.Series([], dtype=dtypes.get(c, float)) for c in columns})
+    """An empty table with ``columns``: a copy of one built once (~100x cheaper)."""
+    template = _EMPTY.get(columns)
+    if template is None:
+        dtypes = {"mode": object, "module": object, "active": bool}
+        template = pd.DataFrame({c: pd.Series([], dtype=dtypes.get(c, float)) for c in columns})
+        _EMPTY[columns] = template
+    return template.copy(deep=True)
 
 
 def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: bool = False) -> Log:
@@ -447,8 +456,151 @@ def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: boo
     message decoded alone, to name the bad one. Python's JSON reader accepts the
     non-standard ``NaN`` and ``Infinity``; they are kept as float nan / inf.
     """
-    messages = read_messages(path, strict=strict, skip_corrupt=skip_corrupt)
-    return _log_from_messages(messages)
+    try:
+        streamed = stream_columns(path, strict=strict, skip_corrupt=skip_corrupt)
+    except Fallback:
+        messages = read_messages(path, strict=strict, skip_corrupt=skip_corrupt)
+        return _log_from_messages(messages)
+    return _log_from_columns(streamed)
+
+
+def _log_from_columns(streamed: StreamedLog) -> Log:
+    """The :class:`Log` of a streamed file: the same tables as :func:`_log_from_messages`."""
+    path = streamed.path
+    notes = list(streamed.warnings)
+    by_topic: dict[str, list[ChannelInfo]] = {}
+    for info in streamed.channels:
+        by_topic.setdefault(info.topic, []).append(info)
+    for topic in _IDENT_TOPICS:
+        if by_topic.get(topic):
+            notes += _channel_notes(path, topic, by_topic[topic])
+    t0 = np.uint64(streamed.t0_ns)
+    names = streamed.entities
+    n_entities = len(names)
+    # per entity: (log time, file position) of its first message in any ident topic
+    first_time = np.full(n_entities, np.iinfo(np.uint64).max, np.uint64)
+    first_position = np.full(n_entities, np.iinfo(np.int64).max, np.int64)
+    tables: dict[int, dict] = {}
+
+    def groups_of(columns: TopicColumns) -> tuple[np.ndarray, list[tuple[int, np.ndarray]]]:
+        """The topic's time order, and each entity's rows (indices into that order)."""
+        order = np.lexsort((columns.position, columns.log_time))  # stable by file order
+        codes = columns.entity[order]
+        by_code = np.argsort(codes, kind="stable")
+        counts = np.bincount(codes, minlength=n_entities)
+        bounds = np.concatenate([[0], np.cumsum(counts)])
+        present = np.flatnonzero(counts)
+        groups = []
+        for code in present.tolist():
+            rows = by_code[bounds[code] : bounds[code + 1]]
+            groups.append((code, rows))
+            at = order[rows[0]]
+            key = (columns.log_time[at], columns.position[at])
+            if key < (first_time[code], first_position[code]):
+                first_time[code], first_position[code] = key
+            tables.setdefault(code, {})
+        return order, groups
+
+    def seconds(columns: TopicColumns, order: np.ndarray) -> np.ndarray:
+        return (columns.log_time[order] - t0).astype(np.float64) / 1e9
+
+    topics = streamed.topics
+    if STATE_TOPIC in topics:
+        d = topics[STATE_TOPIC]
+        order, groups = groups_of(d)
+        t = seconds(d, order)
+        # one (7, n) float block, rows in the order of _STATE_COLUMNS: each entity's
+        # table is one block (a frame from a dict of columns costs 4x more)
+        block = np.empty((7, len(order)))
+        block[0] = t
+        block[1:4] = d.fields["velocity"][order].T
+        block[4:7] = d.fields["xyz"][order].T
+        index = pd.Index(_STATE_COLUMNS)
+        for code, rows in groups:
+            tables[code]["states"] = pd.DataFrame(block[:, rows].T, columns=index, copy=False)
+    if COMMAND_TOPIC in topics:
+        d = topics[COMMAND_TOPIC]
+        order, groups = groups_of(d)
+        t = seconds(d, order)
+        unit = _unit_rows(d.fields["direction"][order])
+        fraction = d.fields["speed_fraction"][order]
+        mode = d.fields["mode"][order]
+        for code, rows in groups:
+            tables[code]["commands"] = pd.DataFrame(
+                {
+                    "t_s": t[rows],
+                    "dx": unit[rows, 0],
+                    "dy": unit[rows, 1],
+                    "dz": unit[rows, 2],
+                    "speed_fraction": fraction[rows],
+                    "mode": pd.Series(mode[rows], dtype=object),
+                }
+            )
+    if MODULE_TOPIC in topics:
+        d = topics[MODULE_TOPIC]
+        order, groups = groups_of(d)
+        t = seconds(d, order)
+        f = {name: column[order] for name, column in d.fields.items()}
+        for code, rows in groups:
+            tables[code]["modules"] = pd.DataFrame(
+                {
+                    "t_s": t[rows],
+                    "module": pd.Series(f["module"][rows], dtype=object),
+                    "active": f["active"][rows],
+                    "mass_addition_kg": f["mass_addition_kg"][rows],
+                    "thrust_n": f["thrust_n"][rows],
+                    "speed_factor": f["speed_factor"][rows],
+                }
+            )
+    if ATTRIBUTES_TOPIC in topics:
+        d = topics[ATTRIBUTES_TOPIC]
+        order, groups = groups_of(d)
+        for code, rows in groups:
+            declared: dict = {}
+            for i in order[rows].tolist():
+                declared.update(d.declared[i])
+            tables[code]["attributes"] = declared
+
+    codes = sorted(tables, key=lambda c: (int(first_time[c]), int(first_position[c])))
+    entities = {}
+    for code in codes:
+        parts = tables[code]
+        name = names[code]
+        entities[name] = EntityLog(
+            entity=name,
+            states=parts["states"] if "states" in parts else _empty(_STATE_COLUMNS),
+            commands=parts["commands"] if "commands" in parts else _empty(_COMMAND_COLUMNS),
+            modules=parts["modules"] if "modules" in parts else _empty(_MODULE_COLUMNS),
+            attributes=parts.get("attributes", {}),
+        )
+    return Log(
+        path=path,
+        t0_ns=int(t0),
+        topics=topic_infos_of(streamed.channels, streamed.counts),
+        entities=entities,
+        warnings=tuple(notes),
+    )
+
+
+_IDENT_TOPICS = (STATE_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, ATTRIBUTES_TOPIC)
+
+
+def _channel_notes(path: str, topic: str, infos: list[ChannelInfo]) -> list[str]:
+    """Notes on an ident topic's channels; SchemaMismatchError unless JSON-encoded."""
+    notes = []
+    for info in infos:
+        if info.message_encoding != "json":
+            raise SchemaMismatchError(
+                f"{path}: topic {topic} has message encoding "
+                f"{info.message_encoding!r}; ident logs use 'json'"
+            )
+        expected = SCHEMA_NAMES[topic]
+        if info.schema_name not in (expected, ""):
+            notes.append(
+                f"{path}: topic {topic} has schema {info.schema_name!r}, "
+                f"expected {expected!r}; read as {expected}"
+            )
+    return notes
 
 
 def _log_from_messages(messages: Messages) -> Log:
@@ -462,22 +614,11 @@ def _log_from_messages(messages: Messages) -> Log:
     for info in messages.channels:
         by_topic.setdefault(info.topic, []).append(info)
     decoded: dict[str, _Topic] = {}
-    for topic in (STATE_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, ATTRIBUTES_TOPIC):
+    for topic in _IDENT_TOPICS:
         infos = by_topic.get(topic)
         if not infos:
             continue
-        for info in infos:
-            if info.message_encoding != "json":
-                raise SchemaMismatchError(
-                    f"{path}: topic {topic} has message encoding "
-                    f"{info.message_encoding!r}; ident logs use 'json'"
-                )
-            expected = SCHEMA_NAMES[topic]
-            if info.schema_name not in (expected, ""):
-                notes.append(
-                    f"{path}: topic {topic} has schema {info.schema_name!r}, "
-                    f"expected {expected!r}; read as {expected}"
-                )
+        notes += _channel_notes(path, topic, infos)
         ids = [info.id for info in infos]
         rows = np.flatnonzero(np.isin(messages.channel_id, ids))
         if len(rows):

@@ -1,0 +1,338 @@
+"""Stream the ident topics of an MCAP file into columns, one chunk at a time.
+
+The fast path of :func:`ident.read.read_log`. The record walker of
+:mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
+decompressed, checked and walked (the file itself is memory-mapped, never read whole);
+the fixed message fields are read for the whole chunk at once (numpy), the payloads
+of each ident topic are gathered in batches of :data:`BATCH` messages and decoded by
+msgspec into typed structs (compiled; strict about types; unknown fields skipped), and
+the batch becomes numpy columns. What stays in memory is the columns, the current
+chunk and one batch of payloads per topic.
+
+The fast decoder accepts a strict subset of what the general path
+(:func:`ident.read._log_from_messages`, Python's ``json`` over every payload) accepts:
+standard JSON with the field types of SPEC section 4. Anything else -- a payload that
+is not such an object, the non-standard ``NaN`` / ``Infinity``, a number beyond the
+float range, a missing required field, a channel the data section has not defined
+when its first message arrives -- raises :class:`Fallback` before anything is warned
+about, and :func:`ident.read.read_log` reads the file again by the general path, which
+gives the same tables, warnings and errors as before (it names the bad message). So
+both paths give identical results wherever the fast one finishes.
+"""
+
+from __future__ import annotations
+
+import gc
+import itertools
+import os
+from dataclasses import dataclass, field
+
+import msgspec
+import numpy as np
+import pandas as pd
+
+from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
+from ident.mcapfile import _load, _Walker
+from ident.mcaprecords import MAGIC, ChannelInfo, _heads, _Part
+
+__all__ = ["BATCH", "BATCH_BYTES", "Fallback", "StreamedLog", "TopicColumns", "stream_columns"]
+
+#: payloads decoded per msgspec call (bounds the transient Python objects: ~1 KB each)
+BATCH = 1 << 15
+#: ... or fewer, once their bytes add up to this (a log of huge messages)
+BATCH_BYTES = 16 << 20
+
+_NAN3 = (float("nan"),) * 3
+
+
+class Fallback(Exception):
+    """The file needs the general reader (internal; never reaches a user)."""
+
+
+# the four topics as msgspec structs: absent or null optional fields are None;
+# gc=False: a struct of scalars holds no references the collector must follow
+class _State(msgspec.Struct, gc=False):
+    entity: str | int
+    velocity: tuple[float, float, float] | None = None
+    position: tuple[float, float, float] | None = None
+
+
+class _Command(msgspec.Struct, gc=False):
+    entity: str | int
+    direction: tuple[float, float, float] | None = None
+    speed_fraction: float | None = None
+    mode: str | None = None
+
+
+class _Module(msgspec.Struct, gc=False):
+    entity: str | int
+    module: str | None = None
+    active: bool | None = None
+    mass_addition_kg: float | None = None
+    thrust_n: float | None = None
+    speed_factor: float | None = None
+
+
+class _Attributes(msgspec.Struct, gc=False):
+    entity: str | int
+    type_name: str | None = None
+    mass_kg: float | None = None
+    inertia_modifier: float | None = None
+    max_velocity_mps: float | None = None
+
+
+_DECODERS = {
+    STATE_TOPIC: msgspec.json.Decoder(list[_State]),
+    COMMAND_TOPIC: msgspec.json.Decoder(list[_Command]),
+    MODULE_TOPIC: msgspec.json.Decoder(list[_Module]),
+    ATTRIBUTES_TOPIC: msgspec.json.Decoder(list[_Attributes]),
+}
+_ATTRIBUTE_FIELDS = ("type_name", "mass_kg", "inertia_modifier", "max_velocity_mps")
+
+
+@dataclass(slots=True, eq=False)
+class TopicColumns:
+    """One ident topic's messages as columns, in file order (not yet sorted by time).
+
+    ``log_time`` (uint64 ns), ``position`` (int64: the message's index in the file,
+    which breaks log-time ties as the general path's stable sort does), ``entity``
+    (int64 code into :attr:`StreamedLog.entities`) and the topic's fields by name
+    (float arrays, shape (n,) or (n, 3); object arrays for strings; bool for
+    ``active``); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    """
+
+    log_time: np.ndarray
+    position: np.ndarray
+    entity: np.ndarray
+    fields: dict[str, np.ndarray]
+    declared: list[dict] = field(default_factory=list)
+
+
+@dataclass(slots=True, eq=False)
+class StreamedLog:
+    """What :func:`stream_columns` read: the channel table, counts and the columns."""
+
+    path: str
+    channels: tuple[ChannelInfo, ...]
+    counts: dict[int, int]  # channel id -> messages
+    t0_ns: int  # earliest log time of any message (0 without messages)
+    entities: list[str]  # entity code -> name
+    topics: dict[str, TopicColumns]
+    warnings: tuple[str, ...]
+
+
+class _Pending:
+    """Payloads of one topic waiting for the next decode, and their fixed fields."""
+
+    __slots__ = ("log_time", "nbytes", "payloads", "position")
+
+    def __init__(self) -> None:
+        self.nbytes = 0
+        self.payloads: list[bytes] = []
+        self.log_time: list[np.ndarray] = []
+        self.position: list[np.ndarray] = []
+
+
+class _Sink:
+    """Receives each part from the walker and turns ident payloads into columns."""
+
+    def __init__(self, walker: _Walker) -> None:
+        self.walker = walker
+        self.n = 0  # messages seen
+        self.t0: int | None = None
+        self.counts: dict[int, int] = {}
+        self.topic_of: dict[int, str | None] = {}
+        self.codes: dict[str, int] = {}
+        self.pending = {topic: _Pending() for topic in _DECODERS}
+        self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
+        self.declared: list[dict] = []
+
+    def _resolve(self, cid: int) -> str | None:
+        value = self.walker.channels.get(cid)
+        if value is None:
+            raise Fallback(f"channel {cid} is not defined before its first message")
+        topic, encoding, _ = value
+        if topic not in _DECODERS:
+            return None
+        if encoding != "json":
+            raise Fallback(f"topic {topic} has encoding {encoding!r}")
+        return topic
+
+    def __call__(self, part: _Part) -> None:
+        n = len(part.bodies)
+        if not n:
+            return
+        head = _heads(part.buffer, part.bodies)
+        cid, log_time = head["channel_id"], head["log_time"]
+        position = np.arange(self.n, self.n + n, dtype=np.int64)
+        self.n += n
+        first = int(log_time.min())
+        if self.t0 is None or first < self.t0:
+            self.t0 = first
+        ids, counts = np.unique(cid, return_counts=True)
+        for c, k in zip(ids.tolist(), counts.tolist(), strict=True):
+            self.counts[c] = self.counts.get(c, 0) + k
+            if c in self.topic_of:
+                topic = self.topic_of[c]
+            else:
+                topic = self.topic_of[c] = self._resolve(c)
+            if topic is None:
+                continue
+            pending = self.pending[topic]
+            if len(ids) == 1:
+                payloads = part.data
+                pending.log_time.append(log_time)
+                pending.position.append(position)
+            else:
+                rows = np.flatnonzero(cid == c)
+                data = part.data
+                payloads = [data[i] for i in rows.tolist()]
+                pending.log_time.append(log_time[rows])
+                pending.position.append(position[rows])
+            pending.payloads.extend(payloads)
+            pending.nbytes += sum(map(len, payloads))
+            if len(pending.payloads) >= BATCH or pending.nbytes >= BATCH_BYTES:
+                self.decode(topic)
+
+    # -- decoding
+    def _entity_codes(self, objs: list) -> np.ndarray:
+        values = np.array([o.entity for o in objs], dtype=object)
+        local, uniques = pd.factorize(values)
+        codes = self.codes
+        table = np.empty(len(uniques), np.int64)
+        for k, u in enumerate(uniques.tolist()):
+            name = u if type(u) is str else str(u)  # 7 and "7" are one entity
+            table[k] = codes.setdefault(name, len(codes))
+        return table[local]
+
+    def decode(self, topic: str) -> None:
+        pending = self.pending[topic]
+        payloads = pending.payloads
+        if not payloads:
+            return
+        try:
+            objs = _DECODERS[topic].decode(b"[" + b",".join(payloads) + b"]")
+        except msgspec.MsgspecError as exc:
+            raise Fallback(f"{topic}: {exc}") from None
+        if len(objs) != len(payloads):
+            raise Fallback(f"{topic}: payloads do not decode one object each")
+        n = len(objs)
+        out = self.out[topic]
+        columns: dict[str, np.ndarray] = {
+            "log_time": np.concatenate(pending.log_time),
+            "position": np.concatenate(pending.position),
+            "entity": self._entity_codes(objs),
+        }
+        self.pending[topic] = _Pending()
+        if topic == STATE_TOPIC:
+            velocity = [o.velocity for o in objs]
+            position = [o.position for o in objs]
+            if velocity.count(None) or position.count(None):
+                if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
+                    raise Fallback("a state has neither velocity nor position")
+                velocity = [_NAN3 if v is None else v for v in velocity]
+                position = [_NAN3 if p is None else p for p in position]
+            columns["velocity"] = _vectors(velocity, n)
+            columns["xyz"] = _vectors(position, n)
+        elif topic == COMMAND_TOPIC:
+            direction = [o.direction for o in objs]
+            fraction = [o.speed_fraction for o in objs]
+            if direction.count(None) or fraction.count(None):
+                raise Fallback("a command lacks a required field")
+            columns["direction"] = _vectors(direction, n)
+            columns["speed_fraction"] = np.array(fraction, dtype=float)
+            columns["mode"] = np.array([o.mode for o in objs], dtype=object)
+        elif topic == MODULE_TOPIC:
+            values = {
+                name: [getattr(o, name) for o in objs]
+                for name in ("module", "active", "mass_addition_kg", "thrust_n", "speed_factor")
+            }
+            if any(v.count(None) for v in values.values()):
+                raise Fallback("a module event lacks a required field")
+            columns["module"] = np.array(values.pop("module"), dtype=object)
+            columns["active"] = np.array(values.pop("active"), dtype=bool)
+            for name, v in values.items():
+                columns[name] = np.array(v, dtype=float)
+        else:
+            for o in objs:
+                self.declared.append(
+                    {k: getattr(o, k) for k in _ATTRIBUTE_FIELDS if getattr(o, k) is not None}
+                )
+        for name, column in columns.items():
+            out.setdefault(name, []).append(column)
+
+    def finish(self) -> dict[str, TopicColumns]:
+        for topic in _DECODERS:
+            self.decode(topic)
+        topics = {}
+        for topic, out in self.out.items():
+            if not out:
+                continue
+            joined = {name: np.concatenate(parts) for name, parts in out.items()}
+            topics[topic] = TopicColumns(
+                log_time=joined.pop("log_time"),
+                position=joined.pop("position"),
+                entity=joined.pop("entity"),
+                fields=joined,
+                declared=self.declared if topic == ATTRIBUTES_TOPIC else [],
+            )
+        return topics
+
+
+def _vectors(rows: list, n: int) -> np.ndarray:
+    """A list of n 3-tuples of floats as an (n, 3) float array."""
+    flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
+    return flat.reshape(n, 3)
+
+
+def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool) -> StreamedLog:
+    """Walk ``path`` once and decode its ident topics into columns.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The MCAP file.
+    strict, skip_corrupt : bool
+        As for :func:`ident.read.read_messages`.
+
+    Returns
+    -------
+    StreamedLog
+
+    Raises
+    ------
+    Fallback
+        The file needs the general path; raised before any warning is issued.
+    LogReadError, CorruptLogError
+        Exactly as :func:`ident.read.read_messages` raises them.
+    """
+    path = os.fspath(path)
+    buf = _load(path)
+    if len(buf) < 8 or buf[:8] != MAGIC:
+        raise Fallback("not an MCAP file: the general path words the error")
+    walker = _Walker(path, buf, skip_corrupt)
+    sink = _Sink(walker)
+    walker.sink = sink
+    enabled = gc.isenabled()
+    gc.disable()  # the batches' transient objects need no cycle collection
+    try:
+        walker.run()
+        walker.flush()
+        topics = sink.finish()
+    finally:
+        if enabled:
+            gc.enable()
+    channels = walker.channel_table()
+    known = {info.id for info in channels}
+    if any(cid not in known for cid in sink.counts):
+        raise Fallback("messages on undefined channels")
+    lost = walker._report(strict, stacklevel=4)
+    return StreamedLog(
+        path=path,
+        channels=channels,
+        counts=sink.counts,
+        t0_ns=sink.t0 if sink.t0 is not None else 0,
+        entities=list(sink.codes),
+        topics=topics,
+        warnings=tuple(lost),
+    )

@@ -1,0 +1,219 @@
+"""columns: the streaming columnar path of read_log gives exactly the general path's Log."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from mcap.writer import CompressionType, IndexType, Writer
+from test_read import sample_records, write_mcap
+
+from ident.columns import Fallback, stream_columns
+from ident.errors import CorruptLogError, SchemaMismatchError
+from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, STATE_TOPIC
+from ident.read import _log_from_columns, _log_from_messages, read_log, read_messages
+
+
+def general(path, **kwargs):
+    return _log_from_messages(read_messages(path, **kwargs))
+
+
+def fast(path, **kwargs):
+    kwargs = {"strict": False, "skip_corrupt": False, **kwargs}
+    return _log_from_columns(stream_columns(path, **kwargs))
+
+
+def assert_same_log(a, b):
+    assert a.path == b.path
+    assert a.t0_ns == b.t0_ns
+    assert a.topics == b.topics
+    assert a.warnings == b.warnings
+    assert list(a.entities) == list(b.entities)
+    for name in a.entities:
+        ea, eb = a.entities[name], b.entities[name]
+        assert ea.entity == eb.entity
+        for table in ("states", "commands", "modules"):
+            pd.testing.assert_frame_equal(getattr(ea, table), getattr(eb, table))
+        assert ea.attributes == eb.attributes
+
+
+def shuffled_records(seed: int = 3):
+    """The sample flight with times out of order across chunks and a non-ident topic."""
+    records = sample_records(n=800, seed=seed)
+    # a late-written block of earlier states, and equal log times across topics
+    records = records[400:] + records[:400]
+    records.append(("/other/thing", 5, {"entity": "not-ident", "x": [1, 2]}))
+    records.append((STATE_TOPIC, 5, {"entity": 12, "velocity": [1, 2, 3], "extra": {"a": []}}))
+    records.append((STATE_TOPIC, 5, {"entity": "12", "position": [4, 5, 6]}))
+    records.append(
+        (COMMAND_TOPIC, 5, {"entity": "12", "direction": [0, 0, 0], "speed_fraction": 0})
+    )
+    records.append((ATTRIBUTES_TOPIC, 7, {"entity": "solo", "mass_kg": 2, "type_name": None}))
+    return records
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+@pytest.mark.parametrize("chunk_size", [1024, 64 * 1024, 4 << 20])
+def test_streamed_log_equals_the_general_path(tmp_path, compression, chunk_size):
+    kind = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+    path = write_mcap(
+        tmp_path / "f.mcap",
+        shuffled_records(),
+        compression=kind[compression],
+        chunk_size=chunk_size,
+    )
+    assert_same_log(fast(path), general(path))
+    assert_same_log(read_log(path), general(path))
+
+
+@pytest.mark.parametrize(
+    "layout",
+    [
+        {"use_chunking": False},
+        {"index_types": IndexType.NONE, "repeat_channels": False, "repeat_schemas": False},
+        {"compression": CompressionType.NONE, "chunk_size": 300},
+    ],
+)
+def test_other_layouts_stream(tmp_path, layout):
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records(), **layout)
+    assert_same_log(fast(path), general(path))
+
+
+def test_batches_and_huge_messages(tmp_path, monkeypatch):
+    """Batches cut by count and by bytes give the same tables."""
+    import ident.columns
+
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records())
+    expected = general(path)
+    monkeypatch.setattr(ident.columns, "BATCH", 7)
+    assert_same_log(fast(path), expected)
+    monkeypatch.setattr(ident.columns, "BATCH", 1 << 15)
+    monkeypatch.setattr(ident.columns, "BATCH_BYTES", 500)
+    assert_same_log(fast(path), expected)
+
+
+def test_cut_file_streams_with_the_same_warning(tmp_path):
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records(), chunk_size=16 * 1024)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with warnings.catch_warnings(record=True) as fast_warnings:
+        warnings.simplefilter("always")
+        a = fast(cut)
+    with warnings.catch_warnings(record=True) as general_warnings:
+        warnings.simplefilter("always")
+        b = general(cut)
+    assert [str(w.message) for w in fast_warnings] == [str(w.message) for w in general_warnings]
+    assert len(fast_warnings) == 1 and "cut short" in str(fast_warnings[0].message)
+    assert_same_log(a, b)
+    assert sum(len(e.states) for e in a.entities.values()) > 0
+
+
+def test_corrupt_chunk_raises_the_same_error(tmp_path):
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records(), chunk_size=16 * 1024)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CorruptLogError) as general_error:
+        general(bad)
+    with pytest.raises(CorruptLogError) as fast_error:
+        fast(bad)
+    assert str(fast_error.value) == str(general_error.value)
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b'{"entity": "a", "velocity": [NaN, 1, 2]}',  # Python's json accepts NaN
+        b'{"entity": "a", "velocity": [1e400, 1, 2]}',  # beyond float: inf
+        b'{"entity": "a", "velocity": [true, 1, 2]}',  # a schema error, named
+        b'{"entity": "a"}',  # neither velocity nor position: named
+        b"[1, 2, 3]",  # not an object: named
+    ],
+)
+def test_what_the_fast_decoder_refuses_goes_the_general_way(tmp_path, payload):
+    records = sample_records(n=50)
+    records.insert(20, (STATE_TOPIC, 1_000_000_050, payload))
+    path = write_mcap(tmp_path / "f.mcap", records)
+    with pytest.raises(Fallback):
+        fast(path)
+    try:
+        expected = general(path)
+    except SchemaMismatchError as exc:
+        with pytest.raises(SchemaMismatchError) as error:
+            read_log(path)
+        assert str(error.value) == str(exc)
+    else:
+        assert_same_log(read_log(path), expected)
+
+
+def test_channel_defined_only_in_the_summary(tmp_path):
+    """Channels only in the summary (112 conformance files): the general path reads it."""
+    path = tmp_path / "f.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f, compression=CompressionType.NONE)
+        writer.start(profile="", library="t")
+        sid = writer.register_schema(name="ident.ShipState", encoding="jsonschema", data=b"{}")
+        cid = writer.register_channel(topic=STATE_TOPIC, message_encoding="json", schema_id=sid)
+        for i in range(10):
+            body = json.dumps({"entity": "a", "velocity": [i, 0, 0]}).encode()
+            writer.add_message(cid, log_time=i, data=body, publish_time=i)
+        writer.finish()
+    assert_same_log(read_log(path), general(path))
+
+
+def test_reads_a_log_larger_than_its_memory_limit(tmp_path):
+    """A log that decompresses to 3x the address space left to the process still reads:
+    chunks are decoded one at a time, the file is mapped, never loaded."""
+    message = 1 << 20  # 1 MiB states (an unknown padding field), 1 MiB chunks
+    n = 600  # 600 MiB decompressed; the limit leaves 200 MiB
+    path = tmp_path / "huge.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=message)
+        writer.start(profile="", library="t")
+        sid = writer.register_schema(name="ident.ShipState", encoding="jsonschema", data=b"{}")
+        cid = writer.register_channel(topic=STATE_TOPIC, message_encoding="json", schema_id=sid)
+        pad = b"x" * message
+        for i in range(n):
+            head = b'{"entity": "ship-%d", "velocity": [%d, 0, 0], "pad": "' % (i % 3, i)
+            writer.add_message(cid, log_time=i * 10**9, data=head + pad + b'"}', publish_time=0)
+        writer.finish()
+    assert path.stat().st_size < 50 << 20
+    script = textwrap.dedent(
+        f"""
+        import resource
+        import numpy, pandas, msgspec
+        from ident.read import read_log
+        def vm():
+            for line in open("/proc/self/status"):
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+        limit = vm() + (200 << 20)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+        try:
+            bytearray({n} << 20)  # the decompressed size cannot be held
+        except MemoryError:
+            pass
+        else:
+            raise SystemExit("the limit does not bind")
+        log = read_log({str(path)!r})
+        states = [len(e.states) for e in log.entities.values()]
+        v = sorted(x for e in log.entities.values() for x in e.states["vx"])
+        print(states, v[0], v[-1])
+        """
+    )
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parents[1]), env.get("PYTHONPATH", "")])
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["[200,", "200,", "200]", "0.0", f"{n - 1}.0"]
