@@ -31,11 +31,31 @@ import msgspec
 import numpy as np
 import pandas as pd
 
+from ident.logdata import (
+    _ATTRIBUTE_FIELDS,
+    _COMMAND_COLUMNS,
+    _IDENT_TOPICS,
+    _MODULE_COLUMNS,
+    _STATE_COLUMNS,
+    EntityLog,
+    Log,
+    _channel_notes,
+    _empty,
+    _unit_rows,
+)
 from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
 from ident.mcapfile import _load, _Walker
-from ident.mcaprecords import MAGIC, ChannelInfo, _heads, _Part
+from ident.mcaprecords import MAGIC, ChannelInfo, _heads, _Part, topic_infos_of
 
-__all__ = ["BATCH", "BATCH_BYTES", "Fallback", "StreamedLog", "TopicColumns", "stream_columns"]
+__all__ = [
+    "BATCH",
+    "BATCH_BYTES",
+    "Fallback",
+    "log_from_columns",
+    "StreamedLog",
+    "TopicColumns",
+    "stream_columns",
+]
 
 #: payloads decoded per msgspec call (bounds the transient Python objects: ~1 KB each)
 BATCH = 1 << 15
@@ -87,7 +107,6 @@ _DECODERS = {
     MODULE_TOPIC: msgspec.json.Decoder(list[_Module]),
     ATTRIBUTES_TOPIC: msgspec.json.Decoder(list[_Attributes]),
 }
-_ATTRIBUTE_FIELDS = ("type_name", "mass_kg", "inertia_modifier", "max_velocity_mps")
 
 
 @dataclass(slots=True, eq=False)
@@ -335,4 +354,131 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
         entities=list(sink.codes),
         topics=topics,
         warnings=tuple(lost),
+    )
+
+
+# --------------------------------------------------------------------------- tables
+def log_from_columns(streamed: StreamedLog) -> Log:
+    """The :class:`Log` of a streamed file: the same tables as :func:`ident.read._log_from_messages`.
+
+    Each topic becomes one frame sorted by (entity, log time, file position); every
+    entity's table is a slice of it (a view, ~50 us, instead of a frame built per
+    entity, ~0.3 ms), with its own index from 0.
+    """
+    path = streamed.path
+    notes = list(streamed.warnings)
+    by_topic: dict[str, list[ChannelInfo]] = {}
+    for info in streamed.channels:
+        by_topic.setdefault(info.topic, []).append(info)
+    for topic in _IDENT_TOPICS:
+        if by_topic.get(topic):
+            notes += _channel_notes(path, topic, by_topic[topic])
+    t0 = np.uint64(streamed.t0_ns)
+    names = streamed.entities
+    n_entities = len(names)
+    # per entity: (log time, file position) of its first message in any ident topic
+    first_time = np.full(n_entities, np.iinfo(np.uint64).max, np.uint64)
+    first_position = np.full(n_entities, np.iinfo(np.int64).max, np.int64)
+    seen = np.zeros(n_entities, bool)
+
+    def by_entity(columns: TopicColumns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows sorted by (entity, time), the entities present, their row bounds."""
+        order = np.lexsort((columns.position, columns.log_time))  # stable by file order
+        perm = order[np.argsort(columns.entity[order], kind="stable")]
+        counts = np.bincount(columns.entity, minlength=n_entities)
+        bounds = np.concatenate([[0], np.cumsum(counts)])
+        present = np.flatnonzero(counts)
+        first = perm[bounds[present]]
+        lt, pos = columns.log_time[first], columns.position[first]
+        ft, fp = first_time[present], first_position[present]
+        better = (lt < ft) | ((lt == ft) & (pos < fp))
+        first_time[present[better]] = lt[better]
+        first_position[present[better]] = pos[better]
+        seen[present] = True
+        return perm, present, bounds
+
+    def split(frame: pd.DataFrame, present: np.ndarray, bounds: np.ndarray) -> dict:
+        out = {}
+        for code in present.tolist():
+            a, b = int(bounds[code]), int(bounds[code + 1])
+            part = frame.iloc[a:b]
+            part.index = pd.RangeIndex(b - a)
+            out[code] = part
+        return out
+
+    def seconds(columns: TopicColumns, perm: np.ndarray) -> np.ndarray:
+        return (columns.log_time[perm] - t0).astype(np.float64) / 1e9
+
+    topics = streamed.topics
+    tables: dict[str, dict] = {}
+    if STATE_TOPIC in topics:
+        d = topics[STATE_TOPIC]
+        perm, present, bounds = by_entity(d)
+        block = np.empty((7, len(perm)))  # rows in the order of _STATE_COLUMNS
+        block[0] = seconds(d, perm)
+        block[1:4] = d.fields["velocity"][perm].T
+        block[4:7] = d.fields["xyz"][perm].T
+        frame = pd.DataFrame(block.T, columns=pd.Index(_STATE_COLUMNS), copy=False)
+        tables["states"] = split(frame, present, bounds)
+    if COMMAND_TOPIC in topics:
+        d = topics[COMMAND_TOPIC]
+        perm, present, bounds = by_entity(d)
+        unit = _unit_rows(d.fields["direction"][perm])
+        frame = pd.DataFrame(
+            {
+                "t_s": seconds(d, perm),
+                "dx": unit[:, 0],
+                "dy": unit[:, 1],
+                "dz": unit[:, 2],
+                "speed_fraction": d.fields["speed_fraction"][perm],
+                "mode": pd.Series(d.fields["mode"][perm], dtype=object),
+            }
+        )
+        tables["commands"] = split(frame, present, bounds)
+    if MODULE_TOPIC in topics:
+        d = topics[MODULE_TOPIC]
+        perm, present, bounds = by_entity(d)
+        f = d.fields
+        frame = pd.DataFrame(
+            {
+                "t_s": seconds(d, perm),
+                "module": pd.Series(f["module"][perm], dtype=object),
+                "active": f["active"][perm],
+                "mass_addition_kg": f["mass_addition_kg"][perm],
+                "thrust_n": f["thrust_n"][perm],
+                "speed_factor": f["speed_factor"][perm],
+            }
+        )
+        tables["modules"] = split(frame, present, bounds)
+    attributes: dict[int, dict] = {}
+    if ATTRIBUTES_TOPIC in topics:
+        d = topics[ATTRIBUTES_TOPIC]
+        perm, present, bounds = by_entity(d)
+        for code in present.tolist():
+            declared: dict = {}
+            for i in perm[bounds[code] : bounds[code + 1]].tolist():
+                declared.update(d.declared[i])  # the last declaration of a field wins
+            attributes[code] = declared
+
+    codes = np.flatnonzero(seen)
+    codes = codes[np.lexsort((first_position[codes], first_time[codes]))]
+    states = tables.get("states", {})
+    commands = tables.get("commands", {})
+    modules = tables.get("modules", {})
+    entities = {}
+    for code in codes.tolist():
+        name = names[code]
+        entities[name] = EntityLog(
+            entity=name,
+            states=states[code] if code in states else _empty(_STATE_COLUMNS),
+            commands=commands[code] if code in commands else _empty(_COMMAND_COLUMNS),
+            modules=modules[code] if code in modules else _empty(_MODULE_COLUMNS),
+            attributes=attributes.get(code, {}),
+        )
+    return Log(
+        path=path,
+        t0_ns=int(t0),
+        topics=topic_infos_of(streamed.channels, streamed.counts),
+        entities=entities,
+        warnings=tuple(notes),
     )

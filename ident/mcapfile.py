@@ -10,7 +10,6 @@ import os
 import warnings
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -49,20 +48,7 @@ from ident.mcaprecords import (
     _walk_chunk,
 )
 
-__all__ = ["ChannelInfo", "Messages", "TopicInfo", "read_messages", "topic_infos"]
-
-
-@dataclass(frozen=True, slots=True)
-class TopicInfo:
-    """A topic of a log: its schema name and how many messages it holds."""
-
-    topic: str
-    schema: str
-    messages: int
-
-    def to_dict(self) -> dict:
-        """``{"topic": ..., "schema": ..., "messages": N}``."""
-        return {"topic": self.topic, "schema": self.schema, "messages": self.messages}
+__all__ = ["read_messages"]
 
 
 class _Walker:
@@ -678,32 +664,3 @@ def read_messages(
     walker = _Walker(path, buf, skip_corrupt)
     walker.run()
     return walker.messages(strict)
-
-
-def topic_infos(messages: Messages) -> tuple[TopicInfo, ...]:
-    """Per-topic schema names and message counts, in order of first channel definition.
-
-    Several channels with one topic are counted together; a schemaless channel has
-    schema ``""``.
-    """
-    counts = np.bincount(messages.channel_id, minlength=65536) if len(messages) else None
-    per_channel = {
-        info.id: int(counts[info.id]) if counts is not None else 0 for info in messages.channels
-    }
-    return topic_infos_of(messages.channels, per_channel)
-
-
-def topic_infos_of(
-    channels: tuple[ChannelInfo, ...], counts: dict[int, int]
-) -> tuple[TopicInfo, ...]:
-    """As :func:`topic_infos`, from a channel table and message counts per channel id."""
-    by_topic: dict[str, list] = {}
-    for info in channels:
-        n = counts.get(info.id, 0)
-        entry = by_topic.setdefault(info.topic, [[], 0])
-        if info.schema_name not in entry[0]:
-            entry[0].append(info.schema_name)
-        entry[1] += n
-    return tuple(
-        TopicInfo(topic, ", ".join(schemas), n) for topic, (schemas, n) in by_topic.items()
-    )

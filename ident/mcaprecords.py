@@ -20,7 +20,7 @@ from mcap.opcode import Opcode
 
 from ident.errors import CorruptLogError, LogReadError
 
-__all__ = ["MAGIC", "ChannelInfo", "Messages"]
+__all__ = ["MAGIC", "ChannelInfo", "Messages", "TopicInfo", "topic_infos", "topic_infos_of"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -158,6 +158,48 @@ class Messages:
     def message_encoding(self) -> np.ndarray:
         """Message encoding of each message, ndarray of str (object), shape (n,)."""
         return self._per_message("message_encoding")
+
+
+@dataclass(frozen=True, slots=True)
+class TopicInfo:
+    """A topic of a log: its schema name and how many messages it holds."""
+
+    topic: str
+    schema: str
+    messages: int
+
+    def to_dict(self) -> dict:
+        """``{"topic": ..., "schema": ..., "messages": N}``."""
+        return {"topic": self.topic, "schema": self.schema, "messages": self.messages}
+
+
+def topic_infos(messages: Messages) -> tuple[TopicInfo, ...]:
+    """Per-topic schema names and message counts, in order of first channel definition.
+
+    Several channels with one topic are counted together; a schemaless channel has
+    schema ``""``.
+    """
+    counts = np.bincount(messages.channel_id, minlength=65536) if len(messages) else None
+    per_channel = {
+        info.id: int(counts[info.id]) if counts is not None else 0 for info in messages.channels
+    }
+    return topic_infos_of(messages.channels, per_channel)
+
+
+def topic_infos_of(
+    channels: tuple[ChannelInfo, ...], counts: dict[int, int]
+) -> tuple[TopicInfo, ...]:
+    """As :func:`topic_infos`, from a channel table and message counts per channel id."""
+    by_topic: dict[str, list] = {}
+    for info in channels:
+        n = counts.get(info.id, 0)
+        entry = by_topic.setdefault(info.topic, [[], 0])
+        if info.schema_name not in entry[0]:
+            entry[0].append(info.schema_name)
+        entry[1] += n
+    return tuple(
+        TopicInfo(topic, ", ".join(schemas), n) for topic, (schemas, n) in by_topic.items()
+    )
 
 
 # --------------------------------------------------------------------------- records

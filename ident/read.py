@@ -31,22 +31,30 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
-from ident.columns import Fallback, StreamedLog, TopicColumns, stream_columns
-from ident.errors import EntityNotFoundError, SchemaMismatchError, TopicNotFoundError
-from ident.logformat import (
-    ATTRIBUTES_TOPIC,
-    COMMAND_TOPIC,
-    MODULE_TOPIC,
-    SCHEMA_NAMES,
-    STATE_TOPIC,
+from ident.columns import Fallback, log_from_columns, stream_columns
+from ident.errors import SchemaMismatchError
+from ident.logdata import (
+    _ATTRIBUTE_FIELDS,
+    _COMMAND_COLUMNS,
+    _IDENT_TOPICS,
+    _MODULE_COLUMNS,
+    _STATE_COLUMNS,
+    EntityInfo,
+    EntityLog,
+    Log,
+    LogInfo,
+    _channel_notes,
+    _empty,
+    _unit_rows,
+    require_topic,
 )
-from ident.mcapfile import TopicInfo, read_messages, topic_infos, topic_infos_of
-from ident.mcaprecords import ChannelInfo, Messages
+from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
+from ident.mcapfile import read_messages
+from ident.mcaprecords import ChannelInfo, Messages, TopicInfo, topic_infos
 from ident.tables import read_table
 
 __all__ = [
@@ -65,158 +73,10 @@ __all__ = [
     "topic_infos",
 ]
 
-
-# --------------------------------------------------------------------------- results
-@dataclass(frozen=True, slots=True, eq=False)
-class EntityLog:
-    """Everything an ident log records about one entity, one table per topic.
-
-    Times ``t_s`` are float seconds from the first message of the file
-    (:attr:`Log.t0_ns`). Every table is sorted by time (stable: messages with equal
-    times keep their order in the file). Nothing is filtered: NaN or infinite values
-    and repeated or backwards timestamps are kept for the fit stage to report.
-
-    Attributes
-    ----------
-    entity : str
-        Entity id (an integer id is given as its decimal string).
-    states : pandas.DataFrame
-        ``/ship/state``: columns ``t_s`` (s), ``vx, vy, vz`` (m/s), ``x, y, z`` (m);
-        NaN where a message lacks velocity or position.
-    commands : pandas.DataFrame
-        ``/ship/command``: columns ``t_s`` (s), ``dx, dy, dz`` (the commanded direction,
-        normalised to unit length; a zero direction stays zero and means stop),
-        ``speed_fraction`` (f in [0, 1] as recorded), ``mode`` (str, or None where the
-        message has none).
-    modules : pandas.DataFrame
-        ``/ship/module``: columns ``t_s`` (s), ``module`` (str), ``active`` (bool),
-        ``mass_addition_kg`` (kg), ``thrust_n`` (N), ``speed_factor`` (fraction).
-    attributes : dict
-        Declared attributes from ``/ship/attributes``: any of ``type_name`` (str),
-        ``mass_kg`` (kg), ``inertia_modifier`` (s per million kg), ``max_velocity_mps``
-        (m/s). Where several messages declare a field, the last one wins.
-    """
-
-    entity: str
-    states: pd.DataFrame
-    commands: pd.DataFrame
-    modules: pd.DataFrame
-    attributes: dict = field(default_factory=dict)
+_log_from_columns = log_from_columns  # the fast assembly, for tests and benchmarks
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class Log:
-    """An ident log, read into per-entity tables (see :func:`read_log`).
-
-    Attributes
-    ----------
-    path : str
-        The file read.
-    t0_ns : int
-        Log time of the earliest message in the file, integer ns (0 for a file without
-        messages). Every ``t_s`` column counts seconds from it.
-    topics : tuple of TopicInfo
-        Every topic in the file, ident's or not, with its message count.
-    entities : dict of str to EntityLog
-        One entry per entity, in order of first appearance (by log time).
-    warnings : tuple of str
-        Data loss (cut file, skipped chunks) and format notes (e.g. an unexpected
-        schema name); empty for a sound ident log.
-    """
-
-    path: str
-    t0_ns: int
-    topics: tuple[TopicInfo, ...]
-    entities: dict[str, EntityLog]
-    warnings: tuple[str, ...] = ()
-
-    def entity(self, entity: str) -> EntityLog:
-        """The tables of ``entity``; :class:`~ident.errors.EntityNotFoundError` if absent."""
-        try:
-            return self.entities[str(entity)]
-        except KeyError:
-            known = ", ".join(repr(e) for e in self.entities) or "none"
-            raise EntityNotFoundError(
-                f"{self.path}: no entity {str(entity)!r} (entities: {known})"
-            ) from None
-
-
-@dataclass(frozen=True, slots=True)
-class EntityInfo:
-    """An entity of a log: number of state samples and their time span (s)."""
-
-    entity: str
-    samples: int
-    t_start_s: float | None
-    t_end_s: float | None
-
-    def to_dict(self) -> dict:
-        """``{"entity", "samples", "t_start_s", "t_end_s"}`` (times None without samples)."""
-        return {
-            "entity": self.entity,
-            "samples": self.samples,
-            "t_start_s": self.t_start_s,
-            "t_end_s": self.t_end_s,
-        }
-
-
-@dataclass(frozen=True, slots=True)
-class LogInfo:
-    """What ``ident info`` reports about a log (see :func:`inspect`).
-
-    Attributes
-    ----------
-    path : str
-        The file read.
-    topics : tuple of TopicInfo
-        Every topic with its schema name and message count.
-    entities : tuple of EntityInfo
-        The entities of an ident log (none for other MCAP files), in order of first
-        appearance, with the number of ``/ship/state`` samples and their time span
-        in s from the first message of the file.
-    warnings : tuple of str
-        Data loss and format notes.
-    """
-
-    path: str
-    topics: tuple[TopicInfo, ...]
-    entities: tuple[EntityInfo, ...]
-    warnings: tuple[str, ...] = ()
-
-    def to_dict(self) -> dict:
-        """JSON-safe: ``{"path", "topics": [...], "entities": [...]}``."""
-        return {
-            "path": self.path,
-            "topics": [t.to_dict() for t in self.topics],
-            "entities": [e.to_dict() for e in self.entities],
-        }
-
-    def summary(self) -> str:
-        """A readable text block: topics with counts, entities with spans, warnings."""
-        lines = [f"log: {self.path}"]
-        n = sum(t.messages for t in self.topics)
-        lines.append(f"topics: {len(self.topics)} ({n} messages)")
-        width = max((len(t.topic) for t in self.topics), default=0)
-        swidth = max((len(t.schema or "-") for t in self.topics), default=0)
-        for t in self.topics:
-            lines.append(f"  {t.topic:<{width}}  {t.schema or '-':<{swidth}}  {t.messages:>8d}")
-        lines.append(f"entities: {len(self.entities)}")
-        width = max((len(e.entity) for e in self.entities), default=0)
-        for e in self.entities:
-            if e.samples:
-                span = f"{e.t_start_s:10.3f} s .. {e.t_end_s:10.3f} s"
-            else:
-                span = "no state samples"
-            lines.append(f"  {e.entity:<{width}}  {e.samples:>8d} samples  {span}")
-        for i, w in enumerate(self.warnings, 1):
-            lines.append(f"warning {i}: {w}")
-        return "\n".join(lines)
-
-    def __str__(self) -> str:
-        return self.summary()
-
-
-# --------------------------------------------------------------------------- ident logs
+# --------------------------------------------------------------------------- the general path
 class _Topic:
     """The decoded messages of one ident topic, and where to point when one is wrong."""
 
@@ -384,223 +244,9 @@ def _float(x: int | float) -> float:
         return math.inf if x > 0 else -math.inf
 
 
-def _unit_rows(direction: np.ndarray) -> np.ndarray:
-    """Each row scaled to unit length; a zero row stays zero (stop), NaN stays NaN.
-
-    Rows are divided by their largest component first, so directions like
-    ``[1e308, 1e308, 0]`` normalise instead of overflowing.
-    """
-    with np.errstate(invalid="ignore", over="ignore"):  # inf components: NaN, for the fit
-        scale = np.max(np.abs(direction), axis=1)
-        scaled = direction / np.where(scale > 0, scale, 1.0)[:, None]
-        norm = np.sqrt(np.sum(scaled * scaled, axis=1))
-        return scaled / np.where(norm > 0, norm, 1.0)[:, None]
-
-
 def _short(value: object) -> str:
     text = json.dumps(value) if not isinstance(value, bytes) else repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
-
-
-_STATE_COLUMNS = ("t_s", "vx", "vy", "vz", "x", "y", "z")
-_COMMAND_COLUMNS = ("t_s", "dx", "dy", "dz", "speed_fraction", "mode")
-_MODULE_COLUMNS = ("t_s", "module", "active", "mass_addition_kg", "thrust_n", "speed_factor")
-_ATTRIBUTE_FIELDS = ("type_name", "mass_kg", "inertia_modifier", "max_velocity_mps")
-
-
-_EMPTY: dict[tuple[str, ...], pd.DataFrame] = {}
-
-
-def _empty(columns: tuple[str, ...]) -> pd.DataFrame:
-    """An empty table with ``columns``: a copy of one built once (~100x cheaper)."""
-    template = _EMPTY.get(columns)
-    if template is None:
-        dtypes = {"mode": object, "module": object, "active": bool}
-        template = pd.DataFrame({c: pd.Series([], dtype=dtypes.get(c, float)) for c in columns})
-        _EMPTY[columns] = template
-    return template.copy(deep=True)
-
-
-def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: bool = False) -> Log:
-    """Read an ident log (SPEC section 4) into one set of tables per entity.
-
-    Parameters
-    ----------
-    path : str or PathLike
-        MCAP file with ident's JSON topics (``/ship/state``, ``/ship/command``,
-        ``/ship/module``, ``/ship/attributes``). Other topics are listed in
-        :attr:`Log.topics` and otherwise ignored; a file without ident topics (a ROS 2
-        bag, say) gives a Log without entities (see :func:`require_topic`).
-    strict, skip_corrupt : bool
-        As for :func:`read_messages`.
-
-    Returns
-    -------
-    Log
-        Per-entity tables with times in float seconds from the file's first message.
-
-    Raises
-    ------
-    LogReadError, CorruptLogError
-        As for :func:`read_messages`.
-    SchemaMismatchError
-        An ident topic is not JSON-encoded, or one of its messages is not a JSON
-        object, lacks a required field, or has a vector that is not 3 numbers; the
-        message names the file, the topic, and the message (index within the topic,
-        log time and sequence number).
-
-    Notes
-    -----
-    Each topic's payloads are decoded in one ``json.loads`` call over the joined
-    payloads; only when that fails (or does not give one object per message) is each
-    message decoded alone, to name the bad one. Python's JSON reader accepts the
-    non-standard ``NaN`` and ``Infinity``; they are kept as float nan / inf.
-    """
-    try:
-        streamed = stream_columns(path, strict=strict, skip_corrupt=skip_corrupt)
-    except Fallback:
-        messages = read_messages(path, strict=strict, skip_corrupt=skip_corrupt)
-        return _log_from_messages(messages)
-    return _log_from_columns(streamed)
-
-
-def _log_from_columns(streamed: StreamedLog) -> Log:
-    """The :class:`Log` of a streamed file: the same tables as :func:`_log_from_messages`."""
-    path = streamed.path
-    notes = list(streamed.warnings)
-    by_topic: dict[str, list[ChannelInfo]] = {}
-    for info in streamed.channels:
-        by_topic.setdefault(info.topic, []).append(info)
-    for topic in _IDENT_TOPICS:
-        if by_topic.get(topic):
-            notes += _channel_notes(path, topic, by_topic[topic])
-    t0 = np.uint64(streamed.t0_ns)
-    names = streamed.entities
-    n_entities = len(names)
-    # per entity: (log time, file position) of its first message in any ident topic
-    first_time = np.full(n_entities, np.iinfo(np.uint64).max, np.uint64)
-    first_position = np.full(n_entities, np.iinfo(np.int64).max, np.int64)
-    tables: dict[int, dict] = {}
-
-    def groups_of(columns: TopicColumns) -> tuple[np.ndarray, list[tuple[int, np.ndarray]]]:
-        """The topic's time order, and each entity's rows (indices into that order)."""
-        order = np.lexsort((columns.position, columns.log_time))  # stable by file order
-        codes = columns.entity[order]
-        by_code = np.argsort(codes, kind="stable")
-        counts = np.bincount(codes, minlength=n_entities)
-        bounds = np.concatenate([[0], np.cumsum(counts)])
-        present = np.flatnonzero(counts)
-        groups = []
-        for code in present.tolist():
-            rows = by_code[bounds[code] : bounds[code + 1]]
-            groups.append((code, rows))
-            at = order[rows[0]]
-            key = (columns.log_time[at], columns.position[at])
-            if key < (first_time[code], first_position[code]):
-                first_time[code], first_position[code] = key
-            tables.setdefault(code, {})
-        return order, groups
-
-    def seconds(columns: TopicColumns, order: np.ndarray) -> np.ndarray:
-        return (columns.log_time[order] - t0).astype(np.float64) / 1e9
-
-    topics = streamed.topics
-    if STATE_TOPIC in topics:
-        d = topics[STATE_TOPIC]
-        order, groups = groups_of(d)
-        t = seconds(d, order)
-        # one (7, n) float block, rows in the order of _STATE_COLUMNS: each entity's
-        # table is one block (a frame from a dict of columns costs 4x more)
-        block = np.empty((7, len(order)))
-        block[0] = t
-        block[1:4] = d.fields["velocity"][order].T
-        block[4:7] = d.fields["xyz"][order].T
-        index = pd.Index(_STATE_COLUMNS)
-        for code, rows in groups:
-            tables[code]["states"] = pd.DataFrame(block[:, rows].T, columns=index, copy=False)
-    if COMMAND_TOPIC in topics:
-        d = topics[COMMAND_TOPIC]
-        order, groups = groups_of(d)
-        t = seconds(d, order)
-        unit = _unit_rows(d.fields["direction"][order])
-        fraction = d.fields["speed_fraction"][order]
-        mode = d.fields["mode"][order]
-        for code, rows in groups:
-            tables[code]["commands"] = pd.DataFrame(
-                {
-                    "t_s": t[rows],
-                    "dx": unit[rows, 0],
-                    "dy": unit[rows, 1],
-                    "dz": unit[rows, 2],
-                    "speed_fraction": fraction[rows],
-                    "mode": pd.Series(mode[rows], dtype=object),
-                }
-            )
-    if MODULE_TOPIC in topics:
-        d = topics[MODULE_TOPIC]
-        order, groups = groups_of(d)
-        t = seconds(d, order)
-        f = {name: column[order] for name, column in d.fields.items()}
-        for code, rows in groups:
-            tables[code]["modules"] = pd.DataFrame(
-                {
-                    "t_s": t[rows],
-                    "module": pd.Series(f["module"][rows], dtype=object),
-                    "active": f["active"][rows],
-                    "mass_addition_kg": f["mass_addition_kg"][rows],
-                    "thrust_n": f["thrust_n"][rows],
-                    "speed_factor": f["speed_factor"][rows],
-                }
-            )
-    if ATTRIBUTES_TOPIC in topics:
-        d = topics[ATTRIBUTES_TOPIC]
-        order, groups = groups_of(d)
-        for code, rows in groups:
-            declared: dict = {}
-            for i in order[rows].tolist():
-                declared.update(d.declared[i])
-            tables[code]["attributes"] = declared
-
-    codes = sorted(tables, key=lambda c: (int(first_time[c]), int(first_position[c])))
-    entities = {}
-    for code in codes:
-        parts = tables[code]
-        name = names[code]
-        entities[name] = EntityLog(
-            entity=name,
-            states=parts["states"] if "states" in parts else _empty(_STATE_COLUMNS),
-            commands=parts["commands"] if "commands" in parts else _empty(_COMMAND_COLUMNS),
-            modules=parts["modules"] if "modules" in parts else _empty(_MODULE_COLUMNS),
-            attributes=parts.get("attributes", {}),
-        )
-    return Log(
-        path=path,
-        t0_ns=int(t0),
-        topics=topic_infos_of(streamed.channels, streamed.counts),
-        entities=entities,
-        warnings=tuple(notes),
-    )
-
-
-_IDENT_TOPICS = (STATE_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, ATTRIBUTES_TOPIC)
-
-
-def _channel_notes(path: str, topic: str, infos: list[ChannelInfo]) -> list[str]:
-    """Notes on an ident topic's channels; SchemaMismatchError unless JSON-encoded."""
-    notes = []
-    for info in infos:
-        if info.message_encoding != "json":
-            raise SchemaMismatchError(
-                f"{path}: topic {topic} has message encoding "
-                f"{info.message_encoding!r}; ident logs use 'json'"
-            )
-        expected = SCHEMA_NAMES[topic]
-        if info.schema_name not in (expected, ""):
-            notes.append(
-                f"{path}: topic {topic} has schema {info.schema_name!r}, "
-                f"expected {expected!r}; read as {expected}"
-            )
-    return notes
 
 
 def _log_from_messages(messages: Messages) -> Log:
@@ -736,20 +382,48 @@ def _log_from_messages(messages: Messages) -> Log:
     )
 
 
-def require_topic(log: Log | LogInfo, topic: str) -> TopicInfo:
-    """The :class:`TopicInfo` of ``topic``; :class:`~ident.errors.TopicNotFoundError` if
-    the log has no messages on it.
+# --------------------------------------------------------------------------- entry points
+def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: bool = False) -> Log:
+    """Read an ident log (SPEC section 4) into one set of tables per entity.
 
-    Examples
-    --------
-    >>> require_topic(log, "/ship/state")  # doctest: +SKIP
-    TopicInfo(topic='/ship/state', schema='ident.ShipState', messages=6000)
+    Parameters
+    ----------
+    path : str or PathLike
+        MCAP file with ident's JSON topics (``/ship/state``, ``/ship/command``,
+        ``/ship/module``, ``/ship/attributes``). Other topics are listed in
+        :attr:`Log.topics` and otherwise ignored; a file without ident topics (a ROS 2
+        bag, say) gives a Log without entities (see :func:`require_topic`).
+    strict, skip_corrupt : bool
+        As for :func:`read_messages`.
+
+    Returns
+    -------
+    Log
+        Per-entity tables with times in float seconds from the file's first message.
+
+    Raises
+    ------
+    LogReadError, CorruptLogError
+        As for :func:`read_messages`.
+    SchemaMismatchError
+        An ident topic is not JSON-encoded, or one of its messages is not a JSON
+        object, lacks a required field, or has a vector that is not 3 numbers; the
+        message names the file, the topic, and the message (index within the topic,
+        log time and sequence number).
+
+    Notes
+    -----
+    Each topic's payloads are decoded in one ``json.loads`` call over the joined
+    payloads; only when that fails (or does not give one object per message) is each
+    message decoded alone, to name the bad one. Python's JSON reader accepts the
+    non-standard ``NaN`` and ``Infinity``; they are kept as float nan / inf.
     """
-    for info in log.topics:
-        if info.topic == topic and info.messages > 0:
-            return info
-    listing = ", ".join(f"{t.topic} ({t.messages})" for t in log.topics) or "none"
-    raise TopicNotFoundError(f"{log.path}: no {topic!r} topic (topics: {listing})")
+    try:
+        streamed = stream_columns(path, strict=strict, skip_corrupt=skip_corrupt)
+    except Fallback:
+        messages = read_messages(path, strict=strict, skip_corrupt=skip_corrupt)
+        return _log_from_messages(messages)
+    return _log_from_columns(streamed)
 
 
 def inspect(
