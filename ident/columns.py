@@ -22,9 +22,11 @@ both paths give identical results wherever the fast one finishes.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import itertools
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import msgspec
@@ -298,6 +300,19 @@ class _Sink:
         return topics
 
 
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """No cycle collection inside: the decoded batches and the frames are many young
+    objects without cycles, which the collector would otherwise scan again and again."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def _vectors(rows: list, n: int) -> np.ndarray:
     """A list of n 3-tuples of floats as an (n, 3) float array."""
     flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
@@ -332,15 +347,10 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
     walker = _Walker(path, buf, skip_corrupt)
     sink = _Sink(walker)
     walker.sink = sink
-    enabled = gc.isenabled()
-    gc.disable()  # the batches' transient objects need no cycle collection
-    try:
+    with gc_paused():
         walker.run()
         walker.flush()
         topics = sink.finish()
-    finally:
-        if enabled:
-            gc.enable()
     channels = walker.channel_table()
     known = {info.id for info in channels}
     if any(cid not in known for cid in sink.counts):
@@ -365,6 +375,11 @@ def log_from_columns(streamed: StreamedLog) -> Log:
     entity's table is a slice of it (a view, ~50 us, instead of a frame built per
     entity, ~0.3 ms), with its own index from 0.
     """
+    with gc_paused():
+        return _assemble(streamed)
+
+
+def _assemble(streamed: StreamedLog) -> Log:
     path = streamed.path
     notes = list(streamed.warnings)
     by_topic: dict[str, list[ChannelInfo]] = {}

@@ -46,6 +46,7 @@ from ident.mcaprecords import (
     _Problem,
     _Unsupported,
     _walk_chunk,
+    _walk_chunk_indexed,
 )
 
 __all__ = ["read_messages"]
@@ -247,6 +248,28 @@ class _Walker:
         except _Bad:
             pass  # the summary only helps name things; a broken one is ignored
 
+    def _indexed_offsets(self, pos: int) -> np.ndarray | None:
+        """Message offsets listed by the message index records right after a chunk.
+
+        Only a hint for :func:`_walk_chunk_indexed`, which checks it against the
+        chunk's records; None where there are none (or they look broken).
+        """
+        buf, size = self.buf, self.size
+        found = []
+        while pos + 15 <= size and buf[pos] == _MESSAGE_INDEX:
+            (length,) = _U64(buf, pos + 1)
+            if length < 6 or length > size - pos - 9:
+                break
+            (nbytes,) = _U32(buf, pos + 11)
+            n = min(nbytes, length - 6) // 16
+            if n:
+                pairs = np.frombuffer(buf, "<u8", count=2 * n, offset=pos + 15)
+                found.append(pairs[1::2])
+            pos += 9 + length
+        if not found:
+            return None
+        return np.concatenate(found)
+
     def _chunk(self, pos: int, body: int, end: int) -> None:
         self.last_chunk = pos
         self.chunks_seen.add(pos)
@@ -269,7 +292,11 @@ class _Walker:
                 actual = zlib.crc32(data)
                 if actual != crc:
                     raise _Bad(f"CRC mismatch (stored 0x{crc:08x}, computed 0x{actual:08x})")
-            _, bodies, payloads, error = _walk_chunk(data, schemas, channels)
+            offsets = self._indexed_offsets(end)
+            if offsets is not None:
+                bodies, payloads, error = _walk_chunk_indexed(data, schemas, channels, offsets)
+            else:
+                _, bodies, payloads, error = _walk_chunk(data, schemas, channels)
             if error is not None:
                 raise _Bad(error)
         except _Bad as exc:
@@ -291,7 +318,7 @@ class _Walker:
             self.schemas.setdefault(sid, value)
         for cid, value in channels.items():
             self._add_channel(cid, value, summary=False)
-        if bodies:
+        if len(bodies):
             self._add_part(_Part(data, bodies, payloads, pos))
 
     def _read_summary(self) -> None:

@@ -331,6 +331,61 @@ def _walk_chunk(
     return pos, bodies, payloads, None
 
 
+def _walk_chunk_indexed(
+    data: bytes, schemas: dict, channels: dict, offsets: np.ndarray
+) -> tuple[list[int] | np.ndarray, list[bytes], str | None]:
+    """:func:`_walk_chunk` with the message offsets of the chunk's message indexes.
+
+    The listed offsets are checked, not trusted: every one must start a message
+    record (opcode, length >= 22), and the message records together with the other
+    records between them (schemas, channels, walked one by one as
+    :func:`_walk_chunk` walks them) must tile the chunk exactly. Then the records are
+    the ones a full walk finds, in the same order, and the message bodies and
+    payloads are returned without a Python step per record header; otherwise (a
+    broken or incomplete index, a damaged chunk) the full walk decides, with its
+    error messages. Returns (message body offsets, payloads, error).
+    """
+    n = len(data)
+    starts = np.unique(offsets)
+    if not len(starts) or int(starts[-1]) > n - 9 - _MESSAGE_HEAD_SIZE:
+        return _walk_chunk(data, schemas, channels)[1:]
+    starts = starts.astype(np.int64)
+    raw = np.frombuffer(data, np.uint8)
+    lengths = raw[starts[:, None] + np.arange(1, 9)].view("<u8").ravel()
+    if (raw[starts] != _MESSAGE).any() or (lengths < _MESSAGE_HEAD_SIZE).any():
+        return _walk_chunk(data, schemas, channels)[1:]
+    if (lengths > np.uint64(n)).any():
+        return _walk_chunk(data, schemas, channels)[1:]
+    ends = starts + 9 + lengths.astype(np.int64)
+    if int(ends[-1]) > n:
+        return _walk_chunk(data, schemas, channels)[1:]
+    gaps = np.flatnonzero(ends[:-1] != starts[1:])
+    # the stretches that are not message records: before the first, between, after
+    stretches = [(0, int(starts[0]))]
+    stretches += [(int(ends[i]), int(starts[i + 1])) for i in gaps.tolist()]
+    stretches.append((int(ends[-1]), n))
+    found_schemas: dict = {}
+    found_channels: dict = {}
+    for a, b in stretches:
+        if a == b:
+            continue
+        if a > b:  # records overlap: the index is wrong
+            return _walk_chunk(data, schemas, channels)[1:]
+        consumed, bodies, _, error = _walk_chunk(data[a:b], found_schemas, found_channels)
+        if error is not None or bodies or consumed != b - a:
+            return _walk_chunk(data, schemas, channels)[1:]
+    for sid, value in found_schemas.items():
+        schemas.setdefault(sid, value)
+    for cid, value in found_channels.items():
+        channels.setdefault(cid, value)
+    bodies = starts + 9
+    payloads = [
+        data[p:e]
+        for p, e in zip((bodies + _MESSAGE_HEAD_SIZE).tolist(), ends.tolist(), strict=True)
+    ]
+    return bodies, payloads, None
+
+
 def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:
     """The fixed message fields at each body offset, as a structured array."""
     raw = np.frombuffer(buffer, np.uint8)

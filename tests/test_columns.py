@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -10,6 +11,7 @@ import textwrap
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from mcap.writer import CompressionType, IndexType, Writer
@@ -217,3 +219,37 @@ def test_reads_a_log_larger_than_its_memory_limit(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["[200,", "200,", "200]", "0.0", f"{n - 1}.0"]
+
+
+@pytest.mark.parametrize("shift", [1, -1, 10**6])
+def test_a_lying_message_index_is_checked_not_trusted(tmp_path, shift):
+    """The walker takes message offsets from the message indexes only where they tile
+    the chunk exactly; a wrong offset makes it walk the chunk record by record."""
+    from mcap.reader import make_reader
+
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records(), chunk_size=4096)
+    with open(path, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[3]
+    data = bytearray(path.read_bytes())
+    at = min(chunk.message_index_offsets.values()) + 9 + 6 + 8  # first entry's offset
+    value = int.from_bytes(data[at : at + 8], "little") + shift
+    data[at : at + 8] = max(value, 0).to_bytes(8, "little")
+    lying = tmp_path / "lying.mcap"
+    lying.write_bytes(bytes(data))
+    a, b = read_messages(lying), read_messages(path)
+    assert a.data == b.data
+    assert np.array_equal(a.log_time_ns, b.log_time_ns)
+    assert_same_log(read_log(lying), dataclasses.replace(general(path), path=str(lying)))
+
+
+def test_sound_chunks_take_the_indexed_walk(tmp_path, monkeypatch):
+    import ident.mcapfile
+
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records(), chunk_size=4096)
+    expected = general(path)
+
+    def no_full_walk(*args, **kwargs):
+        raise AssertionError("walked record by record")
+
+    monkeypatch.setattr(ident.mcapfile, "_walk_chunk", no_full_walk)
+    assert_same_log(read_log(path), expected)
