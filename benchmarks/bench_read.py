@@ -19,10 +19,11 @@ Four measurements, printed as Markdown:
 2. the conformance files (``tests/data/mcap-conformance/*/*.mcap``, each with its
    expected ``.json``): how many files each reader reads with exactly the expected
    messages;
-3. cut files (a recorder that crashed): the fleet log cut at 10 points; messages
-   each reader returns before it stops, and whether it says where;
-4. corrupt chunks (one flipped byte in 10 chunks): what each reader does, and whether
-   its error names an offset.
+3. cut files (a recorder that crashed): a 60 k-message fleet log in 1 MiB chunks
+   (several zstd blocks each, so a cut chunk still holds complete messages) cut at
+   10 points; messages each reader returns before it stops, and whether it says where;
+4. corrupt chunks (one flipped byte in 10 chunks of the same log): what each reader
+   does, and whether its error names an offset.
 
 Not a timed test: figures on a loaded machine are rough; ratios within one run hold.
 """
@@ -54,7 +55,9 @@ METHODS = (
 
 
 # --------------------------------------------------------------------------- inputs
-def fleet_log(path: Path, n_messages: int, n_entities: int = 1000, seed: int = 0) -> int:
+def fleet_log(
+    path: Path, n_messages: int, n_entities: int = 1000, seed: int = 0, chunk_size: int = 64 << 10
+) -> int:
     """A seeded fleet: first-order ships, a command every 30 ticks, 1 Hz states."""
     from ident.write import LogWriter
 
@@ -67,7 +70,7 @@ def fleet_log(path: Path, n_messages: int, n_entities: int = 1000, seed: int = 0
     u = np.zeros((n_entities, 3))
     t0 = 1_700_000_000_000_000_000
     n = 0
-    with LogWriter(path, compression="zstd") as log:
+    with LogWriter(path, compression="zstd", chunk_size=chunk_size) as log:
         for i, e in enumerate(names):
             log.attributes(t0, e, type_name="Rifter", max_velocity_mps=float(vmax[i]))
             n += 1
@@ -312,8 +315,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {method} | {n} | {s:.2f} | {n / s:,.0f} | {ratio} | {rss:.0f} |")
         print(f"\n## Conformance: {args.conformance}\n")
         print("\n".join(conformance(args.conformance)))
-        print("\n## Cut and corrupt files (the fleet log)\n")
-        print("\n".join(damaged(log, work)))
+        damage = work / "damage.mcap"
+        if not damage.exists():
+            fleet_log(damage, 60_000, 200, seed=1, chunk_size=1 << 20)
+        print("\n## Cut and corrupt files (60 k messages, 1 MiB zstd chunks)\n")
+        print("\n".join(damaged(damage, work)))
     print(
         f"\n(peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB)"
     )

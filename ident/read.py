@@ -14,16 +14,24 @@ Three levels, each built on the one before:
 
 :func:`read_table` reads a generic input/output table (CSV or anything pandas reads).
 
+The reader is layered in modules, lowest first: :mod:`ident.mcaprecords` (one
+record: layout, parsers, bounded decompression), :mod:`ident.mcapfile` (the walk over
+a file: chunks, CRCs, cut-file recovery, corruption reports; why ident walks the
+records itself instead of using ``mcap.reader`` is measured there),
+:mod:`ident.logdata` (the tables' types), :mod:`ident.columns` (the streaming
+columnar path of :func:`read_log`), this module (the general path and the entry
+points) and :mod:`ident.tables` (:func:`read_table`). Every public name is importable
+from here.
+
 Notes
 -----
-The reader walks the file's records itself (an MCAP record is a 1-byte opcode, a
-uint64 length and a body) instead of going through ``mcap.reader``: the library's
-indexed reader fails on valid files whose summary does not repeat the channels
-(112 of the 416 conformance files), its streaming reader stops at the first bad
-byte without saying where, and neither can recover the messages of a cut chunk.
-Walking the records also lets every length field be checked against the bytes that
-are really there before anything is allocated, so a hostile file cannot make the
-reader allocate more than the decompressed size its chunks actually produce.
+:func:`read_log` streams: the file is memory-mapped, each chunk is decompressed,
+checked and decoded (msgspec, into numpy columns) before the next, so memory holds
+the output columns, a chunk and a batch of payloads, not the file. Where its strict
+decoder refuses a payload (non-standard ``NaN``, a wrong type, a missing field) the
+general path reads the file instead -- every payload through Python's ``json`` --
+which gives the same tables and names the bad message; both paths give identical
+results wherever the streaming one finishes (``tests/test_columns.py``).
 """
 
 from __future__ import annotations
@@ -54,7 +62,7 @@ from ident.logdata import (
 )
 from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
 from ident.mcapfile import read_messages
-from ident.mcaprecords import ChannelInfo, Messages, TopicInfo, topic_infos
+from ident.mcaprecords import ChannelInfo, Messages, TopicInfo, topic_infos, topic_infos_of
 from ident.tables import read_table
 
 __all__ = [
@@ -413,10 +421,15 @@ def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: boo
 
     Notes
     -----
-    Each topic's payloads are decoded in one ``json.loads`` call over the joined
-    payloads; only when that fails (or does not give one object per message) is each
-    message decoded alone, to name the bad one. Python's JSON reader accepts the
-    non-standard ``NaN`` and ``Infinity``; they are kept as float nan / inf.
+    The file is read in one pass, a chunk at a time (memory-mapped; peak memory is
+    about the output tables plus a few chunks, whatever the file's size): payloads
+    are decoded in batches by msgspec's typed JSON decoder into numpy columns, and
+    each entity's table is a slice of one frame per topic. A file the strict decoder
+    refuses is read again by the general path: each topic's payloads in one
+    ``json.loads`` call over the joined payloads, and only when that fails (or does
+    not give one object per message) each message alone, to name the bad one.
+    Python's JSON reader accepts the non-standard ``NaN`` and ``Infinity``; they are
+    kept as float nan / inf. Both paths give the same tables, warnings and errors.
     """
     try:
         streamed = stream_columns(path, strict=strict, skip_corrupt=skip_corrupt)
@@ -451,16 +464,29 @@ def inspect(
     LogReadError, CorruptLogError
         As for :func:`read_messages`.
     """
-    messages = read_messages(path, strict=strict, skip_corrupt=skip_corrupt)
     try:
-        log = _log_from_messages(messages)
-    except SchemaMismatchError as exc:
-        return LogInfo(
-            path=messages.path,
-            topics=topic_infos(messages),
-            entities=(),
-            warnings=(*messages.warnings, f"entities not listed: {exc}"),
-        )
+        streamed = stream_columns(path, strict=strict, skip_corrupt=skip_corrupt)
+    except Fallback:
+        messages = read_messages(path, strict=strict, skip_corrupt=skip_corrupt)
+        try:
+            log = _log_from_messages(messages)
+        except SchemaMismatchError as exc:
+            return LogInfo(
+                path=messages.path,
+                topics=topic_infos(messages),
+                entities=(),
+                warnings=(*messages.warnings, f"entities not listed: {exc}"),
+            )
+    else:
+        try:
+            log = _log_from_columns(streamed)
+        except SchemaMismatchError as exc:
+            return LogInfo(
+                path=streamed.path,
+                topics=topic_infos_of(streamed.channels, streamed.counts),
+                entities=(),
+                warnings=(*streamed.warnings, f"entities not listed: {exc}"),
+            )
     entities = []
     for name, entity in log.entities.items():
         t = entity.states["t_s"].to_numpy()
