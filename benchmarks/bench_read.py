@@ -226,7 +226,7 @@ def damaged(path: Path, tmp: Path) -> list[str]:
         cut = tmp / f"cut-{frac:.2f}.mcap"
         cut.write_bytes(data[: int(len(data) * frac)])
         cases.append((f"cut at {frac:.0%}", cut))
-    for k in np.linspace(1, len(chunks) - 2, 10).astype(int):
+    for k in sorted(set(np.linspace(1, len(chunks) - 2, 10).astype(int).tolist())):
         bad = bytearray(data)
         bad[chunks[k] + 200] ^= 0xFF
         p = tmp / f"corrupt-{k}.mcap"
@@ -256,7 +256,7 @@ def damaged(path: Path, tmp: Path) -> list[str]:
                 n, said = _try(method.split(" ")[0], p, method.endswith("file order"))
             kind = "cut" if label.startswith("cut") else "corrupt"
             summary.setdefault((kind, method), []).append((n, said))
-            if label in (cases[0][0], cases[len(cases) // 2][0]):
+            if label in (cases[0][0], cases[10][0]):
                 stop = (said or "(nothing)").replace("|", "/")[:140]
                 named = "yes" if _OFFSET.search(said) else "no"
                 lines.append(f"| {label} | {method} | {n} of {total} | {stop} | {named} |")

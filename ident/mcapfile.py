@@ -1,6 +1,41 @@
 """Walk an MCAP file's records: chunks, CRCs, cut-file recovery, corruption reports.
 
-WALKER_DOC_PLACEHOLDER
+:func:`read_messages` reads every message of any MCAP file (any writer, chunked or
+not, zstd / lz4 / uncompressed, any index layout). The file is memory-mapped and
+walked record by record (a record is a 1-byte opcode, a uint64 length and a body);
+a chunk's messages are located from its message index records where those check out
+against the chunk's records (:func:`~ident.mcaprecords._walk_chunk_indexed`), else by
+walking the chunk. In sink mode (:mod:`ident.columns`) each chunk's messages are
+handed on as soon as the chunk is checked, and dropped.
+
+Why a walker of its own, not ``mcap.reader``
+--------------------------------------------
+Measured by ``benchmarks/bench_read.py`` against mcap 1.6.0 (one run on a loaded
+2-core machine; the coordinator re-measures):
+
+- Conformance is not the reason: mcap's streaming ``NonSeekingReader`` reads all 416
+  conformance files exactly, as ident does. Its indexed ``make_reader`` fails 112
+  (files whose summary does not repeat the channels: ``KeyError``).
+- Cut files (a crashed recorder; a 60 k-message log in 1 MiB zstd chunks, cut at 10
+  points): ident returns 315,623 messages in all, every complete one including those
+  in the complete part of the cut chunk, with a warning that says where the file
+  ends and how much was lost. ``NonSeekingReader`` returns none in its default
+  log-time order and 303,918 in file order, then raises ``EndOfFile`` with no offset;
+  ``make_reader`` returns none (it reads the cut tail as a summary record of
+  gigabytes: ``RecordLengthLimitExceeded``).
+- Corrupt chunks (one flipped byte in each of 10 files): ident names the chunk's
+  offset and topics in 10 of 10 errors and, with ``skip_corrupt``, returns the other
+  544,894 of 600,000 messages; mcap raises ``CRCValidationError`` without an offset
+  at the first bad chunk (254,324 messages before it in file order; none in
+  log-time order).
+- Bounded allocation: every length field is checked against the bytes present before
+  it is used, and chunks are decompressed in 1 MiB pieces up to their declared size
+  plus one byte, so a small hostile file cannot make the reader allocate more than
+  its chunks really produce; mcap accepts any record length up to 4 GiB.
+- Speed: the walk (``read_messages``, every message as columns) ran at 3.4x
+  ``NonSeekingReader.iter_messages`` and 4.2x ``make_reader().iter_messages()``
+  on a 200 k-message, 1000-entity zstd log; ``read_log`` (tables per entity) at
+  7.8x the naive ``iter_messages`` + ``json.loads`` + DataFrame path.
 """
 
 from __future__ import annotations
@@ -38,7 +73,9 @@ from ident.mcaprecords import (
     Messages,
     _Bad,
     _heads,
+    _indexed_offsets,
     _inflate,
+    _load,
     _parse_channel,
     _parse_chunk_head,
     _parse_schema,
@@ -248,28 +285,6 @@ class _Walker:
         except _Bad:
             pass  # the summary only helps name things; a broken one is ignored
 
-    def _indexed_offsets(self, pos: int) -> np.ndarray | None:
-        """Message offsets listed by the message index records right after a chunk.
-
-        Only a hint for :func:`_walk_chunk_indexed`, which checks it against the
-        chunk's records; None where there are none (or they look broken).
-        """
-        buf, size = self.buf, self.size
-        found = []
-        while pos + 15 <= size and buf[pos] == _MESSAGE_INDEX:
-            (length,) = _U64(buf, pos + 1)
-            if length < 6 or length > size - pos - 9:
-                break
-            (nbytes,) = _U32(buf, pos + 11)
-            n = min(nbytes, length - 6) // 16
-            if n:
-                pairs = np.frombuffer(buf, "<u8", count=2 * n, offset=pos + 15)
-                found.append(pairs[1::2])
-            pos += 9 + length
-        if not found:
-            return None
-        return np.concatenate(found)
-
     def _chunk(self, pos: int, body: int, end: int) -> None:
         self.last_chunk = pos
         self.chunks_seen.add(pos)
@@ -292,7 +307,7 @@ class _Walker:
                 actual = zlib.crc32(data)
                 if actual != crc:
                     raise _Bad(f"CRC mismatch (stored 0x{crc:08x}, computed 0x{actual:08x})")
-            offsets = self._indexed_offsets(end)
+            offsets = _indexed_offsets(self.buf, self.size, end)
             if offsets is not None:
                 bodies, payloads, error = _walk_chunk_indexed(data, schemas, channels, offsets)
             else:
@@ -607,25 +622,6 @@ class _Walker:
         for text in lost:
             warnings.warn(DataLossWarning(text), stacklevel=stacklevel)
         return lost
-
-
-def _load(path: str | os.PathLike) -> bytes | mmap.mmap:
-    """The file's bytes: memory-mapped (the OS pages it in and out), or read for an
-    empty file or one that cannot be mapped (a pipe)."""
-    try:
-        with open(path, "rb") as f:
-            try:
-                return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
-            except (ValueError, OSError):  # empty, or not a regular file
-                return f.read()
-    except FileNotFoundError as exc:
-        raise LogReadError(f"{path}: no such file") from exc
-    except IsADirectoryError as exc:
-        raise LogReadError(f"{path}: is a directory, not a file") from exc
-    except PermissionError as exc:
-        raise LogReadError(f"{path}: permission denied") from exc
-    except OSError as exc:
-        raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from exc
 
 
 def read_messages(

@@ -10,6 +10,8 @@ results (:class:`ChannelInfo`, :class:`Messages`). The walk over a whole file is
 
 from __future__ import annotations
 
+import mmap
+import os
 import struct
 from dataclasses import dataclass, field
 
@@ -384,6 +386,47 @@ def _walk_chunk_indexed(
         for p, e in zip((bodies + _MESSAGE_HEAD_SIZE).tolist(), ends.tolist(), strict=True)
     ]
     return bodies, payloads, None
+
+
+def _indexed_offsets(buf: bytes, size: int, pos: int) -> np.ndarray | None:
+    """Message offsets listed by the message index records right after a chunk.
+
+    Only a hint for :func:`_walk_chunk_indexed`, which checks it against the
+    chunk's records; None where there are none (or they look broken).
+    """
+    found = []
+    while pos + 15 <= size and buf[pos] == _MESSAGE_INDEX:
+        (length,) = _U64(buf, pos + 1)
+        if length < 6 or length > size - pos - 9:
+            break
+        (nbytes,) = _U32(buf, pos + 11)
+        n = min(nbytes, length - 6) // 16
+        if n:
+            pairs = np.frombuffer(buf, "<u8", count=2 * n, offset=pos + 15)
+            found.append(pairs[1::2])
+        pos += 9 + length
+    if not found:
+        return None
+    return np.concatenate(found)
+
+
+def _load(path: str | os.PathLike) -> bytes | mmap.mmap:
+    """The file's bytes: memory-mapped (the OS pages it in and out), or read for an
+    empty file or one that cannot be mapped (a pipe)."""
+    try:
+        with open(path, "rb") as f:
+            try:
+                return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            except (ValueError, OSError):  # empty, or not a regular file
+                return f.read()
+    except FileNotFoundError as exc:
+        raise LogReadError(f"{path}: no such file") from exc
+    except IsADirectoryError as exc:
+        raise LogReadError(f"{path}: is a directory, not a file") from exc
+    except PermissionError as exc:
+        raise LogReadError(f"{path}: permission denied") from exc
+    except OSError as exc:
+        raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from exc
 
 
 def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:
