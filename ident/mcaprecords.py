@@ -230,7 +230,7 @@ class _Part:
     """Messages found in one buffer: the file itself, or a decompressed chunk."""
 
     buffer: bytes
-    bodies: list[int]
+    bodies: list[int] | np.ndarray
     data: list[bytes]
     offsets: list[int] | int  # per message (top level) or the chunk's offset
 
