@@ -347,10 +347,13 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
     walker = _Walker(path, buf, skip_corrupt)
     sink = _Sink(walker)
     walker.sink = sink
-    with gc_paused():
-        walker.run()
-        walker.flush()
-        topics = sink.finish()
+    try:
+        with gc_paused():
+            walker.run()
+            walker.flush()
+            topics = sink.finish()
+    finally:
+        walker.sink = None  # no cycle: the mapping is released as soon as the walk ends
     channels = walker.channel_table()
     known = {info.id for info in channels}
     if any(cid not in known for cid in sink.counts):
