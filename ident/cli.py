@@ -13,6 +13,7 @@ import contextlib
 import json
 import os
 import sys
+import textwrap
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -131,19 +132,97 @@ def _progress_wanted(args: argparse.Namespace) -> bool:
     return not getattr(args, "quiet", False) and sys.stderr.isatty()
 
 
+def _identify_each(args: argparse.Namespace) -> tuple[object, list[tuple[int, str, IdentError]]]:
+    """Identify each file on its own: the results of the good ones and the bad ones' errors.
+
+    Returns the :class:`~ident.results.Identification` of the files that could be read,
+    and ``(position in args.files, path, error)`` for each that could not. When no file
+    could be read the first error is raised after the others are printed (one line
+    each), so nothing is written.
+    """
+    from ident.pipeline import identify
+    from ident.results import Identification
+
+    kwargs = _fit_kwargs(args)
+    if len(args.files) == 1:
+        return identify(args.files, **kwargs), []
+    good, bad = [], []
+    for n, path in enumerate(args.files):
+        try:
+            good.extend(identify([path], **kwargs).files)
+        except IdentError as exc:
+            bad.append((n, str(path), exc))
+    if not good:
+        for _n, _path, exc in bad[1:]:
+            print(f"ident: error: {exc}", file=sys.stderr)
+        raise bad[0][2]
+    return Identification(files=tuple(good)), bad
+
+
+def _report_file_errors(bad: Sequence[tuple[int, str, IdentError]]) -> None:
+    """One line on stderr per file that could not be processed."""
+    for _n, _path, exc in bad:
+        print(f"ident: error: {exc}", file=sys.stderr)
+
+
+def _error_entry(path: str, exc: IdentError) -> dict:
+    return {"path": path, "error": {"type": type(exc).__name__, "message": str(exc)}}
+
+
+def _with_error_entries(files: list, bad: Sequence[tuple[int, str, IdentError]]) -> list:
+    """The JSON ``files`` list with an ``error`` entry at each bad file's position."""
+    out = list(files)
+    for n, path, exc in bad:  # ascending positions: each insert lands where the file was
+        out.insert(n, _error_entry(path, exc))
+    return out
+
+
+def _junit_with_errors(xml: str, bad: Sequence[tuple[int, str, IdentError]]) -> str:
+    """The JUnit document with a testsuite holding one ``error`` testcase per bad file."""
+    if not bad:
+        return xml
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    for n, path, exc in bad:
+        suite = ET.Element("testsuite", name=path, tests="1", failures="0", errors="1")
+        suite.set("skipped", "0")
+        case = ET.SubElement(suite, "testcase", classname=path, name="read", time="0")
+        err = ET.SubElement(case, "error", message=str(exc), type=f"ident.{type(exc).__name__}")
+        err.text = str(exc)
+        root.insert(n, suite)
+    root.set("tests", str(int(root.get("tests", "0")) + len(bad)))
+    root.set("errors", str(int(root.get("errors", "0")) + len(bad)))
+    ET.indent(root)
+    body = ET.tostring(root, encoding="us-ascii", xml_declaration=False).decode("ascii")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n"
+
+
+def _worst(code: int, bad: Sequence) -> int:
+    return max(code, EXIT_BAD_INPUT) if bad else code
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
-    from ident.pipeline import identify
-
-    result = identify(args.files, **_fit_kwargs(args))
+    result, bad = _identify_each(args)
     if args.format == "json":
-        _emit(args, _dumps(result.to_dict()))
+        d = result.to_dict()
+        d["files"] = _with_error_entries(d["files"], bad)
+        text = _dumps(d)
     else:
-        _emit(args, result.summary())
-    return EXIT_OK
+        text = result.summary()
+        text += "".join(f"\nfile {path}: error: {exc}" for _n, path, exc in bad)
+    _report_file_errors(bad)
+    _emit(args, text)
+    return _worst(EXIT_OK, bad)
 
 
-def cmd_check(args: argparse.Namespace) -> int:
-    from ident.pipeline import identify
+def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
+    """Identify and check once: ``(identification, validation report, bad files)``.
+
+    ``check`` and ``report`` both call this, so the checks run once per invocation.
+    Thresholds and the expected catalogue are read first: a bad option fails before
+    the (slow) fitting.
+    """
     from ident.validate import load_thresholds, validate_identification
 
     thresholds = load_thresholds(config=args.config, overrides=args.threshold or [])
@@ -152,30 +231,81 @@ def cmd_check(args: argparse.Namespace) -> int:
         from ident import ships
 
         expect = ships.load_catalogue(args.expect)
-    result = identify(args.files, **_fit_kwargs(args))
+    result, bad = _identify_each(args)
     report = validate_identification(result, thresholds=thresholds, expect=expect)
+    return result, report, bad
+
+
+def _write_junit(args: argparse.Namespace, report, bad: Sequence) -> None:
     if args.junit:
-        write_atomic(args.junit, report.to_junit())
+        write_atomic(args.junit, _junit_with_errors(report.to_junit(), bad))
+
+
+def _check_exit(report, bad: Sequence) -> int:
+    return _worst(EXIT_OK if report.passed else EXIT_FAILED, bad)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    _result, report, bad = _checked(args)
     if args.format == "json":
-        _emit(args, _dumps(report.to_dict()))
+        d = report.to_dict()
+        d["files"] = _with_error_entries(d["files"], bad)
+        if bad:
+            d["passed"] = False
+        text = _dumps(d)
     else:
-        _emit(args, report.summary())
-    return EXIT_OK if report.passed else EXIT_FAILED
+        text = report.summary()
+        text += "".join(f"\nfile {path}: error: {exc}" for _n, path, exc in bad)
+    _write_junit(args, report, bad)
+    _report_file_errors(bad)
+    _emit(args, text)
+    return _check_exit(report, bad)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from ident.pipeline import identify
     from ident.report import write_report
-    from ident.validate import load_thresholds, validate_identification
 
-    thresholds = load_thresholds(config=args.config, overrides=[])
-    result = identify(args.files, **_fit_kwargs(args))
-    report = validate_identification(result, thresholds=thresholds)
-    write_report(result, report, args.out, png_dir=args.png)
-    return EXIT_OK
+    result, report, bad = _checked(args)
+    file_errors = [(path, str(exc)) for _n, path, exc in bad]
+    write_report(
+        result,
+        report,
+        args.out,
+        png_dir=args.png,
+        progress=_progress_wanted(args),
+        file_errors=file_errors,
+    )
+    _write_junit(args, report, bad)
+    _report_file_errors(bad)
+    return _check_exit(report, bad)
 
 
 # --------------------------------------------------------------------------- parser
+
+
+def _examples(*lines: str) -> str:
+    """The epilog of a subcommand's help: its examples, one command a line."""
+    return "examples:\n" + "\n".join(f"  {line}" for line in lines)
+
+
+def _subcommand(sub, name: str, help: str, description: str, *examples: str):  # noqa: A002
+    """A subcommand whose help ends with its examples (kept as written)."""
+    return sub.add_parser(
+        name,
+        help=help,
+        description=textwrap.fill(description, 79),
+        epilog=_examples(*examples),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+
+
+def _threshold_names() -> str:
+    """The threshold names with their defaults, from :class:`ident.validate.Thresholds`."""
+    import dataclasses
+
+    from ident.validate import Thresholds
+
+    return ", ".join(f"{f.name} ({f.default})" for f in dataclasses.fields(Thresholds))
 
 
 def _add_read_flags(p: argparse.ArgumentParser) -> None:
@@ -189,88 +319,191 @@ def _add_read_flags(p: argparse.ArgumentParser) -> None:
 
 def _add_fit_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--entity", help="only this entity")
-    p.add_argument("--time", help="table: time column (s)")
-    p.add_argument("--input", help="table: input column")
-    p.add_argument("--output", dest="output_col", help="table: output column")
+    p.add_argument("--time", metavar="COLUMN", help="table: the time column, s")
+    p.add_argument("--input", metavar="COLUMN", help="table: the input column")
+    p.add_argument("--output", dest="output_col", metavar="COLUMN", help="table: the output column")
     p.add_argument(
         "--timing",
         choices=["auto", "tick", "dead_time", "immediate"],
         default="auto",
         help="when a command takes effect (default: auto, the better of tick and dead time)",
     )
-    p.add_argument("--tick", type=float, help="server tick, s (default: detected)")
+    p.add_argument("--tick", type=float, metavar="S", help="server tick, s (default: detected)")
     p.add_argument("--robust", action="store_true", help="outlier-resistant (soft-L1) loss")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     _add_read_flags(p)
+
+
+def _add_check_flags(p: argparse.ArgumentParser) -> None:
+    """The options of the checks, shared by ``check`` and ``report``."""
+    p.add_argument(
+        "--expect",
+        metavar="CATALOGUE.csv",
+        help="a ship catalogue: check each ship against its entry, matched by type_name",
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="thresholds from a pyproject.toml with [tool.ident.check], or a plain TOML "
+        "file (default: ./pyproject.toml when it has that table)",
+    )
+    p.add_argument(
+        "--threshold",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override a check threshold (repeatable; dashes may stand for underscores). "
+        f"NAME (default) is one of: {_threshold_names()}",
+    )
+    p.add_argument("--junit", metavar="OUT.xml", help="also write the checks as JUnit XML")
+
+
+def _add_format(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--format", choices=["text", "json"], default="text", help="output format (default: text)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="ident",
         description="System identification for first-order motion (tau, VMAX, inertia, mass).",
+        epilog=_examples(
+            "ident fit logs/rifter_ab.mcap",
+            "ident check logs/*.mcap --junit ident.xml",
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"ident {__version__}")
-    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    files_help = "MCAP logs, or CSV tables with --time/--input/--output"
 
-    p = sub.add_parser("info", help="topics, schemas, counts and entities of MCAP files")
-    p.add_argument("files", nargs="+", metavar="FILE")
-    p.add_argument("--format", choices=["text", "json"], default="text")
+    p = _subcommand(
+        sub,
+        "info",
+        "topics, schemas, counts and entities of MCAP files",
+        "List each file's topics with their schemas and message counts, and its entities "
+        "with their sample counts and time spans (no fitting).",
+        "ident info logs/seed_fleet.mcap",
+        "ident info --format json a.mcap b.mcap",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help="MCAP files")
+    _add_format(p)
     _add_read_flags(p)
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("ships", help="the ship catalogue with recomputed tau and flags")
-    p.add_argument("--format", choices=["text", "json"], default="text")
-    p.add_argument("--catalogue", metavar="FILE", help="a CSV catalogue instead of the seed's")
+    p = _subcommand(
+        sub,
+        "ships",
+        "the ship catalogue with recomputed tau and flags",
+        "Print the ship catalogue (the seed article's 20 ships, or your CSV) with tau, "
+        "maximum acceleration and align time recomputed from mass and inertia, and flags "
+        "where the published figures disagree.",
+        "ident ships",
+        "ident ships --catalogue my_ships.csv --format json",
+    )
+    _add_format(p)
+    p.add_argument(
+        "--catalogue",
+        metavar="FILE",
+        help="a CSV catalogue (name, mass_kg, inertia_modifier, max_velocity_mps) "
+        "instead of the seed's",
+    )
     p.set_defaults(func=cmd_ships)
 
-    p = sub.add_parser("simulate", help="write a server-like simulated log")
-    p.add_argument("-o", dest="out", required=True, metavar="OUT.mcap")
+    p = _subcommand(
+        sub,
+        "simulate",
+        "write a server-like simulated log",
+        "Write an MCAP log of simulated ships flying a flight plan, as a server (or a "
+        "client at --rate) would record it.",
+        "ident simulate -o rifter.mcap --ships Rifter --noise-v 2 --seed 1",
+        "ident simulate -o fleet.mcap --ships Rifter,Thorax --scheme euler --rate 10",
+    )
+    p.add_argument("-o", dest="out", required=True, metavar="OUT.mcap", help="the log to write")
     p.add_argument("--ships", help="comma-separated ship names (default: Rifter)")
     p.add_argument("--plan", metavar="FILE", help="a flight-plan JSON file")
     p.add_argument("--catalogue", metavar="FILE", help="a CSV ship catalogue")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--tick", type=float, default=1.0, help="server tick, s")
-    p.add_argument("--scheme", choices=["exact", "euler"], default="exact")
-    p.add_argument("--rate", type=float, default=None, metavar="HZ", help="client sample rate")
-    p.add_argument("--noise-v", type=float, default=0.0, metavar="SIG", help="m/s")
-    p.add_argument("--noise-x", type=float, default=0.0, metavar="SIG", help="m")
-    p.add_argument("--states", choices=["both", "velocity", "position"], default=None)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the noise (default: 0)")
+    p.add_argument("--tick", type=float, default=1.0, metavar="S", help="server tick, s")
+    p.add_argument(
+        "--scheme",
+        choices=["exact", "euler"],
+        default="exact",
+        help="the server's per-tick update (default: exact)",
+    )
+    p.add_argument("--rate", type=float, default=None, metavar="HZ", help="client sample rate, Hz")
+    p.add_argument(
+        "--noise-v", type=float, default=0.0, metavar="SIG", help="velocity noise sigma, m/s"
+    )
+    p.add_argument(
+        "--noise-x", type=float, default=0.0, metavar="SIG", help="position noise sigma, m"
+    )
+    p.add_argument(
+        "--states",
+        choices=["both", "velocity", "position"],
+        default=None,
+        help="what /ship/state carries (default: both)",
+    )
     p.add_argument("--drop", type=float, default=0.0, help="fraction of state samples dropped")
     p.add_argument("--plates", type=float, default=0.0, metavar="KG", help="armour plates, kg")
-    p.add_argument("--module", choices=["afterburner", "microwarpdrive"], default="afterburner")
-    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument(
+        "--module",
+        choices=["afterburner", "microwarpdrive"],
+        default="afterburner",
+        help="the propulsion module fitted (default: afterburner)",
+    )
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="flight length, s")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("fit", help="fit tau, VMAX, inertia and mass")
-    p.add_argument("files", nargs="+", metavar="FILE")
-    p.add_argument("--format", choices=["text", "json"], default="text")
+    p = _subcommand(
+        sub,
+        "fit",
+        "fit tau, VMAX, inertia and mass",
+        "Fit the first-order model to every entity of every file: tau and VMAX per "
+        "configuration, the inertia modifier and mass, with standard errors. A file that "
+        "cannot be read is reported (one line on stderr) and the others are still fitted; "
+        "the exit code is then 2.",
+        "ident fit logs/rifter_ab.mcap",
+        "ident fit run.csv --time Time --input H1 --output T1 --format json -o fit.json",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help=files_help)
+    _add_format(p)
     p.add_argument("-o", dest="output", metavar="OUT", help="write the result here")
     _add_fit_flags(p)
     p.set_defaults(func=cmd_fit)
 
-    p = sub.add_parser("check", help="validate against the first-order model (exit 1 on failure)")
-    p.add_argument("files", nargs="+", metavar="FILE")
-    p.add_argument("--format", choices=["text", "json"], default="text")
+    p = _subcommand(
+        sub,
+        "check",
+        "validate against the first-order model (exit 1 on failure)",
+        "Fit, then run every check of each entity (fit, whiteness, model order, symmetry, "
+        "module mass, declared attributes, integration scheme, align time). Exit 0 when "
+        "all pass, 1 when a check failed, 2 on bad input (a bad file among several is "
+        "reported and the others still checked).",
+        "ident check logs/*.mcap --junit ident.xml",
+        "ident check fleet.mcap --expect ships.csv --threshold z_max=4 --format json",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help=files_help)
+    _add_format(p)
     p.add_argument("-o", dest="output", metavar="OUT", help="write the report here")
-    p.add_argument("--expect", metavar="CATALOGUE.csv", help="expected ships by type_name")
-    p.add_argument("--junit", metavar="OUT.xml", help="also write a JUnit XML file")
-    p.add_argument(
-        "--config", metavar="FILE", help="pyproject.toml or TOML with [tool.ident.check]"
-    )
-    p.add_argument(
-        "--threshold",
-        action="append",
-        metavar="NAME=VALUE",
-        help="override a check threshold (repeatable)",
-    )
+    _add_check_flags(p)
     _add_fit_flags(p)
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("report", help="a self-contained HTML report with figures")
-    p.add_argument("files", nargs="+", metavar="FILE")
-    p.add_argument("-o", dest="out", required=True, metavar="report.html")
+    p = _subcommand(
+        sub,
+        "report",
+        "a self-contained HTML report with figures",
+        "Fit and check as `ident check` does (same options, same exit codes), then write "
+        "one HTML file with the figures embedded: a summary table, fleet figures, and per "
+        "entity its parameters, fit, residual autocorrelation, checks and notes.",
+        "ident report logs/seed_fleet.mcap -o report.html",
+        "ident report fleet.mcap -o report.html --expect ships.csv --png figures/",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help=files_help)
+    p.add_argument("-o", dest="out", required=True, metavar="report.html", help="the HTML file")
     p.add_argument("--png", metavar="DIR", help="also write each figure as a PNG here")
-    p.add_argument("--config", metavar="FILE")
+    _add_check_flags(p)
     _add_fit_flags(p)
     p.set_defaults(func=cmd_report)
     return parser

@@ -1041,6 +1041,7 @@ def render_report(
     *,
     title: str = "ident report",
     dpi: int = DPI,
+    file_errors: Sequence[tuple[str, str]] = (),
     _rendered: tuple | None = None,
 ) -> str:
     """The report as one self-contained HTML document (see :func:`write_report`)."""
@@ -1077,6 +1078,8 @@ def render_report(
         parts.append(f"<li>{_esc(f.path)}: {n} entit{'y' if n == 1 else 'ies'}</li>")
         for w in f.warnings:
             parts.append(f"<li class=fail>warning: {_esc(w)}</li>")
+    for path, message in file_errors:
+        parts.append(f"<li class=fail>{_esc(path)}: not processed: {_esc(message)}</li>")
     parts.append("</ul>")
 
     # summary table
@@ -1184,6 +1187,7 @@ def write_report(
     title: str = "ident report",
     dpi: int = DPI,
     progress: bool = False,
+    file_errors: Sequence[tuple[str, str]] = (),
 ) -> Path:
     """Write the HTML report (and, with ``png_dir``, each figure as a PNG file).
 
@@ -1205,6 +1209,8 @@ def write_report(
         Resolution of the figures, dots per inch.
     progress : bool
         A progress bar (tqdm, on stderr) over the entities while their figures render.
+    file_errors : sequence of (path, message)
+        Files given but not processed (bad input), listed with the files.
 
     Returns
     -------
@@ -1222,7 +1228,12 @@ def write_report(
         raise LogReadError(f"{path}: cannot write output (no directory {parent})")
     rendered = _render_all(identification, dpi, progress)
     text = render_report(
-        identification, validation_report, title=title, dpi=dpi, _rendered=rendered
+        identification,
+        validation_report,
+        title=title,
+        dpi=dpi,
+        file_errors=file_errors,
+        _rendered=rendered,
     )
     if png_dir is not None:
         out = Path(png_dir)

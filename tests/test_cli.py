@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import json
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from collections import Counter
 
 import pytest
@@ -162,3 +165,211 @@ def test_simulate_bad_plan(tmp_path, capsys):
     assert code == 2 and str(plan) in err and err.count("\n") == 1
     assert not (tmp_path / "x.mcap").exists()
     assert not list(tmp_path.glob("*.partial"))
+
+
+# --------------------------------------------------------------------------- help
+
+
+def _subparsers():
+    from ident.cli import build_parser
+
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return parser, sub.choices
+
+
+SUBCOMMANDS = sorted(_subparsers()[1])
+
+
+def test_subcommands_are_the_documented_ones():
+    assert {"info", "ships", "simulate", "fit", "check", "report"} <= set(SUBCOMMANDS)
+
+
+@pytest.mark.parametrize("command", SUBCOMMANDS)
+def test_help_documents_every_option_and_ends_with_two_examples(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    _parser, choices = _subparsers()
+    sub = choices[command]
+    assert sub.description, command
+    for action in sub._actions:
+        assert action.help and action.help != argparse.SUPPRESS, (command, action.dest)
+        for opt in action.option_strings:
+            assert opt in out, (command, opt)
+    lines = out.rstrip("\n").splitlines()
+    assert lines[-3] == "examples:", lines[-3:]
+    assert all((line + " ").startswith(f"  ident {command} ") for line in lines[-2:]), lines[-2:]
+
+
+def test_every_subcommand_has_a_one_line_help_in_the_overview(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    parser, choices = _subparsers()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    helps = {a.dest: a.help for a in sub._choices_actions}
+    assert set(helps) == set(choices) and all(helps.values())
+    lines = out.rstrip("\n").splitlines()
+    assert lines[-3] == "examples:" and all(x.startswith("  ident ") for x in lines[-2:])
+
+
+@pytest.mark.parametrize("command", ["check", "report"])
+def test_threshold_help_names_every_threshold(command, capsys):
+    from ident.validate import Thresholds
+
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    names = [f.name for f in dataclasses.fields(Thresholds)]
+    assert len(names) >= 8
+    for name in names:
+        assert f"{name} (" in text, name
+
+
+def test_check_and_report_share_the_check_options():
+    _parser, choices = _subparsers()
+
+    def opts(command):
+        return {
+            a.option_strings[0]: (a.help, a.metavar, a.dest)
+            for a in choices[command]._actions
+            if a.option_strings
+        }
+
+    check, rep = opts("check"), opts("report")
+    for opt in ("--expect", "--threshold", "--config", "--junit"):
+        assert check[opt] == rep[opt]
+
+
+# --------------------------------------------------------------------------- exit codes
+
+
+@pytest.mark.parametrize(
+    ("log", "extra", "code"),
+    [
+        ("rifter_ab.mcap", [], 0),
+        ("euler_server.mcap", [], 1),
+        ("rifter_ab.mcap", ["--threshold", "nonsense=1"], 2),
+        ("rifter_ab.mcap", ["--threshold", "fit_percent_min=101"], 2),
+    ],
+)
+def test_report_exits_as_check_does(logs_dir, tmp_path, capsys, log, extra, code):
+    path = str(logs_dir / log)
+    assert main(["check", "-q", path, *extra]) == code
+    capsys.readouterr()
+    html = tmp_path / "r.html"
+    junit = tmp_path / "r.xml"
+    assert main(["report", "-q", path, "-o", str(html), "--junit", str(junit), *extra]) == code
+    err = capsys.readouterr().err
+    if code == 2:
+        assert err.count("\n") == 1 and "threshold" in err
+        assert not html.exists() and not junit.exists()
+    else:
+        text = html.read_text(encoding="utf-8")
+        assert ("FAIL" in text) == (code == 1)
+        root = ET.parse(junit).getroot()
+        assert (int(root.get("failures")) > 0) == (code == 1)
+    if log == "euler_server.mcap":
+        assert "integration_scheme" in text
+        failed = {c.get("name") for c in root.iter("testcase") if c.find("failure") is not None}
+        assert "integration_scheme" in failed
+
+
+def test_report_threshold_turns_a_pass_into_a_failure(logs_dir, tmp_path, capsys):
+    path = str(logs_dir / "rifter_ab.mcap")
+    html = tmp_path / "r.html"
+    # no comparison can pass with z_max that small: a check now fails, as it does in check
+    tight = ["--threshold", "declared_rel_tol=0", "--threshold", "z_max=1e-12"]
+    code_check = main(["check", "-q", path, *tight])
+    code_report = main(["report", "-q", path, "-o", str(html), *tight])
+    assert code_check == code_report == 1
+    assert "FAIL" in html.read_text(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- many files
+
+
+@pytest.fixture()
+def no_state(tmp_path):
+    """A log with a command but no /ship/state: bad input."""
+    from ident.write import LogWriter
+
+    path = tmp_path / "no_state.mcap"
+    with LogWriter(path) as log:
+        log.command(0, "a", direction=(1, 0, 0), speed_fraction=1.0)
+    return path
+
+
+def test_check_reports_each_bad_file_and_keeps_the_good_ones(logs_dir, no_state, tmp_path, capsys):
+    from ident.validate import CHECK_NAMES
+
+    good = logs_dir / "rifter_ab.mcap"
+    not_mcap = tmp_path / "text.mcap"
+    not_mcap.write_bytes(b"this is not an mcap file")
+    junit, out = tmp_path / "j.xml", tmp_path / "c.json"
+    files = [str(no_state), str(good), str(not_mcap)]
+    argv = ["check", "-q", *files, "--junit", str(junit), "--format", "json", "-o", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "Traceback" not in err
+    assert str(no_state) in err and "/ship/state" in err and str(not_mcap) in err
+    d = json.loads(out.read_text())
+    assert [f["path"] for f in d["files"]] == files
+    assert [("error" in f) for f in d["files"]] == [True, False, True]
+    assert d["passed"] is False
+    (e,) = d["files"][1]["entities"]
+    assert e["passed"] is True and len(e["checks"]) == len(CHECK_NAMES)
+    root = ET.parse(junit).getroot()
+    assert [s.get("name") for s in root.findall("testsuite")] == files
+    errors = root.findall(".//testcase/error")
+    assert len(errors) == 2 and root.get("errors") == "2"
+    assert int(root.get("tests")) == len(CHECK_NAMES) + 2
+    assert root.get("failures") == "0"
+    assert not list(tmp_path.glob("*.partial"))
+
+
+def test_check_worst_exit_code_with_a_failing_and_a_bad_file(logs_dir, no_state, capsys):
+    euler = str(logs_dir / "euler_server.mcap")
+    assert main(["check", "-q", euler]) == 1
+    capsys.readouterr()
+    assert main(["check", "-q", euler, str(no_state)]) == 2
+    out, err = capsys.readouterr()
+    assert err.count("\n") == 1
+    assert "FAILED" in out and f"file {no_state}: error:" in out
+
+
+def test_fit_reports_each_bad_file_and_fits_the_others(logs_dir, no_state, tmp_path, capsys):
+    good = str(logs_dir / "rifter_ab.mcap")
+    missing = str(tmp_path / "missing.mcap")
+    assert main(["fit", "-q", good, str(no_state), missing, "--format", "json"]) == 2
+    out, err = capsys.readouterr()
+    assert err.count("\n") == 2 and str(no_state) in err and missing in err
+    d = json.loads(out)
+    assert [f["path"] for f in d["files"]] == [good, str(no_state), missing]
+    assert sum("error" in f for f in d["files"]) == 2
+    assert d["files"][0]["entities"][0]["entity"] == "rifter-1"
+    assert d["files"][1]["error"]["type"] == "TopicNotFoundError"
+    assert main(["fit", "-q", good, missing]) == 2
+    out, err = capsys.readouterr()
+    assert "rifter-1" in out and err.count("\n") == 1
+
+
+def test_all_files_bad_writes_nothing(no_state, tmp_path, capsys):
+    missing = tmp_path / "missing.mcap"
+    junit = tmp_path / "j.xml"
+    assert main(["check", str(no_state), str(missing), "--junit", str(junit)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 2
+    assert not junit.exists() and not list(tmp_path.glob("*.partial"))
+
+
+def test_report_with_a_bad_file_lists_it_and_exits_2(logs_dir, no_state, tmp_path, capsys):
+    html = tmp_path / "r.html"
+    good = str(logs_dir / "rifter_ab.mcap")
+    assert main(["report", "-q", good, str(no_state), "-o", str(html)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    text = html.read_text(encoding="utf-8")
+    assert "rifter-1" in text and f"{no_state}: not processed" in text

@@ -238,10 +238,14 @@ def test_cli_report(logs_dir: Path, tmp_path, capsys):
 def test_cli_report_of_a_table(data_dir: Path, tmp_path, capsys):
     out = tmp_path / "t.html"
     csv = data_dir / "tclab" / "initial_models.csv"
-    args = ["report", str(csv), "--time", "Time", "--input", "H1", "--output", "T1"]
-    code = main([*args, "-o", str(out)])
-    assert code == 0, capsys.readouterr().err
-    assert out.read_text(encoding="utf-8").count("<img") == 2
+    args = [str(csv), "--time", "Time", "--input", "H1", "--output", "T1", "-q"]
+    # the real heater's residuals are correlated and second order wins: check exits 1,
+    # and so does report (after writing the report that shows why)
+    assert main(["check", *args]) == 1
+    code = main(["report", *args, "-o", str(out)])
+    assert code == 1, capsys.readouterr().err
+    text = out.read_text(encoding="utf-8")
+    assert text.count("<img") == 2 and "FAIL" in text
 
 
 def test_cli_report_to_a_missing_directory_exits_2(logs_dir: Path, tmp_path, capsys):
