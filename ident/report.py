@@ -13,7 +13,8 @@ pyplot, so importing this module never changes a notebook's backend):
   ``module="afterburner"``, of its Figure I-5 (afterburner active).
 
 :func:`write_report` writes one HTML file with every figure embedded as a base64
-PNG (no external links, scripts or style sheets): a summary table, the fleet
+PNG drawn at twice its shown size, so it stays sharp on high-DPI screens (no
+external links, scripts or style sheets): a summary table, the fleet
 figures, then per entity its parameters, figures, checks and numbered notes. It
 writes atomically (a temporary file renamed into place) and, with ``png_dir``, each
 figure as a PNG file too.
@@ -39,6 +40,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from numpy.typing import NDArray
@@ -62,9 +64,12 @@ __all__ = [
     "write_report",
 ]
 
-#: Resolution of the embedded and written PNGs, dots per inch (modest: a 20-ship
-#: fleet's report stays a few MB).
+#: Display resolution of the figures, CSS pixels per inch of figure size (modest: a
+#: 20-ship fleet's report stays a few MB).
 DPI = 80
+#: Device pixels per CSS pixel of the PNGs: the image is drawn at ``DPI * PIXEL_RATIO``
+#: and shown at ``DPI``, so it stays sharp on high-DPI ("retina") screens.
+PIXEL_RATIO = 2
 #: Lags of the residual autocorrelation figure.
 ACF_LAGS = 25
 #: Above this many segments their boundaries are not drawn (an orbit commands every tick).
@@ -85,8 +90,11 @@ def _new_figure(
     top: float = 0.35,
     hspace: float = 0.45,
 ) -> Figure:
-    """A figure on an Agg canvas with fixed margins in inches (fast: no layout engine)."""
-    fig = Figure(figsize=(width_in, height_in))
+    """A figure on an Agg canvas with fixed margins in inches (fast: no layout engine).
+
+    Its dpi is the one the report renders at, so saving it needs no second layout.
+    """
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI * PIXEL_RATIO)
     FigureCanvasAgg(fig)
     fig.subplots_adjust(
         left=left / width_in,
@@ -98,11 +106,33 @@ def _new_figure(
     return fig
 
 
-def figure_png(fig: Figure, dpi: int = DPI) -> bytes:
-    """The figure as PNG bytes."""
+def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
+    """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    fig.savefig(buf, format="png", dpi=dpi or DPI * PIXEL_RATIO)
     return buf.getvalue()
+
+
+def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
+    """``fig`` emptied for redrawing when it was made for ``layout``, else ``make()``.
+
+    Reusing a figure keeps its axes, ticks and text caches (most of the cost of a
+    small figure); every data artist, title and legend goes, and the data limits are
+    reset so the next entity's autoscaling starts afresh.
+    """
+    if fig is not None and getattr(fig, "_ident_layout", None) == layout:
+        for ax in fig.axes:
+            for artist in [*ax.lines, *ax.collections, *ax.patches, *ax.texts]:
+                artist.remove()
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            ax.set_title("")
+            ax.relim()
+            ax.set_autoscale_on(True)
+        return fig, list(fig.axes)
+    fig = make()
+    fig._ident_layout = layout
+    return fig, list(fig.axes)
 
 
 # --------------------------------------------------------------------------- per entity
@@ -145,43 +175,52 @@ def _smoothed_velocity(t: NDArray, y: NDArray) -> NDArray | None:
 
 
 def _mark_segments(axes: Sequence, entity: EntityResult) -> None:
-    """Shade module-active and not-modelled stretches; draw segment boundaries."""
+    """Shade module-active and not-modelled stretches; draw segment boundaries.
+
+    Each kind of mark is one collection per axes (an orbit has a segment per tick):
+    drawn over the full height, in axes coordinates vertically, without touching the
+    data limits.
+    """
     segs = [s for s in entity.segments if math.isfinite(s.t_start_s)]
-    draw_lines = len(segs) <= MAX_BOUNDARIES
-    shaded: set[str] = set()
+    spans: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    bounds: list[float] = []
     for i, s in enumerate(segs):
         end = s.t_end_s if math.isfinite(s.t_end_s) and s.t_end_s > s.t_start_s else None
         if end is None and i + 1 < len(segs):
             end = segs[i + 1].t_start_s
-        for ax in axes:
-            if s.modules and end is not None:
-                label = " + ".join(s.modules)
-                ax.axvspan(
-                    s.t_start_s,
-                    end,
-                    color=_MODULE_COLOUR,
-                    zorder=0,
-                    lw=0,
-                    label=label if ax is axes[0] and label not in shaded else None,
-                )
-            elif s.status == "no_command" and end is not None:
-                ax.axvspan(
-                    s.t_start_s,
-                    end,
-                    color=_IDLE_COLOUR,
-                    zorder=0,
-                    lw=0,
-                    label="no command yet" if ax is axes[0] and "idle" not in shaded else None,
-                )
-            if draw_lines and i > 0:
-                ax.axvline(s.t_start_s, color="0.55", lw=0.7, ls=":", zorder=1)
-        if s.modules:
-            shaded.add(" + ".join(s.modules))
-        elif s.status == "no_command":
-            shaded.add("idle")
+        if s.modules and end is not None:
+            spans.setdefault((_MODULE_COLOUR, " + ".join(s.modules)), []).append((s.t_start_s, end))
+        elif s.status == "no_command" and end is not None:
+            spans.setdefault((_IDLE_COLOUR, "no command yet"), []).append((s.t_start_s, end))
+        if i > 0:
+            bounds.append(s.t_start_s)
+    draw_lines = len(segs) <= MAX_BOUNDARIES
+    for ax in axes:
+        where = ax.get_xaxis_transform()  # x in data, y in axes coordinates
+        for (colour, label), xs in spans.items():
+            verts = [[(x0, 0.0), (x0, 1.0), (x1, 1.0), (x1, 0.0)] for x0, x1 in xs]
+            coll = PolyCollection(
+                verts,
+                facecolors=colour,
+                edgecolors="none",
+                transform=where,
+                zorder=0,
+                label=label if ax is axes[0] else None,
+            )
+            ax.add_collection(coll, autolim=False)
+        if draw_lines and bounds:
+            lines = LineCollection(
+                [[(x, 0.0), (x, 1.0)] for x in bounds],
+                colors="0.55",
+                linewidths=0.7,
+                linestyles=":",
+                transform=where,
+                zorder=1,
+            )
+            ax.add_collection(lines, autolim=False)
 
 
-def fit_figure(entity: EntityResult) -> Figure | None:
+def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure | None:
     """Measured data with the fitted model, and the residuals, of one entity.
 
     Ships: each moving axis of the velocity (points: measured; lines: the model),
@@ -189,6 +228,13 @@ def fit_figure(entity: EntityResult) -> Figure | None:
     trace the velocity shown is the smoother's (points) and the model's derivative
     (lines), and the residuals are in position. Tables: the output with the model,
     the input, and the residuals.
+
+    Parameters
+    ----------
+    entity : EntityResult
+    reuse : Figure, optional
+        A figure this function returned before: it is emptied and drawn into when its
+        layout fits (faster than a new one; the figure returned before is then gone).
 
     Returns
     -------
@@ -203,10 +249,14 @@ def fit_figure(entity: EntityResult) -> Figure | None:
     yhat = np.asarray(res.yhat, dtype=float)
     resid = np.asarray(res.residuals, dtype=float)
     if entity.kind == "table":
-        return _table_figure(entity, t, y[:, 0], yhat[:, 0], resid[:, 0])
+        return _table_figure(entity, t, y[:, 0], yhat[:, 0], resid[:, 0], reuse)
 
-    fig = _new_figure(9.0, 5.0, right=1.9, top=0.55, hspace=0.3)
-    ax, axr = fig.subplots(2, 1, sharex=True, height_ratios=(2.3, 1.0))
+    def make() -> Figure:
+        fig = _new_figure(9.0, 5.0, right=1.9, top=0.55, hspace=0.3)
+        fig.subplots(2, 1, sharex=True, height_ratios=(2.3, 1.0))
+        return fig
+
+    fig, (ax, axr) = _reuse(reuse, "ship_fit", make)
     position = ex.measured == "position"
     if position:
         shown = _smoothed_velocity(t, y)
@@ -295,12 +345,22 @@ def _legend(ax, extra: Sequence = (), *, outside: bool = False) -> None:
 
 
 def _table_figure(
-    entity: EntityResult, t: NDArray, y: NDArray, yhat: NDArray, resid: NDArray
+    entity: EntityResult,
+    t: NDArray,
+    y: NDArray,
+    yhat: NDArray,
+    resid: NDArray,
+    reuse: Figure | None = None,
 ) -> Figure:
     ex = entity.experiment
     in_name, out_name, u0 = _table_roles(entity)
-    fig = _new_figure(9.0, 6.0, right=1.9, hspace=0.35)
-    ax, axu, axr = fig.subplots(3, 1, sharex=True, height_ratios=(2.2, 1.0, 1.0))
+
+    def make() -> Figure:
+        fig = _new_figure(9.0, 6.0, right=1.9, hspace=0.35)
+        fig.subplots(3, 1, sharex=True, height_ratios=(2.2, 1.0, 1.0))
+        return fig
+
+    fig, (ax, axu, axr) = _reuse(reuse, "table_fit", make)
     ax.plot(t, y, ".", ms=3, color="tab:blue", alpha=0.6, label=f"{out_name} measured")
     ax.plot(t, yhat, "-", lw=1.4, color="tab:red", label=f"{out_name} model")
     ax.set_ylabel(out_name)
@@ -336,12 +396,15 @@ def _residual_acf(residuals: NDArray, nlags: int) -> tuple[NDArray, NDArray, flo
     return residual_acf(residuals, nlags=nlags)
 
 
-def acf_figure(entity: EntityResult, nlags: int = ACF_LAGS) -> Figure | None:
+def acf_figure(
+    entity: EntityResult, nlags: int = ACF_LAGS, *, reuse: Figure | None = None
+) -> Figure | None:
     """Residual autocorrelation over lags 1..``nlags`` with the ±2.58/sqrt(N) bounds.
 
     The bounds are per-lag 99 % limits for white residuals; the whiteness verdict is
     the Ljung-Box test over all lags (:mod:`ident.validate`), not a count of bars
-    outside them.
+    outside them. Each axis's bars are one collection (one artist, not one per lag).
+    ``reuse``: as for :func:`fit_figure`.
     """
     res = entity.fit
     if res is None or res.residuals is None:
@@ -353,8 +416,13 @@ def acf_figure(entity: EntityResult, nlags: int = ACF_LAGS) -> Figure | None:
     lags, acf, bound = _residual_acf(resid, nlags)
     lags = np.asarray(lags)
     acf = np.asarray(acf, dtype=float)
-    fig = _new_figure(9.0, 2.9, right=1.9, top=0.4)
-    ax = fig.subplots()
+
+    def make() -> Figure:
+        fig = _new_figure(9.0, 2.9, right=1.9, top=0.4)
+        fig.subplots()
+        return fig
+
+    fig, (ax,) = _reuse(reuse, "acf", make)
     if acf.ndim == 1:
         acf = acf[:, None]
         names = ("residuals",)
@@ -364,10 +432,11 @@ def acf_figure(entity: EntityResult, nlags: int = ACF_LAGS) -> Figure | None:
     for j in range(acf.shape[1]):
         if not np.isfinite(acf[:, j]).any():
             continue
-        ax.bar(
+        _bars(
+            ax,
             lags + (j - (acf.shape[1] - 1) / 2) * width,
             acf[:, j],
-            width=width,
+            width,
             color=_AXIS_COLOURS[axes[j] % 3] if acf.shape[1] > 1 else "tab:blue",
             label=names[j] if acf.shape[1] > 1 else None,
         )
@@ -385,11 +454,33 @@ def acf_figure(entity: EntityResult, nlags: int = ACF_LAGS) -> Figure | None:
     return fig
 
 
-def entity_figures(entity: EntityResult) -> dict[str, Figure]:
-    """The figures of one entity: ``{"fit": ..., "acf": ...}`` (empty if not fitted)."""
+def _bars(ax, x: NDArray, height: NDArray, width: float, *, color, label) -> None:
+    """Bars centred on ``x`` from 0 to ``height`` as one PolyCollection."""
+    ok = np.isfinite(height)
+    x, h = x[ok], height[ok]
+    left, right = x - width / 2, x + width / 2
+    zero = np.zeros_like(h)
+    verts = np.stack(
+        [np.c_[left, zero], np.c_[left, h], np.c_[right, h], np.c_[right, zero]], axis=1
+    )
+    coll = PolyCollection(verts, facecolors=color, edgecolors="none", label=label)
+    ax.add_collection(coll)
+    ax.update_datalim(np.r_[verts.reshape(-1, 2), [[0.0, 0.0]]])
+    ax.autoscale_view()
+
+
+def entity_figures(
+    entity: EntityResult, *, reuse: dict[str, Figure] | None = None
+) -> dict[str, Figure]:
+    """The figures of one entity: ``{"fit": ..., "acf": ...}`` (empty if not fitted).
+
+    ``reuse``: figures this function returned before, by key, to draw into (see
+    :func:`fit_figure`).
+    """
+    reuse = reuse or {}
     out = {}
     for key, make in (("fit", fit_figure), ("acf", acf_figure)):
-        fig = make(entity)
+        fig = make(entity, reuse=reuse.get(key))
         if fig is not None:
             out[key] = fig
     return out
@@ -755,8 +846,9 @@ body{font-family:system-ui,-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;
  margin:1.5em auto;max-width:1100px;padding:0 1em;color:#222;line-height:1.4}
 h1{font-size:1.6em;margin-bottom:.2em} h2{border-bottom:1px solid #ccc;margin-top:1.6em}
 h3{margin-bottom:.3em} table{border-collapse:collapse;margin:.5em 0 1em;font-size:.88em}
-th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right;vertical-align:top}
-th{background:#f2f2f2} td.l,th.l{text-align:left}
+th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right;vertical-align:top;
+ white-space:nowrap}
+th{background:#f2f2f2} td.l,th.l{text-align:left;white-space:normal}
 .pass{background:#e3f4e1;color:#1d5e1a} .fail{background:#fbe0df;color:#8a1c17;font-weight:600}
 .na{color:#888} img{max-width:100%;height:auto;display:block;margin:.4em 0}
 section.entity{border-top:2px solid #888;margin-top:2em;padding-top:.3em}
@@ -780,7 +872,8 @@ _SHORT = {
 
 
 def _esc(x: object) -> str:
-    return html.escape(str(x), quote=True)
+    """HTML-escaped text in which a value ``a ± b`` never breaks across lines."""
+    return html.escape(str(x), quote=True).replace(" ± ", "\u00a0±\u00a0")
 
 
 def _num(x: object, spec: str = ".4g") -> str:
@@ -805,7 +898,7 @@ def _est(est, spec: str = ".4g") -> str:
         return f"&lt; {_num(est.upper_bound, spec)}" if est.upper_bound is not None else "n/a"
     s = _num(est.value, spec)
     if est.stderr is not None and math.isfinite(est.stderr):
-        s += f" ± {est.stderr:.2g}"
+        s += f"\u00a0±\u00a0{est.stderr:.2g}"  # non-breaking: a value never wraps
     return s
 
 
@@ -817,9 +910,13 @@ def _verdict(passed: object) -> tuple[str, str]:
     return "na", "n/a"
 
 
-def _img(png: bytes, alt: str) -> str:
-    data = base64.b64encode(png).decode("ascii")
-    return f'<img alt="{_esc(alt)}" src="data:image/png;base64,{data}">'
+def _img(r: _Rendered) -> str:
+    """An embedded PNG shown at its CSS size (its pixels are PIXEL_RATIO times more)."""
+    data = base64.b64encode(r.png).decode("ascii")
+    return (
+        f'<img alt="{_esc(r.alt)}" width="{r.width}" height="{r.height}" '
+        f'src="data:image/png;base64,{data}">'
+    )
 
 
 def _checks_of(
@@ -1010,13 +1107,21 @@ class _Rendered:
     name: str  # PNG file name
     alt: str
     png: bytes
+    width: int  # shown size, CSS pixels (the PNG has PIXEL_RATIO times as many)
+    height: int
+
+
+def _render_one(name: str, alt: str, fig: Figure, dpi: float) -> _Rendered:
+    w_in, h_in = fig.get_size_inches()
+    png = figure_png(fig, dpi * PIXEL_RATIO)
+    return _Rendered(name, alt, png, round(w_in * dpi), round(h_in * dpi))
 
 
 def _render_all(
     identification: Identification, dpi: int, progress: bool = False
 ) -> tuple[list[_Rendered], dict[int, list[_Rendered]]]:
     fleet = [
-        _Rendered(f"{key}.png", key.replace("_", " "), figure_png(fig, dpi))
+        _render_one(f"{key}.png", key.replace("_", " "), fig, dpi)
         for key, fig in fleet_figures(identification).items()
     ]
     per_entity: dict[int, list[_Rendered]] = {}
@@ -1025,13 +1130,15 @@ def _render_all(
         from tqdm import tqdm
 
         entities = tqdm(list(entities), desc="report figures", unit="entity", leave=False)
+    reuse: dict[str, Figure] = {}  # one figure per kind, redrawn for every entity
     for n, (path, e) in entities:
-        figs = entity_figures(e)
+        figs = entity_figures(e, reuse=reuse)
         prefix = f"{n:03d}_{_slug(Path(path).stem)}_{_slug(e.entity)}"
         per_entity[n] = [
-            _Rendered(f"{prefix}_{key}.png", f"{e.entity} {key}", figure_png(fig, dpi))
+            _render_one(f"{prefix}_{key}.png", f"{e.entity} {key}", fig, dpi)
             for key, fig in figs.items()
         ]
+        reuse.update(figs)
     return fleet, per_entity
 
 
@@ -1124,7 +1231,7 @@ def render_report(
             "open: from the declared attributes; dashed: constant τ.</p>"
         )
         for r in fleet:
-            parts.append(_img(r.png, r.alt))
+            parts.append(_img(r))
 
     parts.append("<h2>Entities</h2>")
     for n, ((path, e), ev) in enumerate(zip(entities, evs, strict=True)):
@@ -1143,7 +1250,7 @@ def render_report(
         figs = per_entity.get(n, [])
         if figs:
             for r in figs:
-                parts.append(_img(r.png, r.alt))
+                parts.append(_img(r))
         else:
             parts.append("<p class=na>no figure: the entity was not fitted</p>")
         if validation_report is not None:
@@ -1206,7 +1313,9 @@ def write_report(
         Also write every figure here as a PNG (the directory is created).
     title : str
     dpi : int
-        Resolution of the figures, dots per inch.
+        Display resolution of the figures, CSS pixels per inch of figure size; each
+        PNG has ``PIXEL_RATIO`` times as many pixels each way (sharp on high-DPI
+        screens).
     progress : bool
         A progress bar (tqdm, on stderr) over the entities while their figures render.
     file_errors : sequence of (path, message)

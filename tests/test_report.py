@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 from ident import report
@@ -115,8 +116,19 @@ def test_acf_figure_has_the_per_lag_bound(noisy):
     n = e.experiment.t.size
     label = " ".join(t.get_text() for t in ax.get_legend().get_texts())
     assert f"{2.58 / np.sqrt(n):.3g}" in label
-    bars = [p for p in ax.patches if p.get_width() < 1]
-    assert len(bars) >= 25
+    # the bars (one collection per axis) reach the autocorrelation of the residuals
+    from ident.validate import residual_acf
+
+    axes = report._moving(np.asarray(e.fit.yhat))
+    _lags, acf, _bound = residual_acf(np.asarray(e.fit.residuals)[:, axes], nlags=25)
+    acf = np.asarray(acf).reshape(25, -1)
+    colls = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(colls) == acf.shape[1]
+    for j, coll in enumerate(colls):
+        paths = coll.get_paths()
+        assert len(paths) == 25
+        tops = [p.vertices[1, 1] for p in paths]
+        assert np.allclose(tops, acf[:, j])
 
 
 def test_fleet_figures_label_every_ship(fleet):
@@ -162,6 +174,53 @@ def test_position_only_trace_shows_a_velocity(logs_dir: Path):
     assert fig.axes[1].get_ylabel() == "residual [m]"
 
 
+@pytest.mark.parametrize("make", [report.fit_figure, report.acf_figure])
+def test_a_reused_figure_draws_what_a_new_one_does(noisy, make):
+    """Redrawing one figure for each entity (fast) gives the same pixels as new ones."""
+    a, b, c = noisy.files[0].entities
+    fresh = [report.figure_png(make(e)) for e in (b, c)]
+    fig = make(a)
+    for e, want in zip((b, c), fresh, strict=True):
+        again = make(e, reuse=fig)
+        assert again is fig
+        assert report.figure_png(again) == want
+
+
+def test_reuse_of_another_layout_makes_a_new_figure(noisy, tclab):
+    ship = noisy.files[0].entities[0]
+    table = tclab[0].files[0].entities[0]
+    fig = report.fit_figure(ship)
+    other = report.fit_figure(table, reuse=fig)
+    assert other is not fig and len(other.axes) == 3 and len(fig.axes) == 2
+
+
+def _png_size(png: bytes) -> tuple[int, int]:
+    assert png.startswith(PNG_MAGIC) and png[12:16] == b"IHDR"
+    return int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+
+
+def test_figures_have_twice_the_pixels_they_are_shown_at(noisy):
+    text = report.render_report(noisy)
+    tags = _parse(text)
+    assert len(tags.imgs) == 3 * 2 + 2
+    for img in tags.imgs:
+        w, h = int(img["width"]), int(img["height"])
+        png = base64.b64decode(img["src"].split(",", 1)[1])
+        assert _png_size(png) == (report.PIXEL_RATIO * w, report.PIXEL_RATIO * h)
+        assert report.PIXEL_RATIO >= 2 and w >= 500
+
+
+def test_values_with_standard_errors_never_wrap(fleet):
+    result, checks = fleet
+    text = report.render_report(result, checks)
+    assert text.count("±") > 100
+    # every ± sits between non-breaking spaces, and numeric cells do not wrap
+    assert text.count("\u00a0±\u00a0") > 100
+    assert not re.search(r"\s±|±\s", text.replace("\u00a0", ""))
+    css = text.split("<style>", 1)[1].split("</style>", 1)[0]
+    assert re.search(r"th,td\{[^}]*white-space:nowrap", css)
+
+
 # --------------------------------------------------------------------------- the report
 
 
@@ -196,7 +255,7 @@ def test_table_report(tclab, tmp_path):
     text = out.read_text(encoding="utf-8")
     tags = _assert_self_contained(text)
     assert len(tags.imgs) == 2  # fit (with the input) and residual autocorrelation
-    assert "gain K" in text and re.search(r">0\.9\d* ± 0\.00\d+<", text)
+    assert "gain K" in text and re.search(r">0\.9\d*\u00a0±\u00a00\.00\d+<", text)
     assert len(list((tmp_path / "png").glob("*.png"))) == 2
 
 
