@@ -74,6 +74,8 @@ PIXEL_RATIO = 2
 ACF_LAGS = 25
 #: Above this many segments their boundaries are not drawn (an orbit commands every tick).
 MAX_BOUNDARIES = 40
+#: Most samples of one trace drawn in a figure (longer traces: a min/max envelope).
+MAX_DRAW_POINTS = 3000
 
 _AXIS_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 _MODULE_COLOUR = "#f6d7a7"
@@ -107,10 +109,36 @@ def _new_figure(
 
 
 def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
-    """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``)."""
+    """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``).
+
+    zlib level 3: about two thirds of the default level's encoding time for ~10 %
+    more bytes.
+    """
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi or DPI * PIXEL_RATIO)
+    fig.savefig(buf, format="png", dpi=dpi or DPI * PIXEL_RATIO, pil_kwargs={"compress_level": 3})
     return buf.getvalue()
+
+
+def _fixed_layout(fig: Figure) -> None:
+    """Pin titles, axis labels and tick counts of a figure's axes (fixed margins).
+
+    matplotlib otherwise measures every tick label at every draw to place the titles
+    and axis labels, a good part of the drawing time of a small figure.
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    w_in, h_in = fig.get_size_inches()
+    for ax in fig.axes:
+        box = ax.get_position()
+        ax.yaxis.set_label_coords(-0.62 / (box.width * w_in), 0.5)
+        ax.xaxis.set_label_coords(0.5, -0.3 / (box.height * h_in))
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=8, steps=[1, 2, 2.5, 5, 10]))
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+
+
+def _title(ax, text: str, fontsize: float) -> None:
+    """A title at a fixed height above the axes (no tick-label measuring)."""
+    ax.set_title(text, fontsize=fontsize, y=1.0, pad=5.0)
 
 
 def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
@@ -126,11 +154,12 @@ def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
                 artist.remove()
             if ax.get_legend() is not None:
                 ax.get_legend().remove()
-            ax.set_title("")
+            _title(ax, "", 10)
             ax.relim()
             ax.set_autoscale_on(True)
         return fig, list(fig.axes)
     fig = make()
+    _fixed_layout(fig)
     fig._ident_layout = layout
     return fig, list(fig.axes)
 
@@ -273,8 +302,10 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
     for j in moving:
         c = _AXIS_COLOURS[j % 3]
         if shown is not None:
-            ax.plot(t, shown[:, j], ".", ms=marker, color=c, alpha=0.6)
-        ax.plot(t, model_v[:, j], "-", lw=0.9, color="k", zorder=3)
+            k = _draw_index(shown[:, j])
+            ax.plot(t[k], shown[k, j], ".", ms=marker, color=c, alpha=0.6)
+        k = _draw_index(model_v[:, j])
+        ax.plot(t[k], model_v[k, j], "-", lw=0.9, color="k", zorder=3)
         handles.append(Line2D([], [], color=c, marker="o", ms=4, lw=0, label=names[j]))
     handles.append(Line2D([], [], color="k", lw=0.9, label="model"))
     ax.set_ylabel("velocity [m/s]")
@@ -282,7 +313,8 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
     for j in range(resid.shape[1]):
         ok = np.isfinite(resid[:, j])
         if ok.any():
-            axr.plot(t[ok], resid[ok, j], ".", ms=marker, color=_AXIS_COLOURS[j % 3], alpha=0.7)
+            k = np.flatnonzero(ok)[_draw_index(resid[ok, j])]
+            axr.plot(t[k], resid[k, j], ".", ms=marker, color=_AXIS_COLOURS[j % 3], alpha=0.7)
     axr.axhline(0.0, color="k", lw=0.6)
     runit = "m" if position else "m/s"
     axr.set_ylabel(f"residual [{runit}]")
@@ -293,14 +325,42 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
         title += f"; tau {hull.tau_s.value:.4g} s"
         if hull.vmax_mps is not None and hull.vmax_mps.value is not None:
             title += f", VMAX {hull.vmax_mps.value:.4g} m/s"
-    ax.set_title(f"{title}\n({how}; black: fitted model)", fontsize=10)
-    axr.set_title(
+    _title(ax, f"{title}\n({how}; black: fitted model)", 10)
+    _title(
+        axr,
         f"residuals: rms {res.sigma:.3g} {runit}"
         + (" (noise-free data: rounding error)" if _noise_free(entity) else ""),
-        fontsize=9,
+        9,
     )
     _legend(ax, handles, outside=True)
     return fig
+
+
+def _draw_index(y: NDArray, max_points: int | None = None) -> NDArray:
+    """Indices of the samples of a trace to draw (for drawing only, never statistics).
+
+    All of them up to ``max_points`` (default :data:`MAX_DRAW_POINTS`); beyond, the
+    trace is cut into ``max_points // 3`` runs of consecutive samples and each run is
+    drawn by its first sample, its minimum and its maximum: the drawn envelope and
+    every extreme (an outlier) stay as they are, at a fixed cost per figure.
+    """
+    limit = MAX_DRAW_POINTS if max_points is None else max_points
+    n = y.shape[0]
+    if n <= limit:
+        return np.arange(n)
+    runs = max(limit // 3, 1)
+    edges = np.linspace(0, n, runs + 1).astype(np.intp)
+    keep = [edges[:-1]]
+    filled = np.where(np.isfinite(y), y, np.nan)
+    lo = np.full(runs, -1, dtype=np.intp)
+    hi = np.full(runs, -1, dtype=np.intp)
+    for r in range(runs):
+        part = filled[edges[r] : edges[r + 1]]
+        if np.isfinite(part).any():
+            lo[r] = edges[r] + int(np.nanargmin(part))
+            hi[r] = edges[r] + int(np.nanargmax(part))
+    keep += [lo[lo >= 0], hi[hi >= 0]]
+    return np.unique(np.concatenate(keep))
 
 
 def _moving(yhat: NDArray) -> list[int]:
@@ -361,15 +421,18 @@ def _table_figure(
         return fig
 
     fig, (ax, axu, axr) = _reuse(reuse, "table_fit", make)
-    ax.plot(t, y, ".", ms=3, color="tab:blue", alpha=0.6, label=f"{out_name} measured")
-    ax.plot(t, yhat, "-", lw=1.4, color="tab:red", label=f"{out_name} model")
+    k = _draw_index(y)
+    ax.plot(t[k], y[k], ".", ms=3, color="tab:blue", alpha=0.6, label=f"{out_name} measured")
+    k = _draw_index(yhat)
+    ax.plot(t[k], yhat[k], "-", lw=1.4, color="tab:red", label=f"{out_name} model")
     ax.set_ylabel(out_name)
     T = np.asarray(ex.change_times, dtype=float)
     u = np.asarray(ex.w, dtype=float)[:, 0] + u0
     axu.step(np.r_[T, t[-1]], np.r_[u, u[-1]], where="post", color="k", lw=1.2)
     axu.set_ylabel(in_name)
     _mark_segments([ax, axu, axr], entity)
-    axr.plot(t, resid, ".", ms=3, color="tab:blue", alpha=0.7)
+    k = _draw_index(resid)
+    axr.plot(t[k], resid[k], ".", ms=3, color="tab:blue", alpha=0.7)
     axr.axhline(0.0, color="k", lw=0.6)
     axr.set_ylabel("residual")
     axr.set_xlabel("time [s]")
@@ -381,11 +444,12 @@ def _table_figure(
         parts.append(f"tau {c.tau_s.value:.4g} s")
     if c.dead_time_s is not None and c.dead_time_s.value is not None:
         parts.append(f"theta {c.dead_time_s.value:.3g} s")
-    ax.set_title(
+    _title(
+        ax,
         f"{out_name} against {in_name}: first order plus dead time ({', '.join(parts)})",
-        fontsize=11,
+        11,
     )
-    axr.set_title(f"residuals: rms {entity.fit.sigma:.3g}", fontsize=9)
+    _title(axr, f"residuals: rms {entity.fit.sigma:.3g}", 9)
     _legend(ax, outside=True)
     return fig
 
@@ -449,7 +513,7 @@ def acf_figure(
     title = f"{_label(entity)}: residual autocorrelation"
     if _noise_free(entity):
         title += " (noise-free data: residuals are rounding error)"
-    ax.set_title(title, fontsize=10)
+    _title(ax, title, 10)
     _legend(ax, outside=True)
     return fig
 

@@ -312,3 +312,37 @@ def test_cli_report_to_a_missing_directory_exits_2(logs_dir: Path, tmp_path, cap
     assert main(["report", str(logs_dir / "rifter_ab.mcap"), "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "cannot write" in err and "Traceback" not in err
+
+
+def test_long_traces_are_drawn_by_their_envelope_only():
+    rng = np.random.default_rng(5)
+    y = rng.normal(size=20_000)
+    y[12_345] = 40.0  # an outlier must stay visible
+    y[777] = np.nan
+    k = report._draw_index(y, max_points=600)
+    assert k.size <= 600 and np.all(np.diff(k) > 0)
+    assert 12_345 in k and 777 not in k
+    assert np.nanargmin(y) in k and np.nanargmax(y) in k
+    # every run of the envelope keeps its own extremes
+    edges = np.linspace(0, y.size, 201).astype(int)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        assert a + np.nanargmax(y[a:b]) in k and a + np.nanargmin(y[a:b]) in k
+    short = np.arange(50.0)
+    assert np.array_equal(report._draw_index(short, max_points=600), np.arange(50))
+
+
+def test_a_long_trace_is_decimated_for_drawing_not_for_statistics(tmp_path):
+    path = tmp_path / "long.mcap"
+    simulate(path, ships=["Rifter"], rate_hz=10.0, noise_v=3.0, seed=8, duration=600.0)
+    (e,) = identify(path).files[0].entities
+    n = e.experiment.t.size
+    assert n > 1.5 * report.MAX_DRAW_POINTS
+    fig = report.fit_figure(e)
+    ax, axr = fig.axes[:2]
+    assert all(len(line.get_xdata()) <= report.MAX_DRAW_POINTS for line in ax.get_lines())
+    # the residual rms in the title is that of every sample, not of the drawn ones
+    assert f"rms {e.fit.sigma:.3g}" in axr.get_title()
+    lines = [np.asarray(line.get_ydata()) for line in axr.get_lines()[:-1]]
+    assert lines and all(d.size <= report.MAX_DRAW_POINTS < n for d in lines)
+    drawn = np.concatenate(lines)
+    assert np.nanmax(np.abs(drawn)) == np.nanmax(np.abs(e.fit.residuals))
