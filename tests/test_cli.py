@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -247,6 +248,11 @@ def test_check_and_report_share_the_check_options():
 # --------------------------------------------------------------------------- exit codes
 
 
+def _without_images(html: str) -> str:
+    """The HTML without its embedded images (base64 can spell anything)."""
+    return re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "data:", html)
+
+
 @pytest.mark.parametrize(
     ("log", "extra", "code"),
     [
@@ -268,7 +274,7 @@ def test_report_exits_as_check_does(logs_dir, tmp_path, capsys, log, extra, code
         assert err.count("\n") == 1 and "threshold" in err
         assert not html.exists() and not junit.exists()
     else:
-        text = html.read_text(encoding="utf-8")
+        text = _without_images(html.read_text(encoding="utf-8"))
         assert ("FAIL" in text) == (code == 1)
         root = ET.parse(junit).getroot()
         assert (int(root.get("failures")) > 0) == (code == 1)
@@ -286,7 +292,7 @@ def test_report_threshold_turns_a_pass_into_a_failure(logs_dir, tmp_path, capsys
     code_check = main(["check", "-q", path, *tight])
     code_report = main(["report", "-q", path, "-o", str(html), *tight])
     assert code_check == code_report == 1
-    assert "FAIL" in html.read_text(encoding="utf-8")
+    assert "FAIL" in _without_images(html.read_text(encoding="utf-8"))
 
 
 # --------------------------------------------------------------------------- many files

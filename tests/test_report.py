@@ -304,7 +304,8 @@ def test_cli_report_of_a_table(data_dir: Path, tmp_path, capsys):
     code = main(["report", *args, "-o", str(out)])
     assert code == 1, capsys.readouterr().err
     text = out.read_text(encoding="utf-8")
-    assert text.count("<img") == 2 and "FAIL" in text
+    assert text.count("<img") == 2
+    assert "FAIL" in re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", text)
 
 
 def test_cli_report_to_a_missing_directory_exits_2(logs_dir: Path, tmp_path, capsys):
