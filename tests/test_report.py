@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 from ident import report
@@ -115,8 +116,19 @@ def test_acf_figure_has_the_per_lag_bound(noisy):
     n = e.experiment.t.size
     label = " ".join(t.get_text() for t in ax.get_legend().get_texts())
     assert f"{2.58 / np.sqrt(n):.3g}" in label
-    bars = [p for p in ax.patches if p.get_width() < 1]
-    assert len(bars) >= 25
+    # the bars (one collection per axis) reach the autocorrelation of the residuals
+    from ident.validate import residual_acf
+
+    axes = report._moving(np.asarray(e.fit.yhat))
+    _lags, acf, _bound = residual_acf(np.asarray(e.fit.residuals)[:, axes], nlags=25)
+    acf = np.asarray(acf).reshape(25, -1)
+    colls = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(colls) == acf.shape[1]
+    for j, coll in enumerate(colls):
+        paths = coll.get_paths()
+        assert len(paths) == 25
+        tops = [p.vertices[1, 1] for p in paths]
+        assert np.allclose(tops, acf[:, j])
 
 
 def test_fleet_figures_label_every_ship(fleet):
@@ -162,6 +174,53 @@ def test_position_only_trace_shows_a_velocity(logs_dir: Path):
     assert fig.axes[1].get_ylabel() == "residual [m]"
 
 
+@pytest.mark.parametrize("make", [report.fit_figure, report.acf_figure])
+def test_a_reused_figure_draws_what_a_new_one_does(noisy, make):
+    """Redrawing one figure for each entity (fast) gives the same pixels as new ones."""
+    a, b, c = noisy.files[0].entities
+    fresh = [report.figure_png(make(e)) for e in (b, c)]
+    fig = make(a)
+    for e, want in zip((b, c), fresh, strict=True):
+        again = make(e, reuse=fig)
+        assert again is fig
+        assert report.figure_png(again) == want
+
+
+def test_reuse_of_another_layout_makes_a_new_figure(noisy, tclab):
+    ship = noisy.files[0].entities[0]
+    table = tclab[0].files[0].entities[0]
+    fig = report.fit_figure(ship)
+    other = report.fit_figure(table, reuse=fig)
+    assert other is not fig and len(other.axes) == 3 and len(fig.axes) == 2
+
+
+def _png_size(png: bytes) -> tuple[int, int]:
+    assert png.startswith(PNG_MAGIC) and png[12:16] == b"IHDR"
+    return int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+
+
+def test_figures_have_twice_the_pixels_they_are_shown_at(noisy):
+    text = report.render_report(noisy)
+    tags = _parse(text)
+    assert len(tags.imgs) == 3 * 2 + 2
+    for img in tags.imgs:
+        w, h = int(img["width"]), int(img["height"])
+        png = base64.b64decode(img["src"].split(",", 1)[1])
+        assert _png_size(png) == (report.PIXEL_RATIO * w, report.PIXEL_RATIO * h)
+        assert report.PIXEL_RATIO >= 2 and w >= 500
+
+
+def test_values_with_standard_errors_never_wrap(fleet):
+    result, checks = fleet
+    text = report.render_report(result, checks)
+    assert text.count("±") > 100
+    # every ± sits between non-breaking spaces, and numeric cells do not wrap
+    assert text.count("\u00a0±\u00a0") > 100
+    assert not re.search(r"\s±|±\s", text.replace("\u00a0", ""))
+    css = text.split("<style>", 1)[1].split("</style>", 1)[0]
+    assert re.search(r"th,td\{[^}]*white-space:nowrap", css)
+
+
 # --------------------------------------------------------------------------- the report
 
 
@@ -196,7 +255,7 @@ def test_table_report(tclab, tmp_path):
     text = out.read_text(encoding="utf-8")
     tags = _assert_self_contained(text)
     assert len(tags.imgs) == 2  # fit (with the input) and residual autocorrelation
-    assert "gain K" in text and re.search(r">0\.9\d* ± 0\.00\d+<", text)
+    assert "gain K" in text and re.search(r">0\.9\d*\u00a0±\u00a00\.00\d+<", text)
     assert len(list((tmp_path / "png").glob("*.png"))) == 2
 
 
@@ -238,10 +297,15 @@ def test_cli_report(logs_dir: Path, tmp_path, capsys):
 def test_cli_report_of_a_table(data_dir: Path, tmp_path, capsys):
     out = tmp_path / "t.html"
     csv = data_dir / "tclab" / "initial_models.csv"
-    args = ["report", str(csv), "--time", "Time", "--input", "H1", "--output", "T1"]
-    code = main([*args, "-o", str(out)])
-    assert code == 0, capsys.readouterr().err
-    assert out.read_text(encoding="utf-8").count("<img") == 2
+    args = [str(csv), "--time", "Time", "--input", "H1", "--output", "T1", "-q"]
+    # the real heater's residuals are correlated and second order wins: check exits 1,
+    # and so does report (after writing the report that shows why)
+    assert main(["check", *args]) == 1
+    code = main(["report", *args, "-o", str(out)])
+    assert code == 1, capsys.readouterr().err
+    text = out.read_text(encoding="utf-8")
+    assert text.count("<img") == 2
+    assert "FAIL" in re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", text)
 
 
 def test_cli_report_to_a_missing_directory_exits_2(logs_dir: Path, tmp_path, capsys):
@@ -249,3 +313,37 @@ def test_cli_report_to_a_missing_directory_exits_2(logs_dir: Path, tmp_path, cap
     assert main(["report", str(logs_dir / "rifter_ab.mcap"), "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "cannot write" in err and "Traceback" not in err
+
+
+def test_long_traces_are_drawn_by_their_envelope_only():
+    rng = np.random.default_rng(5)
+    y = rng.normal(size=20_000)
+    y[12_345] = 40.0  # an outlier must stay visible
+    y[777] = np.nan
+    k = report._draw_index(y, max_points=600)
+    assert k.size <= 600 and np.all(np.diff(k) > 0)
+    assert 12_345 in k and 777 not in k
+    assert np.nanargmin(y) in k and np.nanargmax(y) in k
+    # every run of the envelope keeps its own extremes
+    edges = np.linspace(0, y.size, 201).astype(int)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        assert a + np.nanargmax(y[a:b]) in k and a + np.nanargmin(y[a:b]) in k
+    short = np.arange(50.0)
+    assert np.array_equal(report._draw_index(short, max_points=600), np.arange(50))
+
+
+def test_a_long_trace_is_decimated_for_drawing_not_for_statistics(tmp_path):
+    path = tmp_path / "long.mcap"
+    simulate(path, ships=["Rifter"], rate_hz=10.0, noise_v=3.0, seed=8, duration=600.0)
+    (e,) = identify(path).files[0].entities
+    n = e.experiment.t.size
+    assert n > 1.5 * report.MAX_DRAW_POINTS
+    fig = report.fit_figure(e)
+    ax, axr = fig.axes[:2]
+    assert all(len(line.get_xdata()) <= report.MAX_DRAW_POINTS for line in ax.get_lines())
+    # the residual rms in the title is that of every sample, not of the drawn ones
+    assert f"rms {e.fit.sigma:.3g}" in axr.get_title()
+    lines = [np.asarray(line.get_ydata()) for line in axr.get_lines()[:-1]]
+    assert lines and all(d.size <= report.MAX_DRAW_POINTS < n for d in lines)
+    drawn = np.concatenate(lines)
+    assert np.nanmax(np.abs(drawn)) == np.nanmax(np.abs(e.fit.residuals))
