@@ -103,6 +103,16 @@ def _diagblocks(big: NDArray, k: int) -> NDArray:
 # --------------------------------------------------------------------------- the data
 
 
+def _median(x: NDArray) -> float:
+    """``np.median`` of a 1-D float array without NaN, by one partition (same value)."""
+    n = x.size
+    h = n // 2
+    if n % 2:
+        return float(np.partition(x, h)[h])
+    part = np.partition(x, (h - 1, h))
+    return float(0.5 * (part[h - 1] + part[h]))
+
+
 class _Data:
     """One trace prepared for filtering (internal; mutable glitch bookkeeping)."""
 
@@ -120,17 +130,28 @@ class _Data:
         self.ref = ref  # (k, m) added back to the measured state components
         self.ok = np.logical_and.reduce(np.isfinite(self.zt.reshape(-1, self.n)), axis=0)
         steps = self.dt[1:]
-        self.dt0 = float(np.median(steps)) if steps.size else 1.0
+        self.dt0 = _median(steps) if steps.size else 1.0
         self.regular = np.r_[False, np.abs(steps - self.dt0) <= REGULAR_RTOL * self.dt0]
         self.skip = np.zeros(self.n, dtype=bool)  # outliers: update skipped
         self.inflate: dict[int, NDArray] = {}  # jumps: (k, d) variances added to Q
         self.reset: set[int] = set()  # jumps that re-open the whole state
         self.cleared: set[int] = set()  # large innovations explained by a command change
-        self.diffuse = self._diffuse_variances()
+        self._diffuse: NDArray | None = None
 
     @property
     def usable(self) -> NDArray:
         return self.ok & ~self.skip
+
+    @property
+    def diffuse(self) -> NDArray:
+        """Prior variances of a fresh start, (k, d): computed when a piece first needs them."""
+        if self._diffuse is None:
+            self._diffuse = self._diffuse_variances()
+        return self._diffuse
+
+    @diffuse.setter
+    def diffuse(self, value: NDArray) -> None:
+        self._diffuse = value
 
     def _diffuse_variances(self) -> NDArray:
         """Prior variances that let the first samples decide the state, (k, d).

@@ -99,12 +99,20 @@ def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
 
 
 def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
-    """Steady-state gains of every axis at the median step."""
-    d, H = data.d, data.H
+    """Steady-state gains of every axis at the median step.
+
+    Axes with equal process and measurement noise share one :class:`_Gains` (the same
+    object), which lets :func:`_ss_forward` and :func:`_ss_backward` filter them together.
+    """
+    d, m, H = data.d, data.m, data.H
+    keys = [(float(q[a]), *map(float, data.r_var[a])) for a in range(data.k)]
+    uniq = list(dict.fromkeys(keys))
     F, Q1 = _transition(np.array([data.dt0]), d)
-    R = data.r_var[:, :, None] * np.eye(data.m)
-    P = _riccati(F[0], H, q[:, None, None] * Q1[0], R)
-    return [_gains(F[0], H, R[a], P[a]) for a in range(data.k)]
+    qu = np.array([u[0] for u in uniq])
+    R = np.array([u[1:] for u in uniq])[:, :, None] * np.eye(m)
+    P = _riccati(F[0], H, qu[:, None, None] * Q1[0], R)
+    made = [_gains(F[0], H, R[j], P[j]) for j in range(len(uniq))]
+    return [made[uniq.index(key)] for key in keys]
 
 
 def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
@@ -118,7 +126,10 @@ def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
     A = ikh @ F
     HF = H @ F
     Qm = HF.T @ S_inv @ HF
-    Lam_inf = linalg.solve_discrete_lyapunov(A.T, Qm)
+    # Lam = A' Lam A + Qm: the d^2 x d^2 linear system (what scipy's
+    # solve_discrete_lyapunov solves for small systems, without its overheads)
+    kron = np.eye(d * d) - np.kron(A.T, A.T)
+    Lam_inf = np.linalg.solve(kron, Qm.reshape(-1)).reshape(d, d)
     Bb = -HF.T @ S_inv  # lambda[k-1] = A' lambda[k] + Bb nu[k]
     fnum, fden = _transfer(A, K, A, K)
     bnum, bden = _transfer(A.T, Bb, -P_post, np.zeros((d, m)))
@@ -183,27 +194,40 @@ def _power_stack(A: NDArray, count: int) -> NDArray:
     return out
 
 
-def _powers(A: NDArray, x0: NDArray, n: int, first: int) -> NDArray:
-    """Rows ``A^(j + first) x0`` for ``j = 0, 1, ...`` until they vanish (at most n rows).
+def _free_response(den: NDArray, head: NDArray, n: int, rho: float) -> NDArray:
+    """Free response of a system with characteristic polynomial ``den``, shape (..., L).
 
-    The rows after the returned ones are zero to rounding.
+    ``head`` (..., d) holds its first ``d`` values (``C A^j x0`` for ``j < d``); by
+    Cayley-Hamilton the rest follow ``den``'s recurrence, which
+    :func:`scipy.signal.lfilter` runs from the equivalent initial conditions (direct
+    form II transposed: ``zi[r] = sum_(s <= r) den[s] head[r - s]``). ``L`` is ``n`` or
+    fewer: after it the response has fallen below ``1e-20`` of its start (spectral
+    radius ``rho``), zero to rounding.
     """
-    d = A.shape[0]
-    out = np.zeros((n, d))
-    scale = float(np.linalg.norm(x0))
-    if scale == 0.0 or n == 0:
-        return out[:0]
-    block = 64
-    stack = _power_stack(A, block)
-    step = A @ stack[-1]
-    v = np.linalg.matrix_power(A, first) @ x0
-    for lo in range(0, n, block):
-        hi = min(lo + block, n)
-        out[lo:hi] = stack[: hi - lo] @ v
-        v = step @ v
-        if float(np.linalg.norm(v)) < 1e-20 * scale:
-            return out[:hi]
-    return out
+    d = den.size - 1
+    if not np.any(head):
+        return np.zeros((*head.shape[:-1], 0))
+    if rho <= 0.0:
+        length = d
+    elif rho >= 1.0:
+        length = n
+    else:
+        length = d + math.ceil(math.log(1e-20) / math.log(rho)) + 16
+    length = min(n, length)
+    lead = head.shape[:-1]
+    head = head.reshape(-1, d)
+    zi = np.empty(head.shape)
+    for r in range(d):
+        zi[:, r] = head[:, r::-1] @ den[: r + 1]
+    y = signal.lfilter([1.0], den, np.zeros((head.shape[0], length)), axis=-1, zi=zi)[0]
+    return y.reshape(*lead, length)
+
+
+def _groups(gains: list[_Gains]) -> list[tuple[slice, _Gains]]:
+    """Axis slices filtered together: all axes when they share their gains, else each."""
+    if all(g is gains[0] for g in gains):
+        return [(slice(0, len(gains)), gains[0])]
+    return [(slice(a, a + 1), g) for a, g in enumerate(gains)]
 
 
 def _plan(
@@ -297,16 +321,23 @@ def _ss_forward(
     data: _Data, gains: list[_Gains], piece: _Piece, prev, out: _Pass, fill: bool
 ) -> None:
     lo, hi = piece.lo, piece.hi
-    n = hi - lo
+    n, d = hi - lo, data.d
     z = _fill_missing(data, lo, hi) if fill else data.zt[:, :, lo:hi]
     x_init = data.poly_state(lo, hi) if prev is None else prev[0]
     nu = np.empty((data.k, data.m, n))
-    for a, g in enumerate(gains):
-        x = _filter_bank(g.fwd, z[a], out.xf[a, :, lo:hi])  # (d, n), in place
-        h = _powers(g.A, x_init[a], n, first=1)
-        x[:, : h.shape[0]] += h.T
-        nu[a, :, 0] = z[a, :, 0] - g.HF @ x_init[a]
-        np.subtract(z[a, :, 1:], np.einsum("rd,dn->rn", g.HF, x[:, :-1]), out=nu[a, :, 1:])
+    for ax, g in _groups(gains):
+        x = _filter_bank(g.fwd, z[ax], out.xf[ax, :, lo:hi])  # (ka, d, n), in place
+        # the free response A^(j+1) x_init, component by component
+        x0 = x_init[ax]  # (ka, d)
+        head = np.empty((x0.shape[0], d, d))  # (axis, component, j)
+        v = x0
+        for j in range(d):
+            v = v @ g.A.T
+            head[:, :, j] = v
+        h = _free_response(g.fwd[1], head, n, g.rho)
+        x[:, :, : h.shape[-1]] += h
+        nu[ax, :, 0] = z[ax, :, 0] - x0 @ g.HF.T
+        np.subtract(z[ax, :, 1:], np.matmul(g.HF, x[:, :, :-1]), out=nu[ax, :, 1:])
     out.P_end[hi - 1] = np.stack([g.P_post for g in gains])
     piece.store = {"gains": gains, "nu": nu}
     unusable = ~data.usable[lo:hi]
@@ -316,23 +347,26 @@ def _ss_forward(
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
 
 
-def _filter_bank(tf: tuple[NDArray, NDArray], u: NDArray, out: NDArray) -> NDArray:
-    """Outputs ``sum_j num[j, i](z) / den(z) u[j]`` for inputs ``u`` (m, n) into ``out`` (d, n).
+def _filter_bank(
+    tf: tuple[NDArray, NDArray], u: NDArray, out: NDArray, add: bool = False
+) -> NDArray:
+    """Outputs ``sum_j num[j, i](z) / den(z) u[:, j]`` for inputs ``u`` (ka, m, n).
 
-    The all-pole part runs once per input (:func:`scipy.signal.lfilter`); the
-    numerators, which share it, are short convolutions of its output, written
-    straight into ``out`` (which is returned).
+    Written into (``add``: added to) ``out`` (ka, d, n), which is returned. The
+    all-pole part runs once per input, all axes in one :func:`scipy.signal.lfilter`
+    call; the numerators, which share it, are short convolutions of its output.
     """
     num, den = tf
-    m, n = u.shape
+    ka, m, n = u.shape
     for j in range(m):
-        w = signal.lfilter([1.0], den, u[j])
-        for i in range(num.shape[1]):
-            c = np.convolve(w, num[j, i])[:n]
-            if j:
-                out[i] += c
-            else:
-                out[i] = c
+        w = signal.lfilter([1.0], den, u[:, j, :], axis=-1)
+        for a in range(ka):
+            for i in range(num.shape[1]):
+                c = np.convolve(w[a], num[j, i])[:n]
+                if j or add:
+                    out[a, i] += c
+                else:
+                    out[a, i] = c
     return out
 
 
@@ -367,7 +401,9 @@ def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) ->
 def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
     """Smooth in place: fills ``fw.xs`` and ``fw.var_s``."""
     n, k, d = data.n, data.k, data.d
-    fw.xs = np.empty((k, d, n))
+    # the smoothed means overwrite the filtered ones piece by piece, last piece first
+    # (each piece reads the filtered means of its own samples only)
+    fw.xs = fw.xf
     fw.var_s = np.empty((k, d, n))
     nxt = None  # (x_s, P_s) at the first sample of the following chained piece
     for pi in range(len(fw.pieces) - 1, -1, -1):
@@ -385,40 +421,55 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     gains: list[_Gains] = piece.store["gains"]
     nu = piece.store["nu"]  # including those of interpolated samples
     first_P = np.empty((k, d, d))
+    lam = np.zeros((k, d))  # adjoint at the stretch's end: zero, or from the next piece
+    Lam = np.zeros((k, d, d))
     if nxt is not None:
         F, Q = _step_matrices(data, q, hi, hi + 1, False)
-    for a, g in enumerate(gains):
-        P_post = g.P_post
-        lam = np.zeros(d)
-        Lam = np.zeros((d, d))
-        if nxt is not None:
+        for a, g in enumerate(gains):
             # one RTS step from the next piece's smoothed state gives the adjoint at hi-1
-            Fb, Qb = F[0, a], Q[0, a]
+            P_post, Fb, Qb = g.P_post, F[0, a], Q[0, a]
             xpost = fw.xf[a, :, hi - 1]
             Ppred = Fb @ P_post @ Fb.T + Qb
             G = P_post @ Fb.T @ np.linalg.inv(Ppred)
             xs_end = xpost + G @ (nxt[0][a] - Fb @ xpost)
             Ps_end = P_post + G @ (nxt[1][a] - Ppred) @ G.T
             Pinv = np.linalg.inv(P_post)
-            lam = -Pinv @ (xs_end - xpost)
-            Lam = Pinv @ (P_post - Ps_end) @ Pinv
-            Lam = 0.5 * (Lam + Lam.T)
-        y = _filter_bank(g.bwd, nu[a, :, ::-1], np.empty((d, n)))  # reversed in time
-        h = _powers(g.A.T, lam, n, first=0)
-        y[:, : h.shape[0]] -= P_post @ h.T
-        np.add(fw.xf[a, :, lo:hi], y[:, ::-1], out=fw.xs[a, :, lo:hi])
+            lam[a] = -Pinv @ (xs_end - xpost)
+            La = Pinv @ (P_post - Ps_end) @ Pinv
+            Lam[a] = 0.5 * (La + La.T)
+    for ax, g in _groups(gains):
+        P_post = g.P_post
+        # x_s = x_post + (the backward filter over the reversed innovations), in place
+        y = fw.xs[ax, :, lo:hi][:, :, ::-1]
+        _filter_bank(g.bwd, nu[ax, :, ::-1], y, add=True)
+        if nxt is not None:
+            # the free response -P_post (A')^j lam, component by component
+            head = np.empty((y.shape[0], d, d))
+            v = lam[ax]
+            for j in range(d):
+                head[:, :, j] = -v @ P_post.T
+                v = v @ g.A
+            h = _free_response(g.bwd[1], head, n, g.rho)
+            y[:, :, : h.shape[-1]] += h
         # smoothed covariance: exact from the end until it reaches its steady value
-        var = fw.var_s[a, :, lo:hi]
         tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
-        E0 = Lam - g.Lam_inf
         steady = np.diagonal(P_post - P_post @ g.Lam_inf @ P_post)
-        var[:] = steady[:, None]
-        corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end backwards
-        if corr.shape[0]:
-            var[:, n - corr.shape[0] :] -= corr[::-1].T
-        Lam_first = g.Lam_inf
-        if corr.shape[0] == n:  # not converged over the stretch: its first sample exactly
-            Apn = np.linalg.matrix_power(g.A, n - 1)
-            Lam_first = g.Lam_inf + Apn.T @ E0 @ Apn
-        first_P[a] = P_post - P_post @ Lam_first @ P_post
+        axes = range(ax.start, ax.stop)
+        shared = nxt is None  # Lam = 0 on every axis: one correction for the group
+        for a in axes:
+            var = fw.var_s[a, :, lo:hi]
+            if shared and a > ax.start:
+                var[:] = fw.var_s[ax.start, :, lo:hi]
+                first_P[a] = first_P[ax.start]
+                continue
+            E0 = Lam[a] - g.Lam_inf
+            var[:] = steady[:, None]
+            corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end backwards
+            if corr.shape[0]:
+                var[:, n - corr.shape[0] :] -= corr[::-1].T
+            Lam_first = g.Lam_inf
+            if corr.shape[0] == n:  # not converged over the stretch: its first sample exactly
+                Apn = np.linalg.matrix_power(g.A, n - 1)
+                Lam_first = g.Lam_inf + Apn.T @ E0 @ Apn
+            first_P[a] = P_post - P_post @ Lam_first @ P_post
     return fw.xs[:, :, lo].copy(), first_P
