@@ -119,7 +119,9 @@ class _Data:
     def __init__(self, t: NDArray, z: NDArray, d: int, H: NDArray, r_var: NDArray, ref: NDArray):
         self.t = t
         self.n = t.size
-        self.dt = np.r_[np.nan, np.diff(t)]
+        self.dt = np.empty(self.n)
+        self.dt[:1] = np.nan
+        np.subtract(t[1:], t[:-1], out=self.dt[1:])
         self.z = z  # (n, k, m), centred
         self.zt = np.ascontiguousarray(z.transpose(1, 2, 0))  # (k, m, n)
         self.k = z.shape[1]
@@ -131,7 +133,8 @@ class _Data:
         self.ok = np.logical_and.reduce(np.isfinite(self.zt.reshape(-1, self.n)), axis=0)
         steps = self.dt[1:]
         self.dt0 = _median(steps) if steps.size else 1.0
-        self.regular = np.r_[False, np.abs(steps - self.dt0) <= REGULAR_RTOL * self.dt0]
+        self.regular = np.zeros(self.n, dtype=bool)
+        np.less_equal(np.abs(steps - self.dt0), REGULAR_RTOL * self.dt0, out=self.regular[1:])
         self.skip = np.zeros(self.n, dtype=bool)  # outliers: update skipped
         self.inflate: dict[int, NDArray] = {}  # jumps: (k, d) variances added to Q
         self.reset: set[int] = set()  # jumps that re-open the whole state

@@ -52,6 +52,7 @@ class _Gains:
     HF: NDArray
     rho: float  # spectral radius of A
     fwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): z -> x_post
+    fwd_hf: NDArray  # (m, m, d+1): z -> H F x_post, the next prediction of z (same den)
     bwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): reversed innovations -> x_s - x_post
     Lam_inf: NDArray  # steady adjoint information (Bryson-Frazier)
     Qm: NDArray  # F' H' S^-1 H F
@@ -143,6 +144,7 @@ def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
         HF=HF,
         rho=rho,
         fwd=(fnum, fden),
+        fwd_hf=np.einsum("ri,jik->jrk", HF, fnum),
         bwd=(bnum, bden),
         Lam_inf=Lam_inf,
         Qm=Qm,
@@ -279,7 +281,10 @@ def _forward(
     burn_cap: int | None = None,
 ) -> _Pass:
     n, k, d, m = data.n, data.k, data.d, data.m
-    if gains is None and method != "filterpy":
+    # (auto: a trace too short for a steady stretch after the shortest burn-in goes
+    # through filterpy whole, as its plan would say, without the gains)
+    short = method == "auto" and n < d + 1 + _STEADY_MIN
+    if gains is None and method != "filterpy" and not short:
         gains = _all_gains(data, q)
     pieces = _plan(data, gains, method, burn_cap)
     out = _Pass(
@@ -326,7 +331,8 @@ def _ss_forward(
     x_init = data.poly_state(lo, hi) if prev is None else prev[0]
     nu = np.empty((data.k, data.m, n))
     for ax, g in _groups(gains):
-        x = _filter_bank(g.fwd, z[ax], out.xf[ax, :, lo:hi])  # (ka, d, n), in place
+        x = out.xf[ax, :, lo:hi]  # (ka, d, n), written in place
+        _forward_bank(g, z[ax], x, nu[ax])
         # the free response A^(j+1) x_init, component by component
         x0 = x_init[ax]  # (ka, d)
         head = np.empty((x0.shape[0], d, d))  # (axis, component, j)
@@ -337,7 +343,8 @@ def _ss_forward(
         h = _free_response(g.fwd[1], head, n, g.rho)
         x[:, :, : h.shape[-1]] += h
         nu[ax, :, 0] = z[ax, :, 0] - x0 @ g.HF.T
-        np.subtract(z[ax, :, 1:], np.matmul(g.HF, x[:, :, :-1]), out=nu[ax, :, 1:])
+        tail = min(h.shape[-1], n - 1)
+        nu[ax, :, 1 : 1 + tail] -= np.matmul(g.HF, h[:, :, :tail])
     out.P_end[hi - 1] = np.stack([g.P_post for g in gains])
     piece.store = {"gains": gains, "nu": nu}
     unusable = ~data.usable[lo:hi]
@@ -345,6 +352,34 @@ def _ss_forward(
         nu = nu.copy()
         nu[:, :, unusable] = np.nan
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
+
+
+def _forward_bank(g: _Gains, z: NDArray, x: NDArray, nu: NDArray) -> None:
+    """The steady forward filter's forced response to ``z`` (ka, m, n), in place.
+
+    Writes the filtered states into ``x`` (ka, d, n) and the innovations
+    ``z[k] - H F x[k-1]`` into ``nu[:, :, 1:]`` (ka, m, n) (without the free response
+    of the initial state, which the caller adds, nor ``nu[:, :, 0]``). As in
+    :func:`_filter_bank`, one all-pole pass per input for all axes, then short
+    convolutions: one per state component and one per predicted measurement.
+    """
+    (num, den), hnum = g.fwd, g.fwd_hf
+    ka, m, n = z.shape
+    for j in range(m):
+        w = signal.lfilter([1.0], den, z[:, j, :], axis=-1)
+        for a in range(ka):
+            for i in range(num.shape[1]):
+                c = np.convolve(w[a], num[j, i])[:n]
+                if j:
+                    x[a, i] += c
+                else:
+                    x[a, i] = c
+            for r in range(m):
+                c = np.convolve(w[a], hnum[j, r])[: n - 1]
+                if j:
+                    nu[a, r, 1:] -= c
+                else:
+                    np.subtract(z[a, r, 1:], c, out=nu[a, r, 1:])
 
 
 def _filter_bank(
@@ -454,17 +489,14 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         # smoothed covariance: exact from the end until it reaches its steady value
         tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
         steady = np.diagonal(P_post - P_post @ g.Lam_inf @ P_post)
-        axes = range(ax.start, ax.stop)
+        fw.var_s[ax, :, lo:hi] = steady[None, :, None]
         shared = nxt is None  # Lam = 0 on every axis: one correction for the group
-        for a in axes:
+        corr = None
+        for a in range(ax.start, ax.stop):
             var = fw.var_s[a, :, lo:hi]
-            if shared and a > ax.start:
-                var[:] = fw.var_s[ax.start, :, lo:hi]
-                first_P[a] = first_P[ax.start]
-                continue
             E0 = Lam[a] - g.Lam_inf
-            var[:] = steady[:, None]
-            corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end backwards
+            if corr is None or not shared:
+                corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end back
             if corr.shape[0]:
                 var[:, n - corr.shape[0] :] -= corr[::-1].T
             Lam_first = g.Lam_inf
