@@ -14,8 +14,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
-from ident.smooth_kalman import JUMP_SIGMA, _check_time, _counted, _Data, _Pass
-from ident.smooth_steady import _forward
+from ident.smooth_kalman import (
+    JUMP_SIGMA,
+    _check_time,
+    _counted,
+    _Data,
+    _Pass,
+    _rdiag,
+    _transition,
+)
+from ident.smooth_steady import _STEADY_MIN, _forward
 
 __all__ = ["estimate_noise"]
 
@@ -192,23 +200,83 @@ def _window(data: _Data, lo: int, hi: int) -> _Data:
     return w
 
 
+def _batch_loglik(data: _Data, q: NDArray, cap: float) -> NDArray:
+    """Capped log-likelihoods of one fresh Kalman filter per row of ``q`` (g, k): (g, k).
+
+    The filter filterpy's ``batch_filter`` runs from the diffuse prior over the whole
+    trace (predict, then a Joseph-form update at usable samples), and the terms
+    :func:`_loglik` sums, for all rows and axes at once (the axes are independent
+    blocks of filterpy's state): the search's grid in one pass over the samples
+    instead of one filterpy run per grid point. Equal to those runs to rounding.
+    """
+    g, k, d, m, n = q.shape[0], data.k, data.d, data.m, data.n
+    dt = data.dt.copy()
+    dt[0] = 0.0  # a fresh start: the first step only updates the prior
+    F, Q1 = _transition(dt, d)  # (n, d, d)
+    Qs = q[:, None, :, None, None] * Q1[None, :, None]  # (g, n, k, d, d)
+    for i, add in data.inflate.items():  # as _step_matrices: jumps inflate Q
+        if 0 < i < n:
+            Qs[:, i] += add[:, :, None] * np.eye(d)
+    H, R = data.H, _rdiag(data)  # (m, d), (k, m, m)
+    x = np.broadcast_to(data.first_state(0), (g, k, d)).copy()
+    P = np.broadcast_to(data.diffuse[:, :, None] * np.eye(d), (g, k, d, d)).copy()
+    eye = np.eye(d)
+    use, counted = data.usable, _counted(data)
+    total = np.zeros((g, k))
+    for i in range(n):
+        Fi = F[i]  # (d, d)
+        x = x @ Fi.T
+        P = Fi @ P @ Fi.T + Qs[:, i]
+        if not use[i]:
+            continue
+        nu = data.z[i] - x @ H.T  # (g, k, m)
+        PHT = P @ H.T  # (g, k, d, m)
+        S = H @ PHT + R
+        SI = np.linalg.inv(S)
+        if counted[i]:
+            if m == 1:
+                mahal = np.square(nu[..., 0] / np.sqrt(S[..., 0, 0]))
+                logdet = np.log(2.0 * np.pi * S[..., 0, 0])
+            else:
+                mahal = np.einsum("gki,gkij,gkj->gk", nu, SI, nu)
+                logdet = np.linalg.slogdet(2.0 * np.pi * S)[1]
+            total -= 0.5 * (np.minimum(mahal, cap) + logdet)
+        K = PHT @ SI
+        x = x + np.einsum("gkdm,gkm->gkd", K, nu)
+        IKH = eye - K @ H
+        P = IKH @ P @ np.swapaxes(IKH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    return total
+
+
 def _search_q(data: _Data, method: str) -> NDArray:
     """Per-axis process noise maximising the (capped) log-likelihood."""
     views = _search_views(data)
     k = data.k
+    # method auto on a trace too short for a steady stretch: filterpy over all of it,
+    # which _batch_loglik runs for many process noises at once
+    batched = method == "auto" and all(v.n < v.d + 1 + _STEADY_MIN for v in views)
+
+    def scores(rows: list[NDArray]) -> list[NDArray]:
+        qs = np.array([_bandwidth_to_q(data, r) for r in rows])  # (g, k)
+        if batched:
+            total = sum(_batch_loglik(v, qs, _SEARCH_CAP) for v in views)
+            return list(total)
+        out = []
+        for q in qs:
+            total = np.zeros(k)
+            for v in views:
+                fw = _forward(v, q, method, burn_cap=_SEARCH_BURN)
+                total += _loglik(v, fw, _SEARCH_CAP)
+            out.append(total)
+        return out
 
     def score(log10_b: NDArray) -> NDArray:
-        q = _bandwidth_to_q(data, log10_b)
-        total = np.zeros(k)
-        for v in views:
-            fw = _forward(v, q, method, burn_cap=_SEARCH_BURN)
-            total += _loglik(v, fw, _SEARCH_CAP)
-        return total
+        return scores([log10_b])[0]
 
     lo_b, hi_b = _LOG10_BANDWIDTH
     grid = np.arange(lo_b, hi_b + 1e-9, _GRID_STEP)
     xs = [np.full(k, g) for g in grid]
-    ll = [score(x) for x in xs]
+    ll = scores(xs)
     # then parabolic steps through the best point and its nearest evaluated neighbours
     for _ in range(_PARABOLA_STEPS):
         X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)  # (e, k)
