@@ -30,6 +30,8 @@ must agree within ``1e-6`` times that quantity's largest absolute value. The che
 worst relative difference is printed and the run fails (exit 1) if it is exceeded.
 
 Targets (issue 10 item 6): core ratio >= 300 and steady-state core >= 5 M samples/s.
+The ratios hold under load (both sides slowed alike); the absolute samples/s do not,
+so the load average (1, 5, 15 min) is printed at the start and at the end of the run.
 """
 
 from __future__ import annotations
@@ -154,7 +156,7 @@ def main() -> int:
     n, repeat = args.samples, args.repeat
     print(
         f"bench_smooth: 3 axes, position measured, 10 Hz, {NOISE_M:g} m noise; numpy "
-        f"{np.__version__}; {os.cpu_count()} cores (shared: figures measured under load)"
+        f"{np.__version__}; {os.cpu_count()} cores; load average {_load()} at the start"
     )
 
     t, z = trace(n)
@@ -207,7 +209,15 @@ def main() -> int:
         f"{TARGET_RATE / 1e6:g} M samples/s: {core_rate / 1e6:.2f} M "
         f"({'met' if core_rate >= TARGET_RATE else 'not met'})"
     )
+    print(f"load average {_load()} at the end (absolute samples/s depend on it)")
     return 0 if ok else 1
+
+
+def _load() -> str:
+    try:
+        return "/".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:  # not available on this platform
+        return "unknown"
 
 
 if __name__ == "__main__":

@@ -232,7 +232,7 @@ def _batch_loglik(data: _Data, q: NDArray, cap: float) -> NDArray:
         nu = data.z[i] - x @ H.T  # (g, k, m)
         PHT = P @ H.T  # (g, k, d, m)
         S = H @ PHT + R
-        SI = np.linalg.inv(S)
+        SI = 1.0 / S if m == 1 else np.linalg.inv(S)
         if counted[i]:
             if m == 1:
                 mahal = np.square(nu[..., 0] / np.sqrt(S[..., 0, 0]))
