@@ -410,3 +410,58 @@ def test_closed_form_transfer_functions_match_scipy():
     P = _power_stack(A, 70)
     for j in (0, 1, 2, 33, 69):
         np.testing.assert_allclose(P[j], np.linalg.matrix_power(A, j), atol=1e-12)
+
+
+def test_free_response_from_initial_conditions_matches_matrix_powers():
+    from ident.smooth_steady import _free_response, _transfer
+
+    rng = np.random.default_rng(18)
+    for d in (2, 3):
+        A = 0.3 * rng.standard_normal((d, d))
+        A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))  # spectral radius 0.9
+        C = rng.standard_normal((4, d))
+        x0 = rng.standard_normal(d)
+        den = _transfer(A, np.eye(d), np.eye(d), np.zeros((d, d)))[1]
+        powers = [np.linalg.matrix_power(A, j) for j in range(600)]
+        ref = np.array([C @ P @ x0 for P in powers]).T  # (4, 600)
+        head = ref[:, :d]
+        h = _free_response(den, head[None], 600, 0.9)[0]
+        assert 0 < h.shape[-1] < 600  # stops once the response is zero to rounding
+        np.testing.assert_allclose(h, ref[:, : h.shape[-1]], atol=1e-12 * np.abs(ref).max())
+        assert np.abs(ref[:, h.shape[-1] :]).max() < 1e-18 * np.abs(ref).max()
+        assert _free_response(den, np.zeros((1, 4, d)), 600, 0.9).shape == (1, 4, 0)
+
+
+def test_median_by_partition_equals_numpy():
+    from ident.smooth_kalman import _median
+
+    rng = np.random.default_rng(19)
+    for n in (1, 2, 3, 10, 11, 1000, 1001):
+        x = rng.standard_normal(n)
+        assert _median(x) == float(np.median(x))
+    steps = np.diff(np.arange(20_001) * 0.1)
+    assert _median(steps) == float(np.median(steps))
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_batched_search_likelihood_equals_filterpy_runs(d):
+    # the process-noise search of a short trace evaluates its grid in one batched
+    # pass; each row must equal the filterpy run at that process noise
+    from ident.smooth_kalman import _Data
+    from ident.smooth_noise import _SEARCH_CAP, _batch_loglik, _loglik
+    from ident.smooth_steady import _forward
+
+    rng = np.random.default_rng(20 + d)
+    t = np.arange(90.0)
+    z = np.cumsum(np.cumsum(rng.standard_normal((90, 3)), axis=0), axis=0)
+    z += rng.standard_normal((90, 3))
+    z[30] = np.nan  # a missing sample: prediction only
+    zc = (z - z[0])[:, :, None]
+    data = _Data(t, zc, d, np.eye(1, d), np.array([[1.0], [4.0], [0.25]]), zc[0])
+    data.skip[40] = True  # an outlier: update skipped
+    data.inflate[60] = np.full((3, d), 50.0)  # a jump: inflated process noise
+    qs = np.array([[0.01, 1.0, 100.0], [1.0, 1e-4, 1e4], [30.0, 30.0, 30.0]])
+    got = _batch_loglik(data, qs, _SEARCH_CAP)
+    for row, q in zip(got, qs, strict=True):
+        ref = _loglik(data, _forward(data, q, "filterpy"), _SEARCH_CAP)
+        np.testing.assert_allclose(row, ref, rtol=1e-12)
