@@ -22,53 +22,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import model
+from ident.estimate import Estimate
+from ident.numeric import finite_or_none, is_positive_finite
 
-__all__ = ["Estimate", "MassInertia", "derive_mass_inertia", "propagate"]
-
-
-@dataclass(frozen=True, slots=True)
-class Estimate:
-    """A value with its standard error, or only a bound when that is all the data give.
-
-    Attributes
-    ----------
-    value : float or None
-        None when the quantity is not identifiable.
-    stderr : float or None
-    upper_bound : float or None
-        Set (with ``value=None``) when the data bound the quantity only from above.
-    """
-
-    value: float | None
-    stderr: float | None = None
-    upper_bound: float | None = None
-
-    def to_dict(self) -> dict:
-        if self.value is None and self.upper_bound is not None:
-            return {"value": None, "upper_bound": _f(self.upper_bound)}
-        return {"value": _f(self.value), "stderr": _f(self.stderr)}
-
-    def __format__(self, spec: str) -> str:
-        if self.value is None:
-            if self.upper_bound is not None:
-                return f"< {self.upper_bound:{spec or '.4g'}}"
-            return "n/a"
-        s = f"{self.value:{spec or '.6g'}}"
-        if self.stderr is not None and math.isfinite(self.stderr):
-            s += f" ± {self.stderr:.2g}"
-        return s
-
-
-def finite_or_none(x: float | None) -> float | None:
-    """``x`` as a float when finite, else None (JSON has no NaN or infinity)."""
-    return _f(x)
-
-
-def _f(x: float | None) -> float | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
+__all__ = [
+    "Estimate",
+    "MassInertia",
+    "declared_attributes",
+    "derive_mass_inertia",
+    "finite_or_none",
+    "propagate",
+]
 
 
 def propagate(fun, x: NDArray, cov: NDArray) -> tuple[float, float]:
@@ -185,7 +149,7 @@ def derive_mass_inertia(
             "module",
         )
     tb, itb = tau_base
-    if declared_mass_kg is not None and declared_mass_kg > 0:
+    if is_positive_finite(declared_mass_kg):
         cov = cov_of([itb])
         se_tau = math.sqrt(max(cov[0, 0], 0.0))
         inertia = model.inertia_from_tau(tb, declared_mass_kg)
@@ -206,3 +170,36 @@ def derive_mass_inertia(
         notes.append("mass: no usable propulsion-module segment and no declared mass")
     notes.append("inertia modifier: needs the mass (tau gives only the product I * M)")
     return MassInertia(None, None, None, tuple(notes), "none")
+
+
+def declared_attributes(attributes: dict | None) -> tuple[dict, list[str]]:
+    """Declared attributes with unusable numbers set aside, and a note for each.
+
+    Parameters
+    ----------
+    attributes : dict or None
+        ``type_name``, ``mass_kg``, ``inertia_modifier``, ``max_velocity_mps`` as the
+        log declares them.
+
+    Returns
+    -------
+    attributes : dict
+        The same keys; a number that is not finite and positive (or a non-string
+        type name) is replaced by None.
+    notes : list of str
+    """
+    out = dict(attributes or {})
+    notes = []
+    for key in ("mass_kg", "inertia_modifier", "max_velocity_mps"):
+        value = out.get(key)
+        if value is None:
+            continue
+        if is_positive_finite(value):
+            out[key] = float(value)
+            continue
+        notes.append(f"declared {key} {value!r} is not a positive number: ignored")
+        out[key] = None
+    if out.get("type_name") is not None and not isinstance(out["type_name"], str):
+        notes.append(f"declared type_name {out['type_name']!r} is not a string: ignored")
+        out["type_name"] = None
+    return out, notes

@@ -7,13 +7,17 @@ already catch ``OSError`` or ``ValueError`` keep working::
     IdentError
      ├── LogReadError(IdentError, OSError)          file missing, empty, not MCAP, truncated
      │    └── CorruptLogError(LogReadError)          CRC mismatch or malformed record
+     ├── OutputError(IdentError, OSError)           an output file cannot be written
      ├── TopicNotFoundError(IdentError, KeyError)   a required topic is absent
      ├── EntityNotFoundError(IdentError, KeyError)  --entity names no entity in the log
      ├── SchemaMismatchError(IdentError, ValueError) a message does not match its schema
      ├── InvalidDataError(IdentError, ValueError)    NaN/inf, time going backwards, duplicates
      ├── InsufficientDataError(IdentError, ValueError) too little data or no excitation
      ├── CatalogueError(IdentError, ValueError)      a ship catalogue or flight plan is malformed
-     └── ConfigError(IdentError, ValueError)         bad thresholds or command-line usage
+     ├── ConfigError(IdentError, ValueError)         bad thresholds or command-line usage
+     └── UsageError(IdentError, ValueError)          an API call with unusable values
+                                                    (a result of the wrong kind, a
+                                                    parameter vector of the wrong size)
 
     IdentWarning(UserWarning)
      └── DataLossWarning(IdentWarning)              a cut log: messages were lost
@@ -32,8 +36,10 @@ __all__ = [
     "InsufficientDataError",
     "InvalidDataError",
     "LogReadError",
+    "OutputError",
     "SchemaMismatchError",
     "TopicNotFoundError",
+    "UsageError",
 ]
 
 
@@ -50,6 +56,10 @@ class LogReadError(IdentError, OSError):
 
 class CorruptLogError(LogReadError):
     """A record of the log fails its CRC or cannot be parsed."""
+
+
+class OutputError(IdentError, OSError):
+    """An output (log, report, JSON, JUnit) cannot be written where it was asked."""
 
 
 class TopicNotFoundError(IdentError, KeyError):
@@ -78,6 +88,10 @@ class CatalogueError(IdentError, ValueError):
 
 class ConfigError(IdentError, ValueError):
     """A threshold, option or configuration file is invalid."""
+
+
+class UsageError(IdentError, ValueError):
+    """An API call got values it cannot use (wrong argument *types* raise TypeError)."""
 
 
 class IdentWarning(UserWarning):

@@ -19,13 +19,16 @@ scipy.optimize is imported here and nowhere else.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize, stats
 
-from ident.model import piecewise_response
+from ident.errors import UsageError
+from ident.estimate import Estimate
+from ident.experiment import Experiment
+from ident.fitresult import FitResult, _idx, _ro
+from ident.response import Layout, model_output, simulate_experiment
 
 __all__ = [
     "Experiment",
@@ -33,242 +36,15 @@ __all__ = [
     "fit_experiment",
     "fit_second_order",
     "model_output",
+    "tau_estimate",
     "tau_profile_bounds",
 ]
 
 _TAU_MIN = 1e-6
 
 
-@dataclass(frozen=True, slots=True)
-class Experiment:
-    """A piecewise-constant experiment, ready to fit.
-
-    Parameters
-    ----------
-    t : ndarray, shape (n,)
-        Sample times, s, sorted within each stretch.
-    y : ndarray, shape (n, k)
-        Measured output: velocity (m/s) or position (m) per axis, or a process output.
-    measured : {"velocity", "position"}
-        What ``y`` is. Position fits carry an initial position per stretch.
-    sample_stretch : ndarray of int, shape (n,)
-        Stretch (continuous run of data with its own initial state) of each sample.
-    change_times : ndarray, shape (m,)
-        Nominal times the command changes, s (before any dead time). The first
-        interval of each stretch starts at the stretch's first sample.
-    interval_stretch : ndarray of int, shape (m,)
-        Stretch of each interval; intervals of one stretch are contiguous.
-    w : ndarray, shape (m, k)
-        Command per interval without its gain (fraction times unit direction for a
-        ship; input minus its initial value for a process).
-    tau_group, gain_group : ndarray of int, shape (m,)
-        Which time constant and which gain each interval uses.
-    shift_group : ndarray of int, shape (m,)
-        Which dead-time parameter shifts each interval's start (-1: none).
-    shift_bounds : ndarray, shape (n_shift, 2)
-        Bounds of each dead-time parameter, s.
-    offset : bool
-        If true, ``y = offset + state`` and the command is relative to the offset (a
-        process gain around an operating point).
-    free_initial : bool
-        With ``offset``: the state's initial value is free too (a process not at rest
-        when the log starts); otherwise it starts at zero. Without ``offset`` the
-        initial state of each stretch is always free.
-    """
-
-    t: NDArray
-    y: NDArray
-    measured: str
-    sample_stretch: NDArray
-    change_times: NDArray
-    interval_stretch: NDArray
-    w: NDArray
-    tau_group: NDArray
-    gain_group: NDArray
-    shift_group: NDArray
-    shift_bounds: NDArray = field(default_factory=lambda: np.zeros((0, 2)))
-    offset: bool = False
-    free_initial: bool = False
-
-    @property
-    def n_tau(self) -> int:
-        return int(self.tau_group.max()) + 1 if self.tau_group.size else 0
-
-    @property
-    def n_gain(self) -> int:
-        return int(self.gain_group.max()) + 1 if self.gain_group.size else 0
-
-    @property
-    def n_shift(self) -> int:
-        return int(self.shift_bounds.shape[0])
-
-    @property
-    def n_stretch(self) -> int:
-        return int(self.interval_stretch.max()) + 1 if self.interval_stretch.size else 0
-
-    @property
-    def k(self) -> int:
-        return int(self.y.shape[1])
-
-
-@dataclass(frozen=True, slots=True)
-class FitResult:
-    """Outcome of one least-squares fit (a failed fit is data, not an exception).
-
-    Attributes
-    ----------
-    tau_s, tau_stderr : ndarray, shape (n_tau,)
-        Time constants and their standard errors, s.
-    gain, gain_stderr : ndarray, shape (n_gain,)
-        Gains (VMAX in m/s for a ship) and standard errors.
-    shift_s, shift_stderr : ndarray, shape (n_shift,)
-        Dead times, s.
-    initial : ndarray
-        Initial states (and offsets), in the data's units.
-    yhat, residuals : ndarray, shape (n, k)
-        Model output and ``y - yhat`` at the samples.
-    sigma : float
-        Residual standard deviation, ``sqrt(SSE / (N - p))``.
-    n_obs, n_params : int
-        Number of scalar residuals used and of free parameters.
-    success : bool
-    message : str
-    cov : ndarray, shape (p, p)
-        Parameter covariance (order: taus, gains, shifts, initial).
-    """
-
-    tau_s: NDArray
-    tau_stderr: NDArray
-    gain: NDArray
-    gain_stderr: NDArray
-    shift_s: NDArray
-    shift_stderr: NDArray
-    initial: NDArray
-    yhat: NDArray
-    residuals: NDArray
-    sigma: float
-    sse: float
-    n_obs: int
-    n_params: int
-    success: bool
-    message: str
-    cov: NDArray
-    nfev: int = 0
-
-    @property
-    def aic(self) -> float:
-        """Akaike information criterion of the Gaussian likelihood."""
-        n = self.n_obs
-        return n * math.log(max(self.sse, 1e-300) / n) + 2 * self.n_params
-
-    @property
-    def bic(self) -> float:
-        """Bayesian information criterion of the Gaussian likelihood."""
-        n = self.n_obs
-        return n * math.log(max(self.sse, 1e-300) / n) + self.n_params * math.log(n)
-
-
-# --------------------------------------------------------------------------- the model
-
-
-class _Layout:
-    """Parameter vector layout: [tau..., gain..., shift..., initial...]."""
-
-    def __init__(self, ex: Experiment) -> None:
-        self.n_tau, self.n_gain, self.n_shift = ex.n_tau, ex.n_gain, ex.n_shift
-        k = ex.k
-        self.k = k
-        if ex.offset:
-            self.n_init = k * (1 + ex.n_stretch * ex.free_initial)
-        else:
-            per = 2 * k if ex.measured == "position" else k
-            self.n_init = per * ex.n_stretch
-        self.tau = slice(0, self.n_tau)
-        self.gain = slice(self.n_tau, self.n_tau + self.n_gain)
-        a = self.n_tau + self.n_gain
-        self.shift = slice(a, a + self.n_shift)
-        self.init = slice(a + self.n_shift, a + self.n_shift + self.n_init)
-        self.p = a + self.n_shift + self.n_init
-
-
-def _simulate(
-    ex: Experiment, lay: _Layout, theta: NDArray, want_jac: bool
-) -> tuple[NDArray, NDArray | None]:
-    """Model output (n, k) and its Jacobian (n, k, p) at parameters ``theta``."""
-    k, p = ex.k, lay.p
-    tau = theta[lay.tau]
-    gain = theta[lay.gain]
-    shift = theta[lay.shift]
-    init = theta[lay.init]
-    n = ex.t.size
-    yhat = np.empty((n, k))
-    jac = np.zeros((n, k, p)) if want_jac else None
-    pos = ex.measured == "position"
-    for s in range(ex.n_stretch):
-        iv = np.flatnonzero(ex.interval_stretch == s)
-        samples = np.flatnonzero(ex.sample_stretch == s)
-        if samples.size == 0:
-            continue
-        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
-        T = ex.change_times[iv].astype(float).copy()
-        has_shift = sg >= 0
-        T[has_shift] += shift[sg[has_shift]]
-        T[0] = ex.t[samples[0]]
-        # a dead time may push a change past the next one only if bounds allow it
-        T = np.maximum.accumulate(T)
-        W = ex.w[iv]
-        U = W * gain[gg][:, None]
-        if ex.offset:
-            v0 = init[k * (1 + s) : k * (2 + s)] if ex.free_initial else np.zeros(k)
-            x0 = None
-        elif pos:
-            base = s * 2 * k
-            v0 = init[base : base + k]
-            x0 = init[base + k : base + 2 * k]
-        else:
-            v0 = init[s * k : (s + 1) * k]
-            x0 = None
-        sens = None
-        if want_jac:
-            m = iv.size
-            dU = np.zeros((m, k, p))
-            dU[np.arange(m), :, lay.n_tau + gg] = W
-            dTAU = np.zeros((m, p))
-            dTAU[np.arange(m), tg] = 1.0
-            dshift = np.zeros((m, p))
-            rows = np.flatnonzero(has_shift)
-            rows = rows[rows > 0]
-            dshift[rows, lay.shift.start + sg[rows]] = 1.0
-            Sv = np.zeros((k, p))
-            Sx = np.zeros((k, p))
-            if ex.offset and ex.free_initial:
-                base = lay.init.start + k * (1 + s)
-                Sv[np.arange(k), base + np.arange(k)] = 1.0
-            if not ex.offset:
-                if pos:
-                    base = lay.init.start + s * 2 * k
-                    Sv[np.arange(k), base + np.arange(k)] = 1.0
-                    Sx[np.arange(k), base + k + np.arange(k)] = 1.0
-                else:
-                    base = lay.init.start + s * k
-                    Sv[np.arange(k), base + np.arange(k)] = 1.0
-            sens = {"u": dU, "tau": dTAU, "shift": dshift, "v0": Sv}
-            if pos:
-                sens["x0"] = Sx
-        out = piecewise_response(ex.t[samples], T, U, tau[tg], v0, x0, sensitivities=sens)
-        key = "x" if pos else "v"
-        yhat[samples] = out[key]
-        if want_jac:
-            jac[samples] = out["d" + key]
-    if ex.offset:
-        yhat = yhat + init[None, :k]
-        if want_jac:
-            jac[:, np.arange(k), lay.init.start + np.arange(k)] = 1.0
-    return yhat, jac
-
-
 def _linear_solve(
-    ex: Experiment, lay: _Layout, tau: NDArray, shift: NDArray, mask: NDArray
+    ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: NDArray
 ) -> tuple[NDArray, float]:
     """Best gains and initial states for fixed time constants and dead times.
 
@@ -278,7 +54,7 @@ def _linear_solve(
     theta = np.zeros(lay.p)
     theta[lay.tau] = tau
     theta[lay.shift] = shift
-    yhat0, jac = _simulate(ex, lay, theta, want_jac=True)
+    yhat0, jac = simulate_experiment(ex, lay, theta, want_jac=True)
     cols = np.r_[np.arange(lay.gain.start, lay.gain.stop), np.arange(lay.init.start, lay.init.stop)]
     A = jac[..., cols][mask]
     b = ex.y[mask] - yhat0[mask]
@@ -293,7 +69,7 @@ def _linear_solve(
     return theta, float(r @ r)
 
 
-def _initial_guess(ex: Experiment, lay: _Layout, mask: NDArray, tau_grid: NDArray) -> NDArray:
+def _initial_guess(ex: Experiment, lay: Layout, mask: NDArray, tau_grid: NDArray) -> NDArray:
     """Grid search over one shared tau (and the dead times) with a linear solve each."""
     shift_grids = [np.linspace(lo, hi, 6) for lo, hi in ex.shift_bounds]
     best = (math.inf, None)
@@ -351,7 +127,7 @@ def _fit_experiment(
     robust: bool,
     tau_grid: NDArray | None,
 ) -> FitResult:
-    lay = _Layout(ex)
+    lay = Layout(ex)
     mask = np.isfinite(ex.y)
     n_obs = int(mask.sum())
     duration = float(np.ptp(ex.t)) if ex.t.size else 1.0
@@ -376,11 +152,11 @@ def _fit_experiment(
     theta0 = np.where(theta0 >= upper, upper - 1e-9 * span, theta0)
 
     def fun(theta: NDArray) -> NDArray:
-        yhat, _ = _simulate(ex, lay, theta, want_jac=False)
+        yhat, _ = simulate_experiment(ex, lay, theta, want_jac=False)
         return (yhat - ex.y)[mask]
 
     def jac(theta: NDArray) -> NDArray:
-        _, J = _simulate(ex, lay, theta, want_jac=True)
+        _, J = simulate_experiment(ex, lay, theta, want_jac=True)
         return J[mask]
 
     kwargs = dict(
@@ -406,33 +182,32 @@ def _fit_experiment(
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         theta, success, message, nfev = theta0, False, f"optimiser failed: {exc}", 0
 
-    yhat, J = _simulate(ex, lay, theta, want_jac=True)
+    yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
     resid = ex.y - yhat
     r = resid[mask]
     sse = float(r @ r)
     dof = max(n_obs - lay.p, 1)
     sigma = math.sqrt(sse / dof)
     cov = _covariance(J[mask], sigma)
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
         success, message = False, "non-finite parameters or residuals"
     return FitResult(
-        tau_s=theta[lay.tau].copy(),
-        tau_stderr=se[lay.tau].copy(),
-        gain=theta[lay.gain].copy(),
-        gain_stderr=se[lay.gain].copy(),
-        shift_s=theta[lay.shift].copy(),
-        shift_stderr=se[lay.shift].copy(),
-        initial=theta[lay.init].copy(),
-        yhat=yhat,
-        residuals=resid,
+        experiment=ex,
+        x=_ro(theta),
+        names=ex.parameter_names(),
+        cov_array=_ro(cov),
+        yhat=_ro(yhat),
+        residuals=_ro(resid),
         sigma=sigma,
         sse=sse,
         n_obs=n_obs,
         n_params=lay.p,
         success=success,
         message=message,
-        cov=cov,
+        tau_index=_idx(lay.tau),
+        gain_index=_idx(lay.gain),
+        shift_index=_idx(lay.shift),
+        initial_index=_idx(lay.init),
         nfev=nfev,
     )
 
@@ -451,25 +226,6 @@ def _covariance(J: NDArray, sigma: float) -> NDArray:
         return np.linalg.pinv(info) * sigma**2
     except np.linalg.LinAlgError:
         return np.full((p, p), np.nan)
-
-
-def model_output(
-    ex: Experiment,
-    tau_s: NDArray,
-    gain: NDArray,
-    shift_s: NDArray,
-    initial: NDArray,
-) -> NDArray:
-    """The model's output for an experiment at given parameters (no fitting).
-
-    Used to predict new data with a fitted model. Parameter shapes follow
-    :class:`FitResult`.
-    """
-    lay = _Layout(ex)
-    theta = np.r_[tau_s, gain, shift_s, initial].astype(float)
-    if theta.size != lay.p:
-        raise ValueError(f"expected {lay.p} parameters, got {theta.size}")
-    return _simulate(ex, lay, theta, want_jac=False)[0]
 
 
 def tau_profile_bounds(
@@ -492,7 +248,7 @@ def tau_profile_bounds(
     (lower, upper) : float
         ``upper`` is ``inf`` when the data cannot bound tau from above.
     """
-    lay = _Layout(ex)
+    lay = Layout(ex)
     mask = np.isfinite(ex.y)
     s2 = max(result.sigma, sigma_floor) ** 2
     limit = result.sse + stats.chi2.ppf(level, 1) * s2
@@ -534,6 +290,59 @@ def tau_profile_bounds(
     return lower, upper
 
 
+def tau_estimate(
+    ex: Experiment, res: FitResult, group: int, floor: float, label: str
+) -> tuple[Estimate, list[str]]:
+    """The identifiability decision for one time constant: a value, a bound, or nothing.
+
+    A time constant is reported with its standard error unless it is suspicious
+    (no finite error, below three sample intervals, error above 30 %, or longer
+    than half the record); then its profile-likelihood interval
+    (:func:`tau_profile_bounds`) decides: only an upper bound when a vanishing tau
+    fits as well, nothing when the data cannot bound it from above.
+
+    Parameters
+    ----------
+    ex : Experiment
+    res : FitResult
+        The fit of ``ex``.
+    group : int
+        Time-constant group.
+    floor : float
+        Noise floor of the data (the residual sigma is taken at least this large),
+        data units.
+    label : str
+        Name of the group for the notes.
+
+    Returns
+    -------
+    estimate : Estimate
+    notes : list of str
+    """
+    tau, se = float(res.tau_s[group]), float(res.tau_stderr[group])
+    dt = float(np.median(np.diff(ex.t))) if ex.t.size > 1 else 1.0
+    notes: list[str] = []
+    suspicious = (
+        not math.isfinite(se) or tau < 3.0 * dt or se > 0.3 * tau or tau > 0.5 * float(np.ptp(ex.t))
+    )
+    if not suspicious:
+        return Estimate(tau, se), notes
+    lower, upper = tau_profile_bounds(ex, res, group, sigma_floor=floor)
+    if lower <= 0.0 and math.isfinite(upper):
+        notes.append(
+            f"tau ({label}) far below the {dt:.3g} s sample interval: < {upper:.2g} s "
+            "(the response completes between samples, so only an upper bound is supported)"
+        )
+        return Estimate(None, None, upper), notes
+    if not math.isfinite(upper):
+        notes.append(
+            f"tau ({label}) cannot be bounded: the data show no settled response "
+            "(longer segments or a step in the command needed)"
+        )
+        return Estimate(None), notes
+    return Estimate(tau, se), notes
+
+
 def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResult:
     """Fit a second-order model: two first-order modes with their own time constants.
 
@@ -554,14 +363,15 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
     Returns
     -------
     FitResult
-        ``tau_s`` holds ``[tau1..., tau2...]`` and ``gain`` the gains followed by the
-        mixing weights ``c``; ``n_params``, ``sse``, ``aic`` and ``bic`` are comparable
-        with the first-order fit's.
+        ``tau_s`` holds ``[tau1..., tau2...]``, ``gain`` the gains and ``mix`` the
+        mixing weights ``c`` (parameters ``tau2_s[<group>]`` and ``mix[<group>]``);
+        ``n_params``, ``sse``, ``aic`` and ``bic`` are comparable with the
+        first-order fit's.
     """
     if ex.measured != "velocity":
-        raise ValueError("second-order fits need a velocity-like output")
+        raise UsageError("second-order fits need a velocity-like output")
     first = first or fit_experiment(ex)
-    lay = _Layout(ex)
+    lay = Layout(ex)
     nt, k = ex.n_tau, ex.k
     p1 = lay.p
     # theta = [first-order layout for mode 1 | tau2 (nt) | c (nt) | mode-2 initial states]
@@ -586,8 +396,8 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
         th2[lay.tau] = theta[p1 : p1 + nt]
         th2[init2_cols] = theta[p1 + 2 * nt :]
         c = theta[p1 + nt : p1 + 2 * nt][groups][:, None]
-        y1, J1 = _simulate(ex, lay, th1, want_jac=True)
-        y2, J2 = _simulate(ex, lay, th2, want_jac=True)
+        y1, J1 = simulate_experiment(ex, lay, th1, want_jac=True)
+        y2, J2 = simulate_experiment(ex, lay, th2, want_jac=True)
         out = c * y1 + (1.0 - c) * y2
         J = np.zeros(out.shape + (p,))
         cc = c[..., None]
@@ -646,28 +456,36 @@ def fit_second_order(ex: Experiment, first: FitResult | None = None) -> FitResul
     sse = float(r @ r)
     sigma = math.sqrt(sse / max(n_obs - p, 1))
     cov = _covariance(best.jac, sigma)
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    tau_idx = np.r_[np.arange(lay.tau.start, lay.tau.stop), np.arange(p1, p1 + nt)]
-    gain_idx = np.r_[np.arange(lay.gain.start, lay.gain.stop), np.arange(p1 + nt, p1 + 2 * nt)]
-    init_idx = np.r_[np.arange(lay.init.start, lay.init.stop), np.arange(p1 + 2 * nt, p)]
+    base = ex.parameter_names()
+    names = (
+        base
+        + tuple(f"tau2_s[{ex.group_name('tau', g)}]" for g in range(nt))
+        + tuple(f"mix[{ex.group_name('tau', g)}]" for g in range(nt))
+        + tuple(
+            n.replace("[", "_2[", 1)
+            for n in base[lay.init.start + (k if ex.offset else 0) :][:n_init2]
+        )
+    )
     return FitResult(
-        tau_s=theta[tau_idx],
-        tau_stderr=se[tau_idx],
-        gain=theta[gain_idx],
-        gain_stderr=se[gain_idx],
-        shift_s=theta[lay.shift],
-        shift_stderr=se[lay.shift],
-        initial=theta[init_idx],
-        yhat=yhat,
-        residuals=resid,
+        experiment=ex,
+        x=_ro(theta),
+        names=names,
+        cov_array=_ro(cov),
+        yhat=_ro(yhat),
+        residuals=_ro(resid),
         sigma=sigma,
         sse=sse,
         n_obs=n_obs,
         n_params=p,
         success=bool(best.success),
         message=str(best.message),
-        cov=cov,
+        tau_index=_idx(lay.tau, slice(p1, p1 + nt)),
+        gain_index=_idx(lay.gain),
+        shift_index=_idx(lay.shift),
+        initial_index=_idx(lay.init, slice(p1 + 2 * nt, p)),
+        mix_index=_idx(slice(p1 + nt, p1 + 2 * nt)),
         nfev=int(best.nfev),
+        order=2,
     )
 
 
@@ -683,22 +501,22 @@ def _sample_group(ex: Experiment) -> NDArray:
 
 
 def _failed(ex: Experiment, p: int, n_obs: int, message: str) -> FitResult:
-    nan = np.full(p, np.nan)
     return FitResult(
-        tau_s=nan[:0],
-        tau_stderr=nan[:0],
-        gain=nan[:0],
-        gain_stderr=nan[:0],
-        shift_s=nan[:0],
-        shift_stderr=nan[:0],
-        initial=nan[:0],
-        yhat=np.full_like(ex.y, np.nan),
-        residuals=np.full_like(ex.y, np.nan),
+        experiment=ex,
+        x=_ro(np.zeros(0)),
+        names=(),
+        cov_array=_ro(np.zeros((0, 0))),
+        yhat=_ro(np.full_like(ex.y, np.nan)),
+        residuals=_ro(np.full_like(ex.y, np.nan)),
         sigma=math.nan,
         sse=math.inf,
         n_obs=n_obs,
         n_params=p,
         success=False,
         message=message,
-        cov=np.full((p, p), np.nan),
+        tau_index=(),
+        gain_index=(),
+        shift_index=(),
+        initial_index=(),
+        order=2,
     )

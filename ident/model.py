@@ -37,19 +37,24 @@ __all__ = [
     "align_time",
     "align_time_ticks",
     "drag_coefficient",
+    "euler_factor",
     "euler_update",
+    "exact_factor",
     "exact_update",
     "inertia_from_module_taus",
     "inertia_from_tau",
     "mass_from_module_speeds",
     "mass_from_module_taus",
     "max_acceleration",
+    "module_mass_ratio_from_speeds",
+    "module_mass_ratio_from_taus",
     "piecewise_response",
     "propulsion_tau",
     "propulsion_vmax",
     "step_position",
     "step_velocity",
     "step_velocity_jacobian",
+    "tau_from_factor",
     "tau_from_inertia",
     "thrust_at_full_speed",
 ]
@@ -164,7 +169,7 @@ def exact_update(
     v = np.asarray(v, dtype=float)
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
-    k = math.exp(-dt / tau)
+    k = exact_factor(dt, tau)
     return u - (u - v) * k, x + u * dt - (u - v) * (1.0 - k) * tau
 
 
@@ -180,6 +185,29 @@ def euler_update(
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     return v + (u - v) * (dt / tau), x + v * dt
+
+
+def exact_factor(dt: float, tau: float) -> float:
+    """Per-tick velocity factor of the exact update: ``k = exp(-dt / tau)``.
+
+    The share of the gap to the command left after one tick of ``dt`` s; 0.647 for a
+    Rifter (tau 2.294 s, 1 s ticks).
+    """
+    return math.exp(-dt / tau)
+
+
+def euler_factor(dt: float, tau: float) -> float:
+    """Per-tick velocity factor of the forward-Euler update: ``1 - dt / tau``.
+
+    0.564 for a Rifter (tau 2.294 s, 1 s ticks); telling it from
+    :func:`exact_factor` in a trace names an Euler-stepping server.
+    """
+    return 1.0 - dt / tau
+
+
+def tau_from_factor(k: float, dt: float) -> float:
+    """Time constant of an exact-update per-tick factor ``k``, s: ``-dt / ln k``."""
+    return -dt / math.log(k)
 
 
 # --------------------------------------------------------------------------- EVE formulas
@@ -272,6 +300,31 @@ def mass_from_module_speeds(
 ) -> float:
     """Hull mass from the two terminal speeds, kg: ``g F / (VMAX_mod/VMAX_base - 1) - M_mod``."""
     return speed_factor * thrust_n / (vmax_mod_mps / vmax_base_mps - 1.0) - mass_addition_kg
+
+
+def module_mass_ratio_from_taus(tau_base_s: float, tau_mod_s: float) -> float:
+    """``M_mod / M`` from the two time constants: ``tau_mod / tau_base - 1``.
+
+    Follows from ``tau_mod / tau_base = (M + M_mod) / M`` (inertia unchanged).
+    """
+    return tau_mod_s / tau_base_s - 1.0
+
+
+def module_mass_ratio_from_speeds(
+    vmax_base_mps: float,
+    vmax_mod_mps: float,
+    speed_factor: float,
+    thrust_n: float,
+    mass_addition_kg: float,
+) -> float:
+    """``M_mod / M`` from the two terminal speeds.
+
+    With ``s = VMAX_mod / VMAX_base - 1 = g F / (M + M_mod)``:
+    ``M_mod / M = M_mod s / (g F - M_mod s)``. Equal to
+    :func:`module_mass_ratio_from_taus` when the model holds (the module check).
+    """
+    s = vmax_mod_mps / vmax_base_mps - 1.0
+    return mass_addition_kg * s / (speed_factor * thrust_n - mass_addition_kg * s)
 
 
 # --------------------------------------------------------------------------- piecewise commands

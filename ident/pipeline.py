@@ -1,12 +1,26 @@
 """The pipeline: read -> smooth -> segment -> fit -> derive (-> validate -> report).
 
-:func:`identify` runs it over logs; :func:`identify_entity` over one entity's tables;
-:func:`identify_table` over generic input/output data (first order plus dead time).
+This module only chains the stages and assembles their outputs into results:
+
+- :func:`identify` runs it over logs (MCAP) or tables (CSV and the like);
+- :func:`identify_log` over one log, :func:`identify_entity` over one entity's
+  tables, :func:`identify_table` over a table's input and output columns (first
+  order plus dead time), :func:`predict_table` predicts another table with a fit.
+
+Cleaning (samples, commands), the experiments (command-driven, blind, table) and the
+identifiability decision live in their stage modules (:mod:`ident.segment`,
+:mod:`ident.fit`); this module calls them in order.
+
+Faults
+------
+An entity that cannot be fitted (too few samples, no excitation) is an entry of its
+file's result, with the reason in its notes, whatever the number of entities. A file
+none of whose (selected) entities can be fitted raises
+:class:`~ident.errors.InsufficientDataError`: there is nothing to report.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from collections.abc import Iterable, Sequence
@@ -15,18 +29,20 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from ident import assemble as asm
 from ident import segment as seg
-from ident.derive import Estimate, derive_mass_inertia
-from ident.errors import EntityNotFoundError, InsufficientDataError
-from ident.fit import Experiment, FitResult, fit_experiment, model_output, tau_profile_bounds
+from ident.assemble import empty_result
+from ident.derive import declared_attributes
+from ident.errors import ConfigError, EntityNotFoundError, InsufficientDataError, UsageError
+from ident.experiment import Experiment
+from ident.fit import FitResult, fit_experiment
 from ident.logformat import STATE_TOPIC
 from ident.results import (
-    ConfigurationResult,
     EntityResult,
     FileResult,
     Identification,
-    SegmentResult,
 )
+from ident.segment import fopdt_experiment
 
 __all__ = [
     "fopdt_experiment",
@@ -37,22 +53,7 @@ __all__ = [
     "predict_table",
 ]
 
-#: Relative noise floor for noise-free data: differences below this fraction of the
-#: signal's scale are not evidence (JSON round-trips and float arithmetic).
-REL_NOISE_FLOOR = 1e-6
-
-
 # --------------------------------------------------------------------------- ships
-
-
-def _state_arrays(states: pd.DataFrame) -> tuple[NDArray, NDArray, str, str]:
-    t = states["t_s"].to_numpy(dtype=float)
-    vel = states[["vx", "vy", "vz"]].to_numpy(dtype=float)
-    pos = states[["x", "y", "z"]].to_numpy(dtype=float)
-    has_v = np.isfinite(vel).any(axis=1)
-    if has_v.any():
-        return t, vel, "velocity", "m/s"
-    return t, pos, "position", "m"
 
 
 def _fit_candidates(
@@ -64,9 +65,8 @@ def _fit_candidates(
     timing: str,
     tick_s: float | None,
     robust: bool,
-) -> tuple[seg.Timeline, Experiment, NDArray, list[seg.Segment], FitResult, list[str]]:
+) -> tuple[seg.Timeline, Experiment, NDArray, list[seg.Segment], FitResult]:
     """Fit under each plausible timing model and keep the best by BIC."""
-    notes: list[str] = []
     det_tick, det_phase = seg.detect_tick(t)
     candidates: list[tuple[str, float | None, float]] = []
     if timing in ("auto", "tick"):
@@ -98,34 +98,7 @@ def _fit_candidates(
     if best is None:
         raise InsufficientDataError("no state samples after the first command")
     _, tl, ex, used, segments, res = best
-    return tl, ex, used, segments, res, notes
-
-
-def _tau_estimate(
-    ex: Experiment, res: FitResult, group: int, dt: float, floor: float, label: str
-) -> tuple[Estimate, list[str]]:
-    """The time constant of one configuration, or only a bound with a note."""
-    tau, se = float(res.tau_s[group]), float(res.tau_stderr[group])
-    notes: list[str] = []
-    suspicious = (
-        not math.isfinite(se) or tau < 3.0 * dt or se > 0.3 * tau or tau > 0.5 * float(np.ptp(ex.t))
-    )
-    if not suspicious:
-        return Estimate(tau, se), notes
-    lower, upper = tau_profile_bounds(ex, res, group, sigma_floor=floor)
-    if lower <= 0.0 and math.isfinite(upper):
-        notes.append(
-            f"tau ({label}) far below the {dt:.3g} s sample interval: < {upper:.2g} s "
-            "(the response completes between samples, so only an upper bound is supported)"
-        )
-        return Estimate(None, None, upper), notes
-    if not math.isfinite(upper):
-        notes.append(
-            f"tau ({label}) cannot be bounded: the data show no settled response "
-            "(longer segments or a step in the command needed)"
-        )
-        return Estimate(None), notes
-    return Estimate(tau, se), notes
+    return tl, ex, used, segments, res
 
 
 def identify_entity(
@@ -158,304 +131,88 @@ def identify_entity(
         Force the server tick length, s.
     robust : bool
         Soft-L1 loss, for outliers.
+
+    Returns
+    -------
+    EntityResult
+
+    Raises
+    ------
+    InsufficientDataError
+        Fewer than 3 usable samples, or (without commands) no step in the speed.
     """
-    attributes, attr_notes = _declared(attributes)
+    attributes, notes = declared_attributes(attributes)
     if len(states) == 0:
         raise InsufficientDataError(f"entity {entity!r}: no samples on {STATE_TOPIC}")
-    t_all, y_all, measured, units = _state_arrays(states)
-    keep, notes = seg.clean_samples(t_all, y_all)
-    notes = attr_notes + notes
+    t_all, y_all, measured, units = seg.state_arrays(states)
+    keep, more = seg.clean_samples(t_all, y_all)
+    notes += more
     t, y = t_all[keep], y_all[keep]
     if t.size < 3:
         raise InsufficientDataError(
             f"entity {entity!r}: {t.size} usable sample(s); at least 3 are needed"
         )
-    commands, cmd_notes = _usable_commands(commands)
-    notes += cmd_notes
+    commands, more = seg.usable_commands(commands)
+    notes += more
     if len(commands) == 0:
-        blind = _identify_blind(entity, t, y, measured, units, notes, attributes, t_all, keep)
-        return dataclasses.replace(blind, states=states)
+        return _identify_blind(entity, t, y, measured, notes, attributes, states)
 
-    tl, ex, used, segments, res, more = _fit_candidates(
+    tl, ex, used, segments, res = _fit_candidates(
         t, y, measured, commands, modules, timing, tick_s, robust
     )
-    notes += more
     if not res.success:
         notes.append(f"fit did not converge: {res.message}")
-    dt = float(np.median(np.diff(ex.t)))
-    scale = float(np.sqrt(np.mean(ex.y**2))) or 1.0
-    floor = REL_NOISE_FLOOR * scale
-
-    # configurations
-    configs: list[ConfigurationResult] = []
+    floor = asm.noise_floor(ex.y)
     seg_cfg = np.array([s.configuration for s in segments])
-    n_tau = ex.n_tau
-    tau_est: list[Estimate] = []
-    for g in range(len(tl.configurations)):
-        c = tl.configurations[g]
-        label = ", ".join(c.modules) or "hull"
-        if g >= n_tau or not np.any(ex.tau_group == g):
-            tau_est.append(Estimate(None))
-            continue
-        est, tnotes = _tau_estimate(ex, res, g, dt, floor, label)
-        notes += tnotes
-        tau_est.append(est)
-    sample_seg = _sample_segments(ex.t, segments)
-    for g, c in enumerate(tl.configurations):
-        in_cfg = seg_cfg == g
-        if not in_cfg.any():
-            continue
-        n_samples = int(np.isin(sample_seg, np.flatnonzero(in_cfg)).sum())
-        vmax = (
-            Estimate(float(res.gain[g]), float(res.gain_stderr[g]))
-            if g < ex.n_gain and np.any(ex.gain_group == g)
-            else Estimate(None)
+    sample_seg = seg.sample_segments(ex.t, np.array([s.t_start_s for s in segments]))
+    configs = [
+        asm.configuration_result(
+            ex,
+            res,
+            floor,
+            notes,
+            modules=c.modules,
+            tau_group=g,
+            gain_group=g,
+            n_segments=int((seg_cfg == g).sum()),
+            n_samples=int(np.isin(sample_seg, np.flatnonzero(seg_cfg == g)).sum()),
+            source=c,
         )
-        configs.append(
-            ConfigurationResult(
-                modules=c.modules,
-                tau_s=tau_est[g],
-                vmax_mps=vmax,
-                n_segments=int(in_cfg.sum()),
-                n_samples=n_samples,
-                mass_addition_kg=c.mass_addition_kg,
-                thrust_n=c.thrust_n,
-                speed_factor=c.speed_factor,
-            )
-        )
-
-    # dead time
+        for g, c in enumerate(tl.configurations)
+        if (seg_cfg == g).any()
+    ]
+    tick_delay, dead_index = None, None
     if tl.timing == "tick":
         delay = tl.t_effective_s - tl.t_issued_s
-        dead = Estimate(float(np.mean(delay)) if delay.size else 0.0, None)
+        tick_delay = float(np.mean(delay)) if delay.size else 0.0
         notes.append(
             f"tick-based server: commands act at the next {tl.tick_s:g} s tick boundary "
-            f"(mean delay {dead.value:.3g} s, up to one tick)"
+            f"(mean delay {tick_delay:.3g} s, up to one tick)"
         )
     elif tl.timing == "dead_time" and ex.n_shift:
-        dead = Estimate(float(res.shift_s[0]), float(res.shift_stderr[0]))
-    else:
-        dead = None
-
-    # derive
-    p_tau = lambda g: g  # noqa: E731 - parameter index of tau of configuration g
-    p_gain = lambda g: n_tau + g  # noqa: E731
-
-    def cov_of(idx: list[int]) -> NDArray:
-        return res.cov[np.ix_(idx, idx)]
-
-    base = tl.configurations[0]
-    assert base.modules == ()
-    tau_base = (tau_est[0].value, p_tau(0)) if tau_est and tau_est[0].value is not None else None
-    vmax_base = (
-        (float(res.gain[0]), p_gain(0)) if ex.n_gain and np.any(ex.gain_group == 0) else None
-    )
-    mods = []
-    for g, c in enumerate(tl.configurations):
-        if len(c.modules) != 1 or tau_est[g].value is None:
-            continue
-        mods.append(
-            {
-                "name": c.modules[0],
-                "tau": (tau_est[g].value, p_tau(g)),
-                "vmax": (float(res.gain[g]), p_gain(g)) if np.any(ex.gain_group == g) else None,
-                "mass_addition_kg": c.mass_addition_kg,
-                "thrust_n": c.thrust_n,
-                "speed_factor": c.speed_factor,
-            }
-        )
-    mi = derive_mass_inertia(tau_base, vmax_base, mods, cov_of, attributes.get("mass_kg"))
+        dead_index = res.shift_index[0]
+    mi = asm.mass_inertia(res, configs, attributes.get("mass_kg"))
     notes += list(mi.notes)
-
-    seg_results = _segment_results(
+    seg_results = asm.segment_results(
         ex, res, segments, sample_seg, tl, t_all, keep, used, units, floor
     )
-    return EntityResult(
-        entity=entity,
-        kind="ship",
-        configurations=tuple(configs),
-        inertia_modifier=mi.inertia_modifier,
-        mass_kg=mi.mass_kg,
-        mass_kg_from_speed=mi.mass_kg_from_speed,
-        dead_time_s=dead,
-        notes=tuple(notes),
-        segments=tuple(seg_results),
+    return asm.entity_result(
+        entity,
+        configs,
+        notes,
+        seg_results,
+        res,
+        sample_seg,
+        mi=mi,
         measured=measured,
         units=units,
         timing=tl.timing,
         tick_s=tl.tick_s,
+        tick_delay_s=tick_delay,
+        dead_time_index=dead_index,
         attributes=attributes,
-        experiment=ex,
-        fit=res,
-        sample_segment=sample_seg,
         states=states,
     )
-
-
-def _usable_commands(commands: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """Commands the model can follow; the others are marked (direction NaN) and noted.
-
-    A speed fraction outside [0, 1] (SPEC section 4) or a non-finite direction or
-    fraction cannot be modelled: the segment it starts is reported as
-    ``bad_command`` and its samples are left out, never fitted silently.
-    """
-    if len(commands) == 0:
-        return commands, []
-    f = commands["speed_fraction"].to_numpy(dtype=float)
-    d = commands[["dx", "dy", "dz"]].to_numpy(dtype=float)
-    t = commands["t_s"].to_numpy(dtype=float)
-    bad_f = ~np.isfinite(f) | (f < 0.0) | (f > 1.0)
-    bad_d = ~np.all(np.isfinite(d), axis=1)
-    # commands issued at the same instant with different content: which one held is
-    # ambiguous (log order across chunks is not guaranteed), so none is modelled
-    key = np.column_stack([d, f])
-    same_t = np.zeros(t.size, dtype=bool)
-    order = np.argsort(t, kind="stable")
-    ts, ks = t[order], key[order]
-    clash = (ts[1:] == ts[:-1]) & ~np.all(
-        (ks[1:] == ks[:-1]) | (np.isnan(ks[1:]) & np.isnan(ks[:-1])), axis=1
-    )
-    same_t[order[1:][clash]] = True
-    same_t[order[:-1][clash]] = True
-    bad = bad_f | bad_d | same_t
-    if not bad.any():
-        return commands, []
-    notes = []
-    if same_t.any():
-        idx = np.flatnonzero(same_t)
-        shown = ", ".join(f"t={v:.6g} s" for v in np.unique(t[idx])[:3])
-        notes.append(
-            f"{idx.size} commands issued at the same time with different content ({shown}): "
-            "which one held is ambiguous, so their segments are not modelled"
-        )
-    if (bad_f & ~same_t).any():
-        idx = np.flatnonzero(bad_f & ~same_t)
-        shown = ", ".join(f"{f[i]!r} at t={t[i]:.6g} s" for i in idx[:3])
-        notes.append(
-            f"{idx.size} command(s) with speed_fraction outside [0, 1] ({shown}"
-            + (" ..." if idx.size > 3 else "")
-            + "): their segments are not modelled"
-        )
-    if (bad_d & ~bad_f & ~same_t).any():
-        idx = np.flatnonzero(bad_d & ~bad_f & ~same_t)
-        notes.append(
-            f"{idx.size} command(s) with a non-finite direction (first at t={t[idx[0]]:.6g} s): "
-            "their segments are not modelled"
-        )
-    out = commands.copy()
-    out.loc[bad, ["dx", "dy", "dz"]] = np.nan
-    return out, notes
-
-
-def _declared(attributes: dict | None) -> tuple[dict, list[str]]:
-    """Declared attributes with unusable numbers set aside (and said so)."""
-    out = dict(attributes or {})
-    notes = []
-    for key in ("mass_kg", "inertia_modifier", "max_velocity_mps"):
-        value = out.get(key)
-        if value is None:
-            continue
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if ok and math.isfinite(float(value)) and float(value) > 0:
-            out[key] = float(value)
-            continue
-        notes.append(f"declared {key} {value!r} is not a positive number: ignored")
-        out[key] = None
-    if out.get("type_name") is not None and not isinstance(out["type_name"], str):
-        notes.append(f"declared type_name {out['type_name']!r} is not a string: ignored")
-        out["type_name"] = None
-    return out, notes
-
-
-def _sample_segments(t: NDArray, segments: Sequence[seg.Segment]) -> NDArray:
-    """Index of the segment each sample falls in (-1: before the first)."""
-    starts = np.array([s.t_start_s for s in segments])
-    return np.searchsorted(starts, t, side="right") - 1
-
-
-def _segment_results(
-    ex: Experiment,
-    res: FitResult,
-    segments: Sequence[seg.Segment],
-    sample_seg: NDArray,
-    tl: seg.Timeline,
-    t_all: NDArray,
-    keep: NDArray,
-    used: NDArray,
-    units: str,
-    floor: float,
-) -> list[SegmentResult]:
-    out: list[SegmentResult] = []
-    configs = tl.configurations
-    # samples before the first command: reported, not modelled
-    t_keep = t_all[keep]
-    n_before = int((t_keep < segments[0].t_start_s).sum()) if segments else int(t_keep.size)
-    if n_before:
-        out.append(
-            SegmentResult(
-                t_start_s=float(t_keep[0]),
-                t_end_s=float(segments[0].t_start_s) if segments else float(t_keep[-1]),
-                modules=(),
-                n_samples=n_before,
-                rms_residual=None,
-                status="no_command",
-                detail="before the first command takes effect: no commanded velocity to model",
-            )
-        )
-    excluded_t = t_all[~keep]
-    sigma = max(res.sigma, floor)
-    for j, s in enumerate(segments):
-        idx = np.flatnonzero(sample_seg == j)
-        n = idx.size
-        last = j + 1 == len(segments)
-        bad = int(((excluded_t >= s.t_start_s) & ((excluded_t < s.t_end_s) | last)).sum())
-        rms = float(np.sqrt(np.nanmean(res.residuals[idx] ** 2))) if n else None
-        status, detail = "ok", ""
-        finite_cmd = np.all(np.isfinite(s.direction)) and math.isfinite(s.speed_fraction)
-        if not finite_cmd:
-            n = int(((t_keep >= s.t_start_s) & ((t_keep < s.t_end_s) | last)).sum())
-            status = "bad_command"
-            detail = (
-                "the command has a non-finite direction or fraction: its samples are not "
-                "modelled and the data after it are fitted with a fresh initial state"
-            )
-        elif not res.success:
-            status, detail = "fit_failed", res.message
-        elif n == 0:
-            status = "no_samples"
-            detail = (
-                "superseded before any sample (acts for less than one sample interval)"
-                if s.t_end_s - s.t_start_s < 1e-9 or j + 1 < len(segments)
-                else "no samples after the command took effect"
-            )
-        elif bad:
-            status = "bad_samples"
-            detail = f"{bad} invalid sample(s) excluded, {n} fitted"
-        else:
-            g = s.configuration
-            gain = res.gain[g] if g < res.gain.size else np.nan
-            u = np.asarray(s.direction) * s.speed_fraction * gain
-            if ex.measured == "velocity":
-                start = res.yhat[idx[0]]
-                if np.linalg.norm(u - start) < max(3.0 * sigma, floor):
-                    status = "no_excitation"
-                    detail = "already at the commanded velocity: informs VMAX, not tau"
-        out.append(
-            SegmentResult(
-                t_start_s=s.t_start_s,
-                t_end_s=s.t_end_s,
-                modules=configs[s.configuration].modules,
-                n_samples=int(n),
-                rms_residual=rms,
-                status=status,
-                detail=detail,
-                direction=s.direction,
-                speed_fraction=s.speed_fraction,
-                mode=s.mode,
-                t_issued_s=s.t_issued_s,
-            )
-        )
-    return out
 
 
 def _identify_blind(
@@ -463,130 +220,54 @@ def _identify_blind(
     t: NDArray,
     y: NDArray,
     measured: str,
-    units: str,
     notes: list[str],
     attributes: dict,
-    t_all: NDArray,
-    keep: NDArray,
+    states: pd.DataFrame,
 ) -> EntityResult:
-    """No command topic: find the steps in the smoothed speed and fit 1-D responses."""
-    from ident.smooth import smooth  # the smoother serves blind segmentation
-
-    sm = smooth(t, **{measured: y})
-    speed = np.linalg.norm(sm.velocity, axis=1)
-    # rate of change of speed along the motion
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = np.where(speed[:, None] > 0, sm.velocity / speed[:, None], 0.0)
-    accel = np.sum(sm.acceleration * unit, axis=1)
-    accel_std = float(np.median(np.linalg.norm(sm.acceleration_std, axis=1)))
-    windows = seg.blind_segments(t, speed, accel, accel_std=accel_std)
-    notes = list(notes) + [
-        "no /ship/command topic: segments found from steps in the smoothed speed; "
-        "each segment's terminal speed is fitted on its own and VMAX is the highest of them"
-    ]
-    if measured == "velocity":
-        s_obs = np.linalg.norm(y, axis=1)
-    else:
-        s_obs = speed
-        notes.append("position-only trace without commands: the smoother's speed is fitted")
-    if not windows:
-        raise InsufficientDataError(
-            f"entity {entity!r}: no /ship/command topic and no step found in the speed"
-        )
-    starts = np.array([w[0] for w in windows])
-    m = starts.size + 1
-    T = np.r_[t[0], starts]
-    gaps = np.diff(T)
-    dt = float(np.median(np.diff(t)))
-    ex = Experiment(
-        t=t,
-        y=s_obs[:, None],
-        measured="velocity",
-        sample_stretch=np.zeros(t.size, dtype=int),
-        change_times=T,
-        interval_stretch=np.zeros(m, dtype=int),
-        w=np.ones((m, 1)),
-        tau_group=np.zeros(m, dtype=int),
-        gain_group=np.arange(m),
-        shift_group=np.r_[-1, np.arange(m - 1)],
-        shift_bounds=np.column_stack(
-            [np.full(m - 1, -2.0 * dt), np.maximum(0.25 * gaps[: m - 1], 2 * dt)]
-        ),
-    )
+    """No command topic: segment from the data alone (segment), fit 1-D responses."""
+    plan = seg.blind_experiment(entity, t, y, measured)
+    notes = list(notes) + list(plan.notes)
+    ex = plan.experiment
     res = fit_experiment(ex)
-    scale = float(np.sqrt(np.mean(ex.y**2))) or 1.0
-    tau, tnotes = _tau_estimate(ex, res, 0, dt, REL_NOISE_FLOOR * scale, "all segments")
-    notes += tnotes
+    T = ex.change_times
+    m = T.size
     # VMAX: the highest terminal speed among segments long enough to show it settle
     ends = np.r_[T[1:] if T.size > 1 else [], t[-1]]
     long_enough = (ends - T) >= 3.0 * float(res.tau_s[0])
-    determined = res.gain_stderr <= 0.05 * np.abs(res.gain) + 1e-12
+    gain, gain_se = res.gain, res.gain_stderr
+    determined = gain_se <= 0.05 * np.abs(gain) + 1e-12
     good = np.flatnonzero(long_enough & determined)
-    pool = good if good.size else np.arange(res.gain.size)
-    top = int(pool[np.argmax(np.abs(res.gain[pool]))])
-    cfg = ConfigurationResult(
-        modules=(),
-        tau_s=tau,
-        vmax_mps=Estimate(float(abs(res.gain[top])), float(res.gain_stderr[top])),
+    pool = good if good.size else np.arange(gain.size)
+    top = int(pool[np.argmax(np.abs(gain[pool]))])
+    cfg = asm.configuration_result(
+        ex,
+        res,
+        asm.noise_floor(ex.y),
+        notes,
+        gain_group=top,
         n_segments=m,
         n_samples=int(t.size),
+        label="all segments",
     )
-    mi = derive_mass_inertia(
-        (tau.value, 0) if tau.value is not None else None,
-        None,
-        [],
-        lambda idx: res.cov[np.ix_(idx, idx)],
-        attributes.get("mass_kg"),
-    )
+    mi = asm.mass_inertia(res, [cfg], attributes.get("mass_kg"))
     notes += list(mi.notes)
     T_eff = T + np.r_[0.0, res.shift_s]
-    segments = [
-        seg.Segment(
-            t_start_s=float(T_eff[j]),
-            t_end_s=float(T_eff[j + 1]) if j + 1 < m else float(t[-1]),
-            t_issued_s=float(T_eff[j]),
-            direction=(),
-            speed_fraction=float("nan"),
-            mode="",
-            configuration=0,
-        )
-        for j in range(m)
-    ]
-    sample_seg = _sample_segments(t, segments)
-    seg_results = []
-    for j, s in enumerate(segments):
-        idx = np.flatnonzero(sample_seg == j)
-        rms = float(np.sqrt(np.mean(res.residuals[idx] ** 2))) if idx.size else None
-        seg_results.append(
-            SegmentResult(
-                t_start_s=s.t_start_s,
-                t_end_s=s.t_end_s,
-                modules=(),
-                n_samples=int(idx.size),
-                rms_residual=rms,
-                status="ok"
-                if res.success and idx.size
-                else ("no_samples" if res.success else "fit_failed"),
-                detail=f"terminal speed {res.gain[j]:.6g} {units}",
-            )
-        )
-    return EntityResult(
-        entity=entity,
-        kind="ship",
-        configurations=(cfg,),
-        inertia_modifier=mi.inertia_modifier,
-        mass_kg=mi.mass_kg,
-        mass_kg_from_speed=None,
-        dead_time_s=None,
-        notes=tuple(notes),
-        segments=tuple(seg_results),
+    seg_results, sample_seg = asm.simple_segments(
+        ex, res, T_eff, None, [f"terminal speed {g:.6g} m/s" for g in gain]
+    )
+    return asm.entity_result(
+        entity,
+        [cfg],
+        notes,
+        seg_results,
+        res,
+        sample_seg,
+        mi=mi,
         measured="speed",
         units="m/s",
         timing="blind",
         attributes=attributes,
-        experiment=ex,
-        fit=res,
-        sample_segment=sample_seg,
+        states=states,
     )
 
 
@@ -604,7 +285,33 @@ def identify_log(
     skip_corrupt: bool = False,
     progress: bool = False,
 ) -> FileResult:
-    """Identify every entity (or one) of an ident log."""
+    """Identify every entity (or one) of an ident log.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        An ident log (MCAP).
+    entity : str, optional
+        Only this entity.
+    timing, tick_s, robust
+        As :func:`identify_entity`.
+    strict, skip_corrupt : bool
+        As :func:`ident.read.read_log`.
+    progress : bool
+        A progress bar over the entities (tqdm).
+
+    Returns
+    -------
+    FileResult
+        An entity that cannot be fitted is an entry with ``not fitted: <why>``.
+
+    Raises
+    ------
+    InsufficientDataError
+        When none of the selected entities can be fitted.
+    EntityNotFoundError, TopicNotFoundError, LogReadError
+        Bad input.
+    """
     from ident.read import read_log, require_topic
 
     log = read_log(path, strict=strict, skip_corrupt=skip_corrupt)
@@ -616,6 +323,7 @@ def identify_log(
             raise EntityNotFoundError(f"{path}: no entity {entity!r} (entities: {shown})")
         names = [entity]
     results = []
+    failures: list[str] = []
     it: Iterable[str] = names
     if progress:
         from tqdm import tqdm
@@ -635,26 +343,13 @@ def identify_log(
                 robust=robust,
             )
         except InsufficientDataError as exc:
-            if entity is not None or len(names) == 1:
-                raise InsufficientDataError(f"{path}: {exc}") from exc
-            r = _empty_result(name, str(exc), e.attributes)
+            failures.append(str(exc))
+            r = asm.empty_result(name, str(exc), e.attributes)
         results.append(r)
+    if names and len(failures) == len(names):
+        more = f" (and {len(failures) - 1} more entities)" if len(failures) > 1 else ""
+        raise InsufficientDataError(f"{path}: {failures[0]}{more}")
     return FileResult(path=str(path), entities=tuple(results), warnings=tuple(log.warnings))
-
-
-def _empty_result(entity: str, why: str, attributes: dict) -> EntityResult:
-    return EntityResult(
-        entity=entity,
-        kind="ship",
-        configurations=(),
-        inertia_modifier=None,
-        mass_kg=None,
-        mass_kg_from_speed=None,
-        dead_time_s=None,
-        notes=(f"not fitted: {why}",),
-        segments=(),
-        attributes=dict(attributes or {}),
-    )
 
 
 def identify(
@@ -721,60 +416,6 @@ def identify(
 # --------------------------------------------------------------------------- tables
 
 
-def fopdt_experiment(
-    t: NDArray, u: NDArray, y: NDArray, max_dead_time_s: float, *, at_rest: bool = True
-) -> Experiment:
-    """First order plus dead time: ``dy/dt = (K (u(t - theta) - u0) + y0 - y) / tau``.
-
-    The input is held between samples (zero-order hold) and delayed by ``theta``. With
-    ``at_rest`` the output starts at rest at ``y0``; otherwise its initial value is
-    free too (a process still settling when the log starts).
-    """
-    u0 = float(u[0])
-    change = np.r_[True, u[1:] != u[:-1]]
-    T = t[change]
-    W = (u[change] - u0)[:, None]
-    m = T.size
-    return Experiment(
-        t=t,
-        y=y[:, None],
-        measured="velocity",
-        sample_stretch=np.zeros(t.size, dtype=int),
-        change_times=T,
-        interval_stretch=np.zeros(m, dtype=int),
-        w=W,
-        tau_group=np.zeros(m, dtype=int),
-        gain_group=np.zeros(m, dtype=int),
-        shift_group=np.r_[-1, np.zeros(m - 1, dtype=int)],
-        shift_bounds=np.array([[0.0, max_dead_time_s]]),
-        offset=True,
-        free_initial=not at_rest,
-    )
-
-
-def _starts_at_rest(t: NDArray, u: NDArray, y: NDArray) -> tuple[bool, float]:
-    """Whether the output is at rest before the input first changes, and its drift.
-
-    The drift is the change of a straight line fitted to the output over the samples
-    before the first input change; it is significant when it exceeds three times its
-    standard error and 5 % of the output's range.
-    """
-    first_change = int(np.argmax(u != u[0])) if np.any(u != u[0]) else u.size
-    if first_change < 4:
-        return True, 0.0
-    tt, yy = t[:first_change], y[:first_change]
-    A = np.column_stack([np.ones_like(tt), tt - tt[0]])
-    coef, *_ = np.linalg.lstsq(A, yy, rcond=None)
-    resid = yy - A @ coef
-    dof = max(tt.size - 2, 1)
-    s2 = float(resid @ resid) / dof
-    se_slope = math.sqrt(s2 / max(float(np.sum((tt - tt.mean()) ** 2)), 1e-300))
-    span = float(np.ptp(tt))
-    drift = float(coef[1]) * span
-    significant = abs(drift) > 3.0 * se_slope * span and abs(drift) > 0.05 * float(np.ptp(y))
-    return not significant, drift
-
-
 def identify_table(
     path: str | os.PathLike,
     *,
@@ -784,8 +425,36 @@ def identify_table(
     robust: bool = False,
     max_dead_time_s: float | None = None,
 ) -> FileResult:
-    """Fit gain K, tau, dead time theta and the initial offset to a table's columns."""
-    from ident.errors import ConfigError
+    """Fit gain K, tau, dead time theta and the initial offset to a table's columns.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        A table pandas reads (CSV, ...).
+    time, input, output : str
+        Column names: time (s), input u, output y.
+    robust : bool
+        Soft-L1 loss, for outliers.
+    max_dead_time_s : float, optional
+        Upper bound of the dead time, s (default a quarter of the record).
+
+    Returns
+    -------
+    FileResult
+        One entity, named after the output column.
+
+    Raises
+    ------
+    ConfigError
+        A column name is missing.
+    InsufficientDataError
+        Fewer than 5 usable rows, or an input that never changes.
+
+    Notes
+    -----
+    The model is ``dy/dt = (K (u(t - theta) - u0) + y0 - y) / tau``
+    (:func:`ident.segment.fopdt_experiment`).
+    """
     from ident.read import read_table
 
     if not (time and input and output):
@@ -801,76 +470,52 @@ def identify_table(
         raise InsufficientDataError(
             f"{path}: input column {input!r} never changes: no excitation to fit a model to"
         )
-    duration = float(np.ptp(t))
     if max_dead_time_s is None:
-        max_dead_time_s = 0.25 * duration
-    at_rest, drift = _starts_at_rest(t, u, y)
-    ex = fopdt_experiment(t, u, y, max_dead_time_s, at_rest=at_rest)
+        max_dead_time_s = 0.25 * float(np.ptp(t))
+    at_rest, drift = seg.starts_at_rest(t, u, y)
+    ex = fopdt_experiment(t, u, y, max_dead_time_s, at_rest=at_rest, name=str(output))
     res = fit_experiment(ex, robust=robust)
     if not at_rest:
         notes.append(
             f"the output drifts by {drift:.4g} before the input first changes: it is not at "
             "rest when the log starts, so its initial value is fitted too"
         )
-    dt = float(np.median(np.diff(t)))
-    scale = float(np.sqrt(np.mean((y - y.mean()) ** 2))) or 1.0
-    tau, tnotes = _tau_estimate(ex, res, 0, dt, REL_NOISE_FLOOR * scale, output)
-    notes += tnotes
-    if not res.success:
-        notes.append(f"fit did not converge: {res.message}")
-    dead = Estimate(float(res.shift_s[0]), float(res.shift_stderr[0]))
-    if dead.value is not None and dead.value >= 0.999 * max_dead_time_s:
-        notes.append(f"dead time at its bound {max_dead_time_s:.4g} s")
-    gain = Estimate(float(res.gain[0]), float(res.gain_stderr[0]))
-    cfg = ConfigurationResult(
-        modules=(),
-        tau_s=tau,
-        vmax_mps=None,
-        gain=gain,
-        dead_time_s=dead,
+    cfg = asm.configuration_result(
+        ex,
+        res,
+        asm.REL_NOISE_FLOOR * (float(np.sqrt(np.mean((y - y.mean()) ** 2))) or 1.0),
+        notes,
         n_segments=int(ex.change_times.size),
         n_samples=int(t.size),
+        kind="table",
+        label=str(output),
     )
+    if not res.success:
+        notes.append(f"fit did not converge: {res.message}")
+    dead = cfg.dead_time_s
+    if dead is not None and dead.value >= 0.999 * max_dead_time_s:
+        notes.append(f"dead time at its bound {max_dead_time_s:.4g} s")
     notes.append(
         f"first order plus dead time: y0 = {res.initial[0]:.6g}, u0 = {u[0]:.6g} "
         f"({input} -> {output})"
     )
-    T_eff = ex.change_times + np.r_[0.0, np.full(ex.change_times.size - 1, res.shift_s[0])]
-    sample_seg = _sample_segments(
-        t, [seg.Segment(float(s), 0.0, float(s), (), 0.0, "", 0) for s in T_eff]
+    shift = float(res.shift_s[0])
+    T_eff = ex.change_times + np.r_[0.0, np.full(ex.change_times.size - 1, shift)]
+    seg_results, sample_seg = asm.simple_segments(
+        ex, res, T_eff, ex.change_times, [f"input {w + u[0]:.6g}" for w in ex.w[:, 0]]
     )
-    seg_results = []
-    for j in range(T_eff.size):
-        idx = np.flatnonzero(sample_seg == j)
-        end = float(T_eff[j + 1]) if j + 1 < T_eff.size else float(t[-1])
-        seg_results.append(
-            SegmentResult(
-                t_start_s=float(T_eff[j]),
-                t_end_s=end,
-                modules=(),
-                n_samples=int(idx.size),
-                rms_residual=float(np.sqrt(np.mean(res.residuals[idx] ** 2))) if idx.size else None,
-                status=("ok" if idx.size else "no_samples") if res.success else "fit_failed",
-                detail=f"input {ex.w[j, 0] + u[0]:.6g}",
-                t_issued_s=float(ex.change_times[j]),
-            )
-        )
-    entity = EntityResult(
-        entity=str(output),
+    entity = asm.entity_result(
+        str(output),
+        [cfg],
+        notes,
+        seg_results,
+        res,
+        sample_seg,
         kind="table",
-        configurations=(cfg,),
-        inertia_modifier=None,
-        mass_kg=None,
-        mass_kg_from_speed=None,
-        dead_time_s=dead,
-        notes=tuple(notes),
-        segments=tuple(seg_results),
         measured="output",
         units="",
         timing="dead_time",
-        experiment=ex,
-        fit=res,
-        sample_segment=sample_seg,
+        dead_time_index=res.shift_index[0],
     )
     return FileResult(path=str(path), entities=(entity,))
 
@@ -886,23 +531,50 @@ def predict_table(
     """Predict another table's output with a fitted first-order-plus-dead-time model.
 
     The model keeps its gain, time constant and dead time; the new data's first output
-    sample is its rest level (the process is assumed at rest when that log starts).
+    sample is its rest level and its first input its operating point (the process is
+    assumed at rest when that log starts).
+
+    Parameters
+    ----------
+    entity : EntityResult
+        A result of :func:`identify_table`.
+    path : str or PathLike
+        The table to predict.
+    time, input, output : str
+        Its column names.
 
     Returns
     -------
     DataFrame
         Columns ``t_s, u, y, yhat`` for the usable rows.
+
+    Raises
+    ------
+    TypeError
+        ``entity`` is not an EntityResult.
+    UsageError
+        ``entity`` is not a fitted table result.
     """
     from ident.read import read_table
 
+    if not isinstance(entity, EntityResult):
+        raise TypeError(f"predict_table needs an EntityResult, got {type(entity).__name__}")
     if entity.kind != "table" or entity.fit is None:
-        raise ValueError("predict_table needs the result of identify_table")
+        raise UsageError(
+            f"predict_table needs the result of identify_table (entity {entity.entity!r} "
+            f"is a {entity.kind}{'' if entity.fit is not None else ', not fitted'})"
+        )
     df = read_table(path, time=time, input=input, output=output)
     t_all = df["t_s"].to_numpy(dtype=float)
     uy = df[["u", "y"]].to_numpy(dtype=float)
     keep, _ = seg.clean_samples(t_all, uy)
     t, u, y = t_all[keep], uy[keep, 0], uy[keep, 1]
-    ex = fopdt_experiment(t, u, y, max_dead_time_s=float(np.ptp(t)), at_rest=True)
-    fit = entity.fit
-    yhat = model_output(ex, fit.tau_s, fit.gain, fit.shift_s, np.array([y[0]]))
+    if t.size == 0:
+        raise InsufficientDataError(f"{path}: no usable row to predict")
+    commands = pd.DataFrame({"t_s": t, "u": u})
+    yhat = entity.fit.predict(t, commands, initial=[y[0]], input_offset=float(u[0]))
     return pd.DataFrame({"t_s": t, "u": u, "y": y, "yhat": yhat[:, 0]})
+
+
+#: Kept for callers of the former private name.
+_empty_result = empty_result

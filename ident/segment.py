@@ -9,29 +9,60 @@ When a command takes effect depends on the server: a tick-based server (EVE's
 1 s ticks) applies a command at the next tick boundary; another system may react
 after a continuous dead time. :func:`command_timeline` builds the change times for
 either timing model, and :func:`build_experiment` turns them, with the samples,
-into the :class:`ident.fit.Experiment` the fitter solves.
+into the :class:`ident.experiment.Experiment` the fitter solves.
+
+Three kinds of experiment are built here, side by side:
+
+- from the command and module topics: :func:`command_timeline` and
+  :func:`build_experiment` (commands cleaned first by :func:`usable_commands`);
+- from the data alone (no command topic): :func:`blind_experiment`, from steps in
+  the smoothed speed (:func:`blind_segments`);
+- from a table's input column (first order plus dead time):
+  :func:`fopdt_experiment`, with :func:`starts_at_rest` deciding whether the output
+  is at rest when the table starts.
+
+Samples are cleaned first (:func:`clean_samples`): non-finite values, duplicate
+timestamps and time going backwards are excluded and noted by sample index, never
+dropped silently.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ident.fit import Experiment
+from ident.clean import (
+    MAX_ABS_VALUE,
+    clean_samples,
+    sample_segments,
+    state_arrays,
+    usable_commands,
+)
+from ident.errors import InsufficientDataError
+from ident.experiment import Experiment
 
 __all__ = [
+    "MAX_ABS_VALUE",
+    "BlindPlan",
     "Configuration",
     "Segment",
     "Timeline",
+    "blind_experiment",
     "blind_segments",
     "build_experiment",
     "clean_samples",
     "command_timeline",
     "detect_tick",
+    "fopdt_experiment",
     "quantise_to_tick",
+    "sample_segments",
+    "starts_at_rest",
+    "state_arrays",
+    "usable_commands",
 ]
 
 
@@ -114,65 +145,6 @@ class Timeline:
     timing: str
     tick_s: float | None
     tick_phase_s: float = 0.0
-
-
-# --------------------------------------------------------------------------- samples
-
-#: Largest magnitude accepted for a sample, in SI units (m or m/s): 1e15 m is about
-#: 7000 AU, beyond any solar system; larger values are corruption, not data.
-MAX_ABS_VALUE = 1e15
-
-
-def clean_samples(t: NDArray, y: NDArray) -> tuple[NDArray, list[str]]:
-    """Mask of samples fit to use, and a note for each fault found.
-
-    Non-finite values, repeated timestamps (all but the first kept) and timestamps
-    that go backwards are excluded and reported by sample index; nothing is dropped
-    without a note.
-    """
-    n = t.size
-    keep = np.ones(n, dtype=bool)
-    notes: list[str] = []
-    bad = ~np.all(np.isfinite(y), axis=1) | ~np.isfinite(t)
-    if bad.any():
-        idx = np.flatnonzero(bad)
-        notes.append(
-            f"{idx.size} sample(s) with NaN or infinite values excluded ({_ranges(idx, t)})"
-        )
-        keep &= ~bad
-    tt = np.where(np.isfinite(t), t, -np.inf)
-    running = np.maximum.accumulate(tt)
-    back = np.zeros(n, dtype=bool)
-    back[1:] = tt[1:] < running[:-1]
-    if back.any():
-        idx = np.flatnonzero(back)
-        notes.append(f"{idx.size} sample(s) with time going backwards excluded ({_ranges(idx, t)})")
-        keep &= ~back
-    dup = np.zeros(n, dtype=bool)
-    dup[1:] = (tt[1:] == running[:-1]) & ~back[1:]
-    if dup.any():
-        idx = np.flatnonzero(dup)
-        notes.append(f"{idx.size} sample(s) with duplicate timestamps excluded ({_ranges(idx, t)})")
-        keep &= ~dup
-    return keep, notes
-
-
-def _ranges(idx: NDArray, t: NDArray, limit: int = 3) -> str:
-    """'samples 4-6 (t=0.4-0.6 s), 19 (t=1.9 s)' for a sorted index array."""
-    if idx.size == 0:
-        return ""
-    breaks = np.flatnonzero(np.diff(idx) > 1)
-    starts = np.r_[idx[0], idx[breaks + 1]]
-    ends = np.r_[idx[breaks], idx[-1]]
-    parts = []
-    for a, b in zip(starts[:limit], ends[:limit], strict=False):
-        ta, tb = t[a], t[b]
-        if a == b:
-            parts.append(f"sample {a} (t={ta:.6g} s)")
-        else:
-            parts.append(f"samples {a}-{b} (t={ta:.6g}-{tb:.6g} s)")
-    more = len(starts) - limit
-    return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
 
 
 # --------------------------------------------------------------------------- timing
@@ -418,8 +390,15 @@ def build_experiment(
         gain_group=cfg,
         shift_group=shift_group,
         shift_bounds=bounds,
+        tau_names=tuple(_config_label(c) for c in timeline.configurations[: int(cfg.max()) + 1]),
+        gain_names=tuple(_config_label(c) for c in timeline.configurations[: int(cfg.max()) + 1]),
+        gain_label="vmax_mps",
     )
     return ex, used, segments
+
+
+def _config_label(c: Configuration) -> str:
+    return "+".join(c.modules) or "hull"
 
 
 # --------------------------------------------------------------------------- blind
@@ -474,3 +453,158 @@ def blind_segments(
         if t1 > t0:
             windows.append((t0, t1))
     return windows
+
+
+@dataclass(frozen=True, slots=True)
+class BlindPlan:
+    """A blind experiment: segments found from the smoothed speed alone.
+
+    Attributes
+    ----------
+    experiment : Experiment
+        One-axis speed experiment: one tau, one terminal speed per segment, a dead
+        time per change (the found step times are approximate).
+    notes : tuple of str
+        How the segments were found and what is fitted.
+    """
+
+    experiment: Experiment
+    notes: tuple[str, ...]
+
+
+def blind_experiment(entity: str, t: NDArray, y: NDArray, measured: str) -> BlindPlan:
+    """Experiment for an entity without commands: steps found in the smoothed speed.
+
+    Parameters
+    ----------
+    entity : str
+        For messages.
+    t : ndarray, shape (n,)
+        Clean sample times, s.
+    y : ndarray, shape (n, 3)
+        Velocity (m/s) or position (m).
+    measured : {"velocity", "position"}
+
+    Raises
+    ------
+    InsufficientDataError
+        When the speed shows no step.
+    """
+    from ident.smooth import smooth  # the smoother serves blind segmentation
+
+    sm = smooth(t, **{measured: y})
+    speed = np.linalg.norm(sm.velocity, axis=1)
+    # rate of change of speed along the motion
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(speed[:, None] > 0, sm.velocity / speed[:, None], 0.0)
+    accel = np.sum(sm.acceleration * unit, axis=1)
+    accel_std = float(np.median(np.linalg.norm(sm.acceleration_std, axis=1)))
+    windows = blind_segments(t, speed, accel, accel_std=accel_std)
+    notes = [
+        "no /ship/command topic: segments found from steps in the smoothed speed; "
+        "each segment's terminal speed is fitted on its own and VMAX is the highest of them"
+    ]
+    if measured == "velocity":
+        s_obs = np.linalg.norm(y, axis=1)
+    else:
+        s_obs = speed
+        notes.append("position-only trace without commands: the smoother's speed is fitted")
+    if not windows:
+        raise InsufficientDataError(
+            f"entity {entity!r}: no /ship/command topic and no step found in the speed"
+        )
+    starts = np.array([w[0] for w in windows])
+    m = starts.size + 1
+    T = np.r_[t[0], starts]
+    gaps = np.diff(T)
+    dt = float(np.median(np.diff(t)))
+    ex = Experiment(
+        t=t,
+        y=s_obs[:, None],
+        measured="velocity",
+        sample_stretch=np.zeros(t.size, dtype=int),
+        change_times=T,
+        interval_stretch=np.zeros(m, dtype=int),
+        w=np.ones((m, 1)),
+        tau_group=np.zeros(m, dtype=int),
+        gain_group=np.arange(m),
+        shift_group=np.r_[-1, np.arange(m - 1)],
+        shift_bounds=np.column_stack(
+            [np.full(m - 1, -2.0 * dt), np.maximum(0.25 * gaps[: m - 1], 2 * dt)]
+        ),
+        tau_names=("hull",),
+        gain_names=tuple(f"seg{j}" for j in range(m)),
+        gain_label="speed_mps",
+        axis_names=("speed",),
+    )
+    return BlindPlan(ex, tuple(notes))
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def fopdt_experiment(
+    t: NDArray,
+    u: NDArray,
+    y: NDArray,
+    max_dead_time_s: float,
+    *,
+    at_rest: bool = True,
+    name: str = "y",
+) -> Experiment:
+    """First order plus dead time: ``dy/dt = (K (u(t - theta) - u0) + y0 - y) / tau``.
+
+    The input is held between samples (zero-order hold) and delayed by ``theta``. With
+    ``at_rest`` the output starts at rest at ``y0``; otherwise its initial value is
+    free too (a process still settling when the log starts). ``name`` (the output
+    column) labels the parameters: ``tau_s[name]``, ``gain[name]``, ``dead_time_s``,
+    ``offset[name]``.
+    """
+    u0 = float(u[0])
+    change = np.r_[True, u[1:] != u[:-1]]
+    T = t[change]
+    W = (u[change] - u0)[:, None]
+    m = T.size
+    return Experiment(
+        t=t,
+        y=y[:, None],
+        measured="velocity",
+        sample_stretch=np.zeros(t.size, dtype=int),
+        change_times=T,
+        interval_stretch=np.zeros(m, dtype=int),
+        w=W,
+        tau_group=np.zeros(m, dtype=int),
+        gain_group=np.zeros(m, dtype=int),
+        shift_group=np.r_[-1, np.zeros(m - 1, dtype=int)],
+        shift_bounds=np.array([[0.0, max_dead_time_s]]),
+        offset=True,
+        free_initial=not at_rest,
+        tau_names=(name,),
+        gain_names=(name,),
+        gain_label="gain",
+        axis_names=(name,),
+        input_offset=u0,
+    )
+
+
+def starts_at_rest(t: NDArray, u: NDArray, y: NDArray) -> tuple[bool, float]:
+    """Whether the output is at rest before the input first changes, and its drift.
+
+    The drift is the change of a straight line fitted to the output over the samples
+    before the first input change; it is significant when it exceeds three times its
+    standard error and 5 % of the output's range.
+    """
+    first_change = int(np.argmax(u != u[0])) if np.any(u != u[0]) else u.size
+    if first_change < 4:
+        return True, 0.0
+    tt, yy = t[:first_change], y[:first_change]
+    A = np.column_stack([np.ones_like(tt), tt - tt[0]])
+    coef, *_ = np.linalg.lstsq(A, yy, rcond=None)
+    resid = yy - A @ coef
+    dof = max(tt.size - 2, 1)
+    s2 = float(resid @ resid) / dof
+    se_slope = math.sqrt(s2 / max(float(np.sum((tt - tt.mean()) ** 2)), 1e-300))
+    span = float(np.ptp(tt))
+    drift = float(coef[1]) * span
+    significant = abs(drift) > 3.0 * se_slope * span and abs(drift) > 0.05 * float(np.ptp(y))
+    return not significant, drift

@@ -47,6 +47,7 @@ from types import MappingProxyType
 
 from ident import model
 from ident.errors import CatalogueError
+from ident.numeric import is_positive_finite
 
 __all__ = [
     "PROPULSION_MODULES",
@@ -120,7 +121,7 @@ class PropulsionModule:
     def __post_init__(self) -> None:
         for label in ("mass_addition_kg", "thrust_n", "speed_factor"):
             value = getattr(self, label)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not is_positive_finite(value):
                 raise CatalogueError(
                     f"module {self.name!r}: {label} must be a positive number, got {value!r}"
                 )
@@ -202,7 +203,7 @@ def module_for(mass_kg: float, kind: str = "afterburner") -> PropulsionModule:
         raise CatalogueError(
             f"unknown propulsion kind {kind!r}; known: {', '.join(sorted(_KINDS))}"
         )
-    if not (math.isfinite(mass_kg) and mass_kg > 0):
+    if not is_positive_finite(mass_kg):
         raise CatalogueError(f"hull mass must be a positive number, got {mass_kg!r}")
     size = 0 if mass_kg < 10**6.5 else 1 if mass_kg < 10**7.5 else 2
     return PROPULSION_MODULES[names[size]]
@@ -271,7 +272,7 @@ class Ship:
             value = getattr(self, label)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise CatalogueError(f"ship {self.name!r}: {label} must be a number, got {value!r}")
-            if not (math.isfinite(value) and value > 0):
+            if not is_positive_finite(value):
                 raise CatalogueError(
                     f"ship {self.name!r}: {label} must be positive and finite, got {value!r}"
                 )
@@ -282,11 +283,7 @@ class Ship:
                 raise CatalogueError(
                     f"ship {self.name!r}: unknown printed value {key!r}; known: {', '.join(PRINTED_KEYS)}"
                 )
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not (math.isfinite(value) and value > 0)
-            ):
+            if not is_positive_finite(value):
                 raise CatalogueError(
                     f"ship {self.name!r}: printed {key} must be a positive number, got {value!r}"
                 )
@@ -575,7 +572,7 @@ def load_catalogue(path: str | os.PathLike) -> tuple[Ship, ...]:
                 value = float(Decimal(text))
             except (InvalidOperation, ValueError):
                 raise CatalogueError(f"{label}: {column} {text!r} is not a number") from None
-            if not (math.isfinite(value) and value > 0):
+            if not is_positive_finite(value):
                 raise CatalogueError(f"{label}: {column} must be positive, got {text!r}")
             return value
 

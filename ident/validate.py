@@ -913,7 +913,7 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
         f2 = fit_experiment(ex2)
         sig = _sigma_eff(f2, ex2, th)
         se_info = _tau_information_se(ex2, f2, sig)
-        se_cov = np.sqrt(np.clip(np.diag(f2.cov)[: ex2.n_tau], 0, None))
+        se_cov = np.sqrt(np.clip(np.diag(f2.cov_array)[: ex2.n_tau], 0, None))
         by_cfg: dict[int, dict[int, int]] = {}
         for i, (g, d) in enumerate(keys):
             by_cfg.setdefault(int(g), {})[int(d)] = i
@@ -926,7 +926,7 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
             ok_d, se_d = _identified(td, se_cov[idd], se_info[idd])
             if not (ok_a and ok_d):
                 continue
-            var = se_a**2 + se_d**2 - 2.0 * float(f2.cov[ia, idd])
+            var = se_a**2 + se_d**2 - 2.0 * float(f2.cov_array[ia, idd])
             var = max(var, 0.25 * (se_a**2 + se_d**2))
             z = _zstat(ta - td, math.sqrt(var), th.rel_floor * max(ta, td))
             comparisons.append((f"{labels.get(g, g)} accel/decel", ta, td, z))
@@ -944,7 +944,7 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
             fa = fit_experiment(exa)
             sig = _sigma_eff(fa, exa, th)
             se_info = _tau_information_se(exa, fa, sig)
-            se_cov = np.sqrt(np.clip(np.diag(fa.cov)[: exa.n_tau], 0, None))
+            se_cov = np.sqrt(np.clip(np.diag(fa.cov_array)[: exa.n_tau], 0, None))
             for g in range(exa.n_tau):
                 if not np.any(exa.tau_group == g):
                     continue
@@ -1039,7 +1039,7 @@ def _check_module_mass(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
             continue
         idx = [gb, gm, n_tau + gb, n_tau + gm]
         x = np.array([fit.tau_s[gb], fit.tau_s[gm], fit.gain[gb], fit.gain[gm]], dtype=float)
-        cov = fit.cov[np.ix_(idx, idx)]
+        cov = fit.cov_array[np.ix_(idx, idx)]
         m_mod, g, force = c.mass_addition_kg, c.speed_factor, c.thrust_n
         if not np.all(np.isfinite(x)) or x[0] <= 0 or x[2] <= 0:
             continue

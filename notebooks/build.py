@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 
 import ident
-from ident import model, report
+from ident import model
 
 plt.rcParams["figure.dpi"] = 80
 pd.set_option("display.precision", 4)
@@ -77,10 +77,8 @@ stop, half speed along (0, 0.6, 0.8), afterburner on, afterburner off, stop. The
 returned *truth* holds the parameters that were flown.
 """),
     code("""
-from ident.simulate import simulate
-
 log = work / "rifter.mcap"
-truth = simulate(log, ships=["Rifter"], noise_v=2.0, seed=1)
+truth = ident.simulate(log, ships=["Rifter"], noise_v=2.0, seed=1)
 rifter = truth["rifter-1"]
 for modules, (tau, vmax) in rifter.configurations.items():
     print(f"{' + '.join(modules) or 'hull':20s} tau {tau:.4f} s   VMAX {vmax:7.2f} m/s")
@@ -97,22 +95,21 @@ in the log it also recovers the inertia modifier and the mass.
     code("""
 result = ident.identify(log)
 entity = result.files[0].entities[0]
-print(entity.summary())
+entity.summary()
 """),
+    md("""
+The fit itself follows the statsmodels pattern: parameters labelled by name, their
+standard errors, covariance and confidence intervals, residuals, AIC/BIC.
+"""),
+    code("entity.fit.summary()"),
     code("""
-rows = []
-for c in entity.configurations:
-    tau_true, vmax_true = rifter.configurations[c.modules]
-    rows.append({
-        "configuration": ", ".join(c.modules) or "hull",
-        "tau true [s]": tau_true,
-        "tau fitted [s]": c.tau_s.value,
-        "tau stderr": c.tau_s.stderr,
-        "VMAX true [m/s]": vmax_true,
-        "VMAX fitted [m/s]": c.vmax_mps.value,
-        "VMAX stderr": c.vmax_mps.stderr,
-    })
-display(pd.DataFrame(rows))
+frame = result.to_frame()  # every estimate with its standard error
+true = pd.DataFrame(
+    [(" + ".join(m) or "hull", tau, vmax) for m, (tau, vmax) in rifter.configurations.items()],
+    columns=["configuration", "tau true [s]", "VMAX true [m/s]"],
+).set_index("configuration")
+display(frame.droplevel(["file", "entity"])[["tau_s", "tau_s_stderr", "vmax_mps", "vmax_mps_stderr"]]
+        .rename(lambda c: c.replace("+", " + ")).join(true))
 print(f"mass: flown {rifter.mass_kg:.0f} kg, fitted {entity.mass_kg:.5g} kg (from tau), "
       f"{entity.mass_kg_from_speed:.5g} kg (from speed)")
 print(f"inertia modifier: flown {rifter.inertia_modifier}, fitted {entity.inertia_modifier:.4g} s/Mkg")
@@ -120,16 +117,14 @@ print(f"inertia modifier: flown {rifter.inertia_modifier}, fitted {entity.inerti
     md("""
 ## 3. Check
 
-`ident.validate` puts the fit through the checks of the first-order model: fit %,
+`ident.check` puts the fit through the checks of the first-order model: fit %,
 residual whiteness (Ljung–Box), first against second order, symmetry of acceleration
 and deceleration, the two module mass estimates, the declared attributes, the
 integration scheme and the align time. `ident check` runs the same from a CI job and
 exits 1 when any check fails.
 """),
     code("""
-from ident.validate import validate_identification
-
-checks = validate_identification(result)
+checks = ident.check(result)
 print(checks.files[0].entities[0].summary())
 print("passed:", checks.passed)
 """),
@@ -140,13 +135,13 @@ The report's figures: the velocity with the fitted model (segment boundaries dot
 afterburner shaded) and the residuals; then the residual autocorrelation with its
 per-lag 99 % bounds ±2.58/√N.
 """),
-    code("report.fit_figure(entity)"),
-    code("report.acf_figure(entity)"),
+    code("entity.plot()"),
+    code('entity.plot("acf")'),
     md("""
 All of it as one self-contained HTML file (figures embedded, no external links):
 """),
     code("""
-html = report.write_report(result, checks, work / "report.html")
+html = ident.write_report(result, checks, work / "report.html")
 print(f"{html.name}: {html.stat().st_size / 1e3:.0f} kB")
 """),
     md("""
@@ -208,10 +203,8 @@ Each of the 20 ships flies the default scenario on a simulated server (1 s ticks
 fitted tau and a_max follow the recomputed values, not the three misprints.
 """),
     code("""
-from ident.simulate import simulate
-
 fleet_log = work / "fleet.mcap"
-truth = simulate(fleet_log, ships=[s.name for s in SEED_FLEET], noise_v=1.0, seed=2)
+truth = ident.simulate(fleet_log, ships=[s.name for s in SEED_FLEET], noise_v=1.0, seed=2)
 fleet = ident.identify(fleet_log)
 
 by_type = {e.attributes["type_name"]: e for e in fleet.files[0].entities}
@@ -252,15 +245,15 @@ plan = {"entities": [{"entity": "rifter", "ship": "Rifter", "actions": [
     {"t": 8.0, "do": "stop"},
 ]}], "duration_s": 20.0}
 i2_log = work / "figure_i2.mcap"
-simulate(i2_log, plan=plan, rate_hz=10.0, states="velocity")
+ident.simulate(i2_log, plan=plan, rate_hz=10.0, states="velocity")
 i2 = ident.identify(i2_log).files[0].entities[0]
 tau, vmax = i2.configurations[0].tau_s.value, i2.configurations[0].vmax_mps.value
 print(f"tau {tau:.4f} s, VMAX {vmax:.2f} m/s, align time {model.align_time(tau):.3f} s")
 
-t, v = i2.experiment.t, i2.experiment.y[:, 0]
+t, v = i2.fit.experiment.t, i2.fit.experiment.y[:, 0]
 fig, ax = plt.subplots(figsize=(8, 4))
 ax.plot(t, v, ".", ms=3, color="tab:blue", label="simulated client samples (10 Hz)")
-ax.plot(t, i2.fit.yhat[:, 0], "k-", lw=1, label=f"fitted model, tau = {tau:.3f} s")
+ax.plot(t, i2.fit.fittedvalues[:, 0], "k-", lw=1, label=f"fitted model, tau = {tau:.3f} s")
 marks = ((1 - np.exp(-1), "63.2 % of VMAX at t = tau", tau),
          (0.75, "75 % (warp) at t = ln 4 tau", model.align_time(tau)))
 for frac, name, at in marks:
@@ -280,19 +273,17 @@ ax.set_ylim(0, vmax * 1.15);
 
 The seed's Figure I-4 plots each frigate's and destroyer's VMAX against its maximum
 acceleration VMAX/tau, Figure I-5 the same with an Afterburner II active (heavier
-ships gain less: the afterburner's speed depends on mass). `ident.report.fleet_figure`
+ships gain less: the afterburner's speed depends on mass). `Identification.plot`
 draws both from the fits above: filled points fitted, open points what the declared
 attributes give, dashed lines constant tau.
 """),
     code("""
-from ident.results import FileResult, Identification
-
 small_names = {s.name for s in SEED_FLEET if s.extra["hull"] in ("frigate", "destroyer")}
 small = tuple(e for e in fleet.files[0].entities if e.attributes["type_name"] in small_names)
-small_fleet = Identification(files=(FileResult(path=str(fleet_log), entities=small),))
-report.fleet_figure(small_fleet)
+small_fleet = ident.Identification(files=(ident.FileResult(path=str(fleet_log), entities=small),))
+small_fleet.plot()
 """),
-    code('report.fleet_figure(small_fleet, module="afterburner")'),
+    code('small_fleet.plot(module="afterburner")'),
     md("""
 `ident report fleet.mcap -o report.html` draws the same figures for the whole fleet,
 with one fit figure and one autocorrelation figure per ship.
@@ -337,9 +328,6 @@ We fly it on a simulated server (1 s ticks, 1 m/s noise): full speed, afterburne
 on, afterburner off, stop. The module event in the log carries M_mod, F and g.
 """),
     code("""
-from ident.simulate import simulate
-from ident.validate import validate_identification
-
 ab = {"name": "10MN Afterburner (g 1.26)", "mass_addition_kg": m_ab, "thrust_n": f_ab, "speed_factor": g_ab}
 plan = {"entities": [{
     "entity": "frigate", "type_name": "Seed frigate",
@@ -352,14 +340,14 @@ plan = {"entities": [{
     ],
 }]}
 log = work / "frigate.mcap"
-simulate(log, plan=plan, noise_v=1.0, seed=4)
+ident.simulate(log, plan=plan, noise_v=1.0, seed=4)
 result = ident.identify(log)
 frigate = result.files[0].entities[0]
-print(frigate.summary())
+frigate.summary()
 """),
-    code("report.fit_figure(frigate)"),
+    code("frigate.plot()"),
     code("""
-checks = validate_identification(result).files[0].entities[0]
+checks = ident.check(result).files[0].entities[0]
 for name in ("module_mass_consistency", "declared_attributes"):
     c = checks.check(name)
     print(f"{name}: {c.verdict}\\n    {c.detail}")
@@ -375,10 +363,10 @@ declaration fails.
 """),
     code("""
 plated_log = work / "plated.mcap"
-simulate(plated_log, ships=["Rifter"], plates_kg=500_000.0, noise_v=1.0, seed=5)
+ident.simulate(plated_log, ships=["Rifter"], plates_kg=500_000.0, noise_v=1.0, seed=5)
 plated_result = ident.identify(plated_log)
 plated = plated_result.files[0].entities[0]
-plated_checks = validate_identification(plated_result).files[0].entities[0]
+plated_checks = ident.check(plated_result).files[0].entities[0]
 c = plated_checks.check("declared_attributes")
 print(f"mass from tau   {plated.mass_kg:.6g} kg")
 print(f"mass from speed {plated.mass_kg_from_speed:.6g} kg")
@@ -420,10 +408,8 @@ dead time, `dy/dt = (K (u(t − theta) − u0) + y0 − y) / tau`). Two real dat
     code(SETUP),
     md("## TCLab: fitting `initial_models.csv`"),
     code("""
-from ident.pipeline import identify_table, predict_table
-
 tclab = DATA / "tclab"
-fitted = identify_table(tclab / "initial_models.csv", time="Time", input="H1", output="T1")
+fitted = ident.identify_table(tclab / "initial_models.csv", time="Time", input="H1", output="T1")
 t1 = fitted.entities[0]
 c = t1.configurations[0]
 published = {"Kp [degC/%]": 0.920, "tau [s]": 175.18, "theta [s]": 15.62}
@@ -441,7 +427,7 @@ differences because they assume white residuals, and these are not (the residual
 panel below): the sensor is quantised to ~0.32 °C and the heater is not exactly first
 order. The checks say so.
 """),
-    code("report.fit_figure(t1)"),
+    code("t1.plot()"),
     md("""
 ## Predicting `validation.csv`
 
@@ -451,26 +437,28 @@ from that run's input and its initial temperature. MATLAB's fit %,
 scored the same way.
 """),
     code("""
-pred = predict_table(t1, tclab / "validation.csv", time="Time", input="H1", output="T1")
+val = pd.read_csv(tclab / "validation.csv")
+t, u, y = (val[c].to_numpy(dtype=float) for c in ("Time", "H1", "T1"))
+# the fitted model, driven by the new run's input from its initial temperature
+yhat = t1.fit.predict(t, pd.DataFrame({"t_s": t, "u": u}), initial=[y[0]], input_offset=u[0])[:, 0]
 
 def fit_percent(y, yhat):
     return 100 * (1 - np.linalg.norm(y - yhat) / np.linalg.norm(y - y.mean()))
 
 # the published model, simulated with ident.model.piecewise_response (input held
 # between samples, delayed by theta)
-t, u, y = pred["t_s"].to_numpy(), pred["u"].to_numpy(), pred["y"].to_numpy()
 change = np.flatnonzero(np.diff(u)) + 1
 T = np.r_[t[0], t[change] + published["theta [s]"]]
 U = (published["Kp [degC/%]"] * (np.r_[u[0], u[change]] - u[0]))[:, None]
 y_pub = y[0] + model.piecewise_response(t, T, U, np.full(T.size, published["tau [s]"]), [0.0])["v"][:, 0]
 
-print(f"ident's model predicts validation.csv with fit {fit_percent(y, pred['yhat'].to_numpy()):.1f} %")
+print(f"ident's model predicts validation.csv with fit {fit_percent(y, yhat):.1f} %")
 print(f"the published model:                      fit {fit_percent(y, y_pub):.1f} %")
 """),
     code("""
 fig, (ax, axu) = plt.subplots(2, 1, figsize=(8, 4.5), sharex=True, height_ratios=(2.5, 1))
 ax.plot(t, y, ".", ms=2.5, color="tab:blue", label="T1 measured (validation.csv)")
-ax.plot(t, pred["yhat"], "k-", lw=1, label="predicted by ident's fit of initial_models.csv")
+ax.plot(t, yhat, "k-", lw=1, label="predicted by ident's fit of initial_models.csv")
 ax.plot(t, y_pub, "--", color="tab:red", lw=1, label="predicted by the published model")
 ax.set(ylabel="T1 [degC]", title="TCLab: prediction of data the fit never saw")
 ax.legend(fontsize=8)
@@ -480,20 +468,20 @@ axu.set(xlabel="time [s]", ylabel="H1 [%]");
     md("""
 ## DaISy heating system: rejected
 
-`ident check` on the heating system's table fails: the residuals of the best first-order
+`ident.check` on the heating system's table fails: the residuals of the best first-order
 fit are strongly correlated (whiteness) and a second-order model is decisively better
-(model order). The command exits 1, as a CI job would see it.
+(model order). `ident check` on the command line exits 1, as a CI job would see it.
 """),
     code("""
-from ident.cli import main
-
 heating = DATA / "daisy" / "heating_system.csv"
-exit_code = main(["check", str(heating), "--time", "t", "--input", "u", "--output", "y"])
-print("exit code:", exit_code)
+heating_result = ident.identify_table(heating, time="t", input="u", output="y")
+heating_checks = ident.check(ident.Identification(files=(heating_result,)))
+print(heating_checks.files[0].entities[0].summary())
+print("passed:", heating_checks.passed)
 """),
     code("""
-heating_fit = identify_table(heating, time="t", input="u", output="y").entities[0]
-report.acf_figure(heating_fit)
+heating_fit = heating_result.entities[0]
+heating_fit.plot("acf")
 """),
 ]
 

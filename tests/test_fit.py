@@ -77,7 +77,8 @@ def test_position_only_fit():
 
 
 def test_analytic_jacobian_matches_finite_differences():
-    from ident.fit import _Layout, _simulate
+    from ident.response import Layout as _Layout
+    from ident.response import simulate_experiment as _simulate
 
     t = np.arange(0.0, 30.0, 0.1)
     ex = step_experiment(t, truth_velocity(t), T3, W3, shift=(0.0, 1.0))

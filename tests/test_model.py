@@ -324,3 +324,21 @@ def test_piecewise_shift_of_the_first_change_time():
     np.testing.assert_allclose(
         out["dx"][:, 0, 0], ((hi["x"] - lo["x"]) / (2 * h))[:, 0], rtol=1e-5, atol=1e-4
     )
+
+
+def test_per_tick_factors_of_the_spec():
+    # SPEC section 2: for the Rifter the per-tick factor is 0.647, Euler's 0.564
+    assert model.exact_factor(1.0, 2.294) == pytest.approx(0.647, abs=5e-4)
+    assert model.euler_factor(1.0, 2.294) == pytest.approx(0.564, abs=5e-4)
+    assert model.tau_from_factor(model.exact_factor(1.0, 2.294), 1.0) == pytest.approx(2.294)
+
+
+def test_module_mass_ratios_agree_when_the_model_holds():
+    m, m_mod, inertia, g, f, vb = 1e6, 5e6, 2.32, 1.26, 15e6, 300.0
+    tb = model.tau_from_inertia(inertia, m)
+    tm = model.propulsion_tau(inertia, m, m_mod)
+    vm = model.propulsion_vmax(vb, g, f, m, m_mod)
+    assert model.module_mass_ratio_from_taus(tb, tm) == pytest.approx(m_mod / m, rel=1e-12)
+    assert model.module_mass_ratio_from_speeds(vb, vm, g, f, m_mod) == pytest.approx(
+        m_mod / m, rel=1e-12
+    )

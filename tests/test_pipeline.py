@@ -269,7 +269,9 @@ def test_summary_reads_well(logs_dir):
     text = identify(logs_dir / "rifter_ab.mcap").summary()
     assert "tau [s]" in text and "1MN Afterburner II" in text
     assert "[1]" in text
-    np.testing.assert_equal(text, str(identify(logs_dir / "rifter_ab.mcap")))
+    # summary() is a str that also renders as HTML; printing is the same text
+    assert isinstance(text, str) and "<table>" in text._repr_html_()
+    assert str(text) == str(identify(logs_dir / "rifter_ab.mcap"))
 
 
 def test_without_a_command_topic_steps_are_found_in_the_data(tmp_path):

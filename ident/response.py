@@ -1,0 +1,134 @@
+"""The first-order model over an :class:`~ident.experiment.Experiment`.
+
+:func:`simulate_experiment` gives the model output at the experiment's samples, and
+its Jacobian, for a parameter vector laid out as :class:`Layout` says
+(``[tau..., gain..., shift..., initial...]``, the order of
+:meth:`~ident.experiment.Experiment.parameter_names`); the fitter and the fit
+result both use it. The response itself is :func:`ident.model.piecewise_response`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ident.errors import UsageError
+from ident.experiment import Experiment
+from ident.model import piecewise_response
+
+__all__ = ["Layout", "model_output", "simulate_experiment"]
+
+
+class Layout:
+    """Parameter vector layout: [tau..., gain..., shift..., initial...]."""
+
+    def __init__(self, ex: Experiment) -> None:
+        self.n_tau, self.n_gain, self.n_shift = ex.n_tau, ex.n_gain, ex.n_shift
+        k = ex.k
+        self.k = k
+        if ex.offset:
+            self.n_init = k * (1 + ex.n_stretch * ex.free_initial)
+        else:
+            per = 2 * k if ex.measured == "position" else k
+            self.n_init = per * ex.n_stretch
+        self.tau = slice(0, self.n_tau)
+        self.gain = slice(self.n_tau, self.n_tau + self.n_gain)
+        a = self.n_tau + self.n_gain
+        self.shift = slice(a, a + self.n_shift)
+        self.init = slice(a + self.n_shift, a + self.n_shift + self.n_init)
+        self.p = a + self.n_shift + self.n_init
+
+
+def simulate_experiment(
+    ex: Experiment, lay: Layout, theta: NDArray, want_jac: bool
+) -> tuple[NDArray, NDArray | None]:
+    """Model output (n, k) and its Jacobian (n, k, p) at parameters ``theta``."""
+    k, p = ex.k, lay.p
+    tau = theta[lay.tau]
+    gain = theta[lay.gain]
+    shift = theta[lay.shift]
+    init = theta[lay.init]
+    n = ex.t.size
+    yhat = np.empty((n, k))
+    jac = np.zeros((n, k, p)) if want_jac else None
+    pos = ex.measured == "position"
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        if samples.size == 0:
+            continue
+        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+        T = ex.change_times[iv].astype(float).copy()
+        has_shift = sg >= 0
+        T[has_shift] += shift[sg[has_shift]]
+        T[0] = ex.t[samples[0]]
+        # a dead time may push a change past the next one only if bounds allow it
+        T = np.maximum.accumulate(T)
+        W = ex.w[iv]
+        U = W * gain[gg][:, None]
+        if ex.offset:
+            v0 = init[k * (1 + s) : k * (2 + s)] if ex.free_initial else np.zeros(k)
+            x0 = None
+        elif pos:
+            base = s * 2 * k
+            v0 = init[base : base + k]
+            x0 = init[base + k : base + 2 * k]
+        else:
+            v0 = init[s * k : (s + 1) * k]
+            x0 = None
+        sens = None
+        if want_jac:
+            m = iv.size
+            dU = np.zeros((m, k, p))
+            dU[np.arange(m), :, lay.n_tau + gg] = W
+            dTAU = np.zeros((m, p))
+            dTAU[np.arange(m), tg] = 1.0
+            dshift = np.zeros((m, p))
+            rows = np.flatnonzero(has_shift)
+            rows = rows[rows > 0]
+            dshift[rows, lay.shift.start + sg[rows]] = 1.0
+            Sv = np.zeros((k, p))
+            Sx = np.zeros((k, p))
+            if ex.offset and ex.free_initial:
+                base = lay.init.start + k * (1 + s)
+                Sv[np.arange(k), base + np.arange(k)] = 1.0
+            if not ex.offset:
+                if pos:
+                    base = lay.init.start + s * 2 * k
+                    Sv[np.arange(k), base + np.arange(k)] = 1.0
+                    Sx[np.arange(k), base + k + np.arange(k)] = 1.0
+                else:
+                    base = lay.init.start + s * k
+                    Sv[np.arange(k), base + np.arange(k)] = 1.0
+            sens = {"u": dU, "tau": dTAU, "shift": dshift, "v0": Sv}
+            if pos:
+                sens["x0"] = Sx
+        out = piecewise_response(ex.t[samples], T, U, tau[tg], v0, x0, sensitivities=sens)
+        key = "x" if pos else "v"
+        yhat[samples] = out[key]
+        if want_jac:
+            jac[samples] = out["d" + key]
+    if ex.offset:
+        yhat = yhat + init[None, :k]
+        if want_jac:
+            jac[:, np.arange(k), lay.init.start + np.arange(k)] = 1.0
+    return yhat, jac
+
+
+def model_output(
+    ex: Experiment,
+    tau_s: NDArray,
+    gain: NDArray,
+    shift_s: NDArray,
+    initial: NDArray,
+) -> NDArray:
+    """The model's output for an experiment at given parameters (no fitting).
+
+    Used to predict new data with a fitted model. Parameter shapes follow
+    :class:`FitResult`.
+    """
+    lay = Layout(ex)
+    theta = np.r_[tau_s, gain, shift_s, initial].astype(float)
+    if theta.size != lay.p:
+        raise UsageError(f"model_output: expected {lay.p} parameters, got {theta.size}")
+    return simulate_experiment(ex, lay, theta, want_jac=False)[0]
