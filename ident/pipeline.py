@@ -37,6 +37,7 @@ from ident.errors import ConfigError, EntityNotFoundError, InsufficientDataError
 from ident.experiment import Experiment
 from ident.fit import FitResult, fit_experiment
 from ident.logformat import STATE_TOPIC
+from ident.numeric import require_positive_finite
 from ident.results import (
     EntityResult,
     FileResult,
@@ -141,6 +142,7 @@ def identify_entity(
     InsufficientDataError
         Fewer than 3 usable samples, or (without commands) no step in the speed.
     """
+    _check_options(timing, tick_s)
     attributes, notes = declared_attributes(attributes)
     if len(states) == 0:
         raise InsufficientDataError(f"entity {entity!r}: no samples on {STATE_TOPIC}")
@@ -352,6 +354,17 @@ def identify_log(
     return FileResult(path=str(path), entities=tuple(results), warnings=tuple(log.warnings))
 
 
+TIMINGS = ("auto", "tick", "dead_time", "immediate")
+
+
+def _check_options(timing: str, tick_s: float | None) -> None:
+    """Reject unusable ``timing`` / ``tick_s`` with a ConfigError naming the value."""
+    if timing not in TIMINGS:
+        raise ConfigError(f"timing must be one of {', '.join(TIMINGS)}, got {timing!r}")
+    if tick_s is not None:
+        require_positive_finite(tick_s, "tick_s", ConfigError)
+
+
 def identify(
     paths: str | os.PathLike | Sequence[str | os.PathLike],
     *,
@@ -376,10 +389,29 @@ def identify(
         Only this entity.
     time, input, output : str, optional
         Column names of a table: fit ``output`` against ``input`` (FOPDT).
+    timing : {"auto", "tick", "dead_time", "immediate"}
+        When a command takes effect (see :func:`identify_entity`).
+    tick_s : float, optional
+        Force the server tick length, s (> 0).
+    robust : bool
+        Soft-L1 loss, for outliers.
+    strict, skip_corrupt : bool
+        As :func:`ident.read.read_log`: fail on any damage, or skip corrupt chunks.
+    progress : bool
+        Progress bars (tqdm, on stderr).
 
     Returns
     -------
     Identification
+
+    Raises
+    ------
+    TypeError
+        ``paths`` is not a path or a sequence of paths.
+    ConfigError
+        An unknown ``timing`` or a ``tick_s`` that is not a positive number.
+    IdentError
+        Bad input in a file (:mod:`ident.errors`).
 
     Examples
     --------
@@ -388,6 +420,9 @@ def identify(
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
+    if not isinstance(paths, Sequence) or not all(isinstance(p, (str, os.PathLike)) for p in paths):
+        raise TypeError(f"paths must be a path or a sequence of paths, got {paths!r:.80}")
+    _check_options(timing, tick_s)
     files = []
     it = paths
     if progress and len(paths) > 1:

@@ -166,7 +166,7 @@ ARRIVED_M = 1.0
 _ACTIONS = ("command", "stop", "module_on", "module_off", "orbit", "approach")
 _SCHEMES = ("exact", "euler")
 _STATES = ("both", "velocity", "position")
-_MODES = ("goto", "align", "approach", "orbit", "stop", "keep_range")
+from ident.logformat import MODES as _MODES  # noqa: E402 - the command modes, defined once
 
 Vec3 = tuple[float, float, float]
 

@@ -299,3 +299,45 @@ def test_without_a_command_topic_steps_are_found_in_the_data(tmp_path):
     assert c.tau_s.value == pytest.approx(2.294, rel=0.05)
     assert c.vmax_mps.value == pytest.approx(441.0, rel=0.02)
     assert any("no /ship/command topic" in n for n in r.notes)
+
+
+def test_unusable_options_are_config_errors_and_wrong_types_type_errors(logs_dir):
+    from ident.errors import ConfigError
+
+    log = logs_dir / "rifter_ab.mcap"
+    with pytest.raises(ConfigError, match="timing must be one of .* got 'ticks'"):
+        identify(log, timing="ticks")
+    with pytest.raises(ConfigError, match="tick_s must be a finite number > 0, got -1"):
+        identify(log, tick_s=-1)
+    with pytest.raises(TypeError, match="paths"):
+        identify(42)
+
+
+def test_one_policy_for_an_entity_that_cannot_be_fitted(tmp_path):
+    """An unfittable entity is an entry 'not fitted' beside fitted ones, whatever the
+    number of entities; a file where no entity can be fitted is bad input."""
+    from ident.write import LogWriter
+
+    def write(path, entities):
+        with LogWriter(path) as log:
+            for name, n in entities:
+                log.command(0, name, direction=(1, 0, 0), speed_fraction=1.0)
+                for k in range(n):
+                    v = 300 * (1 - math.exp(-k / 2.0))
+                    log.state(k * 1_000_000_000, name, velocity=(v, 0, 0))
+
+    write(tmp_path / "one_bad.mcap", [("bad", 2)])
+    with pytest.raises(InsufficientDataError, match="one_bad.mcap: entity 'bad': 2 usable"):
+        identify(tmp_path / "one_bad.mcap")
+    write(tmp_path / "two_bad.mcap", [("bad", 2), ("worse", 1)])
+    with pytest.raises(InsufficientDataError, match=r"entity 'bad'.*\(and 1 more entities\)"):
+        identify(tmp_path / "two_bad.mcap")
+    write(tmp_path / "mixed.mcap", [("bad", 2), ("good", 30)])
+    r = identify(tmp_path / "mixed.mcap")
+    by = {e.entity: e for _, e in r.entities()}
+    assert by["bad"].notes == (
+        "not fitted: entity 'bad': 2 usable sample(s); at least 3 are needed",
+    )
+    assert by["good"].hull.tau_s.value == pytest.approx(2.0, rel=1e-6)
+    with pytest.raises(InsufficientDataError, match="entity 'bad'"):
+        identify(tmp_path / "mixed.mcap", entity="bad")
