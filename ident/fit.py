@@ -13,6 +13,12 @@ variance, ``cov = s^2 (J^T J)^-1`` with ``s^2 = SSE / (N - p)``. This is the
 Cramér–Rao bound evaluated at the estimate; on the SPEC's benchmark case its 95 %
 intervals hold the truth 95 % of the time (see ``benchmarks/``).
 
+The result is a :class:`~ident.fitresult.FitResult` (named parameters, ``predict``,
+``summary``); the model over an experiment is :mod:`ident.response`; the
+identifiability decision for each time constant (a value, only a bound, or
+nothing) is :func:`tau_estimate`. ``Experiment`` and ``FitResult`` are importable
+from here as before.
+
 scipy.optimize is imported here and nowhere else.
 """
 

@@ -200,3 +200,47 @@ def test_absurd_declared_speed_fails_the_declared_check(logs_dir):
     r = identify_entity("r", e.states, e.commands, e.modules, attributes)
     check = validate_entity(dataclasses.replace(r)).check("declared_attributes")
     assert check.passed is False
+
+
+def test_log_writer_errors_are_ident_errors(tmp_path):
+    from ident.errors import OutputError, SchemaMismatchError, UsageError
+
+    with pytest.raises(OutputError, match="no-such-dir.*cannot write output"):
+        LogWriter(tmp_path / "no-such-dir" / "x.mcap")
+    path = tmp_path / "x.mcap"
+    with (
+        pytest.raises(SchemaMismatchError, match="unknown topic '/ship/nope'"),
+        LogWriter(path) as log,
+    ):
+        log.write("/ship/nope", 0, {"entity": "a"})
+    with (
+        pytest.raises(SchemaMismatchError, match="velocity: expected a 3-vector"),
+        LogWriter(path) as log,
+    ):
+        log.state(0, "a", velocity=(1.0, 2.0))
+    with (
+        pytest.raises(SchemaMismatchError, match="speed_fraction: expected a number"),
+        LogWriter(path) as log,
+    ):
+        log.command(0, "a", direction=(1, 0, 0), speed_fraction="fast")
+    with pytest.raises(UsageError, match="unknown compression"):
+        LogWriter(path, compression="gzip")
+    # nothing half-written is left behind
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_predict_table_wants_a_table_result(logs_dir):
+    from ident.errors import UsageError
+    from ident.pipeline import predict_table
+
+    ship = identify_entity_result(logs_dir)
+    with pytest.raises(UsageError, match="needs the result of identify_table"):
+        predict_table(ship, "unused.csv", time="t", input="u", output="y")
+    with pytest.raises(TypeError, match="EntityResult"):
+        predict_table("not a result", "unused.csv", time="t", input="u", output="y")
+
+
+def identify_entity_result(logs_dir):
+    import ident
+
+    return ident.identify(logs_dir / "rifter_ab.mcap").files[0].entities[0]
