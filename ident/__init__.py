@@ -99,9 +99,9 @@ def check(identification, thresholds=None, expect=None, **identify_kwargs):
 
     Parameters
     ----------
-    identification : Identification, or path or sequence of paths
-        What :func:`identify` returned; paths are identified first (with
-        ``identify_kwargs``).
+    identification : Identification, FileResult, or path or sequence of paths
+        What :func:`identify` (or :func:`identify_table`) returned; paths are
+        identified first (with ``identify_kwargs``).
     thresholds : ident.validate.Thresholds, optional
         Pass/fail thresholds (default: the documented defaults).
     expect : sequence of ident.ships.Ship, optional
@@ -126,7 +126,9 @@ def check(identification, thresholds=None, expect=None, **identify_kwargs):
     fn = getattr(validate, "check", None)
     if fn is not None:  # the validate stage's own API, once it has one
         return fn(identification, thresholds=thresholds, expect=expect, **identify_kwargs)
-    if isinstance(identification, (str, os.PathLike, list, tuple)):
+    if isinstance(identification, FileResult):
+        identification = Identification(files=(identification,))
+    elif isinstance(identification, (str, os.PathLike, list, tuple)):
         identification = identify(identification, **identify_kwargs)
     if not isinstance(identification, Identification):
         raise TypeError(

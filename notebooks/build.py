@@ -475,7 +475,7 @@ fit are strongly correlated (whiteness) and a second-order model is decisively b
     code("""
 heating = DATA / "daisy" / "heating_system.csv"
 heating_result = ident.identify_table(heating, time="t", input="u", output="y")
-heating_checks = ident.check(ident.Identification(files=(heating_result,)))
+heating_checks = ident.check(heating_result)
 print(heating_checks.files[0].entities[0].summary())
 print("passed:", heating_checks.passed)
 """),

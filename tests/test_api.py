@@ -98,3 +98,12 @@ def test_check_validates_paths_and_results(logs_dir):
     assert "rifter-1" in report.to_junit()
     with pytest.raises(TypeError):
         ident.check(42)
+
+
+def test_check_takes_a_table_result(data_dir):
+    table = ident.identify_table(
+        data_dir / "daisy" / "heating_system.csv", time="t", input="u", output="y"
+    )
+    report = ident.check(table)
+    assert report.passed is False  # the heating system is not first order
+    assert report.files[0].entities[0].check("whiteness").passed is False
