@@ -151,3 +151,32 @@ def test_a_well_determined_tau_has_a_two_sided_interval():
     assert lower < r.tau_s[0] < upper
     # the profile interval agrees with the Jacobian's on a well-behaved problem
     assert (upper - lower) / 2 == pytest.approx(1.96 * r.tau_stderr[0], rel=0.1)
+
+
+def test_parameter_names_follow_the_layout():
+    t = np.arange(0.0, 30.0, 0.1)
+    ex = step_experiment(t, truth_velocity(t, delay=0.37), T3, W3, shift=(0.0, 1.0))
+    r = fit_experiment(ex)
+    assert r.names == ("tau_s[0]", "gain[0]", "dead_time_s", "v0[s0,x]", "v0[s0,y]", "v0[s0,z]")
+    assert r.params["dead_time_s"] == pytest.approx(0.37, abs=1e-8)
+    pos = step_experiment(t, np.zeros((t.size, 3)), T3, W3, measured="position")
+    names = pos.parameter_names()
+    assert names[2:] == ("v0[s0,x]", "v0[s0,y]", "v0[s0,z]", "x0[s0,x]", "x0[s0,y]", "x0[s0,z]")
+
+
+def test_second_order_weights_have_their_own_field():
+    from ident.fit import fit_second_order
+
+    rng = np.random.default_rng(11)
+    t = np.arange(0.0, 30.0, 0.1)
+    y = truth_velocity(t) + 2.0 * rng.standard_normal((t.size, 3))
+    ex = step_experiment(t, y, T3, W3)
+    first = fit_experiment(ex)
+    second = fit_second_order(ex, first)
+    assert second.order == 2
+    assert second.gain.size == first.gain.size == 1  # gains only
+    assert second.mix.size == 1 and second.mix_stderr.size == 1
+    assert "tau2_s[0]" in second.names and "mix[0]" in second.names
+    assert second.tau_s.size == 2
+    assert second.x[second.names.index("mix[0]")] == second.mix[0]
+    assert second.n_params == second.x.size == len(second.names)
