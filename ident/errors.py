@@ -21,6 +21,9 @@ already catch ``OSError`` or ``ValueError`` keep working::
 
     IdentWarning(UserWarning)
      └── DataLossWarning(IdentWarning)              a cut log: messages were lost
+
+Besides these, the public API raises only ``TypeError`` (an argument of the wrong
+type); any other exception is a bug in ident.
 """
 
 from __future__ import annotations
