@@ -48,7 +48,7 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
         f2 = fit_experiment(ex2, tau_grid=seed_taus(fit))
         sig = _sigma_eff(f2, ex2, th)
         se_info = _tau_information_se(ex2, f2, sig)
-        se_cov = np.sqrt(np.clip(np.diag(f2.cov)[: ex2.n_tau], 0, None))
+        se_cov = np.sqrt(np.clip(np.diag(f2.cov_array)[: ex2.n_tau], 0, None))
         by_cfg: dict[int, dict[int, int]] = {}
         for i, (g, d) in enumerate(keys):
             by_cfg.setdefault(int(g), {})[int(d)] = i
@@ -61,7 +61,7 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
             ok_d, se_d = _identified(td, se_cov[idd], se_info[idd])
             if not (ok_a and ok_d):
                 continue
-            var = se_a**2 + se_d**2 - 2.0 * float(f2.cov[ia, idd])
+            var = se_a**2 + se_d**2 - 2.0 * float(f2.cov_array[ia, idd])
             var = max(var, 0.25 * (se_a**2 + se_d**2))
             z = _zstat(ta - td, math.sqrt(var), th.rel_floor * max(ta, td))
             comparisons.append((f"{labels.get(g, g)} accel/decel", ta, td, z))
@@ -79,7 +79,7 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
             fa = fit_experiment(exa, tau_grid=seed_taus(fit))
             sig = _sigma_eff(fa, exa, th)
             se_info = _tau_information_se(exa, fa, sig)
-            se_cov = np.sqrt(np.clip(np.diag(fa.cov)[: exa.n_tau], 0, None))
+            se_cov = np.sqrt(np.clip(np.diag(fa.cov_array)[: exa.n_tau], 0, None))
             for g in range(exa.n_tau):
                 if not np.any(exa.tau_group == g):
                     continue
@@ -143,18 +143,18 @@ def _check_module_mass(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
             continue
         idx = [gb, gm, n_tau + gb, n_tau + gm]
         x = np.array([fit.tau_s[gb], fit.tau_s[gm], fit.gain[gb], fit.gain[gm]], dtype=float)
-        cov = fit.cov[np.ix_(idx, idx)]
+        cov = fit.cov_array[np.ix_(idx, idx)]
         m_mod, g, force = c.mass_addition_kg, c.speed_factor, c.thrust_n
         if not np.all(np.isfinite(x)) or x[0] <= 0 or x[2] <= 0:
             continue
 
         # M_mod / M, once from the time constants and once from the terminal speeds
         # (SPEC section 3); equal means tau_mod / tau_base = (M + M_mod) / M
-        def q_tau(p, m_mod=m_mod):
-            return m_mod / model.mass_from_module_taus(p[0], p[1], m_mod)
+        def q_tau(p):
+            return model.module_mass_ratio_from_taus(p[0], p[1])
 
         def q_speed(p, m_mod=m_mod, g=g, force=force):
-            return m_mod / model.mass_from_module_speeds(p[2], p[3], g, force, m_mod)
+            return model.module_mass_ratio_from_speeds(p[2], p[3], g, force, m_mod)
 
         with np.errstate(divide="ignore", invalid="ignore"):
             diff, se = propagate(lambda p: q_tau(p) - q_speed(p), x, cov)
@@ -460,10 +460,10 @@ def _check_scheme(er, ex, fit, th: Thresholds, expected_ship, states) -> Check:
             tau_ref, src, tol_rel = tau_ref
             dt = float(tick)
             tau, se_tau = hull.tau_s.value, hull.tau_s.stderr or 0.0
-            k_fit = model.tick_factor_exact(tau, dt)
+            k_fit = model.exact_factor(dt, tau)
             se_k = k_fit * dt / tau**2 * se_tau  # dk/dtau * se
-            k_exact = model.tick_factor_exact(tau_ref, dt)
-            k_euler = model.tick_factor_euler(tau_ref, dt)
+            k_exact = model.exact_factor(dt, tau_ref)
+            k_euler = model.euler_factor(dt, tau_ref)
             tol_k = k_exact * dt / tau_ref * max(th.declared_rel_tol, tol_rel)
             floor = th.rel_floor * k_exact
             z_exact = _zstat(max(abs(k_fit - k_exact) - tol_k, 0.0), se_k, floor)
