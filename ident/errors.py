@@ -15,9 +15,11 @@ already catch ``OSError`` or ``ValueError`` keep working::
      ├── InsufficientDataError(IdentError, ValueError) too little data or no excitation
      ├── CatalogueError(IdentError, ValueError)      a ship catalogue or flight plan is malformed
      ├── ConfigError(IdentError, ValueError)         bad thresholds or command-line usage
-     └── UsageError(IdentError, ValueError)          an API call with unusable values
-                                                    (a result of the wrong kind, a
-                                                    parameter vector of the wrong size)
+     ├── UsageError(IdentError, ValueError)          an API call with unusable values
+     │                                              (a result of the wrong kind, a
+     │                                              parameter vector of the wrong size)
+     └── InternalError(IdentError, RuntimeError)     a bug in ident (e.g. inside a check):
+                                                    exit 3, never a failed check
 
     IdentWarning(UserWarning)
      └── DataLossWarning(IdentWarning)              a cut log: messages were lost
@@ -37,6 +39,7 @@ __all__ = [
     "IdentError",
     "IdentWarning",
     "InsufficientDataError",
+    "InternalError",
     "InvalidDataError",
     "LogReadError",
     "OutputError",

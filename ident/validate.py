@@ -594,10 +594,12 @@ def check(
     from ident.results import EntityResult, FileResult, Identification
 
     th = _thresholds_from(thresholds, config)
-    if identify_kwargs and isinstance(source, (Identification, EntityResult)):
+    if identify_kwargs and isinstance(source, (Identification, FileResult, EntityResult)):
         raise TypeError(f"unexpected arguments for a result: {', '.join(identify_kwargs)}")
     if isinstance(source, Identification):
         ident_result = source
+    elif isinstance(source, FileResult):  # e.g. what identify_table returned
+        ident_result = Identification((source,))
     elif isinstance(source, EntityResult):
         ident_result = Identification((FileResult("", (source,)),))
     elif isinstance(source, (str, os.PathLike)) or (

@@ -89,7 +89,9 @@ def test_each_error_narrows_a_builtin():
     for name in errors.__all__:
         cls = getattr(errors, name)
         if issubclass(cls, errors.IdentError) and cls is not errors.IdentError:
-            assert any(b in cls.__mro__ for b in (OSError, KeyError, ValueError)), name
+            assert any(b in cls.__mro__ for b in (OSError, KeyError, ValueError, RuntimeError)), (
+                name
+            )
     assert issubclass(errors.OutputError, OSError)
 
 
