@@ -130,11 +130,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _fit_kwargs(args: argparse.Namespace) -> dict:
+    if not (args.time_col or args.input_col or args.output_col):
+        from ident.tables import is_table_path, require_columns
+
+        for path in args.files:
+            if is_table_path(path):
+                require_columns(path, time=None, output=None, sep=args.sep, decimal=args.decimal)
     return dict(
         entity=getattr(args, "entity", None),
-        time=args.time,
-        input=args.input,
+        time=args.time_col,
+        input=args.input_col,
         output=args.output_col,
+        sep=args.sep,
+        decimal=args.decimal,
         timing=args.timing,
         tick_s=args.tick,
         robust=args.robust,
@@ -204,11 +212,48 @@ def _add_read_flags(p: argparse.ArgumentParser) -> None:
     )
 
 
+class _Deprecated(argparse.Action):
+    """A former flag name: stores into the new one, with a one-line note on stderr."""
+
+    def __init__(self, *args, new: str, **kwargs) -> None:
+        self.new = new
+        super().__init__(*args, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(
+            f"ident: warning: {option_string} is deprecated, use {self.new} "
+            "(the old name goes in the next release)",
+            file=sys.stderr,
+        )
+        setattr(namespace, self.dest, values)
+
+
+def _add_table_flags(p: argparse.ArgumentParser) -> None:
+    """Tables (CSV, Parquet, ...): column names, separator, decimal mark."""
+    g = p.add_argument_group("tables (CSV, TSV, Parquet, ...)")
+    g.add_argument(
+        "--time-col", metavar="NAME", help="time column: seconds, or date-times (ISO strings)"
+    )
+    g.add_argument(
+        "--input-col",
+        metavar="NAME",
+        help="input column (omit it for an output-only table: blind segmentation)",
+    )
+    g.add_argument("--output-col", metavar="NAME", help="output column (a unit in [] may follow)")
+    g.add_argument(
+        "--sep", metavar="SEP", help="field separator: , ; tab | whitespace (default: detected)"
+    )
+    g.add_argument("--decimal", metavar="CHAR", help="decimal mark: . or , (default: detected)")
+    for old, dest in (("--time", "time_col"), ("--input", "input_col"), ("--output", "output_col")):
+        g.add_argument(
+            old, dest=dest, action=_Deprecated, new=f"--{dest.replace('_', '-')}",
+            help=argparse.SUPPRESS,
+        )  # fmt: skip
+
+
 def _add_fit_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--entity", help="only this entity")
-    p.add_argument("--time", help="table: time column (s)")
-    p.add_argument("--input", help="table: input column")
-    p.add_argument("--output", dest="output_col", help="table: output column")
+    _add_table_flags(p)
     p.add_argument(
         "--timing",
         choices=["auto", "tick", "dead_time", "immediate"],

@@ -670,6 +670,8 @@ def identify(
     strict: bool = False,
     skip_corrupt: bool = False,
     progress: bool = False,
+    sep: str | None = None,
+    decimal: str | None = None,
 ) -> Identification:
     """Identify first-order models from logs (MCAP) or tables (CSV and the like).
 
@@ -701,7 +703,17 @@ def identify(
         it = tqdm(paths, unit="file")
     for p in it:
         if time is not None or input is not None or output is not None:
-            files.append(identify_table(p, time=time, input=input, output=output, robust=robust))
+            files.append(
+                identify_table(
+                    p,
+                    time=time,
+                    input=input,
+                    output=output,
+                    robust=robust,
+                    sep=sep,
+                    decimal=decimal,
+                )
+            )
         else:
             files.append(
                 identify_log(
@@ -783,17 +795,32 @@ def identify_table(
     output: str | None,
     robust: bool = False,
     max_dead_time_s: float | None = None,
+    sep: str | None = None,
+    decimal: str | None = None,
 ) -> FileResult:
-    """Fit gain K, tau, dead time theta and the initial offset to a table's columns."""
-    from ident.errors import ConfigError
-    from ident.read import read_table
+    """Fit gain K, tau, dead time theta and the initial offset to a table's columns.
 
-    if not (time and input and output):
-        raise ConfigError(f"{path}: a table needs --time, --input and --output column names")
-    df = read_table(path, time=time, input=input, output=output)
+    Without ``input`` (an output-only table, e.g. a speed trace) the output is
+    segmented blindly, as a log without commands is (:func:`identify_entity`).
+    ``sep``/``decimal`` are passed to :func:`ident.read.read_table`.
+    """
+    from ident.read import read_table
+    from ident.tables import output_only_tables, require_columns
+
+    require_columns(path, time=time, output=output, sep=sep, decimal=decimal)
+    df = read_table(path, time=time, input=input, output=output, sep=sep, decimal=decimal)
+    if input is None:
+        e = identify_entity(str(output), *output_only_tables(df))
+        e = dataclasses.replace(
+            e,
+            notes=tuple(df.attrs["notes"]) + e.notes,
+            units=df.attrs["units"]["y"] or e.units,
+        )
+        return FileResult(path=str(path), entities=(e,))
     t_all = df["t_s"].to_numpy(dtype=float)
     uy = df[["u", "y"]].to_numpy(dtype=float)
     keep, notes = seg.clean_samples(t_all, uy)
+    notes = list(df.attrs["notes"]) + list(notes)
     t, u, y = t_all[keep], uy[keep, 0], uy[keep, 1]
     if t.size < 5:
         raise InsufficientDataError(f"{path}: {t.size} usable row(s); at least 5 are needed")
@@ -866,7 +893,7 @@ def identify_table(
         notes=tuple(notes),
         segments=tuple(seg_results),
         measured="output",
-        units="",
+        units=df.attrs["units"]["y"],
         timing="dead_time",
         experiment=ex,
         fit=res,
