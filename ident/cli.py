@@ -239,7 +239,11 @@ def _add_table_flags(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="input column (omit it for an output-only table: blind segmentation)",
     )
-    g.add_argument("--output-col", metavar="NAME", help="output column (a unit in [] may follow)")
+    g.add_argument(
+        "--output-col",
+        metavar="NAME",
+        help="output column (a header's unit, T1 [degC], is taken off its name)",
+    )
     g.add_argument(
         "--sep", metavar="SEP", help="field separator: , ; tab | whitespace (default: detected)"
     )

@@ -198,7 +198,9 @@ def _time_seconds(path: str, name: str, column: pd.Series, notes: list[str]) -> 
         try:
             stamps = pd.to_datetime(column, format="ISO8601", utc=True)
         except (ValueError, TypeError):
-            i = int(np.argmax(bad.to_numpy()))
+            parsed = pd.to_datetime(column, format="ISO8601", utc=True, errors="coerce")
+            not_time = (bad & parsed.isna()).to_numpy()
+            i = int(np.argmax(not_time)) if not_time.any() else int(np.argmax(bad.to_numpy()))
             raise SchemaMismatchError(
                 f"{path}: time column {name!r}, data row {i + 1}: {column.iloc[i]!r} is "
                 "neither a number nor an ISO date-time"
@@ -268,6 +270,7 @@ def read_table(
     out: dict[str, np.ndarray] = {}
     units: dict[str, str] = {}
     headers: dict[str, str] = {}
+    from_header: dict[str, str] = {}
     roles = (("time", time, "t_s"), ("input", input, "u"), ("output", output, "y"))
     for role, name, key in roles:
         if name is None and role == "input":
@@ -276,6 +279,8 @@ def read_table(
             listing = ", ".join(repr(c) for c in frame.columns)
             raise TopicNotFoundError(f"{path}: no {role} column {name!r} (columns: {listing})")
         header, unit = names[name]
+        if unit:
+            from_header[header] = unit
         column = frame[header]
         if role == "time":
             converted = len(notes)
@@ -294,8 +299,8 @@ def read_table(
         headers[key] = header
     if not len(frame):
         raise LogReadError(f"{path}: no data rows")
-    if any(units.values()):
-        shown = ", ".join(f"{headers[k]!r} in {u}" for k, u in units.items() if u)
+    if from_header:
+        shown = ", ".join(f"{h!r} in {u}" for h, u in from_header.items())
         notes.append(f"units from the headers: {shown}")
     table = pd.DataFrame(out)
     table.attrs.update(units=units, columns=headers, notes=notes)

@@ -91,15 +91,15 @@ def test_missing_entity_and_topic(tmp_path, good_log, capsys):
 
 def test_table_faults(tmp_path, capsys):
     missing = tmp_path / "nope.csv"
-    code, _, err = run(["fit", missing, "--time", "t", "--input", "u", "--output", "y"], capsys)
+    code, _, err = run(["fit", missing, "--time-col", "t", "--input-col", "u", "--output-col", "y"], capsys)
     assert code == 2
     one_line_error(err, missing)
     cols = tmp_path / "cols.csv"
     cols.write_text("t,u,temp\n0,0,1\n1,1,2\n")
-    code, _, err = run(["fit", cols, "--time", "t", "--input", "u", "--output", "y"], capsys)
+    code, _, err = run(["fit", cols, "--time-col", "t", "--input-col", "u", "--output-col", "y"], capsys)
     assert code == 2
     one_line_error(err, cols, "'y'", "temp")
-    code, _, err = run(["fit", cols, "--time", "t"], capsys)
+    code, _, err = run(["fit", cols, "--time-col", "t"], capsys)
     assert code == 2
     one_line_error(err, cols, "--input")
 

@@ -79,7 +79,7 @@ def test_euler_twin_exits_1_and_junit_matches(logs, tmp_path, capsys):
 
 def test_heating_system_table_exits_1(data_dir, capsys):
     path = data_dir / "daisy" / "heating_system.csv"
-    code = main(["check", str(path), "--time", "t", "--input", "u", "--output", "y",
+    code = main(["check", str(path), "--time-col", "t", "--input-col", "u", "--output-col", "y",
                  "--format", "json"])  # fmt: skip
     assert code == 1
     checks = {c["name"]: c for c in _json(capsys)["files"][0]["entities"][0]["checks"]}

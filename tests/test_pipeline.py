@@ -257,7 +257,7 @@ def test_table_without_excitation_is_bad_input(tmp_path):
     p.write_text("t,u,y\n" + "".join(f"{i},1,{20 + 0.01 * i}\n" for i in range(20)))
     with pytest.raises(InsufficientDataError, match="never changes"):
         identify_table(p, time="t", input="u", output="y")
-    assert main(["fit", str(p), "--time", "t", "--input", "u", "--output", "y"]) == 2
+    assert main(["fit", str(p), "--time-col", "t", "--input-col", "u", "--output-col", "y"]) == 2
 
 
 def test_unknown_entity_is_bad_input(logs_dir, capsys):

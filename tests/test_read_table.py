@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import re
+import sys
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from ident.errors import IdentError, LogReadError, SchemaMismatchError, TopicNotFoundError
+from ident.errors import (
+    ConfigError,
+    IdentError,
+    LogReadError,
+    SchemaMismatchError,
+    TopicNotFoundError,
+)
 from ident.read import read_table
 
 
@@ -87,3 +94,128 @@ def test_bad_files(tmp_path, data_dir):
     parquet.write_bytes(b"PAR1 not really")
     with pytest.raises(LogReadError, match=re.escape(str(parquet))):
         read_table(parquet, time="t", input="u", output="y")
+
+
+# --------------------------------------------------------------------------- tables as people have them
+
+FRAME = pd.DataFrame(
+    {"t": [0.0, 0.5, 1.0, 1.5], "u": [0.0, 2.5, 2.5, 2.5], "y": [1.25, 1.5, 2.0, 2.75]}
+)
+
+
+def as_table(frame):
+    return frame.to_numpy(dtype=float)
+
+
+@pytest.mark.parametrize(
+    ("suffix", "sep", "decimal", "notes"),
+    [
+        (".csv", ";", ",", ["semicolon-separated table (detected)", "decimal comma (detected)"]),
+        (".csv", "\t", ".", ["tab-separated table (detected)"]),
+        (".csv", "|", ".", ["pipe-separated table (detected)"]),
+        (".txt", " ", ".", ["whitespace-separated table (detected)"]),
+        (".csv", ",", ".", []),
+    ],
+)
+def test_separator_and_decimal_are_detected(tmp_path, suffix, sep, decimal, notes):
+    path = tmp_path / f"t{suffix}"
+    FRAME.to_csv(path, sep=sep, decimal=decimal, index=False)
+    table = read_table(path, time="t", input="u", output="y")
+    np.testing.assert_array_equal(table.to_numpy(), as_table(FRAME))
+    assert table.attrs["notes"] == notes
+
+
+def test_separator_and_decimal_given(tmp_path):
+    path = tmp_path / "t.csv"
+    # one column only: nothing to detect a separator from, and 1,25 reads as 1.25 only
+    # when told; the same file with the wrong decimal mark is a clear error
+    path.write_text("y\n1,25\n1,5\n2\n")
+    table = read_table(path, time="y", input=None, output="y", sep=";", decimal=",")
+    np.testing.assert_array_equal(table["y"], [1.25, 1.5, 2.0])
+    path.write_text("t;u;y\n0;0;1,25\n1;1;2,5\n")
+    for sep in (";", "semicolon"):
+        table = read_table(path, time="t", input="u", output="y", sep=sep, decimal=",")
+        np.testing.assert_array_equal(table["y"], [1.25, 2.5])
+    with pytest.raises(SchemaMismatchError, match=r"'1,25' is not a number"):
+        read_table(path, time="t", input="u", output="y", decimal=".")
+    with pytest.raises(TopicNotFoundError, match=re.escape("(columns: 't;u;y')")):
+        read_table(path, time="t", input="u", output="y", sep=",")
+    with pytest.raises(ConfigError, match="--decimal must be one character"):
+        read_table(path, time="t", input="u", output="y", decimal=",,")
+
+
+def test_units_from_headers(tmp_path):
+    path = tmp_path / "tclab.csv"
+    path.write_text("Time (s),H1 (%),T1 [degC],plain\n0,0,20.5,1\n1,50,20.75,2\n")
+    table = read_table(path, time="Time", input="H1", output="T1")
+    np.testing.assert_array_equal(table.to_numpy(), [[0, 0, 20.5], [1, 50, 20.75]])
+    assert table.attrs["units"] == {"t_s": "s", "u": "%", "y": "degC"}
+    assert table.attrs["columns"] == {"t_s": "Time (s)", "u": "H1 (%)", "y": "T1 [degC]"}
+    assert table.attrs["notes"] == [
+        "units from the headers: 'Time (s)' in s, 'H1 (%)' in %, 'T1 [degC]' in degC"
+    ]
+    # the whole header works too; a column without a unit has ""
+    table = read_table(path, time="Time (s)", input="plain", output="T1 [degC]")
+    assert table.attrs["units"] == {"t_s": "s", "u": "", "y": "degC"}
+    with pytest.raises(TopicNotFoundError, match=re.escape("'T1 [degC]'")):
+        read_table(path, time="Time", input="H1", output="T2")
+
+
+def test_iso_time_strings_become_seconds(tmp_path):
+    path = tmp_path / "iso.csv"
+    path.write_text(
+        "when,u,y\n"
+        "2026-03-29T00:59:59+00:00,0,1\n"
+        "2026-03-29T03:00:00+02:00,1,2\n"  # the same instant +1 s, after a DST change
+        "2026-03-29T01:00:02Z,1,3\n"
+    )
+    table = read_table(path, time="when", input="u", output="y")
+    np.testing.assert_array_equal(table["t_s"], [0.0, 1.0, 3.0])
+    assert table.attrs["units"]["t_s"] == "s"
+    assert table.attrs["notes"] == [
+        "time column 'when': date-times converted to seconds from 2026-03-29 00:59:59+00:00"
+    ]
+    path.write_text("when,u,y\n2026-01-01 12:00:00,0,1\n2026-01-01 12:00:00.25,1,2\n,1,3\n")
+    table = read_table(path, time="when", input="u", output="y")
+    np.testing.assert_array_equal(table["t_s"][:2], [0.0, 0.25])
+    assert np.isnan(table["t_s"][2])  # kept; the fit stage reports it
+    path.write_text("when,u,y\n2026-01-01 12:00:00,0,1\nlunch,1,2\n")
+    with pytest.raises(
+        SchemaMismatchError,
+        match=re.escape(
+            f"{path}: time column 'when', data row 2: 'lunch' is neither a number nor an "
+            "ISO date-time"
+        ),
+    ):
+        read_table(path, time="when", input="u", output="y")
+
+
+def test_parquet_without_pyarrow_is_one_line(tmp_path, monkeypatch):
+    path = tmp_path / "t.parquet"
+    path.write_bytes(b"PAR1 whatever")
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
+    for name in ("t.parquet", "t.feather"):
+        (tmp_path / name).write_bytes(b"PAR1 whatever")
+        kind = "Parquet" if name.endswith("parquet") else "Feather"
+        with pytest.raises(LogReadError) as info:
+            read_table(tmp_path / name, time="t", input="u", output="y")
+        assert str(info.value) == (
+            f"{tmp_path / name}: reading {kind} needs pyarrow: pip install 'ident[parquet]' "
+            "(pyarrow)"
+        )
+
+
+def test_parquet_with_zoned_datetimes(tmp_path):
+    pytest.importorskip("pyarrow", reason="the parquet extra is not installed")
+    when = pd.date_range("2026-10-25 00:30", periods=4, freq="30min", tz="Europe/Berlin")
+    frame = pd.DataFrame({"when": when, "u [V]": [0.0, 1.0, 1.0, 1.0], "y": [0, 0.5, 0.75, 0.9]})
+    path = tmp_path / "t.parquet"
+    frame.to_parquet(path)
+    table = read_table(path, time="when", input="u", output="y")
+    np.testing.assert_array_equal(table["t_s"], [0.0, 1800.0, 3600.0, 5400.0])
+    np.testing.assert_array_equal(table["u"], frame["u [V]"])
+    assert table.attrs["units"] == {"t_s": "s", "u": "V", "y": ""}
+    naive = frame.assign(when=when.tz_localize(None))
+    naive.to_feather(tmp_path / "t.feather")
+    table = read_table(tmp_path / "t.feather", time="when", input="u", output="y")
+    np.testing.assert_array_equal(table["t_s"], [0.0, 1800.0, 3600.0, 5400.0])

@@ -238,7 +238,7 @@ def test_cli_report(logs_dir: Path, tmp_path, capsys):
 def test_cli_report_of_a_table(data_dir: Path, tmp_path, capsys):
     out = tmp_path / "t.html"
     csv = data_dir / "tclab" / "initial_models.csv"
-    args = ["report", str(csv), "--time", "Time", "--input", "H1", "--output", "T1"]
+    args = ["report", str(csv), "--time-col", "Time", "--input-col", "H1", "--output-col", "T1"]
     code = main([*args, "-o", str(out)])
     assert code == 0, capsys.readouterr().err
     assert out.read_text(encoding="utf-8").count("<img") == 2
