@@ -21,6 +21,7 @@ none of whose (selected) entities can be fitted raises
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Iterable, Sequence
@@ -378,6 +379,8 @@ def identify(
     strict: bool = False,
     skip_corrupt: bool = False,
     progress: bool = False,
+    sep: str | None = None,
+    decimal: str | None = None,
 ) -> Identification:
     """Identify first-order models from logs (MCAP) or tables (CSV and the like).
 
@@ -431,7 +434,17 @@ def identify(
         it = tqdm(paths, unit="file")
     for p in it:
         if time is not None or input is not None or output is not None:
-            files.append(identify_table(p, time=time, input=input, output=output, robust=robust))
+            files.append(
+                identify_table(
+                    p,
+                    time=time,
+                    input=input,
+                    output=output,
+                    robust=robust,
+                    sep=sep,
+                    decimal=decimal,
+                )
+            )
         else:
             files.append(
                 identify_log(
@@ -459,6 +472,8 @@ def identify_table(
     output: str | None,
     robust: bool = False,
     max_dead_time_s: float | None = None,
+    sep: str | None = None,
+    decimal: str | None = None,
 ) -> FileResult:
     """Fit gain K, tau, dead time theta and the initial offset to a table's columns.
 
@@ -467,11 +482,13 @@ def identify_table(
     path : str or PathLike
         A table pandas reads (CSV, ...).
     time, input, output : str
-        Column names: time (s), input u, output y.
+        Column names: time (s), input u (optional), output y.
     robust : bool
         Soft-L1 loss, for outliers.
     max_dead_time_s : float, optional
         Upper bound of the dead time, s (default a quarter of the record).
+    sep, decimal : str, optional
+        Column separator and decimal mark (default: detected).
 
     Returns
     -------
@@ -488,16 +505,28 @@ def identify_table(
     Notes
     -----
     The model is ``dy/dt = (K (u(t - theta) - u0) + y0 - y) / tau``
-    (:func:`ident.segment.fopdt_experiment`).
+    (:func:`ident.segment.fopdt_experiment`). Without ``input`` (an output-only
+    table, e.g. a speed trace) the output is segmented blindly, as a log without
+    commands is (:func:`identify_entity`). ``sep``/``decimal`` are passed to
+    :func:`ident.read.read_table`.
     """
     from ident.read import read_table
+    from ident.tables import output_only_tables, require_columns
 
-    if not (time and input and output):
-        raise ConfigError(f"{path}: a table needs --time, --input and --output column names")
-    df = read_table(path, time=time, input=input, output=output)
+    require_columns(path, time=time, output=output, sep=sep, decimal=decimal)
+    df = read_table(path, time=time, input=input, output=output, sep=sep, decimal=decimal)
+    if input is None:
+        e = identify_entity(str(output), *output_only_tables(df))
+        e = dataclasses.replace(
+            e,
+            notes=tuple(df.attrs["notes"]) + e.notes,
+            units=df.attrs["units"]["y"] or e.units,
+        )
+        return FileResult(path=str(path), entities=(e,))
     t_all = df["t_s"].to_numpy(dtype=float)
     uy = df[["u", "y"]].to_numpy(dtype=float)
     keep, notes = seg.clean_samples(t_all, uy)
+    notes = list(df.attrs["notes"]) + list(notes)
     t, u, y = t_all[keep], uy[keep, 0], uy[keep, 1]
     if t.size < 5:
         raise InsufficientDataError(f"{path}: {t.size} usable row(s); at least 5 are needed")
@@ -548,7 +577,7 @@ def identify_table(
         sample_seg,
         kind="table",
         measured="output",
-        units="",
+        units=df.attrs["units"]["y"],
         timing="dead_time",
         dead_time_index=res.shift_index[0],
     )

@@ -196,6 +196,8 @@ def test_help_documents_every_option_and_ends_with_two_examples(command, capsys)
     sub = choices[command]
     assert sub.description, command
     for action in sub._actions:
+        if type(action).__name__ == "_Deprecated":  # old names, hidden for one release
+            continue
         assert action.help and action.help != argparse.SUPPRESS, (command, action.dest)
         for opt in action.option_strings:
             assert opt in out, (command, opt)

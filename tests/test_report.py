@@ -297,7 +297,7 @@ def test_cli_report(logs_dir: Path, tmp_path, capsys):
 def test_cli_report_of_a_table(data_dir: Path, tmp_path, capsys):
     out = tmp_path / "t.html"
     csv = data_dir / "tclab" / "initial_models.csv"
-    args = [str(csv), "--time", "Time", "--input", "H1", "--output", "T1", "-q"]
+    args = [str(csv), "--time-col", "Time", "--input-col", "H1", "--output-col", "T1", "-q"]
     # the real heater's residuals are correlated and second order wins: check exits 1,
     # and so does report (after writing the report that shows why)
     assert main(["check", *args]) == 1
