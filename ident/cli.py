@@ -21,6 +21,8 @@ from ident import __version__
 from ident.errors import ConfigError, IdentError, InternalError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+#: Mapping presets (ident.mapping.PRESETS; listed here so the parser needs no mcap import).
+_PRESET_NAMES = ("ros2-ackermann", "ros2-diff-drive", "ros2-joint", "ros2-twist-stamped")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -66,11 +68,33 @@ def cmd_info(args: argparse.Namespace) -> int:
     from ident.read import inspect
 
     infos = [inspect(p, strict=args.strict, skip_corrupt=args.skip_corrupt) for p in args.files]
+    maps = [_mappable(i) for i in infos]
     if args.format == "json":
-        _emit(args, _dumps({"files": [i.to_dict() for i in infos]}))
+        dicts = [i.to_dict() for i in infos]
+        for d, m in zip(dicts, maps, strict=True):
+            if m is not None:
+                d["mappable"] = [t.to_dict() for t in m]
+        _emit(args, _dumps({"files": dicts}))
     else:
-        _emit(args, "\n\n".join(i.summary() for i in infos))
+        texts = [i.summary() for i in infos]
+        if any(m is not None for m in maps):
+            from ident.mapping import describe_text
+
+            texts = [
+                t if m is None else f"{t}\n{describe_text(m)}"
+                for t, m in zip(texts, maps, strict=True)
+            ]
+        _emit(args, "\n\n".join(texts))
     return EXIT_OK
+
+
+def _mappable(info):
+    """For an MCAP file that is not an ident log: what ident can map on it, else None."""
+    if info.entities or any(t.topic.startswith("/ship/") for t in info.topics) or not info.topics:
+        return None
+    from ident.mapping import describe
+
+    return describe(info.path)
 
 
 def cmd_ships(args: argparse.Namespace) -> int:
@@ -148,10 +172,29 @@ def _progress_wanted(args: argparse.Namespace) -> bool:
     return not getattr(args, "quiet", False) and sys.stderr.isatty()
 
 
+def _mapped(args: argparse.Namespace):
+    """The identification of mapped recordings (--command/--state/--preset), or None."""
+    if not (getattr(args, "command_map", None) or getattr(args, "state", None) or args.preset):
+        return None
+    from ident.mapped import identify_mapped
+
+    if args.input or args.output_col:
+        raise ConfigError("--command/--state/--preset read MCAP recordings, not table columns")
+    return identify_mapped(
+        args.files,
+        command=args.command_map,
+        state=args.state,
+        entity=args.entity,
+        time=args.time,
+        preset=args.preset,
+        robust=args.robust,
+    )
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
     from ident.pipeline import identify
 
-    result = identify(args.files, **_fit_kwargs(args))
+    result = _mapped(args) or identify(args.files, **_fit_kwargs(args))
     if args.format == "json":
         _emit(args, _dumps(result.to_dict()))
     else:
@@ -169,7 +212,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         from ident import ships
 
         expect = ships.load_catalogue(args.expect)
-    result = identify(args.files, **_fit_kwargs(args))
+    result = _mapped(args) or identify(args.files, **_fit_kwargs(args))
     report = validate_identification(result, thresholds=thresholds, expect=expect)
     if args.junit:
         write_atomic(args.junit, report.to_junit())
@@ -205,8 +248,35 @@ def _add_read_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _add_fit_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--entity", help="only this entity")
-    p.add_argument("--time", help="table: time column (s)")
+    p.add_argument(
+        "--entity",
+        help="only this entity; with --command/--state: the FIELD (or TOPIC:FIELD) naming "
+        "the robot in a multi-robot recording, e.g. header.frame_id",
+    )
+    p.add_argument(
+        "--time", help="table: time column (s); with --command/--state: log (default) or header"
+    )
+    p.add_argument(
+        "--command",
+        dest="command_map",
+        action="append",
+        metavar="TOPIC:FIELD",
+        help="any MCAP recording: the command field of one axis, e.g. /cmd_vel:linear.x "
+        "(repeatable, one per --state; see docs/mapping.md)",
+    )
+    p.add_argument(
+        "--state",
+        action="append",
+        metavar="TOPIC:FIELD",
+        help="the measured field the command drives, e.g. /odom:twist.twist.linear.x "
+        "(a position field is differentiated by the smoother)",
+    )
+    p.add_argument(
+        "--preset",
+        choices=sorted(_PRESET_NAMES),
+        help="a mapping for a common layout (ros2-diff-drive: /cmd_vel -> /odom, "
+        "linear.x and angular.z)",
+    )
     p.add_argument("--input", help="table: input column")
     p.add_argument("--output", dest="output_col", help="table: output column")
     p.add_argument(

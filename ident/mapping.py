@@ -47,7 +47,6 @@ __all__ = [
     "MappedRecording",
     "Preset",
     "describe",
-    "identify_mapped",
     "parse_axes",
     "read_mapped",
     "resolve_preset",
