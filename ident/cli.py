@@ -22,6 +22,8 @@ from ident import __version__
 from ident.errors import ConfigError, IdentError, InternalError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+#: Mapping presets (ident.mapping.PRESETS; listed here so the parser needs no mcap import).
+_PRESET_NAMES = ("ros2-ackermann", "ros2-diff-drive", "ros2-joint", "ros2-twist-stamped")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -67,11 +69,33 @@ def cmd_info(args: argparse.Namespace) -> int:
     from ident.read import inspect
 
     infos = [inspect(p, strict=args.strict, skip_corrupt=args.skip_corrupt) for p in args.files]
+    maps = [_mappable(i) for i in infos]
     if args.format == "json":
-        _emit(args, _dumps({"files": [i.to_dict() for i in infos]}))
+        dicts = [i.to_dict() for i in infos]
+        for d, m in zip(dicts, maps, strict=True):
+            if m is not None:
+                d["mappable"] = [t.to_dict() for t in m]
+        _emit(args, _dumps({"files": dicts}))
     else:
-        _emit(args, "\n\n".join(i.summary() for i in infos))
+        texts = [i.summary() for i in infos]
+        if any(m is not None for m in maps):
+            from ident.mapping import describe_text
+
+            texts = [
+                t if m is None else f"{t}\n{describe_text(m)}"
+                for t, m in zip(texts, maps, strict=True)
+            ]
+        _emit(args, "\n\n".join(texts))
     return EXIT_OK
+
+
+def _mappable(info):
+    """For an MCAP file that is not an ident log: what ident can map on it, else None."""
+    if info.entities or any(t.topic.startswith("/ship/") for t in info.topics) or not info.topics:
+        return None
+    from ident.mapping import describe
+
+    return describe(info.path)
 
 
 def cmd_ships(args: argparse.Namespace) -> int:
@@ -229,8 +253,33 @@ def _worst(code: int, bad: Sequence) -> int:
     return max(code, EXIT_BAD_INPUT) if bad else code
 
 
+def _mapped(args: argparse.Namespace):
+    """The identification of mapped recordings (--command/--state/--preset), or None."""
+    if not (getattr(args, "command_map", None) or getattr(args, "state", None) or args.preset):
+        return None
+    from ident.mapped import identify_mapped
+
+    if args.input_col or args.output_col:
+        raise ConfigError("--command/--state/--preset read MCAP recordings, not table columns")
+    return identify_mapped(
+        args.files,
+        command=args.command_map,
+        state=args.state,
+        entity=args.entity,
+        time=args.time_source or "log",
+        preset=args.preset,
+        robust=args.robust,
+    )
+
+
+def _identify_or_map(args: argparse.Namespace):
+    """A mapped recording's identification, else :func:`_identify_each`."""
+    mapped = _mapped(args)
+    return (mapped, []) if mapped is not None else _identify_each(args)
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
-    result, bad = _identify_each(args)
+    result, bad = _identify_or_map(args)
     if args.format == "json":
         d = result.to_dict()
         d["files"] = _with_error_entries(d["files"], bad)
@@ -258,7 +307,7 @@ def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
         from ident import ships
 
         expect = ships.load_catalogue(args.expect)
-    result, bad = _identify_each(args)
+    result, bad = _identify_or_map(args)
     report = validate_identification(result, thresholds=thresholds, expect=expect)
     return result, report, bad
 
@@ -360,6 +409,21 @@ class _Deprecated(argparse.Action):
         setattr(namespace, self.dest, values)
 
 
+class _TimeFlag(argparse.Action):
+    """``--time log|header`` for mapped recordings; any other value is the old ``--time-col``."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        if values in ("log", "header"):
+            namespace.time_source = values
+            return
+        print(
+            f"ident: warning: {option_string} is deprecated, use --time-col "
+            "(the old name goes in the next release)",
+            file=sys.stderr,
+        )
+        namespace.time_col = values
+
+
 def _add_table_flags(p: argparse.ArgumentParser) -> None:
     """Tables (CSV, Parquet, ...): column names, separator, decimal mark."""
     g = p.add_argument_group("tables (CSV, TSV, Parquet, ...)")
@@ -380,7 +444,15 @@ def _add_table_flags(p: argparse.ArgumentParser) -> None:
         "--sep", metavar="SEP", help="field separator: , ; tab | whitespace (default: detected)"
     )
     g.add_argument("--decimal", metavar="CHAR", help="decimal mark: . or , (default: detected)")
-    for old, dest in (("--time", "time_col"), ("--input", "input_col"), ("--output", "output_col")):
+    g.add_argument(
+        "--time",
+        dest="time_source",
+        action=_TimeFlag,
+        metavar="log|header",
+        help="with --command/--state/--preset: message time from the MCAP log time (default) "
+        "or the header stamp (any other value: the former name of --time-col)",
+    )
+    for old, dest in (("--input", "input_col"), ("--output", "output_col")):
         g.add_argument(
             old, dest=dest, action=_Deprecated, new=f"--{dest.replace('_', '-')}",
             help=argparse.SUPPRESS,
@@ -388,7 +460,32 @@ def _add_table_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _add_fit_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--entity", help="only this entity")
+    p.add_argument(
+        "--entity",
+        help="only this entity; with --command/--state: the FIELD (or TOPIC:FIELD) naming "
+        "the robot in a multi-robot recording, e.g. header.frame_id",
+    )
+    p.add_argument(
+        "--command",
+        dest="command_map",
+        action="append",
+        metavar="TOPIC:FIELD",
+        help="any MCAP recording: the command field of one axis, e.g. /cmd_vel:linear.x "
+        "(repeatable, one per --state; see docs/mapping.md)",
+    )
+    p.add_argument(
+        "--state",
+        action="append",
+        metavar="TOPIC:FIELD",
+        help="the measured field the command drives, e.g. /odom:twist.twist.linear.x "
+        "(a position field is differentiated by the smoother)",
+    )
+    p.add_argument(
+        "--preset",
+        choices=sorted(_PRESET_NAMES),
+        help="a mapping for a common layout (ros2-diff-drive: /cmd_vel -> /odom, "
+        "linear.x and angular.z)",
+    )
     _add_table_flags(p)
     p.add_argument(
         "--timing",
