@@ -41,9 +41,9 @@ from ident import model, report
 
 plt.rcParams["figure.dpi"] = 80
 pd.set_option("display.precision", 4)
-# the repository root (where pyproject.toml is) and the third-party reference data beside it
+# the repository root (where pyproject.toml is) and the third-party reference data in it
 ROOT = next(p for p in [Path.cwd(), *Path.cwd().parents] if (p / "pyproject.toml").is_file())
-DATA = Path(os.path.relpath(ROOT.parent / "shared" / "data"))
+DATA = Path(os.path.relpath(ROOT / "tests" / "data"))
 _scratch = tempfile.TemporaryDirectory(prefix="ident-notebook-")  # removed when the kernel exits
 work = Path(_scratch.name)  # simulated logs go here"""
 
@@ -409,7 +409,7 @@ REAL = [
 
 ident fits any first-order process with an input and an output (first order plus
 dead time, `dy/dt = (K (u(t − theta) − u0) + y0 − y) / tau`). Two real data sets
-(third-party, in `../shared/data` beside the repository):
+(third-party, copied with their licences into `tests/data/` of the repository):
 
 - TCLab (Park, Martin, Kelly & Hedengren 2020): a heater driven by steps, its
   temperature measured at ~1 Hz. The paper publishes a first-order-plus-dead-time

@@ -34,6 +34,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+from conftest import require
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -751,11 +752,11 @@ def _atheris_available() -> bool:
 @pytest.mark.parametrize(("target", "runs"), [("read", 1500), ("fit", 60)])
 def test_coverage_guided_fuzzing_bounded_run(tmp_path, target, runs):
     """A short atheris run of tests/fuzz/fuzz_ident.py finds no crash."""
-    if not _atheris_available():
-        pytest.fail(
-            "atheris is not installed: pip install -e '.[test]' "
-            "(the bounded coverage-guided run is part of the suite)"
-        )
+    require(
+        _atheris_available(),
+        "atheris is not installed: pip install -e '.[fuzz]' to enable the bounded "
+        "coverage-guided run (Linux/macOS x86-64, CPython <= 3.12)",
+    )
     corpus = tmp_path / "corpus"
     proc = subprocess.run(
         [

@@ -6,12 +6,13 @@
   both its streaming and its indexed reader, and by :func:`ident.read.read_messages`;
   every message (topic, schema, sequence, log_time, publish_time, data bytes) must
   agree between the two and with what was written.
-- ROS 2 logs written by libmcap / mcap-go (``../shared/data/ros2``): ``ident info``
+- ROS 2 logs written by libmcap / mcap-go (``tests/data/ros2``): ``ident info``
   lists their topics and counts, the CDR payloads that ident returns decode with
   mcap-ros2-support, and ``ident fit`` refuses them (exit 2) naming ``/ship/state``.
 
-The node side needs ``npm install`` in ``tests/interop`` (``.ci/run`` does it); without
-it these tests fail, they do not skip.
+The node side needs Node.js >= 18 and ``npm install`` in ``tests/interop`` (``.ci/run``
+does both); without them the node tests skip, saying so, and fail under
+``IDENT_REQUIRE_ALL=1``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from conftest import require
 
 from ident.cli import main
 from ident.logformat import (
@@ -44,13 +46,15 @@ ENTITIES = ("rifter-1", "merlin-2", "1042")
 # --------------------------------------------------------------------------- helpers
 def _node() -> str:
     node = shutil.which("node")
-    if node is None:
-        pytest.fail("node is not on PATH: the interop test needs Node.js >= 18 to run @mcap/core")
-    if not (INTEROP / "node_modules" / "@mcap" / "core").is_dir():
-        pytest.fail(
-            f"@mcap/core is not installed: run `npm install` in {INTEROP} "
-            "(.ci/run does this before the tests)"
-        )
+    require(
+        node is not None,
+        "node is not on PATH: this test reads ident's logs with Node's @mcap/core; "
+        "install Node.js >= 18, then `npm install` in tests/interop",
+    )
+    require(
+        (INTEROP / "node_modules" / "@mcap" / "core").is_dir(),
+        "@mcap/core is not installed: run `npm install` in tests/interop to enable this test",
+    )
     return node
 
 
