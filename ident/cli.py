@@ -55,7 +55,13 @@ def _emit(args: argparse.Namespace, text: str) -> None:
         sys.stdout.write(text if text.endswith("\n") else text + "\n")
 
 
+#: Version of the JSON output's structure (docs/json-output.md), its top-level field.
+JSON_FORMAT_VERSION = 1
+
+
 def _dumps(obj: object) -> str:
+    if isinstance(obj, dict):
+        obj = {"format_version": JSON_FORMAT_VERSION, **obj}
     return json.dumps(obj, indent=2, allow_nan=False)
 
 
@@ -175,6 +181,13 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_schema(args: argparse.Namespace) -> int:
+    from ident.logformat import schema_document
+
+    _emit(args, json.dumps(schema_document(args.name), indent=2))
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -273,6 +286,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE")
     _add_fit_flags(p)
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("schema", help="print the log format's JSON Schemas")
+    p.add_argument("name", nargs="?", help="a schema name or topic (default: all, with topics)")
+    p.set_defaults(func=cmd_schema)
     return parser
 
 

@@ -1,4 +1,4 @@
-"""The ident log format, version 1 (SPEC section 4): topics, schema names, JSON Schemas.
+"""The ident log format, version 1 (docs/log-format.md): topics, schema names, JSON Schemas.
 
 An ident log is an MCAP file of JSON messages with JSON Schema schemas. A message's
 time is its MCAP ``log_time`` (integer ns). Units are SI.
@@ -105,3 +105,46 @@ SCHEMA_NAMES = {topic: name for topic, (name, _) in SCHEMAS.items()}
 def schema_bytes(topic: str) -> bytes:
     """The JSON Schema of ``topic``, as bytes for an MCAP Schema record."""
     return json.dumps(SCHEMAS[topic][1], sort_keys=True).encode()
+
+
+def schema_document(name: str | None = None) -> dict:
+    """The JSON Schemas of the log format, as ``ident schema [NAME]`` prints them.
+
+    Parameters
+    ----------
+    name : str, optional
+        A schema name (``ident.ShipState``) or a topic (``/ship/state``).
+
+    Returns
+    -------
+    dict
+        With ``name``: that JSON Schema, exactly as the writer registers it. Without:
+        ``{"format_version", "profile", "schemas": [{"topic", "name", "encoding",
+        "schema"}, ...]}`` for every topic.
+
+    Raises
+    ------
+    ConfigError
+        ``name`` is neither a schema name nor a topic (the message lists them).
+    """
+    if name is None:
+        return {
+            "format_version": FORMAT_VERSION,
+            "profile": PROFILE,
+            "schemas": [
+                {
+                    "topic": t,
+                    "name": n,
+                    "encoding": "jsonschema",
+                    "schema": json.loads(schema_bytes(t)),
+                }
+                for t, (n, _) in SCHEMAS.items()
+            ],
+        }
+    for topic, (schema_name, _) in SCHEMAS.items():
+        if name in (topic, schema_name):
+            return json.loads(schema_bytes(topic))
+    from ident.errors import ConfigError
+
+    known = ", ".join(n for n, _ in SCHEMAS.values())
+    raise ConfigError(f"schema {name!r}: unknown; the schemas are {known} (or their topics)")
