@@ -49,11 +49,11 @@ def _node() -> str:
     require(
         node is not None,
         "node is not on PATH: this test reads ident's logs with Node's @mcap/core; "
-        "install Node.js >= 18, then `npm install` in tests/interop",
+        "install Node.js >= 18, then `npm ci` in tests/interop",
     )
     require(
         (INTEROP / "node_modules" / "@mcap" / "core").is_dir(),
-        "@mcap/core is not installed: run `npm install` in tests/interop to enable this test",
+        "@mcap/core is not installed: run `npm ci` in tests/interop to enable this test",
     )
     return node
 
@@ -364,3 +364,16 @@ def test_fit_on_ros2_log_names_the_missing_state_topic(ros2_dir, name, capsys):
     assert len(lines) == 1, err
     assert str(path) in lines[0] and "/ship/state" in lines[0]
     assert "Traceback" not in err
+
+
+# --------------------------------------------------------------------------- optional tools
+def test_a_missing_tool_skips_or_fails_under_require_all(monkeypatch):
+    import conftest
+
+    monkeypatch.setattr(conftest, "REQUIRE_ALL", False)
+    with pytest.raises(pytest.skip.Exception, match="how to enable"):
+        conftest.require(False, "how to enable")
+    monkeypatch.setattr(conftest, "REQUIRE_ALL", True)
+    with pytest.raises(pytest.fail.Exception, match="IDENT_REQUIRE_ALL=1"):
+        conftest.require(False, "how to enable")
+    conftest.require(True, "present: neither")
