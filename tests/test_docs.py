@@ -1,10 +1,13 @@
 """Docs that cannot go stale: every runnable snippet of README.md and docs/*.md runs.
 
-- ```` ```sh ```` blocks: each line (comments stripped) runs in a shell, in a temporary
-  directory that holds the repository's ``logs/`` and ``tests/data/`` (as
-  ``tests/data``), with an ``ident`` on PATH that runs this interpreter's ``ident``; a
-  line ending in ``# -> exit N`` must exit N, every other line 0.
-- ```` ```python ```` blocks run with this interpreter in such a directory, exit 0.
+- ```` ```sh ```` blocks: each line (comments stripped) runs in a temporary directory
+  that holds the repository's ``logs/`` and ``tests/data/`` (as ``tests/data``): a line
+  that is just ``ident ARGS`` through ``ident.cli.main`` in-process (what the console
+  script runs; this saves an interpreter start per line), any other in a shell with an
+  ``ident`` on PATH that runs this interpreter's ``ident``; a line ending in
+  ``# -> exit N`` must exit N, every other line 0.
+- ```` ```python ```` blocks run as a script (in-process) in such a directory, raising
+  nothing (and, as everywhere in the suite, warning nothing).
 - ```` ```toml ```` blocks parse, and a ``[tool.ident.check]`` table is loaded by
   ``ident.validate.load_thresholds`` (as ``ident check --config`` loads it).
 - A block right after ``<!-- not-run: reason -->`` is not run; the only such block is
@@ -141,26 +144,43 @@ def _shell_lines(text: str) -> list[tuple[str, int]]:
     return out
 
 
+def _plain_ident(command: str) -> list[str] | None:
+    """The arguments of a line that is just ``ident ARGS`` (no shell syntax), else None."""
+    if re.search(r"[|&;<>$`*?(){}]", command.split("#", 1)[0]):
+        return None
+    argv = shlex.split(command, comments=True)
+    return argv[1:] if argv and argv[0] == "ident" else None
+
+
 @pytest.mark.skipif(os.name == "nt", reason="the sh snippets need a POSIX shell")
 @pytest.mark.parametrize("block", RUN, ids=lambda b: b.id)
-def test_snippet_runs(block, workdir):
+def test_snippet_runs(block, workdir, monkeypatch, capsys):
     cwd, env = workdir
     if block.lang == "sh":
         for command, expected in _shell_lines(block.text):
-            proc = subprocess.run(
-                ["sh", "-c", command], cwd=cwd, env=env, capture_output=True, text=True
-            )
-            assert proc.returncode == expected, (
-                f"{block.id}: `{command}` exited {proc.returncode}, documented {expected}\n"
-                f"{proc.stderr[-2000:]}"
+            argv = _plain_ident(command)
+            if argv is not None:  # in-process: the same main() the console script runs
+                from ident.cli import main
+
+                monkeypatch.chdir(cwd)
+                capsys.readouterr()
+                code = main(argv)
+                err = capsys.readouterr().err
+            else:
+                proc = subprocess.run(
+                    ["sh", "-c", command], cwd=cwd, env=env, capture_output=True, text=True
+                )
+                code, err = proc.returncode, proc.stderr
+            assert code == expected, (
+                f"{block.id}: `{command}` exited {code}, documented {expected}\n{err[-2000:]}"
             )
             if expected == 2:  # bad input: one line, no traceback
-                assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
-    elif block.lang == "python":
-        proc = subprocess.run(
-            [sys.executable, "-c", block.text], cwd=cwd, env=env, capture_output=True, text=True
-        )
-        assert proc.returncode == 0, f"{block.id}:\n{proc.stderr[-3000:]}"
+                assert err.count("\n") == 1 and "Traceback" not in err
+    elif block.lang == "python":  # in-process, as a script in that directory
+        monkeypatch.chdir(cwd)
+        for key in ("PATH", "PYTHONPATH", "MPLBACKEND"):
+            monkeypatch.setenv(key, env[key])
+        exec(compile(block.text, block.id, "exec"), {"__name__": "__main__"})
     else:
         from ident.validate import Thresholds, load_thresholds
 
