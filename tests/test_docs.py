@@ -209,16 +209,16 @@ def _readme_commands() -> list[str]:
     return [c for c, _ in _shell_lines(install.text)]
 
 
-def test_ci_runs_the_readme_test_command_verbatim(tmp_path):
-    """.ci/run extracts the README's second command; the extraction finds it exactly."""
+def test_ci_runs_the_readme_test_command_verbatim():
+    """.ci/run extracts the README's second command: the line after its comment."""
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
-    m = re.search(r"^TEST_CMD=\$\((sed .+ README\.md)\)$", ci, re.M)
-    assert m, ".ci/run no longer extracts the test command from README.md"
-    proc = subprocess.run(
-        ["sh", "-c", m.group(1)], cwd=ROOT, capture_output=True, text=True, check=True
-    )
+    marker = "# install the test extras and run the tests"
+    sed = f"sed -n '/^{marker}$/{{n;p;q}}' README.md"
+    assert f"TEST_CMD=$({sed})" in ci, ".ci/run no longer extracts the test command"
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    extracted = lines[lines.index(marker) + 1]  # what that sed prints
     fit, test = _readme_commands()
-    assert proc.stdout.strip() == test
+    assert extracted == test
     assert "pip install -e '.[test]'" in test and test.endswith("python -m pytest")
     assert re.search(r'^eval "\$TEST_CMD"', ci, re.M) or 'bash -c "$TEST_CMD"' in ci
     assert "IDENT_REQUIRE_ALL=1" in ci and "'.[fuzz]'" in ci and "npm ci" in ci
