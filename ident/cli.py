@@ -152,10 +152,23 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from ident.pipeline import identify
 
     result = identify(args.files, **_fit_kwargs(args))
+    validation = None
+    if getattr(args, "validate", None):  # --validate: the trained model on other data
+        from ident.crossval import cross_validate
+
+        kw = _fit_kwargs(args)
+        cols = {k: kw.pop(k) for k in ("time", "input", "output")}
+        validation = cross_validate(result, args.validate, **cols, **kw)
     if args.format == "json":
-        _emit(args, _dumps(result.to_dict()))
+        d = result.to_dict()
+        if validation is not None:
+            d["validation"] = validation.to_list()
+        _emit(args, _dumps(d))
     else:
-        _emit(args, result.summary())
+        text = result.summary()
+        if validation is not None:
+            text += "\n\n" + validation.summary()
+        _emit(args, text)
     return EXIT_OK
 
 
@@ -302,6 +315,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--format", choices=["text", "json"], default="text")
     p.add_argument("-o", dest="output", metavar="OUT", help="write the result here")
+    p.add_argument(
+        "--validate",
+        action="append",
+        metavar="FILE",
+        help="also print the fit %% of the trained model on FILE (MATLAB's compare); repeatable",
+    )
     _add_fit_flags(p)
     p.set_defaults(func=cmd_fit)
 
