@@ -26,6 +26,12 @@ apply to the entity is skipped with the reason. A file ident cannot read (not MC
 cut short under ``--strict``, no ship topic, ...) is one failing item, ``FILE::log``,
 whose failure names the file and the problem.
 
+Recordings outside the test paths are collected too (``pytest --ident-logs flights/``
+with ``testpaths = ["tests"]``), unless the command line names what to run: a path
+inside a recordings folder runs just that (``pytest flights/a.mcap --ident-logs
+flights``), and with only the ini option any explicit path does (``pytest
+tests/test_x.py`` does not run the recordings).
+
 The checks run when the file is collected (once per file; their results are small),
 so ``--collect-only`` runs them too. Without ``--ident-logs`` or ``ident_logs`` the
 plugin only adds its options: it collects nothing, imports nothing of ident's
@@ -139,10 +145,17 @@ class _IdentSession:
         except IdentError as exc:
             raise pytest.UsageError(f"ident: {exc}") from None
         self.expect_path = exp_path
-        # make sure the recordings are collected even outside the test paths
+        # the recordings are collected even outside the test paths, unless the command
+        # line names what to run: a path inside a recordings folder (run just that),
+        # or, with the ini option only, anything (`pytest tests/test_x.py` stays quick)
+        source = getattr(config, "args_source", None)
+        explicit = source is not None and source == pytest.Config.ArgsSource.ARGS
+        from_cli = bool(config.getoption("ident_logs", None))
         args = [Path(os.path.abspath(here / a.split("::")[0])) for a in config.args]
         for p in logs:
-            if not any(p == a or a in p.parents for a in args):
+            covered = any(p == a or a in p.parents for a in args)
+            inside = any(p in a.parents for a in args)
+            if not covered and not inside and (from_cli or not explicit):
                 config.args.append(str(p))
 
     def pytest_report_header(self, config: pytest.Config) -> str:

@@ -66,12 +66,15 @@ def test_bad_file_is_one_failing_item_naming_it_and_ini_options_apply(pytester):
     (pytester.path / "ships.csv").write_text(
         "name,mass_kg,inertia_modifier,max_velocity_mps\nMerlin,997000,2.36,335\n"
     )
+    # the recordings lie outside testpaths: they are collected all the same
     pytester.makeini(
-        "[pytest]\nident_logs = flights\nident_expect = ships.csv\n"
+        "[pytest]\ntestpaths = tests\nident_logs = flights\nident_expect = ships.csv\n"
         "ident_thresholds =\n    z_max=1e6\n"
     )
+    pytester.mkdir("tests")
+    (pytester.path / "tests" / "test_server.py").write_text("def test_server():\n    pass\n")
     result = pytester.runpytest_subprocess(*PLUGIN, "-rA")
-    result.assert_outcomes(passed=12, failed=3, skipped=2)
+    result.assert_outcomes(passed=13, failed=3, skipped=2)
     result.stdout.fnmatch_lines_random(
         [
             "FAILED flights/broken.mcap::log*",
@@ -86,7 +89,21 @@ def test_bad_file_is_one_failing_item_naming_it_and_ini_options_apply(pytester):
     # the command line comes after the ini file: the default z_max fails the Euler log
     # as without the ini (and the catalogue still fails the good one)
     result = pytester.runpytest_subprocess(*PLUGIN, "--ident-threshold", "z_max=3.5")
-    result.assert_outcomes(passed=12, failed=5)
+    result.assert_outcomes(passed=13, failed=5)
+
+
+def test_explicit_paths_select_what_runs(pytester):
+    _flights(pytester)
+    pytester.makepyfile(test_unit="def test_unit():\n    pass\n")
+    # a recording named on the command line runs alone
+    result = pytester.runpytest_subprocess(
+        *PLUGIN, "flights/rifter_ab.mcap", "--ident-logs", "flights"
+    )
+    result.assert_outcomes(passed=8)
+    # with only the ini option, running one test file does not run the recordings
+    pytester.makeini("[pytest]\nident_logs = flights\n")
+    result = pytester.runpytest_subprocess(*PLUGIN, "test_unit.py")
+    result.assert_outcomes(passed=1)
 
 
 def test_plugin_is_inert_without_logs(pytester):
