@@ -30,8 +30,6 @@ True
 
 from __future__ import annotations
 
-import types
-
 __version__ = "0.1.0"
 
 from ident.errors import (  # noqa: E402
@@ -51,18 +49,39 @@ from ident.errors import (  # noqa: E402
     TopicNotFoundError,
     UsageError,
 )
-from ident.estimate import Estimate  # noqa: E402
-from ident.fit import FitResult  # noqa: E402
-from ident.pipeline import identify, identify_table  # noqa: E402
-from ident.results import (  # noqa: E402
-    ConfigurationResult,
-    EntityResult,
-    FileResult,
-    Identification,
-    SegmentResult,
-)
-from ident.summary import Summary  # noqa: E402
-from ident.validate import check  # noqa: E402
+
+#: The public names imported on first use (``import ident`` stays cheap: the pytest
+#: plugin and the CLI's usage errors need no numpy, scipy or pandas).
+_LAZY = {
+    "Estimate": "ident.estimate",
+    "FitResult": "ident.fitresult",
+    "identify": "ident.pipeline",
+    "identify_table": "ident.pipeline",
+    "ConfigurationResult": "ident.results",
+    "EntityResult": "ident.results",
+    "FileResult": "ident.results",
+    "Identification": "ident.results",
+    "SegmentResult": "ident.results",
+    "Summary": "ident.summary",
+    "check": "ident.validate",
+}
+
+
+def __getattr__(name: str):
+    import importlib
+
+    if name == "simulate":  # the module, callable as its own simulate() (ident/simulate.py)
+        return importlib.import_module("ident.simulate")
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'ident' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "CatalogueError",
@@ -125,30 +144,3 @@ def write_report(identification, validation_report=None, path="report.html", **k
     from ident.report import write_report as _write_report  # matplotlib on demand
 
     return _write_report(identification, validation_report, path, **kwargs)
-
-
-class _CallableModule(types.ModuleType):
-    """A module that can be called: ``ident.simulate(...)`` is ``ident.simulate.simulate(...)``.
-
-    ``ident.simulate`` is both the simulator module (``from ident.simulate import
-    simulate``, ``from ident import simulate; simulate.simulate(...)`` keep working)
-    and the public function of the API.
-    """
-
-    def __call__(self, *args, **kwargs):
-        return self.simulate(*args, **kwargs)
-
-
-def _make_simulate():
-    import sys
-
-    import ident.simulate as module
-
-    if not isinstance(module, _CallableModule):
-        module.__class__ = _CallableModule
-    return sys.modules["ident.simulate"]
-
-
-#: ``simulate(out, ships=None, plan=None, **options)``: simulate ships on a server and
-#: write the trace as an ident log; returns the truth (see :func:`ident.simulate.simulate`).
-simulate = _make_simulate()

@@ -286,13 +286,24 @@ def _identify_or_map(args: argparse.Namespace):
 
 def cmd_fit(args: argparse.Namespace) -> int:
     result, bad = _identify_or_map(args)
+    validation = None
+    if getattr(args, "validate", None):  # --validate: the trained model on other data
+        from ident.crossval import cross_validate
+
+        kw = _fit_kwargs(args)
+        cols = {k: kw.pop(k) for k in ("time", "input", "output")}
+        validation = cross_validate(result, args.validate, **cols, **kw)
     if args.format == "json":
         d = result.to_dict()
         d["files"] = _with_error_entries(d["files"], bad)
+        if validation is not None:
+            d["validation"] = validation.to_list()
         text = _dumps(d)
     else:
         text = result.summary()
         text += "".join(f"\nfile {path}: error: {exc}" for _n, path, exc in bad)
+        if validation is not None:
+            text += "\n\n" + validation.summary()
     _report_file_errors(bad)
     _emit(args, text)
     return _worst(EXIT_OK, bad)
@@ -687,6 +698,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="+", metavar="FILE", help=files_help)
     _add_format(p)
     p.add_argument("-o", dest="output", metavar="OUT", help="write the result here")
+    p.add_argument(
+        "--validate",
+        action="append",
+        metavar="FILE",
+        help="also print the fit %% of the trained model on FILE (MATLAB's compare); repeatable",
+    )
     _add_fit_flags(p)
     p.set_defaults(func=cmd_fit)
 
@@ -725,7 +742,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fit_flags(p)
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("schema", help="print the log format's JSON Schemas")
+    p = _subcommand(
+        sub,
+        "schema",
+        "print the log format's JSON Schemas",
+        "Print the JSON Schemas that ident's log writer registers (docs/log-format.md): "
+        "all of them with their topics, or the one named by its schema name or topic.",
+        "ident schema",
+        "ident schema /ship/state",
+    )
     p.add_argument("name", nargs="?", help="a schema name or topic (default: all, with topics)")
     p.set_defaults(func=cmd_schema)
     return parser

@@ -70,6 +70,8 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
+import types
 from collections.abc import Iterable, Mapping, Sequence
 from types import MappingProxyType
 from typing import Any
@@ -548,3 +550,17 @@ def _write(writer: LogWriter, messages: list, start_ns: int) -> None:
             writer.module(t, entity, **kwargs)
         else:
             writer.attributes(t, entity, **kwargs)
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable: ``ident.simulate(...)`` is :func:`simulate`.
+
+    ``ident.simulate`` is both the simulator module (``from ident.simulate import
+    simulate`` keeps working) and the public function of the API.
+    """
+
+    def __call__(self, *args, **kwargs):
+        return simulate(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
