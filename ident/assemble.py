@@ -15,10 +15,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import segment as seg
+from ident import stats
 from ident.derive import derive_mass_inertia
 from ident.experiment import Experiment
 from ident.fit import FitResult, tau_estimate
 from ident.results import ConfigurationResult, EntityResult, SegmentResult
+from ident.stats import REL_NOISE_FLOOR
 
 __all__ = [
     "REL_NOISE_FLOOR",
@@ -33,12 +35,11 @@ __all__ = [
 
 #: Relative noise floor for noise-free data: differences below this fraction of the
 #: signal's scale are not evidence (JSON round-trips and float arithmetic).
-REL_NOISE_FLOOR = 1e-6
 
 
 def noise_floor(y: NDArray) -> float:
-    """Noise floor of data ``y``: :data:`REL_NOISE_FLOOR` times its RMS."""
-    return REL_NOISE_FLOOR * (float(np.sqrt(np.mean(y**2))) or 1.0)
+    """Noise floor of data ``y`` (:func:`ident.stats.noise_floor`, defined once there)."""
+    return stats.noise_floor(y)
 
 
 def configuration_result(

@@ -9,16 +9,14 @@ problem. Output files are written whole or not at all.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
 import sys
 import textwrap
 import warnings
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 from ident import __version__
+from ident.atomic import write_atomic
 from ident.errors import ConfigError, IdentError, InternalError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
@@ -31,23 +29,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise ConfigError(f"{self.prog}: {message}")
-
-
-def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
-    """Write ``text`` to ``path`` via a temporary file and a rename (never half-written)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".partial")
-    mode = "wb" if isinstance(text, bytes) else "w"
-    try:
-        with open(tmp, mode) as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        from ident.errors import LogReadError
-
-        raise LogReadError(f"{path}: cannot write output ({exc.strerror or exc})") from exc
 
 
 def _emit(args: argparse.Namespace, text: str) -> None:

@@ -547,7 +547,7 @@ def identify_table(
     cfg = asm.configuration_result(
         ex,
         res,
-        asm.REL_NOISE_FLOOR * (float(np.sqrt(np.mean((y - y.mean()) ** 2))) or 1.0),
+        asm.noise_floor(y),
         notes,
         n_segments=int(ex.change_times.size),
         n_samples=int(t.size),

@@ -24,6 +24,7 @@ from ident.smooth_kalman import (
     _transition,
 )
 from ident.smooth_steady import _STEADY_MIN, _forward
+from ident.stats import noise_floor
 
 __all__ = ["estimate_noise"]
 
@@ -311,7 +312,7 @@ def _noise_std(name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order
     keep = np.all(np.isfinite(z), axis=1)
     order = min(order, int(keep.sum()) - 2)  # very short traces: what they allow
     s = np.atleast_1d(estimate_noise(t[keep], z[keep], order=order)).astype(float)
-    # noise-free data: a floor relative to the data keeps the filter well posed
-    # (one scale for all axes: an axis that never moves is as precise as the others)
-    scale = float(np.nanmax(np.abs(z[keep] - z[keep][:1])) + np.nanmax(np.abs(z[keep])))
-    return np.maximum(np.nan_to_num(s, nan=0.0), 1e-7 * scale + 1e-9)
+    # noise-free data: the noise floor (ident.stats, one definition) keeps the filter
+    # well posed (one scale for all axes: an axis that never moves is as precise as
+    # the others)
+    return np.maximum(np.nan_to_num(s, nan=0.0), noise_floor(z[keep]))
