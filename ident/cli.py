@@ -259,9 +259,13 @@ def _worst(code: int, bad: Sequence) -> int:
     return max(code, EXIT_BAD_INPUT) if bad else code
 
 
+def _is_mapped(args: argparse.Namespace) -> bool:
+    return bool(getattr(args, "command_map", None) or getattr(args, "state", None) or args.preset)
+
+
 def _mapped(args: argparse.Namespace):
     """The identification of mapped recordings (--command/--state/--preset), or None."""
-    if not (getattr(args, "command_map", None) or getattr(args, "state", None) or args.preset):
+    if not _is_mapped(args):
         return None
     from ident.mapped import identify_mapped
 
@@ -293,6 +297,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
         kw = _fit_kwargs(args)
         cols = {k: kw.pop(k) for k in ("time", "input", "output")}
         validation = cross_validate(result, args.validate, **cols, **kw)
+    if getattr(args, "annotate", None):  # --annotate: the recording plus the results
+        _annotate(args, result)
     if args.format == "json":
         d = result.to_dict()
         d["files"] = _with_error_entries(d["files"], bad)
@@ -307,6 +313,25 @@ def cmd_fit(args: argparse.Namespace) -> int:
     _report_file_errors(bad)
     _emit(args, text)
     return _worst(EXIT_OK, bad)
+
+
+def _annotate(args: argparse.Namespace, result) -> None:
+    """``fit --annotate OUT.mcap``: copy the one recording with the results added."""
+    from ident.annotate import mapped_origin_ns, write_annotated
+
+    if len(args.files) != 1 or args.time_col or args.input_col or args.output_col:
+        raise ConfigError("--annotate takes one MCAP recording (not several files, not a table)")
+    t0_ns = None
+    if _is_mapped(args):
+        t0_ns = mapped_origin_ns(
+            args.files[0],
+            command=args.command_map,
+            state=args.state,
+            entity=args.entity,
+            time=args.time_source or "log",
+            preset=args.preset,
+        )
+    write_annotated(args.files[0], args.annotate, result.files[0], t0_ns=t0_ns)
 
 
 def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
@@ -703,6 +728,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         metavar="FILE",
         help="also print the fit %% of the trained model on FILE (MATLAB's compare); repeatable",
+    )
+    p.add_argument(
+        "--annotate",
+        metavar="OUT.mcap",
+        help="write a copy of the recording with the fit, residuals, segments, events and "
+        "parameters added as /ident/* JSON channels (for Foxglove; docs/foxglove.md)",
     )
     _add_fit_flags(p)
     p.set_defaults(func=cmd_fit)
