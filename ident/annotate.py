@@ -335,6 +335,25 @@ def mapped_origin_ns(
     return int(read_mapped(path, command=commands, state=states, entity=entity, time=t).t0_ns)
 
 
+def _read(source: str, records: Iterable) -> Iterable:
+    """The records of the reader; anything the reader raises becomes a LogReadError.
+
+    Decompression libraries raise their own types (``zstandard.ZstdError``, lz4's
+    ``RuntimeError``); a bad CRC is a ``ValueError``; a cut file ``EndOfFile``.
+    """
+    it = iter(records)
+    while True:
+        try:
+            record = next(it)
+        except StopIteration:
+            return
+        except Exception as exc:  # noqa: BLE001 - any reader failure is bad input here
+            raise LogReadError(
+                f"{source}: cannot copy the recording ({type(exc).__name__}: {exc})"
+            ) from exc
+        yield record
+
+
 def _copy(source: str, records: Iterable, writer, *, reserved: Iterable[str]) -> int | None:
     """Copy every record of ``records`` to ``writer``; the earliest message log time."""
     from mcap.records import Attachment, Channel, Message, Metadata, Schema
@@ -343,7 +362,7 @@ def _copy(source: str, records: Iterable, writer, *, reserved: Iterable[str]) ->
     schema_ids: dict[int, int] = {0: 0}
     channel_ids: dict[int, int] = {}
     t0: int | None = None
-    for record in records:
+    for record in _read(source, records):
         if isinstance(record, Schema):
             if record.id not in schema_ids:
                 schema_ids[record.id] = writer.register_schema(
@@ -440,11 +459,12 @@ def write_annotated(
     source, out = str(source), str(out)
     if os.path.exists(out) and os.path.exists(source) and os.path.samefile(source, out):
         raise UsageError(f"{out}: --annotate must name a new file, not the recording itself")
+    target = AtomicFile(out, "wb")
     try:
         fh = open(source, "rb")  # noqa: SIM115 - closed below
     except OSError as exc:
+        target.discard()
         raise LogReadError(f"{source}: cannot read ({exc.strerror or exc})") from exc
-    target = AtomicFile(out, "wb")
     try:
         with fh:
             reader = StreamReader(fh, validate_crcs=True)
@@ -457,12 +477,7 @@ def write_annotated(
                 raise LogReadError(f"{source}: not an MCAP file (no header record)")
             writer = Writer(target.stream, compression=CompressionType.ZSTD)
             writer.start(profile=header.profile, library=f"ident/{__version__} (annotate)")
-            try:
-                first = _copy(source, records, writer, reserved=TOPICS)
-            except (McapError, struct.error, ValueError, EOFError) as exc:
-                if isinstance(exc, UsageError):
-                    raise
-                raise LogReadError(f"{source}: cannot copy the recording: {exc}") from exc
+            first = _copy(source, records, writer, reserved=TOPICS)
         origin = t0_ns if t0_ns is not None else (first if first is not None else 0)
         messages = annotation_messages(file_result, int(origin))
         ids = {}

@@ -289,6 +289,10 @@ def _identify_or_map(args: argparse.Namespace):
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
+    if getattr(args, "annotate", None) and (
+        len(args.files) != 1 or args.time_col or args.input_col or args.output_col
+    ):
+        raise ConfigError("--annotate takes one MCAP recording (not several files, not a table)")
     result, bad = _identify_or_map(args)
     validation = None
     if getattr(args, "validate", None):  # --validate: the trained model on other data
@@ -319,8 +323,6 @@ def _annotate(args: argparse.Namespace, result) -> None:
     """``fit --annotate OUT.mcap``: copy the one recording with the results added."""
     from ident.annotate import mapped_origin_ns, write_annotated
 
-    if len(args.files) != 1 or args.time_col or args.input_col or args.output_col:
-        raise ConfigError("--annotate takes one MCAP recording (not several files, not a table)")
     t0_ns = None
     if _is_mapped(args):
         t0_ns = mapped_origin_ns(
