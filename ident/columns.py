@@ -28,6 +28,7 @@ import itertools
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import msgspec
 import numpy as np
@@ -77,6 +78,7 @@ class _State(msgspec.Struct, gc=False):
     entity: str | int
     velocity: tuple[float, float, float] | None = None
     position: tuple[float, float, float] | None = None
+    tick: Annotated[int, msgspec.Meta(ge=0, le=1 << 53)] | None = None
 
 
 class _Command(msgspec.Struct, gc=False):
@@ -167,6 +169,7 @@ class _Sink:
         self.pending = {topic: _Pending() for topic in _DECODERS}
         self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
         self.declared: list[dict] = []
+        self.ticked = False  # some state carries the optional tick (format 1.1)
 
     def _resolve(self, cid: int) -> str | None:
         value = self.walker.channels.get(cid)
@@ -255,6 +258,12 @@ class _Sink:
                 position = [_NAN3 if p is None else p for p in position]
             columns["velocity"] = _vectors(velocity, n)
             columns["xyz"] = _vectors(position, n)
+            ticks = [o.tick for o in objs]
+            if ticks.count(None) == n:
+                columns["tick"] = np.full(n, np.nan)
+            else:
+                self.ticked = True
+                columns["tick"] = np.array([np.nan if k is None else k for k in ticks], dtype=float)
         elif topic == COMMAND_TOPIC:
             direction = [o.direction for o in objs]
             fraction = [o.speed_fraction for o in objs]
@@ -290,6 +299,8 @@ class _Sink:
             if not out:
                 continue
             joined = {name: np.concatenate(parts) for name, parts in out.items()}
+            if topic == STATE_TOPIC and not self.ticked:
+                del joined["tick"]
             topics[topic] = TopicColumns(
                 log_time=joined.pop("log_time"),
                 position=joined.pop("position"),
@@ -437,6 +448,8 @@ def _assemble(streamed: StreamedLog) -> Log:
         block[1:4] = d.fields["velocity"][perm].T
         block[4:7] = d.fields["xyz"][perm].T
         frame = pd.DataFrame(block.T, columns=pd.Index(_STATE_COLUMNS), copy=False)
+        if "tick" in d.fields:  # format 1.1's optional server tick, NaN where absent
+            frame["tick"] = d.fields["tick"][perm]
         tables["states"] = split(frame, present, bounds)
     if COMMAND_TOPIC in topics:
         d = topics[COMMAND_TOPIC]

@@ -40,7 +40,9 @@ class EntityLog:
         Entity id (an integer id is given as its decimal string).
     states : pandas.DataFrame
         ``/ship/state``: columns ``t_s`` (s), ``vx, vy, vz`` (m/s), ``x, y, z`` (m);
-        NaN where a message lacks velocity or position.
+        NaN where a message lacks velocity or position. When any state message of the
+        file carries the optional ``tick`` (format 1.1: the server's tick number, a
+        non-negative integer), a float column ``tick`` too, NaN where a message has none.
     commands : pandas.DataFrame
         ``/ship/command``: columns ``t_s`` (s), ``dx, dy, dz`` (the commanded direction,
         normalised to unit length; a zero direction stays zero and means stop),

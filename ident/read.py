@@ -232,6 +232,22 @@ class _Topic:
                 raise self.fail(i, f"{name!r} is not a string: {_short(v)}")
         return values
 
+    def ticks(self) -> np.ndarray | None:
+        """The optional server tick number (format 1.1) as floats, NaN where absent;
+        None when no message has one. A tick that is not a non-negative integer is
+        bad input (SchemaMismatchError naming the message)."""
+        values = self.values("tick")
+        if all(v is None for v in values):
+            return None
+        out = np.full(len(values), np.nan)
+        for i, v in enumerate(values):
+            if v is None:
+                continue
+            if type(v) is not int or v < 0 or v > _MAX_TICK:
+                raise self.fail(i, f"'tick' is not a non-negative integer: {_short(v)}")
+            out[i] = float(v)
+        return out
+
     def booleans(self, name: str) -> np.ndarray:
         values = self.values(name)
         if not all(type(v) is bool for v in values):
@@ -241,6 +257,10 @@ class _Topic:
                 if type(v) is not bool:
                     raise self.fail(i, f"{name!r} is not true or false: {_short(v)}")
         return np.array(values, dtype=bool)
+
+
+#: largest tick number read exactly as a float (2**53)
+_MAX_TICK = 1 << 53
 
 
 def _float(x: int | float) -> float:
@@ -298,19 +318,21 @@ def _log_from_messages(messages: Messages) -> Log:
         neither = ~(vmask | pmask)
         if neither.any():
             raise d.fail(int(np.argmax(neither)), "has neither 'velocity' nor 'position'")
+        tick = d.ticks()
         t = t_all[d.rows]
         for name, rows in groups.items():
-            tables[name]["states"] = pd.DataFrame(
-                {
-                    "t_s": t[rows],
-                    "vx": vel[rows, 0],
-                    "vy": vel[rows, 1],
-                    "vz": vel[rows, 2],
-                    "x": pos[rows, 0],
-                    "y": pos[rows, 1],
-                    "z": pos[rows, 2],
-                }
-            )
+            columns = {
+                "t_s": t[rows],
+                "vx": vel[rows, 0],
+                "vy": vel[rows, 1],
+                "vz": vel[rows, 2],
+                "x": pos[rows, 0],
+                "y": pos[rows, 1],
+                "z": pos[rows, 2],
+            }
+            if tick is not None:
+                columns["tick"] = tick[rows]
+            tables[name]["states"] = pd.DataFrame(columns)
     if COMMAND_TOPIC in decoded:
         d = decoded[COMMAND_TOPIC]
         groups = groups_of(d)

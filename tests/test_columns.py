@@ -253,3 +253,57 @@ def test_sound_chunks_take_the_indexed_walk(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ident.mcapfile, "_walk_chunk", no_full_walk)
     assert_same_log(read_log(path), expected)
+
+
+# --------------------------------------------------------------------------- tick (format 1.1)
+def _ticked_records(n=60):
+    """States with the optional server tick on some messages (none on entity 'b')."""
+    records = []
+    for k in range(n):
+        t = 1_000_000_000 + k * 1_000_000_000
+        state = {"entity": "a", "velocity": [k, 0, 0]}
+        if k % 7:
+            state["tick"] = 100 + k
+        records.append((STATE_TOPIC, t, state))
+        records.append((STATE_TOPIC, t, {"entity": "b", "velocity": [0, k, 0]}))
+    records.append(
+        (COMMAND_TOPIC, 1_500_000_000, {"entity": "a", "direction": [1, 0, 0], "speed_fraction": 1})
+    )
+    return records
+
+
+def test_tick_column_is_read_identically_by_both_paths(tmp_path):
+    path = write_mcap(tmp_path / "t.mcap", _ticked_records(), chunk_size=2048)
+    a, b = fast(path), general(path)
+    assert_same_log(a, b)
+    tick = a.entities["a"].states["tick"].to_numpy()
+    assert np.array_equal(np.isnan(tick), np.arange(60) % 7 == 0)
+    assert np.array_equal(tick[~np.isnan(tick)], (100 + np.arange(60))[np.arange(60) % 7 != 0])
+    assert np.isnan(a.entities["b"].states["tick"].to_numpy()).all()
+
+
+def test_no_tick_no_column(tmp_path):
+    path = write_mcap(tmp_path / "f.mcap", sample_records(n=50))
+    assert "tick" not in read_log(path).entities[next(iter(read_log(path).entities))].states
+    assert_same_log(fast(path), general(path))
+
+
+@pytest.mark.parametrize("tick", ["1.5", "-3", "true", '"7"', "3.0"])
+def test_a_bad_tick_is_named(tmp_path, tick):
+    records = _ticked_records(20)
+    records.insert(
+        9,
+        (
+            STATE_TOPIC,
+            5_500_000_000,
+            f'{{"entity": "a", "velocity": [1, 2, 3], "tick": {tick}}}'.encode(),
+        ),
+    )
+    path = write_mcap(tmp_path / "f.mcap", records)
+    with pytest.raises(Fallback):
+        fast(path)
+    with pytest.raises(
+        SchemaMismatchError,
+        match=r"f\.mcap: /ship/state message \d+ .*'tick' is not a non-negative integer",
+    ):
+        read_log(path)
