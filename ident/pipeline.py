@@ -113,6 +113,7 @@ def identify_entity(
     timing: str = "auto",
     tick_s: float | None = None,
     robust: bool = False,
+    prior_events: Sequence[dict] = (),
 ) -> EntityResult:
     """Identify one entity from its state, command and module tables.
 
@@ -133,6 +134,9 @@ def identify_entity(
         Force the server tick length, s.
     robust : bool
         Soft-L1 loss, for outliers.
+    prior_events : sequence of dict
+        Events found before this stage (e.g. time dilation, :mod:`ident.timebase`),
+        ``{"kind", "t_start_s", "t_end_s", "detail"}``; kept in the result's ``events``.
 
     Returns
     -------
@@ -143,6 +147,25 @@ def identify_entity(
     InsufficientDataError
         Fewer than 3 usable samples, or (without commands) no step in the speed.
     """
+    result = _identify_entity(
+        entity, states, commands, modules, attributes, timing=timing, tick_s=tick_s, robust=robust
+    )
+    if prior_events:
+        result = dataclasses.replace(result, events=tuple(prior_events) + result.events)
+    return result
+
+
+def _identify_entity(
+    entity: str,
+    states: pd.DataFrame,
+    commands: pd.DataFrame,
+    modules: pd.DataFrame,
+    attributes: dict | None,
+    *,
+    timing: str,
+    tick_s: float | None,
+    robust: bool,
+) -> EntityResult:
     _check_options(timing, tick_s)
     attributes, notes = declared_attributes(attributes)
     if len(states) == 0:
@@ -325,34 +348,91 @@ def identify_log(
             shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
             raise EntityNotFoundError(f"{path}: no entity {entity!r} (entities: {shown})")
         names = [entity]
-    results = []
-    failures: list[str] = []
     it: Iterable[str] = names
     if progress:
         from tqdm import tqdm
 
         it = tqdm(names, desc=os.path.basename(str(path)), unit="entity", leave=False)
-    for name in it:
-        e = log.entities[name]
+    return _identify_entities(
+        str(path),
+        [log.entities[name] for name in it],
+        log.warnings,
+        timing=timing,
+        tick_s=tick_s,
+        robust=robust,
+    )
+
+
+def identify_entity_log(
+    e,
+    *,
+    timing: str = "auto",
+    tick_s: float | None = None,
+    robust: bool = False,
+    notes: Sequence[str] = (),
+) -> EntityResult:
+    """Identify one :class:`~ident.read.EntityLog`: in simulation time where its
+    server was under time dilation (:mod:`ident.timebase`), the dilation named as a
+    ``time_dilation`` event and a note. ``notes`` (e.g. from joining files) lead the
+    result's notes. InsufficientDataError as :func:`identify_entity`."""
+    from ident.timebase import simulation_time
+
+    states, commands, modules = e.states, e.commands, e.modules
+    base = simulation_time(states, tick_s=tick_s) if len(states) else None
+    events: list[dict] = []
+    notes = list(notes)
+    if base is not None:
+        states, commands, modules = base.to_simulation(states, commands, modules)
+        events = base.events()
+        notes.append(base.note())
+    r = identify_entity(
+        e.entity,
+        states,
+        commands,
+        modules,
+        e.attributes,
+        timing=timing,
+        tick_s=tick_s,
+        robust=robust,
+        prior_events=events,
+    )
+    if notes:
+        r = dataclasses.replace(r, notes=tuple(notes) + r.notes)
+    return r
+
+
+def _identify_entities(
+    label: str,
+    entities: Sequence,
+    warnings: Sequence[str],
+    *,
+    timing: str,
+    tick_s: float | None,
+    robust: bool,
+    notes: dict[str, Sequence[str]] | None = None,
+    files: Sequence[str] = (),
+) -> FileResult:
+    """Identify entity logs into one FileResult named ``label``; InsufficientDataError
+    when none can be fitted."""
+    notes = notes or {}
+    results = []
+    failures: list[str] = []
+    for e in entities:
+        extra = notes.get(e.entity, ())
         try:
-            r = identify_entity(
-                name,
-                e.states,
-                e.commands,
-                e.modules,
-                e.attributes,
-                timing=timing,
-                tick_s=tick_s,
-                robust=robust,
-            )
+            r = identify_entity_log(e, timing=timing, tick_s=tick_s, robust=robust, notes=extra)
         except InsufficientDataError as exc:
             failures.append(str(exc))
-            r = asm.empty_result(name, str(exc), e.attributes)
+            r = asm.empty_result(e.entity, str(exc), e.attributes)
+            if extra:
+                r = dataclasses.replace(r, notes=tuple(extra) + r.notes)
         results.append(r)
-    if names and len(failures) == len(names):
+    if entities and len(failures) == len(entities):
         more = f" (and {len(failures) - 1} more entities)" if len(failures) > 1 else ""
-        raise InsufficientDataError(f"{path}: {failures[0]}{more}")
-    return FileResult(path=str(path), entities=tuple(results), warnings=tuple(log.warnings))
+        raise InsufficientDataError(f"{label}: {failures[0]}{more}")
+    return FileResult(
+        path=label, entities=tuple(results), warnings=tuple(warnings), files=tuple(files)
+    )
 
 
 TIMINGS = ("auto", "tick", "dead_time", "immediate")

@@ -291,6 +291,7 @@ class EntityResult:
     fit: FitResult | None = field(default=None, compare=False)
     sample_segment: NDArray | None = field(default=None, compare=False)
     states: pd.DataFrame | None = field(default=None, compare=False)
+    events: tuple[dict, ...] = ()
 
     @property
     def experiment(self) -> Experiment | None:
@@ -332,6 +333,7 @@ class EntityResult:
             "residual_rms": _num(self.fit.sigma) if self.fit is not None else None,
             "notes": list(self.notes),
             "segments": [s.to_dict() for s in self.segments],
+            "events": [_event_dict(e) for e in self.events],
         }
         if self.attributes:
             d["declared"] = {
@@ -503,15 +505,21 @@ class FileResult:
     entities : tuple of EntityResult
     warnings : tuple of str
         What the reader reported (a cut file, skipped chunks).
+    files : tuple of str
+        The files of one recording joined into this result (rotated files, in time
+        order; ``path`` is then their names joined by ``+``); empty for one file.
     """
 
     path: str
     entities: tuple[EntityResult, ...]
     warnings: tuple[str, ...] = ()
+    files: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         """JSON-safe dict."""
         d = {"path": self.path, "entities": [e.to_dict() for e in self.entities]}
+        if self.files:
+            d["files"] = list(self.files)
         if self.warnings:
             d["warnings"] = list(self.warnings)
         return d
@@ -534,6 +542,14 @@ class FileResult:
     def __repr__(self) -> str:
         pairs = [(self.path, e) for e in self.entities]
         return _repr_lines(pairs, f"<FileResult {self.path}: {len(self.entities)} entities>")
+
+
+def _event_dict(event: dict) -> dict:
+    """An event as JSON: numbers finite or None, ``detail`` a plain dict."""
+    out = {k: (_num(v) if isinstance(v, float) else v) for k, v in event.items() if k != "detail"}
+    detail = event.get("detail") or {}
+    out["detail"] = {k: (_num(v) if isinstance(v, float) else v) for k, v in detail.items()}
+    return out
 
 
 @dataclass(frozen=True, slots=True, repr=False)

@@ -1,0 +1,241 @@
+"""Simulation time of a tick-rate log whose server was under time dilation (SPEC 2.1).
+
+Under load a server slows its clock: each tick still advances the simulation by one
+tick (EVE: 1 s) but takes up to 10 s of wall time, and a recorder that logs wall-clock
+times shows ticks spaced more than one tick apart. The physics runs in simulation
+time, so an entity's tables are mapped to simulation seconds before they are fitted.
+
+:func:`simulation_time` finds the time base of one entity from its state samples:
+
+- exactly, from the ``tick`` column (log format 1.1: the server's tick number) where
+  present: simulation time is ``tick * tick_s``;
+- otherwise from the tick spacing: a tick-rate log's samples are whole ticks apart,
+  so a sustained stretch of samples spaced more than the nominal tick (and not by
+  whole ticks: a factor of exactly 1/2, 1/3, ... looks like dropped samples and
+  needs the tick field) is dilated; each interval advances the simulation by
+  ``round(dt / local spacing)`` ticks, the local spacing being the running median.
+
+The map from log to simulation time is piecewise linear through the samples (the
+server's wall clock is linear within a tick), with slope 1 before the first and after
+the last sample; simulation seconds count from the same origin as log seconds (the
+first sample keeps its time). :meth:`TimeBase.to_simulation` maps an entity's state,
+command and module tables; :meth:`TimeBase.events` names the dilated stretches
+(``kind`` ``time_dilation``, log times, the factor: simulation s per log s).
+
+This module is a pure function over an entity's tables; it sits between read and
+smooth and imports neither.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+__all__ = ["DilatedStretch", "TimeBase", "simulation_time"]
+
+#: an interval is dilated when it advances the simulation by less than this fraction
+#: of its log time (2 % below real time: well above a recorder's timestamp jitter)
+SLOW = 0.98
+#: without the tick field, a stretch needs this many consecutive dilated intervals
+#: (fewer are late or jittered samples, not a slowed server)
+MIN_RUN = 3
+#: running-median window of the sample spacing (intervals)
+WINDOW = 5
+
+
+@dataclass(frozen=True, slots=True)
+class DilatedStretch:
+    """One stretch of time dilation.
+
+    Attributes
+    ----------
+    t_start_s, t_end_s : float
+        Its log (wall-clock) times, s.
+    sim_start_s, sim_end_s : float
+        Its simulation times, s.
+    factor : float
+        Simulation seconds per log second over it (EVE's TiDi factor, in (0, 1)).
+    """
+
+    t_start_s: float
+    t_end_s: float
+    sim_start_s: float
+    sim_end_s: float
+    factor: float
+
+
+@dataclass(frozen=True, slots=True)
+class TimeBase:
+    """Log -> simulation time of one entity.
+
+    Attributes
+    ----------
+    tick_s : float
+        Nominal server tick, s.
+    source : {"tick", "spacing"}
+        From the ``tick`` field, or inferred from the sample spacing.
+    wall_s, sim_s : ndarray, shape (n,)
+        Knots of the piecewise-linear map: log seconds and simulation seconds.
+    stretches : tuple of DilatedStretch
+    """
+
+    tick_s: float
+    source: str
+    wall_s: NDArray
+    sim_s: NDArray
+    stretches: tuple[DilatedStretch, ...]
+
+    def to_sim(self, t_s: NDArray) -> NDArray:
+        """Simulation seconds of log times ``t_s`` (slope 1 outside the knots)."""
+        t = np.asarray(t_s, dtype=float)
+        out = np.interp(t, self.wall_s, self.sim_s)
+        before, after = t < self.wall_s[0], t > self.wall_s[-1]
+        out[before] = self.sim_s[0] + (t[before] - self.wall_s[0])
+        out[after] = self.sim_s[-1] + (t[after] - self.wall_s[-1])
+        return out
+
+    def to_simulation(self, *tables: pd.DataFrame) -> tuple[pd.DataFrame, ...]:
+        """Each table with its ``t_s`` column in simulation seconds (copies)."""
+        out = []
+        for table in tables:
+            table = table.copy()
+            if len(table):
+                table["t_s"] = self.to_sim(table["t_s"].to_numpy(dtype=float))
+            out.append(table)
+        return tuple(out)
+
+    def events(self) -> list[dict]:
+        """``{"kind": "time_dilation", "t_start_s", "t_end_s", "detail"}`` per stretch
+        (log times; ``detail`` holds the factor, the simulation times and the source)."""
+        return [
+            {
+                "kind": "time_dilation",
+                "t_start_s": s.t_start_s,
+                "t_end_s": s.t_end_s,
+                "detail": {
+                    "factor": s.factor,
+                    "sim_start_s": s.sim_start_s,
+                    "sim_end_s": s.sim_end_s,
+                    "source": self.source,
+                },
+            }
+            for s in self.stretches
+        ]
+
+    def note(self) -> str:
+        """The note an entity result carries: where, how much, and what was fitted."""
+        parts = ", ".join(
+            f"{s.t_start_s:.6g}-{s.t_end_s:.6g} s factor {s.factor:.3g}" for s in self.stretches
+        )
+        how = "the tick field" if self.source == "tick" else "the tick spacing"
+        return (
+            f"time dilation (from {how}): {parts}; fitted in simulation seconds "
+            f"(tick {self.tick_s:g} s), segment times are simulation times"
+        )
+
+
+def _nice(x: float) -> float:
+    nice = float(f"{x:.3g}")
+    return nice if abs(nice - x) <= 2e-3 * x else x
+
+
+def _runs(mask: NDArray) -> list[tuple[int, int]]:
+    """``[a, b)`` index ranges where ``mask`` is True."""
+    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    starts, ends = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
+    return list(zip(starts, ends, strict=True))
+
+
+def simulation_time(states: pd.DataFrame, *, tick_s: float | None = None) -> TimeBase | None:
+    """The time base of one entity, or None when its log shows no time dilation.
+
+    Parameters
+    ----------
+    states : DataFrame
+        The entity's ``/ship/state`` table: ``t_s`` (log s) and, where the log has
+        it (format 1.1), ``tick`` (the server's tick number, NaN where absent).
+    tick_s : float, optional
+        The server tick, s (default: the smallest regular sample spacing, per tick).
+
+    Returns
+    -------
+    TimeBase or None
+        None when nothing is dilated (or the log is not tick-rate): fit log time.
+    """
+    t = states["t_s"].to_numpy(dtype=float)
+    tick = states["tick"].to_numpy(dtype=float) if "tick" in states else None
+    ok = np.isfinite(t)
+    if tick is not None and np.isfinite(tick[ok]).sum() >= 3:
+        good = ok & np.isfinite(tick)
+        return _from_ticks(t[good], tick[good], tick_s)
+    return _from_spacing(t[ok], tick_s)
+
+
+def _monotone(w: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
+    """Knots sorted by log time with strictly increasing log and tick values."""
+    order = np.argsort(w, kind="stable")
+    w, k = w[order], k[order]
+    keep = np.r_[True, (np.diff(w) > 0) & (np.diff(k) > 0)]
+    return w[keep], k[keep]
+
+
+def _build(w: NDArray, k: NDArray, tick_s: float, dilated: NDArray, source: str, min_run: int):
+    """The TimeBase of knots ``(w, k ticks)``, None without a dilated run."""
+    sim = w[0] + (k - k[0]) * tick_s
+    stretches = []
+    for a, b in _runs(dilated):
+        if b - a < min_run:
+            continue
+        dw, ds = w[b] - w[a], sim[b] - sim[a]
+        stretches.append(
+            DilatedStretch(float(w[a]), float(w[b]), float(sim[a]), float(sim[b]), float(ds / dw))
+        )
+    if not stretches:
+        return None
+    for arr in (w, sim):
+        arr.setflags(write=False)
+    return TimeBase(float(tick_s), source, w, sim, tuple(stretches))
+
+
+def _from_ticks(w: NDArray, k: NDArray, tick_s: float | None) -> TimeBase | None:
+    w, k = _monotone(w, k)
+    if w.size < 3:
+        return None
+    dk, dw = np.diff(k), np.diff(w)
+    if tick_s is None:
+        tick_s = _nice(float(np.quantile(dw / dk, 0.1)))
+    dilated = dk * tick_s < SLOW * dw
+    return _build(w, k, tick_s, dilated, "tick", 1)
+
+
+def _from_spacing(w: NDArray, tick_s: float | None) -> TimeBase | None:
+    w = np.sort(w)
+    dw = np.diff(w)
+    pos = dw > 0
+    if pos.sum() < 2 * MIN_RUN:
+        return None
+    w = np.r_[w[0], w[1:][pos]]
+    dw = dw[pos]
+    nominal = tick_s if tick_s is not None else _nice(float(np.quantile(dw, 0.1)))
+    r = dw / nominal
+    # a tick-rate log: most intervals are whole ticks
+    whole = np.abs(r - np.round(r)) <= 0.01 * np.maximum(np.round(r), 1)
+    if whole.mean() < 0.5:
+        return None
+    local = pd.Series(dw).rolling(WINDOW, center=True, min_periods=1).median().to_numpy()
+    local = np.maximum(local, nominal)
+    n = np.maximum(np.round(dw / local), 1.0)
+    # a local spacing of whole ticks is dropped samples, not dilation (so a factor of
+    # exactly 1/2, 1/3, ... needs the tick field)
+    q = local / nominal
+    dilated = (n * nominal < SLOW * dw) & (np.abs(q - np.round(q)) > 0.02 * np.round(q))
+    # short runs are late or jittered samples: whole ticks there
+    for a, b in _runs(dilated):
+        if b - a < MIN_RUN:
+            dilated[a:b] = False
+    n = np.where(dilated, n, np.maximum(np.round(r), 1.0))
+    k = np.r_[0.0, np.cumsum(n)]
+    return _build(w, k, nominal, dilated, "spacing", MIN_RUN)

@@ -1,0 +1,73 @@
+"""timebase: time dilation found from the tick field or the tick spacing, fitted in
+simulation time, named as an event."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import ident
+from ident.simulate import simulate
+from ident.timebase import simulation_time
+
+
+def _states(t, tick=None):
+    d = {"t_s": np.asarray(t, float)}
+    if tick is not None:
+        d["tick"] = np.asarray(tick, float)
+    return pd.DataFrame(d)
+
+
+def test_no_dilation_is_none():
+    t = np.arange(100.0)
+    assert simulation_time(_states(t)) is None
+    assert simulation_time(_states(t, t + 7)) is None
+    drops = np.delete(t, [10, 11, 12, 40, 41, 42, 43])  # dropped samples are whole ticks
+    assert simulation_time(_states(drops)) is None
+
+
+@pytest.mark.parametrize("with_tick", [True, False])
+def test_a_dilated_stretch_is_mapped_exactly(with_tick):
+    ticks = np.arange(90.0)
+    wall = np.where(ticks <= 30, ticks, 30 + (ticks - 30) / 0.3)
+    wall = np.where(ticks <= 60, wall, wall[60] + (ticks - 60))
+    base = simulation_time(_states(wall, ticks + 1000 if with_tick else None))
+    assert base is not None and base.tick_s == 1.0
+    assert base.source == ("tick" if with_tick else "spacing")
+    (s,) = base.stretches
+    assert (s.t_start_s, s.sim_start_s, s.sim_end_s) == (30.0, 30.0, 60.0)
+    assert s.t_end_s == pytest.approx(130.0)
+    assert s.factor == pytest.approx(0.3)
+    np.testing.assert_allclose(base.to_sim(wall), ticks, atol=1e-9)
+    # a command logged inside a dilated tick maps linearly; outside the samples slope 1
+    np.testing.assert_allclose(base.to_sim([35.0, -1.0, wall[-1] + 2.5]), [31.5, -1.0, 91.5])
+    (event,) = base.events()
+    assert event["kind"] == "time_dilation" and event["detail"]["factor"] == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize("tick_field", [True, False])
+def test_dilated_log_is_fitted_in_simulation_time(tmp_path, tick_field):
+    path = tmp_path / "tidi.mcap"
+    truth = simulate(
+        path, ships=["Rifter", "Catalyst"], noise_v=1.0, noise_x=1.0, tidi="0.3:20:60",
+        seed=4, tick_field=tick_field, drop=0.05,
+    )  # fmt: skip
+    for e in ident.identify(path).files[0].entities:
+        tau_true = truth.entities[e.entity].configurations[()][0]
+        tau = e.hull.tau_s
+        assert abs(tau.value - tau_true) < 4 * tau.stderr, (e.entity, tau, tau_true)
+        (event,) = e.events
+        assert event["kind"] == "time_dilation"
+        assert event["t_start_s"] == pytest.approx(20.0)
+        assert event["t_end_s"] == pytest.approx(20 + 40 / 0.3, abs=1e-6)
+        assert event["detail"]["factor"] == pytest.approx(0.3, abs=1e-6)
+        assert any("fitted in simulation seconds" in n for n in e.notes)
+        assert e.to_dict()["events"][0]["kind"] == "time_dilation"
+
+
+def test_without_dilation_the_fit_is_unchanged(tmp_path):
+    path = tmp_path / "plain.mcap"
+    simulate(path, ships=["Rifter"], noise_v=1.0, noise_x=1.0, seed=4)
+    (e,) = ident.identify(path).files[0].entities
+    assert e.events == () and not any("dilation" in n for n in e.notes)
