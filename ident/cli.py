@@ -183,7 +183,13 @@ def _identify_each(args: argparse.Namespace) -> tuple[object, list[tuple[int, st
     if len(args.files) == 1:
         return identify(args.files, **kwargs), []
     good, bad = [], []
-    for n, path in enumerate(args.files):
+    if not (args.time_col or args.input_col or args.output_col):  # logs: rotated files joined
+        from ident.pipeline import identify_logs
+
+        for key in ("time", "input", "output", "sep", "decimal"):
+            kwargs.pop(key)
+        good, bad = identify_logs(args.files, separate=getattr(args, "separate", False), **kwargs)
+    for n, path in enumerate(args.files if not (good or bad) else ()):
         try:
             good.extend(identify([path], **kwargs).files)
         except InternalError:
@@ -500,6 +506,12 @@ def _add_fit_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--tick", type=float, metavar="S", help="server tick, s (default: detected)")
     p.add_argument("--robust", action="store_true", help="outlier-resistant (soft-L1) loss")
+    p.add_argument(
+        "--separate",
+        action="store_true",
+        help="fit each file on its own (default: files of one recording, rotated, are "
+        "joined per entity)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     _add_read_flags(p)
 

@@ -34,7 +34,13 @@ from ident import assemble as asm
 from ident import segment as seg
 from ident.assemble import empty_result
 from ident.derive import declared_attributes
-from ident.errors import ConfigError, EntityNotFoundError, InsufficientDataError, UsageError
+from ident.errors import (
+    ConfigError,
+    EntityNotFoundError,
+    IdentError,
+    InsufficientDataError,
+    UsageError,
+)
 from ident.experiment import Experiment
 from ident.fit import FitResult, fit_experiment
 from ident.logformat import STATE_TOPIC
@@ -435,6 +441,108 @@ def _identify_entities(
     )
 
 
+def identify_logs(
+    paths: Sequence[str | os.PathLike],
+    *,
+    separate: bool = False,
+    entity: str | None = None,
+    timing: str = "auto",
+    tick_s: float | None = None,
+    robust: bool = False,
+    strict: bool = False,
+    skip_corrupt: bool = False,
+    progress: bool = False,
+) -> tuple[list[FileResult], list[tuple[int, str, IdentError]]]:
+    """Identify logs given together, joining rotated files of one recording.
+
+    Files whose entities continue across them (abutting in time) are one recording
+    (:func:`ident.join.join_logs`): each entity is joined across the files before it
+    is fitted, and the group is one :class:`FileResult` whose ``path`` is the files'
+    names joined by ``+`` and whose ``files`` lists them. ``separate`` identifies
+    each file on its own (:func:`identify_log`).
+
+    Returns
+    -------
+    results : list of FileResult
+        One per recording (file or group of files), in order of their first file.
+    bad : list of (int, str, IdentError)
+        Position in ``paths``, path and error of each file (or group) that could not
+        be read or fitted; the others are still identified.
+    """
+    from ident.errors import InternalError
+    from ident.join import join_logs
+    from ident.read import read_log, require_topic
+
+    kw = dict(timing=timing, tick_s=tick_s, robust=robust)
+    results: list[tuple[int, FileResult]] = []
+    bad: list[tuple[int, str, IdentError]] = []
+    if separate or len(paths) == 1:
+        for n, p in enumerate(paths):
+            try:
+                results.append(
+                    (
+                        n,
+                        identify_log(
+                            p,
+                            entity=entity,
+                            strict=strict,
+                            skip_corrupt=skip_corrupt,
+                            progress=progress,
+                            **kw,
+                        ),
+                    )
+                )
+            except InternalError:
+                raise
+            except IdentError as exc:
+                bad.append((n, str(p), exc))
+        return [r for _, r in results], bad
+    logs, where = [], []
+    for n, p in enumerate(paths):
+        try:
+            log = read_log(p, strict=strict, skip_corrupt=skip_corrupt)
+            require_topic(log, STATE_TOPIC)
+        except InternalError:
+            raise
+        except IdentError as exc:
+            bad.append((n, str(p), exc))
+            continue
+        logs.append(log)
+        where.append(n)
+    for group in join_logs(logs):
+        n = where[group.index[0]]
+        entities = group.entities
+        try:
+            if entity is not None:
+                entities = [e for e in entities if e.entity == entity]
+                if not entities:
+                    names = [e.entity for e in group.entities]
+                    shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
+                    raise EntityNotFoundError(
+                        f"{group.label}: no entity {entity!r} (entities: {shown})"
+                    )
+            results.append(
+                (
+                    n,
+                    _identify_entities(
+                        group.label,
+                        entities,
+                        group.warnings,
+                        notes=group.notes,
+                        files=group.paths if len(group.paths) > 1 else (),
+                        **kw,
+                    ),
+                )
+            )
+        except InternalError:
+            raise
+        except IdentError as exc:
+            bad.append((n, group.label, exc))
+    results.sort(key=lambda r: r[0])
+    bad.sort(key=lambda b: b[0])
+    return [r for _, r in results], bad
+
+
 TIMINGS = ("auto", "tick", "dead_time", "immediate")
 
 
@@ -461,6 +569,7 @@ def identify(
     progress: bool = False,
     sep: str | None = None,
     decimal: str | None = None,
+    separate: bool = False,
 ) -> Identification:
     """Identify first-order models from logs (MCAP) or tables (CSV and the like).
 
@@ -482,6 +591,10 @@ def identify(
         As :func:`ident.read.read_log`: fail on any damage, or skip corrupt chunks.
     progress : bool
         Progress bars (tqdm, on stderr).
+    separate : bool
+        Identify each log on its own. By default logs given together whose entities
+        continue across them (rotated files of one recording) are joined per entity
+        (:func:`identify_logs`).
 
     Returns
     -------
@@ -507,37 +620,32 @@ def identify(
         raise TypeError(f"paths must be a path or a sequence of paths, got {paths!r:.80}")
     _check_options(timing, tick_s)
     files = []
+    if time is None and input is None and output is None:
+        files, bad = identify_logs(
+            paths,
+            separate=separate,
+            entity=entity,
+            timing=timing,
+            tick_s=tick_s,
+            robust=robust,
+            strict=strict,
+            skip_corrupt=skip_corrupt,
+            progress=progress,
+        )
+        if bad:
+            raise bad[0][2]
+        return Identification(files=tuple(files))
     it = paths
     if progress and len(paths) > 1:
         from tqdm import tqdm
 
         it = tqdm(paths, unit="file")
     for p in it:
-        if time is not None or input is not None or output is not None:
-            files.append(
-                identify_table(
-                    p,
-                    time=time,
-                    input=input,
-                    output=output,
-                    robust=robust,
-                    sep=sep,
-                    decimal=decimal,
-                )
+        files.append(
+            identify_table(
+                p, time=time, input=input, output=output, robust=robust, sep=sep, decimal=decimal
             )
-        else:
-            files.append(
-                identify_log(
-                    p,
-                    entity=entity,
-                    timing=timing,
-                    tick_s=tick_s,
-                    robust=robust,
-                    strict=strict,
-                    skip_corrupt=skip_corrupt,
-                    progress=progress,
-                )
-            )
+        )
     return Identification(files=tuple(files))
 
 
