@@ -34,7 +34,13 @@ from ident import assemble as asm
 from ident import segment as seg
 from ident.assemble import empty_result
 from ident.derive import declared_attributes
-from ident.errors import ConfigError, EntityNotFoundError, InsufficientDataError, UsageError
+from ident.errors import (
+    ConfigError,
+    EntityNotFoundError,
+    IdentError,
+    InsufficientDataError,
+    UsageError,
+)
 from ident.experiment import Experiment
 from ident.fit import FitResult, fit_experiment
 from ident.logformat import STATE_TOPIC
@@ -113,6 +119,7 @@ def identify_entity(
     timing: str = "auto",
     tick_s: float | None = None,
     robust: bool = False,
+    prior_events: Sequence[dict] = (),
 ) -> EntityResult:
     """Identify one entity from its state, command and module tables.
 
@@ -133,6 +140,9 @@ def identify_entity(
         Force the server tick length, s.
     robust : bool
         Soft-L1 loss, for outliers.
+    prior_events : sequence of dict
+        Events found before this stage (e.g. time dilation, :mod:`ident.timebase`),
+        ``{"kind", "t_start_s", "t_end_s", "detail"}``; kept in the result's ``events``.
 
     Returns
     -------
@@ -143,6 +153,25 @@ def identify_entity(
     InsufficientDataError
         Fewer than 3 usable samples, or (without commands) no step in the speed.
     """
+    result = _identify_entity(
+        entity, states, commands, modules, attributes, timing=timing, tick_s=tick_s, robust=robust
+    )
+    if prior_events:
+        result = dataclasses.replace(result, events=tuple(prior_events) + result.events)
+    return result
+
+
+def _identify_entity(
+    entity: str,
+    states: pd.DataFrame,
+    commands: pd.DataFrame,
+    modules: pd.DataFrame,
+    attributes: dict | None,
+    *,
+    timing: str,
+    tick_s: float | None,
+    robust: bool,
+) -> EntityResult:
     _check_options(timing, tick_s)
     attributes, notes = declared_attributes(attributes)
     if len(states) == 0:
@@ -325,34 +354,193 @@ def identify_log(
             shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
             raise EntityNotFoundError(f"{path}: no entity {entity!r} (entities: {shown})")
         names = [entity]
-    results = []
-    failures: list[str] = []
     it: Iterable[str] = names
     if progress:
         from tqdm import tqdm
 
         it = tqdm(names, desc=os.path.basename(str(path)), unit="entity", leave=False)
-    for name in it:
-        e = log.entities[name]
+    return _identify_entities(
+        str(path),
+        [log.entities[name] for name in it],
+        log.warnings,
+        timing=timing,
+        tick_s=tick_s,
+        robust=robust,
+    )
+
+
+def identify_entity_log(
+    e,
+    *,
+    timing: str = "auto",
+    tick_s: float | None = None,
+    robust: bool = False,
+    notes: Sequence[str] = (),
+) -> EntityResult:
+    """Identify one :class:`~ident.read.EntityLog`: in simulation time where its
+    server was under time dilation (:mod:`ident.timebase`), the dilation named as a
+    ``time_dilation`` event and a note. ``notes`` (e.g. from joining files) lead the
+    result's notes. InsufficientDataError as :func:`identify_entity`."""
+    from ident.timebase import simulation_time
+
+    states, commands, modules = e.states, e.commands, e.modules
+    base = simulation_time(states, tick_s=tick_s) if len(states) else None
+    events: list[dict] = []
+    notes = list(notes)
+    if base is not None:
+        states, commands, modules = base.to_simulation(states, commands, modules)
+        events = base.events()
+        notes.append(base.note())
+    r = identify_entity(
+        e.entity,
+        states,
+        commands,
+        modules,
+        e.attributes,
+        timing=timing,
+        tick_s=tick_s,
+        robust=robust,
+        prior_events=events,
+    )
+    if notes:
+        r = dataclasses.replace(r, notes=tuple(notes) + r.notes)
+    return r
+
+
+def _identify_entities(
+    label: str,
+    entities: Sequence,
+    warnings: Sequence[str],
+    *,
+    timing: str,
+    tick_s: float | None,
+    robust: bool,
+    notes: dict[str, Sequence[str]] | None = None,
+    files: Sequence[str] = (),
+) -> FileResult:
+    """Identify entity logs into one FileResult named ``label``; InsufficientDataError
+    when none can be fitted."""
+    notes = notes or {}
+    results = []
+    failures: list[str] = []
+    for e in entities:
+        extra = notes.get(e.entity, ())
         try:
-            r = identify_entity(
-                name,
-                e.states,
-                e.commands,
-                e.modules,
-                e.attributes,
-                timing=timing,
-                tick_s=tick_s,
-                robust=robust,
-            )
+            r = identify_entity_log(e, timing=timing, tick_s=tick_s, robust=robust, notes=extra)
         except InsufficientDataError as exc:
             failures.append(str(exc))
-            r = asm.empty_result(name, str(exc), e.attributes)
+            r = asm.empty_result(e.entity, str(exc), e.attributes)
+            if extra:
+                r = dataclasses.replace(r, notes=tuple(extra) + r.notes)
         results.append(r)
-    if names and len(failures) == len(names):
+    if entities and len(failures) == len(entities):
         more = f" (and {len(failures) - 1} more entities)" if len(failures) > 1 else ""
-        raise InsufficientDataError(f"{path}: {failures[0]}{more}")
-    return FileResult(path=str(path), entities=tuple(results), warnings=tuple(log.warnings))
+        raise InsufficientDataError(f"{label}: {failures[0]}{more}")
+    return FileResult(
+        path=label, entities=tuple(results), warnings=tuple(warnings), files=tuple(files)
+    )
+
+
+def identify_logs(
+    paths: Sequence[str | os.PathLike],
+    *,
+    separate: bool = False,
+    entity: str | None = None,
+    timing: str = "auto",
+    tick_s: float | None = None,
+    robust: bool = False,
+    strict: bool = False,
+    skip_corrupt: bool = False,
+    progress: bool = False,
+) -> tuple[list[FileResult], list[tuple[int, str, IdentError]]]:
+    """Identify logs given together, joining rotated files of one recording.
+
+    Files whose entities continue across them (abutting in time) are one recording
+    (:func:`ident.join.join_logs`): each entity is joined across the files before it
+    is fitted, and the group is one :class:`FileResult` whose ``path`` is the files'
+    names joined by ``+`` and whose ``files`` lists them. ``separate`` identifies
+    each file on its own (:func:`identify_log`).
+
+    Returns
+    -------
+    results : list of FileResult
+        One per recording (file or group of files), in order of their first file.
+    bad : list of (int, str, IdentError)
+        Position in ``paths``, path and error of each file (or group) that could not
+        be read or fitted; the others are still identified.
+    """
+    from ident.errors import InternalError
+    from ident.join import join_logs
+    from ident.read import read_log, require_topic
+
+    kw = dict(timing=timing, tick_s=tick_s, robust=robust)
+    results: list[tuple[int, FileResult]] = []
+    bad: list[tuple[int, str, IdentError]] = []
+    if separate or len(paths) == 1:
+        for n, p in enumerate(paths):
+            try:
+                results.append(
+                    (
+                        n,
+                        identify_log(
+                            p,
+                            entity=entity,
+                            strict=strict,
+                            skip_corrupt=skip_corrupt,
+                            progress=progress,
+                            **kw,
+                        ),
+                    )
+                )
+            except InternalError:
+                raise
+            except IdentError as exc:
+                bad.append((n, str(p), exc))
+        return [r for _, r in results], bad
+    logs, where = [], []
+    for n, p in enumerate(paths):
+        try:
+            log = read_log(p, strict=strict, skip_corrupt=skip_corrupt)
+            require_topic(log, STATE_TOPIC)
+        except InternalError:
+            raise
+        except IdentError as exc:
+            bad.append((n, str(p), exc))
+            continue
+        logs.append(log)
+        where.append(n)
+    for group in join_logs(logs):
+        n = where[group.index[0]]
+        entities = group.entities
+        try:
+            if entity is not None:
+                entities = [e for e in entities if e.entity == entity]
+                if not entities:
+                    names = [e.entity for e in group.entities]
+                    shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
+                    raise EntityNotFoundError(
+                        f"{group.label}: no entity {entity!r} (entities: {shown})"
+                    )
+            results.append(
+                (
+                    n,
+                    _identify_entities(
+                        group.label,
+                        entities,
+                        group.warnings,
+                        notes=group.notes,
+                        files=group.paths if len(group.paths) > 1 else (),
+                        **kw,
+                    ),
+                )
+            )
+        except InternalError:
+            raise
+        except IdentError as exc:
+            bad.append((n, group.label, exc))
+    results.sort(key=lambda r: r[0])
+    bad.sort(key=lambda b: b[0])
+    return [r for _, r in results], bad
 
 
 TIMINGS = ("auto", "tick", "dead_time", "immediate")
@@ -381,6 +569,7 @@ def identify(
     progress: bool = False,
     sep: str | None = None,
     decimal: str | None = None,
+    separate: bool = False,
 ) -> Identification:
     """Identify first-order models from logs (MCAP) or tables (CSV and the like).
 
@@ -402,6 +591,10 @@ def identify(
         As :func:`ident.read.read_log`: fail on any damage, or skip corrupt chunks.
     progress : bool
         Progress bars (tqdm, on stderr).
+    separate : bool
+        Identify each log on its own. By default logs given together whose entities
+        continue across them (rotated files of one recording) are joined per entity
+        (:func:`identify_logs`).
 
     Returns
     -------
@@ -427,37 +620,32 @@ def identify(
         raise TypeError(f"paths must be a path or a sequence of paths, got {paths!r:.80}")
     _check_options(timing, tick_s)
     files = []
+    if time is None and input is None and output is None:
+        files, bad = identify_logs(
+            paths,
+            separate=separate,
+            entity=entity,
+            timing=timing,
+            tick_s=tick_s,
+            robust=robust,
+            strict=strict,
+            skip_corrupt=skip_corrupt,
+            progress=progress,
+        )
+        if bad:
+            raise bad[0][2]
+        return Identification(files=tuple(files))
     it = paths
     if progress and len(paths) > 1:
         from tqdm import tqdm
 
         it = tqdm(paths, unit="file")
     for p in it:
-        if time is not None or input is not None or output is not None:
-            files.append(
-                identify_table(
-                    p,
-                    time=time,
-                    input=input,
-                    output=output,
-                    robust=robust,
-                    sep=sep,
-                    decimal=decimal,
-                )
+        files.append(
+            identify_table(
+                p, time=time, input=input, output=output, robust=robust, sep=sep, decimal=decimal
             )
-        else:
-            files.append(
-                identify_log(
-                    p,
-                    entity=entity,
-                    timing=timing,
-                    tick_s=tick_s,
-                    robust=robust,
-                    strict=strict,
-                    skip_corrupt=skip_corrupt,
-                    progress=progress,
-                )
-            )
+        )
     return Identification(files=tuple(files))
 
 
