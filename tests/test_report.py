@@ -12,7 +12,7 @@ import pytest
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
-from ident import report
+from ident import report, report_figures
 from ident.cli import main
 from ident.errors import IdentError
 from ident.pipeline import identify, identify_table
@@ -119,7 +119,7 @@ def test_acf_figure_has_the_per_lag_bound(noisy):
     # the bars (one collection per axis) reach the autocorrelation of the residuals
     from ident.validate import residual_acf
 
-    axes = report._moving(np.asarray(e.fit.yhat))
+    axes = report_figures._moving(np.asarray(e.fit.yhat))
     _lags, acf, _bound = residual_acf(np.asarray(e.fit.residuals)[:, axes], nlags=25)
     acf = np.asarray(acf).reshape(25, -1)
     colls = [c for c in ax.collections if isinstance(c, PolyCollection)]
@@ -320,7 +320,7 @@ def test_long_traces_are_drawn_by_their_envelope_only():
     y = rng.normal(size=20_000)
     y[12_345] = 40.0  # an outlier must stay visible
     y[777] = np.nan
-    k = report._draw_index(y, max_points=600)
+    k = report_figures._draw_index(y, max_points=600)
     assert k.size <= 600 and np.all(np.diff(k) > 0)
     assert 12_345 in k and 777 not in k
     assert np.nanargmin(y) in k and np.nanargmax(y) in k
@@ -329,7 +329,7 @@ def test_long_traces_are_drawn_by_their_envelope_only():
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         assert a + np.nanargmax(y[a:b]) in k and a + np.nanargmin(y[a:b]) in k
     short = np.arange(50.0)
-    assert np.array_equal(report._draw_index(short, max_points=600), np.arange(50))
+    assert np.array_equal(report_figures._draw_index(short, max_points=600), np.arange(50))
 
 
 def test_a_long_trace_is_decimated_for_drawing_not_for_statistics(tmp_path):

@@ -1,0 +1,530 @@
+"""Figures of one entity, and the figure machinery the report shares.
+
+Each figure is a :class:`matplotlib.figure.Figure` drawn with the Agg canvas and no
+pyplot, so importing this module never changes a notebook's backend:
+
+- :func:`fit_figure`: the measured velocity (or a table's output) with the fitted
+  model, segment boundaries and module-active stretches marked, and the residuals
+  below;
+- :func:`acf_figure`: the residual autocorrelation over lags 1..25 with the per-lag
+  99 % bounds ``±2.58/sqrt(N)`` (:func:`ident.validate.residual_acf`);
+- :func:`entity_figures`: both, by key.
+
+:func:`figure_png` renders a figure as PNG bytes at ``DPI * PIXEL_RATIO``. The fleet
+figure is in :mod:`ident.report_fleet`, the HTML report in :mod:`ident.report` (which
+re-exports every public name here). matplotlib is imported in these three modules only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import re
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PolyCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from numpy.typing import NDArray
+
+from ident import stats
+from ident.results import EntityResult
+
+__all__ = [
+    "ACF_LAGS",
+    "DPI",
+    "MAX_BOUNDARIES",
+    "MAX_DRAW_POINTS",
+    "PIXEL_RATIO",
+    "acf_figure",
+    "entity_figures",
+    "figure_png",
+    "fit_figure",
+]
+
+#: Display resolution of the figures, CSS pixels per inch of figure size (modest: a
+#: 20-ship fleet's report stays a few MB).
+DPI = 80
+#: Device pixels per CSS pixel of the PNGs: the image is drawn at ``DPI * PIXEL_RATIO``
+#: and shown at ``DPI``, so it stays sharp on high-DPI ("retina") screens.
+PIXEL_RATIO = 2
+#: Lags of the residual autocorrelation figure.
+ACF_LAGS = 25
+#: Above this many segments their boundaries are not drawn (an orbit commands every tick).
+MAX_BOUNDARIES = 40
+#: Most samples of one trace drawn in a figure (longer traces: a min/max envelope).
+MAX_DRAW_POINTS = 3000
+
+_AXIS_COLOURS = ("tab:blue", "tab:orange", "tab:green")
+_MODULE_COLOUR = "#f6d7a7"
+_IDLE_COLOUR = "#e6e6e6"
+
+
+def _new_figure(
+    width_in: float,
+    height_in: float,
+    *,
+    left: float = 0.9,
+    right: float = 0.25,
+    bottom: float = 0.5,
+    top: float = 0.35,
+    hspace: float = 0.45,
+) -> Figure:
+    """A figure on an Agg canvas with fixed margins in inches (fast: no layout engine).
+
+    Its dpi is the one the report renders at, so saving it needs no second layout.
+    """
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI * PIXEL_RATIO)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(
+        left=left / width_in,
+        right=1 - right / width_in,
+        bottom=bottom / height_in,
+        top=1 - top / height_in,
+        hspace=hspace,
+    )
+    return fig
+
+
+def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
+    """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``).
+
+    zlib level 3: about two thirds of the default level's encoding time for ~10 %
+    more bytes.
+    """
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi or DPI * PIXEL_RATIO, pil_kwargs={"compress_level": 3})
+    return buf.getvalue()
+
+
+def _fixed_layout(fig: Figure) -> None:
+    """Pin titles, axis labels and tick counts of a figure's axes (fixed margins).
+
+    matplotlib otherwise measures every tick label at every draw to place the titles
+    and axis labels, a good part of the drawing time of a small figure.
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    w_in, h_in = fig.get_size_inches()
+    for ax in fig.axes:
+        box = ax.get_position()
+        ax.yaxis.set_label_coords(-0.62 / (box.width * w_in), 0.5)
+        ax.xaxis.set_label_coords(0.5, -0.3 / (box.height * h_in))
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=8, steps=[1, 2, 2.5, 5, 10]))
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+
+
+def _title(ax, text: str, fontsize: float) -> None:
+    """A title at a fixed height above the axes (no tick-label measuring)."""
+    ax.set_title(text, fontsize=fontsize, y=1.0, pad=5.0)
+
+
+def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
+    """``fig`` emptied for redrawing when it was made for ``layout``, else ``make()``.
+
+    Reusing a figure keeps its axes, ticks and text caches (most of the cost of a
+    small figure); every data artist, title and legend goes, and the data limits are
+    reset so the next entity's autoscaling starts afresh.
+    """
+    if fig is not None and getattr(fig, "_ident_layout", None) == layout:
+        for ax in fig.axes:
+            for artist in [*ax.lines, *ax.collections, *ax.patches, *ax.texts]:
+                artist.remove()
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            _title(ax, "", 10)
+            ax.relim()
+            ax.set_autoscale_on(True)
+        return fig, list(fig.axes)
+    fig = make()
+    _fixed_layout(fig)
+    fig._ident_layout = layout
+    return fig, list(fig.axes)
+
+
+# --------------------------------------------------------------------------- per entity
+
+
+def _label(entity: EntityResult) -> str:
+    name = entity.attributes.get("type_name") if entity.attributes else None
+    return f"{entity.entity} ({name})" if name and name != entity.entity else entity.entity
+
+
+def _table_roles(entity: EntityResult) -> tuple[str, str, float]:
+    """Input name, output name and the input's initial value of a table entity."""
+    for note in entity.notes:
+        m = re.search(r"u0 = (\S+) \((.+) -> (.+)\)", note)
+        if m:
+            with contextlib.suppress(ValueError):
+                return m.group(2), m.group(3), float(m.group(1))
+    return "input", entity.entity, 0.0
+
+
+def _model_velocity(t: NDArray, x_model: NDArray, stretch: NDArray) -> NDArray:
+    """Velocity of the fitted position model (its time derivative, per stretch)."""
+    v = np.full_like(x_model, np.nan)
+    for s in np.unique(stretch):
+        idx = np.flatnonzero(stretch == s)
+        if idx.size >= 2:
+            v[idx] = np.gradient(x_model[idx], t[idx], axis=0)
+    return v
+
+
+def _smoothed_velocity(t: NDArray, y: NDArray) -> NDArray | None:
+    """The smoother's velocity for a position-only trace (for display only)."""
+    from ident.errors import IdentError
+    from ident.smooth import smooth
+
+    try:
+        return np.asarray(smooth(t, position=y).velocity, dtype=float)
+    except (IdentError, ValueError, np.linalg.LinAlgError):
+        return None
+
+
+def _mark_segments(axes: Sequence, entity: EntityResult) -> None:
+    """Shade module-active and not-modelled stretches; draw segment boundaries.
+
+    Each kind of mark is one collection per axes (an orbit has a segment per tick):
+    drawn over the full height, in axes coordinates vertically, without touching the
+    data limits.
+    """
+    segs = [s for s in entity.segments if math.isfinite(s.t_start_s)]
+    spans: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    bounds: list[float] = []
+    for i, s in enumerate(segs):
+        end = s.t_end_s if math.isfinite(s.t_end_s) and s.t_end_s > s.t_start_s else None
+        if end is None and i + 1 < len(segs):
+            end = segs[i + 1].t_start_s
+        if s.modules and end is not None:
+            spans.setdefault((_MODULE_COLOUR, " + ".join(s.modules)), []).append((s.t_start_s, end))
+        elif s.status == "no_command" and end is not None:
+            spans.setdefault((_IDLE_COLOUR, "no command yet"), []).append((s.t_start_s, end))
+        if i > 0:
+            bounds.append(s.t_start_s)
+    draw_lines = len(segs) <= MAX_BOUNDARIES
+    for ax in axes:
+        where = ax.get_xaxis_transform()  # x in data, y in axes coordinates
+        for (colour, label), xs in spans.items():
+            verts = [[(x0, 0.0), (x0, 1.0), (x1, 1.0), (x1, 0.0)] for x0, x1 in xs]
+            coll = PolyCollection(
+                verts,
+                facecolors=colour,
+                edgecolors="none",
+                transform=where,
+                zorder=0,
+                label=label if ax is axes[0] else None,
+            )
+            ax.add_collection(coll, autolim=False)
+        if draw_lines and bounds:
+            lines = LineCollection(
+                [[(x, 0.0), (x, 1.0)] for x in bounds],
+                colors="0.55",
+                linewidths=0.7,
+                linestyles=":",
+                transform=where,
+                zorder=1,
+            )
+            ax.add_collection(lines, autolim=False)
+
+
+def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure | None:
+    """Measured data with the fitted model, and the residuals, of one entity.
+
+    Ships: each moving axis of the velocity (points: measured; lines: the model),
+    segment boundaries dotted, module-active stretches shaded. For a position-only
+    trace the velocity shown is the smoother's (points) and the model's derivative
+    (lines), and the residuals are in position. Tables: the output with the model,
+    the input, and the residuals.
+
+    Parameters
+    ----------
+    entity : EntityResult
+    reuse : Figure, optional
+        A figure this function returned before: it is emptied and drawn into when its
+        layout fits (faster than a new one; the figure returned before is then gone).
+
+    Returns
+    -------
+    Figure or None
+        None when the entity was not fitted.
+    """
+    ex, res = entity.experiment, entity.fit
+    if ex is None or res is None or res.yhat is None:
+        return None
+    t = np.asarray(ex.t, dtype=float)
+    y = np.asarray(ex.y, dtype=float)
+    yhat = np.asarray(res.yhat, dtype=float)
+    resid = np.asarray(res.residuals, dtype=float)
+    if entity.kind == "table":
+        return _table_figure(entity, t, y[:, 0], yhat[:, 0], resid[:, 0], reuse)
+
+    def make() -> Figure:
+        fig = _new_figure(9.0, 5.0, right=1.9, top=0.55, hspace=0.3)
+        fig.subplots(2, 1, sharex=True, height_ratios=(2.3, 1.0))
+        return fig
+
+    fig, (ax, axr) = _reuse(reuse, "ship_fit", make)
+    position = ex.measured == "position"
+    if position:
+        shown = _smoothed_velocity(t, y)
+        model_v = _model_velocity(t, yhat, np.asarray(ex.sample_stretch))
+        names = ("vx", "vy", "vz")
+        how = "points: velocity smoothed from the measured positions"
+    else:
+        shown, model_v = y, yhat
+        names = ("vx", "vy", "vz") if y.shape[1] == 3 else ("speed",) * y.shape[1]
+        how = "points: measured"
+    moving = _moving(model_v)
+    marker = 2.5 if t.size > 400 else 3.5
+    handles = []
+    for j in moving:
+        c = _AXIS_COLOURS[j % 3]
+        if shown is not None:
+            k = _draw_index(shown[:, j])
+            ax.plot(t[k], shown[k, j], ".", ms=marker, color=c, alpha=0.6)
+        k = _draw_index(model_v[:, j])
+        ax.plot(t[k], model_v[k, j], "-", lw=0.9, color="k", zorder=3)
+        handles.append(Line2D([], [], color=c, marker="o", ms=4, lw=0, label=names[j]))
+    handles.append(Line2D([], [], color="k", lw=0.9, label="model"))
+    ax.set_ylabel("velocity [m/s]")
+    _mark_segments([ax, axr], entity)
+    for j in range(resid.shape[1]):
+        ok = np.isfinite(resid[:, j])
+        if ok.any():
+            k = np.flatnonzero(ok)[_draw_index(resid[ok, j])]
+            axr.plot(t[k], resid[k, j], ".", ms=marker, color=_AXIS_COLOURS[j % 3], alpha=0.7)
+    axr.axhline(0.0, color="k", lw=0.6)
+    runit = "m" if position else "m/s"
+    axr.set_ylabel(f"residual [{runit}]")
+    axr.set_xlabel("time [s]")
+    title = f"{_label(entity)}: {entity.measured}"
+    hull = entity.configurations[0] if entity.configurations else None
+    if hull is not None and hull.tau_s.value is not None:
+        title += f"; tau {hull.tau_s.value:.4g} s"
+        if hull.vmax_mps is not None and hull.vmax_mps.value is not None:
+            title += f", VMAX {hull.vmax_mps.value:.4g} m/s"
+    _title(ax, f"{title}\n({how}; black: fitted model)", 10)
+    _title(
+        axr,
+        f"residuals: rms {res.sigma:.3g} {runit}"
+        + (" (noise-free data: rounding error)" if _noise_free(entity) else ""),
+        9,
+    )
+    _legend(ax, handles, outside=True)
+    return fig
+
+
+def _draw_index(y: NDArray, max_points: int | None = None) -> NDArray:
+    """Indices of the samples of a trace to draw (for drawing only, never statistics).
+
+    All of them up to ``max_points`` (default :data:`MAX_DRAW_POINTS`); beyond, the
+    trace is cut into ``max_points // 3`` runs of consecutive samples and each run is
+    drawn by its first sample, its minimum and its maximum: the drawn envelope and
+    every extreme (an outlier) stay as they are, at a fixed cost per figure.
+    """
+    limit = MAX_DRAW_POINTS if max_points is None else max_points
+    n = y.shape[0]
+    if n <= limit:
+        return np.arange(n)
+    runs = max(limit // 3, 1)
+    edges = np.linspace(0, n, runs + 1).astype(np.intp)
+    keep = [edges[:-1]]
+    filled = np.where(np.isfinite(y), y, np.nan)
+    lo = np.full(runs, -1, dtype=np.intp)
+    hi = np.full(runs, -1, dtype=np.intp)
+    for r in range(runs):
+        part = filled[edges[r] : edges[r + 1]]
+        if np.isfinite(part).any():
+            lo[r] = edges[r] + int(np.nanargmin(part))
+            hi[r] = edges[r] + int(np.nanargmax(part))
+    keep += [lo[lo >= 0], hi[hi >= 0]]
+    return np.unique(np.concatenate(keep))
+
+
+def _moving(yhat: NDArray) -> list[int]:
+    """Axes along which the model moves by more than 2 % of the largest movement."""
+    span = np.array([_span(yhat[:, j]) for j in range(yhat.shape[1])])
+    top = float(span.max()) if span.size else 0.0
+    return [j for j in range(span.size) if span[j] > 0.02 * top] or list(range(span.size))
+
+
+def _axis_name(entity: EntityResult, axis: int) -> str:
+    if entity.kind == "table":
+        return "residuals"
+    ex = entity.experiment
+    if ex is not None and ex.k == 3:
+        return ("vx", "vy", "vz")[axis] if ex.measured == "velocity" else ("x", "y", "z")[axis]
+    return entity.measured
+
+
+def _span(x: NDArray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.ptp(x)) if x.size else 0.0
+
+
+def _noise_free(entity: EntityResult) -> bool:
+    """Whether the entity's residuals are float rounding (:func:`ident.stats.is_noise_free`)."""
+    ex, res = entity.experiment, entity.fit
+    if ex is None or res is None:
+        return False
+    return stats.is_noise_free(res.sigma, ex.y)
+
+
+def _legend(ax, extra: Sequence = (), *, outside: bool = False) -> None:
+    handles, _labels = ax.get_legend_handles_labels()
+    handles = [*extra, *handles]
+    if not handles:
+        return
+    if outside:
+        ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        ax.legend(handles=handles, fontsize=8, loc="best", framealpha=0.85)
+
+
+def _table_figure(
+    entity: EntityResult,
+    t: NDArray,
+    y: NDArray,
+    yhat: NDArray,
+    resid: NDArray,
+    reuse: Figure | None = None,
+) -> Figure:
+    ex = entity.experiment
+    in_name, out_name, u0 = _table_roles(entity)
+
+    def make() -> Figure:
+        fig = _new_figure(9.0, 6.0, right=1.9, hspace=0.35)
+        fig.subplots(3, 1, sharex=True, height_ratios=(2.2, 1.0, 1.0))
+        return fig
+
+    fig, (ax, axu, axr) = _reuse(reuse, "table_fit", make)
+    k = _draw_index(y)
+    ax.plot(t[k], y[k], ".", ms=3, color="tab:blue", alpha=0.6, label=f"{out_name} measured")
+    k = _draw_index(yhat)
+    ax.plot(t[k], yhat[k], "-", lw=1.4, color="tab:red", label=f"{out_name} model")
+    ax.set_ylabel(out_name)
+    T = np.asarray(ex.change_times, dtype=float)
+    u = np.asarray(ex.w, dtype=float)[:, 0] + u0
+    axu.step(np.r_[T, t[-1]], np.r_[u, u[-1]], where="post", color="k", lw=1.2)
+    axu.set_ylabel(in_name)
+    _mark_segments([ax, axu, axr], entity)
+    k = _draw_index(resid)
+    axr.plot(t[k], resid[k], ".", ms=3, color="tab:blue", alpha=0.7)
+    axr.axhline(0.0, color="k", lw=0.6)
+    axr.set_ylabel("residual")
+    axr.set_xlabel("time [s]")
+    c = entity.configurations[0]
+    parts = []
+    if c.gain is not None and c.gain.value is not None:
+        parts.append(f"K {c.gain.value:.4g}")
+    if c.tau_s.value is not None:
+        parts.append(f"tau {c.tau_s.value:.4g} s")
+    if c.dead_time_s is not None and c.dead_time_s.value is not None:
+        parts.append(f"theta {c.dead_time_s.value:.3g} s")
+    _title(
+        ax,
+        f"{out_name} against {in_name}: first order plus dead time ({', '.join(parts)})",
+        11,
+    )
+    _title(axr, f"residuals: rms {entity.fit.sigma:.3g}", 9)
+    _legend(ax, outside=True)
+    return fig
+
+
+def _residual_acf(residuals: NDArray, nlags: int) -> tuple[NDArray, NDArray, float]:
+    from ident.validate import residual_acf
+
+    return residual_acf(residuals, nlags=nlags)
+
+
+def acf_figure(
+    entity: EntityResult, nlags: int = ACF_LAGS, *, reuse: Figure | None = None
+) -> Figure | None:
+    """Residual autocorrelation over lags 1..``nlags`` with the ±2.58/sqrt(N) bounds.
+
+    The bounds are per-lag 99 % limits for white residuals; the whiteness verdict is
+    the Ljung-Box test over all lags (:mod:`ident.validate`), not a count of bars
+    outside them. Each axis's bars are one collection (one artist, not one per lag).
+    ``reuse``: as for :func:`fit_figure`.
+    """
+    res = entity.fit
+    if res is None or res.residuals is None:
+        return None
+    resid = np.asarray(res.residuals, dtype=float)
+    axes = _moving(np.asarray(res.yhat, dtype=float)) if resid.ndim == 2 else [0]
+    if resid.ndim == 2:
+        resid = resid[:, axes]
+    lags, acf, bound = _residual_acf(resid, nlags)
+    lags = np.asarray(lags)
+    acf = np.asarray(acf, dtype=float)
+
+    def make() -> Figure:
+        fig = _new_figure(9.0, 2.9, right=1.9, top=0.4)
+        fig.subplots()
+        return fig
+
+    fig, (ax,) = _reuse(reuse, "acf", make)
+    if acf.ndim == 1:
+        acf = acf[:, None]
+        names = ("residuals",)
+    else:
+        names = tuple(_axis_name(entity, a) for a in axes)
+    width = 0.8 / acf.shape[1]
+    for j in range(acf.shape[1]):
+        if not np.isfinite(acf[:, j]).any():
+            continue
+        _bars(
+            ax,
+            lags + (j - (acf.shape[1] - 1) / 2) * width,
+            acf[:, j],
+            width,
+            color=_AXIS_COLOURS[axes[j] % 3] if acf.shape[1] > 1 else "tab:blue",
+            label=names[j] if acf.shape[1] > 1 else None,
+        )
+    b = float(np.max(bound)) if np.ndim(bound) else float(bound)
+    ax.axhspan(-b, b, color="0.85", zorder=0, label=f"±2.58/√N = ±{b:.3g}")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlim(0.3, float(np.max(lags)) + 0.7)
+    ax.set_xlabel("lag [samples]")
+    ax.set_ylabel("autocorrelation")
+    title = f"{_label(entity)}: residual autocorrelation"
+    if _noise_free(entity):
+        title += " (noise-free data: residuals are rounding error)"
+    _title(ax, title, 10)
+    _legend(ax, outside=True)
+    return fig
+
+
+def _bars(ax, x: NDArray, height: NDArray, width: float, *, color, label) -> None:
+    """Bars centred on ``x`` from 0 to ``height`` as one PolyCollection."""
+    ok = np.isfinite(height)
+    x, h = x[ok], height[ok]
+    left, right = x - width / 2, x + width / 2
+    zero = np.zeros_like(h)
+    verts = np.stack(
+        [np.c_[left, zero], np.c_[left, h], np.c_[right, h], np.c_[right, zero]], axis=1
+    )
+    coll = PolyCollection(verts, facecolors=color, edgecolors="none", label=label)
+    ax.add_collection(coll)
+    ax.update_datalim(np.r_[verts.reshape(-1, 2), [[0.0, 0.0]]])
+    ax.autoscale_view()
+
+
+def entity_figures(
+    entity: EntityResult, *, reuse: dict[str, Figure] | None = None
+) -> dict[str, Figure]:
+    """The figures of one entity: ``{"fit": ..., "acf": ...}`` (empty if not fitted).
+
+    ``reuse``: figures this function returned before, by key, to draw into (see
+    :func:`fit_figure`).
+    """
+    reuse = reuse or {}
+    out = {}
+    for key, make in (("fit", fit_figure), ("acf", acf_figure)):
+        fig = make(entity, reuse=reuse.get(key))
+        if fig is not None:
+            out[key] = fig
+    return out
