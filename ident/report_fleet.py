@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from ident import model
 from ident.report_figures import _new_figure
@@ -126,6 +125,8 @@ def _crowding(centres: NDArray) -> NDArray:
 
     A k-d tree in the Chebyshev metric (the vertical scaled by 2): O(n log n).
     """
+    from scipy.spatial import cKDTree  # on demand: a fleet figure only
+
     if centres.shape[0] == 0:
         return np.zeros(0, dtype=np.intp)
     scaled = centres * np.array([1.0, 2.0])
