@@ -3,8 +3,9 @@
 - ```` ```sh ```` blocks: each line (comments stripped) runs in a temporary directory
   that holds the repository's ``logs/`` and ``tests/data/`` (as ``tests/data``): a line
   that is just ``ident ARGS`` through ``ident.cli.main`` in-process (what the console
-  script runs; this saves an interpreter start per line), any other in a shell with an
-  ``ident`` on PATH that runs this interpreter's ``ident``; a line ending in
+  script runs; this saves an interpreter start per line), any other in a shell with
+  ``ident`` and ``python`` on PATH that run this interpreter (``python -m pytest`` is
+  the suite's pytest, with ident's plugin); a line ending in
   ``# -> exit N`` must exit N, every other line 0.
 - ```` ```python ```` blocks run as a script (in-process) in such a directory, raising
   nothing (and, as everywhere in the suite, warning nothing).
@@ -116,15 +117,16 @@ def test_there_are_snippets_of_each_kind():
 # --------------------------------------------------------------------------- running
 @pytest.fixture
 def workdir(tmp_path):
-    """A temp dir with logs/ and tests/data/ of the repository, and ``ident`` on PATH."""
+    """A temp dir with logs/ and tests/data/ of the repository; ``ident``, ``python`` on PATH."""
     (tmp_path / "tests").mkdir()
     os.symlink(ROOT / "logs", tmp_path / "logs", target_is_directory=True)
     os.symlink(ROOT / "tests" / "data", tmp_path / "tests" / "data", target_is_directory=True)
     bin_dir = tmp_path / ".bin"
     bin_dir.mkdir()
-    shim = bin_dir / "ident"
-    shim.write_text(f'#!/bin/sh\nexec {shlex.quote(sys.executable)} -m ident "$@"\n')
-    shim.chmod(0o755)
+    for name, run in (("ident", "-m ident "), ("python", "")):  # this interpreter's
+        shim = bin_dir / name
+        shim.write_text(f'#!/bin/sh\nexec {shlex.quote(sys.executable)} {run}"$@"\n')
+        shim.chmod(0o755)
     env = dict(os.environ)
     env["PATH"] = f"{bin_dir}{os.pathsep}{env.get('PATH', '')}"
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
