@@ -103,7 +103,7 @@ def _ranges(idx: NDArray, t: NDArray, limit: int = 3) -> str:
 def usable_commands(commands: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     """Commands the model can follow; the others are marked (direction NaN) and noted.
 
-    A speed fraction outside [0, 1] (SPEC section 4) or a non-finite direction or
+    A speed fraction outside [0, 1] (docs/log-format.md) or a non-finite direction or
     fraction cannot be modelled: the segment it starts is reported as
     ``bad_command`` and its samples are left out, never fitted silently.
     """

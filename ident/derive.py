@@ -1,4 +1,4 @@
-"""derive: inertia modifier and mass from the fitted time constants (SPEC section 3).
+"""derive: inertia modifier and mass from the fitted time constants (docs/model.md).
 
 - tau alone gives only the product ``I * M``; with the mass known,
   ``I = 1e6 tau / M``.

@@ -1,4 +1,4 @@
-"""What a live server adds to a recording, for :mod:`ident.simulate` (SPEC section 2.1).
+"""What a live server adds to a recording, for :mod:`ident.simulate` (docs/simulate.md).
 
 Disturbances (``--disturb``), time dilation (``--tidi``) and their ground truth. The
 simulator applies them; this module holds their specification, parsing, the warp

@@ -5,7 +5,7 @@ optionally its commands' times and modes) and returns the events it finds as
 immutable :class:`Event` records, in time order. It is the smooth stage's verdict
 on a trace, built on :func:`ident.smooth.smooth` (the Kalman smoother's innovation
 test, with the noise estimated from the data); it reads nothing later in the
-pipeline. Kinds (SPEC section 2.1):
+pipeline. Kinds (docs/simulate.md):
 
 ``duplicate``
     A sample repeated: the same time stamp again, or (on noisy data) exactly the

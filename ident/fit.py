@@ -10,7 +10,7 @@ Jacobian.
 
 Standard errors come from the Jacobian at the solution scaled by the residual
 variance, ``cov = s^2 (J^T J)^-1`` with ``s^2 = SSE / (N - p)``. This is the
-Cramér–Rao bound evaluated at the estimate; on the SPEC's benchmark case its 95 %
+Cramér–Rao bound evaluated at the estimate; on the benchmark case its 95 %
 intervals hold the truth 95 % of the time (see ``benchmarks/``).
 
 The result is a :class:`~ident.fitresult.FitResult` (named parameters, ``predict``,

@@ -1,4 +1,4 @@
-"""The tables of an ident log (SPEC section 4), as :func:`ident.read.read_log` returns them.
+"""The tables of an ident log (docs/log-format.md), as :func:`ident.read.read_log` returns them.
 
 The result types (:class:`EntityLog`, :class:`Log`, :class:`EntityInfo`,
 :class:`LogInfo`), the column layout of each table, and the checks both assembly

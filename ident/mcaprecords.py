@@ -1,6 +1,6 @@
 """MCAP records: the byte layout, the parsers of single records, chunk decompression.
 
-The lowest level of the reader (SPEC section 4): what one MCAP record looks like (a
+The lowest level of the reader (docs/log-format.md): what one MCAP record looks like (a
 1-byte opcode, a uint64 body length and a body), how a Schema, Channel, Chunk or
 Message record is parsed with every length checked against the bytes that are really
 there, how a chunk's records are decompressed in bounded pieces, and the columnar

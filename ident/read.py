@@ -1,4 +1,4 @@
-"""Read MCAP logs (SPEC section 4) and generic tables into columnar data.
+"""Read MCAP logs (docs/log-format.md) and generic tables into columnar data.
 
 Three levels, each built on the one before:
 
@@ -392,7 +392,7 @@ def _log_from_messages(messages: Messages) -> Log:
 
 # --------------------------------------------------------------------------- entry points
 def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: bool = False) -> Log:
-    """Read an ident log (SPEC section 4) into one set of tables per entity.
+    """Read an ident log (docs/log-format.md) into one set of tables per entity.
 
     Parameters
     ----------

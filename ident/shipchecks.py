@@ -1,4 +1,4 @@
-"""shipchecks: the checks that only a ship has (SPEC section 6).
+"""shipchecks: the checks that only a ship has (docs/checks.md).
 
 ``symmetry`` (accelerating against decelerating, axis against axis),
 ``module_mass_consistency``, ``declared_attributes``, ``integration_scheme`` and
@@ -149,7 +149,7 @@ def _check_module_mass(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
             continue
 
         # M_mod / M, once from the time constants and once from the terminal speeds
-        # (SPEC section 3); equal means tau_mod / tau_base = (M + M_mod) / M
+        # (docs/model.md); equal means tau_mod / tau_base = (M + M_mod) / M
         def q_tau(p):
             return model.module_mass_ratio_from_taus(p[0], p[1])
 

@@ -1,7 +1,7 @@
-"""A game-server-like simulator of first-order ship motion (SPEC section 2).
+"""A game-server-like simulator of first-order ship motion (docs/simulate.md).
 
 The simulator moves ships the way EVE's server does and writes what a recorder on
-that server (or a client watching it) would log, as an ident log (SPEC section 4).
+that server (or a client watching it) would log, as an ident log (docs/log-format.md).
 
 Time
 ----

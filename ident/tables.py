@@ -1,4 +1,4 @@
-"""Read a generic input/output table (SPEC section 4, last paragraph): CSV or anything
+"""Read a generic input/output table (docs/tables.md): CSV or anything
 pandas reads, for the first-order-plus-dead-time model of any process.
 
 Tables as people have them: the separator (comma, semicolon, tab, ``|``, whitespace)
@@ -223,7 +223,7 @@ def read_table(
     sep: str | None = None,
     decimal: str | None = None,
 ) -> pd.DataFrame:
-    """Read a generic input/output table (SPEC section 4, last paragraph).
+    """Read a generic input/output table (docs/tables.md).
 
     Parameters
     ----------

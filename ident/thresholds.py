@@ -50,7 +50,7 @@ class Thresholds:
         the spread of the signal; the simulated fleet of the false-alarm benchmark
         (velocity noise up to 3 % of VMAX) fits at 90 % or better.
     whiteness_lags : int
-        Number of lags of the Ljung--Box statistic (default 25, SPEC section 6).
+        Number of lags of the Ljung--Box statistic (default 25, docs/checks.md).
     whiteness_alpha : float
         Level of the Ljung--Box test (default 0.002): white residuals fail it 0.2 %
         of the time.

@@ -1,4 +1,4 @@
-"""validate: check an identification against the first-order model (SPEC section 6).
+"""validate: check an identification against the first-order model (docs/checks.md).
 
 Every entity faces the same eight checks; each gives a :class:`Check` with a value, a
 threshold and a verdict (``passed`` True, False, or None where the check does not

@@ -1,4 +1,4 @@
-"""Write ident logs (SPEC section 4) to MCAP.
+"""Write ident logs (docs/log-format.md) to MCAP.
 
 Used by :mod:`ident.simulate`; a game server's own recorder can use it too::
 
