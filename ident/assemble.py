@@ -67,8 +67,16 @@ def configuration_result(
         elif est.upper_bound is not None:
             status, bound = "upper_bound", est.upper_bound
     gain_index = None
+    vmax_status, vmax_bound = "estimated", None
     if gain_group is not None and gain_group < ex.n_gain and np.any(ex.gain_group == gain_group):
         gain_index = res.gain_index[gain_group]
+        if kind == "ship":
+            vmax_status, vmax_bound, more = vmax_decision(
+                ex, res, gain_group, status, label or "+".join(modules) or "hull"
+            )
+            notes += more
+    if not res.success and not any(n.startswith("the fit did not converge") for n in notes):
+        notes.append(f"the fit did not converge ({res.message}): no value is reported from it")
     return ConfigurationResult(
         modules=modules,
         n_segments=n_segments,
@@ -80,10 +88,124 @@ def configuration_result(
         dead_time_index=res.shift_index[0] if kind == "table" and res.shift_index else None,
         tau_status=status,
         tau_upper_bound_s=bound,
+        vmax_status=vmax_status,
+        vmax_lower_bound_mps=vmax_bound,
         kind=kind,
         mass_addition_kg=source.mass_addition_kg if source else 0.0,
         thrust_n=source.thrust_n if source else 0.0,
         speed_factor=source.speed_factor if source else 0.0,
+    )
+
+
+#: A terminal speed counts as approached when some segment commanding it lasts at
+#: least this many fitted time constants (the response then covers 95 % of the way).
+APPROACH_TAUS = 3.0
+
+
+def vmax_decision(
+    ex: Experiment, res: FitResult, gain_group: int, tau_status: str, label: str
+) -> tuple[str, float | None, list[str]]:
+    """Whether the data support VMAX as a value, only a lower bound, or nothing.
+
+    Rule: VMAX is estimated when some run of consecutive segments of its
+    configuration with a non-zero command (per-tick orbit commands are one run) lasts
+    at least :data:`APPROACH_TAUS` fitted time constants (or tau is
+    only bounded above: the response completes between samples). Otherwise the
+    response never approached its terminal speed, the fitted VMAX is an
+    extrapolation, and the data support only ``VMAX >= max(v . d) / f``: the fastest
+    speed along the commanded direction reached in the configuration's segments,
+    divided by the commanded fraction (a first-order response from below never
+    overshoots its terminal value). A gain the fit cannot determine at all (no
+    commanded motion) is not identified.
+
+    Returns
+    -------
+    status : {"estimated", "lower_bound", "not_identified"}
+    lower_bound : float or None
+        m/s, with ``status="lower_bound"``.
+    notes : list of str
+    """
+    iv = np.flatnonzero(ex.gain_group == gain_group)
+    mag = np.linalg.norm(np.atleast_2d(ex.w[iv]), axis=1) if iv.size else np.zeros(0)
+    moving = iv[mag > 0]
+    if moving.size == 0:
+        return (
+            "not_identified",
+            None,
+            [
+                f"VMAX ({label}) not identified: no segment of this configuration commands "
+                "motion (only stops), so the data carry no information on the terminal speed"
+            ],
+        )
+    gi = res.gain_index[gain_group] if gain_group < len(res.gain_index) else None
+    if gi is not None and not np.isfinite(res.cov_array[gi, gi]):
+        return (
+            "not_identified",
+            None,
+            [
+                f"VMAX ({label}) not identified: the data do not determine it (a direction "
+                "of the fit's parameters with no information)"
+            ],
+        )
+    if tau_status == "upper_bound":
+        return "estimated", None, []
+    taus = res.tau_s
+    ends = np.empty(ex.change_times.size)
+    for s in range(ex.n_stretch):
+        ivs = np.flatnonzero(ex.interval_stretch == s)
+        samples = ex.t[ex.sample_stretch == s]
+        last = float(samples.max()) if samples.size else -math.inf
+        ends[ivs[:-1]] = ex.change_times[ivs[1:]]
+        if ivs.size:
+            ends[ivs[-1]] = last
+    # longest run of consecutive moving commands of this configuration (per-tick
+    # orbit or approach commands are one run), in fitted time constants
+    best = 0.0
+    is_moving = np.zeros(ex.change_times.size, bool)
+    is_moving[moving] = True
+    for s in range(ex.n_stretch):
+        run = 0.0
+        for i in np.flatnonzero(ex.interval_stretch == s):
+            if not is_moving[i]:
+                run = 0.0
+                continue
+            g = int(ex.tau_group[i])
+            tau = float(taus[g]) if g < taus.size else math.nan
+            if tau_status == "estimated" and math.isfinite(tau) and tau > 0:
+                run += (ends[i] - ex.change_times[i]) / tau
+                best = max(best, run)
+    if best >= APPROACH_TAUS:
+        return "estimated", None, []
+    # the fastest speed reached along the command, over the commanded fraction
+    bound = 0.0
+    for i in moving:
+        s = ex.interval_stretch[i]
+        inside = (ex.sample_stretch == s) & (ex.t >= ex.change_times[i]) & (ex.t <= ends[i])
+        y = ex.y[inside]
+        if ex.measured != "velocity" or y.size == 0:
+            continue
+        w = np.atleast_1d(ex.w[i])
+        along = (y @ w) / float(w @ w)  # speed along the command over the fraction
+        along = along[np.isfinite(along)]
+        if along.size:
+            bound = max(bound, float(along.max()))
+    if bound <= 0.0:
+        return (
+            "not_identified",
+            None,
+            [
+                f"VMAX ({label}) not identified: the response never approached its terminal "
+                "speed and never moved along the command"
+            ],
+        )
+    return (
+        "lower_bound",
+        bound,
+        [
+            f"VMAX ({label}) > {bound:.4g} m/s only: the response never approached its terminal "
+            f"speed (no segment lasts {APPROACH_TAUS:g} time constants), so the fitted value is "
+            "an extrapolation the data cannot support"
+        ],
     )
 
 
@@ -161,6 +283,17 @@ def entity_result(
     if sample_seg is not None:
         sample_seg = np.asarray(sample_seg)
         sample_seg.setflags(write=False)
+    notes = list(notes)
+    if res is not None and res.stderr_method != "jacobian":
+        how = (
+            "a delete-one-segment jackknife"
+            if res.stderr_method == "segment_jackknife"
+            else f"Newey-West (Bartlett, bandwidth {res.hac_bandwidth or 0:.3g} samples)"
+        )
+        notes.append(
+            "residuals are correlated (Ljung-Box rejects whiteness): standard errors "
+            f"widened by {how}"
+        )
     return EntityResult(
         entity=entity,
         kind=kind,

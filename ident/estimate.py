@@ -26,6 +26,9 @@ class Estimate:
         Standard error, in the value's unit (None when not available).
     upper_bound : float or None
         Set (with ``value=None``) when the data bound the quantity only from above.
+    lower_bound : float or None
+        Set (with ``value=None``) when the data bound the quantity only from below
+        (a terminal speed the response never approached).
 
     Examples
     --------
@@ -36,17 +39,31 @@ class Estimate:
     value: float | None
     stderr: float | None = None
     upper_bound: float | None = None
+    lower_bound: float | None = None
 
     def to_dict(self) -> dict:
-        """JSON-safe dict: ``value`` and ``stderr``, or ``value: None`` and ``upper_bound``."""
+        """JSON-safe dict: ``value`` and ``stderr``, or ``value: None`` and a bound.
+
+        A value whose standard error is not finite is not a supported number: it is
+        written as ``{"value": None, "stderr": None}`` (not identified).
+        """
         if self.value is None and self.upper_bound is not None:
             return {"value": None, "upper_bound": finite_or_none(self.upper_bound)}
-        return {"value": finite_or_none(self.value), "stderr": finite_or_none(self.stderr)}
+        if self.value is None and self.lower_bound is not None:
+            return {"value": None, "lower_bound": finite_or_none(self.lower_bound)}
+        se = finite_or_none(self.stderr)
+        if se is None and self.stderr is not None:
+            return {"value": None, "stderr": None}
+        return {"value": finite_or_none(self.value), "stderr": se}
 
     def __format__(self, spec: str) -> str:
         if self.value is None:
             if self.upper_bound is not None:
                 return f"< {self.upper_bound:{spec or '.4g'}}"
+            if self.lower_bound is not None:
+                return f"> {self.lower_bound:{spec or '.4g'}}"
+            return "n/a"
+        if self.stderr is not None and not math.isfinite(self.stderr):
             return "n/a"
         s = f"{self.value:{spec or '.6g'}}"
         if self.stderr is not None and math.isfinite(self.stderr):
@@ -56,8 +73,12 @@ class Estimate:
     def short(self) -> str:
         """Compact ``value±stderr`` with the error's two significant digits."""
         if self.value is None:
-            return f"<{self.upper_bound:.3g}" if self.upper_bound is not None else "n/a"
+            if self.upper_bound is not None:
+                return f"<{self.upper_bound:.3g}"
+            return f">{self.lower_bound:.3g}" if self.lower_bound is not None else "n/a"
         se = self.stderr
+        if se is not None and not math.isfinite(se):
+            return "n/a"
         if se is None or not math.isfinite(se) or se <= 0:
             return f"{self.value:.4g}"
         digits = max(0, 1 - int(math.floor(math.log10(se))))

@@ -11,7 +11,15 @@ Jacobian.
 Standard errors come from the Jacobian at the solution scaled by the residual
 variance, ``cov = s^2 (J^T J)^-1`` with ``s^2 = SSE / (N - p)``. This is the
 Cramér–Rao bound evaluated at the estimate; on the SPEC's benchmark case its 95 %
-intervals hold the truth 95 % of the time (see ``benchmarks/``).
+intervals hold the truth 95 % of the time (see ``benchmarks/``). The inverse is taken
+through the SVD of the column-scaled Jacobian (:mod:`ident.covariance`): a parameter
+the data do not determine gets an infinite variance, never the zero of a
+pseudo-inverse. Where the residuals are not white (the pooled Ljung--Box test over
+the residual series rejects at level 0.002, the whiteness check's level) and the data
+are noisy, the covariance is the Newey--West HAC sandwich instead
+(``stderr_method="newey_west"``); ``benchmarks/hac_coverage.py`` compares it with a
+moving-block bootstrap (:func:`block_bootstrap_covariance`) and says why it is the
+default.
 
 The result is a :class:`~ident.fitresult.FitResult` (named parameters, ``predict``,
 ``summary``); the model over an experiment is :mod:`ident.response`; the
@@ -24,6 +32,7 @@ scipy.optimize is imported here and nowhere else.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -31,6 +40,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize, stats
 
+from ident import covariance as covmod
+from ident import stats as st
 from ident.errors import UsageError
 from ident.estimate import Estimate
 from ident.experiment import Experiment
@@ -38,8 +49,10 @@ from ident.fitresult import FitResult, _idx, _ro
 from ident.response import Layout, model_output, simulate_experiment
 
 __all__ = [
+    "STDERR_METHODS",
     "Experiment",
     "FitResult",
+    "block_bootstrap_covariance",
     "fit_experiment",
     "fit_second_order",
     "model_output",
@@ -48,6 +61,14 @@ __all__ = [
 ]
 
 _TAU_MIN = 1e-6
+
+#: ``stderr`` choices of :func:`fit_experiment`.
+STDERR_METHODS = ("auto", "jacobian", "newey_west", "segment_jackknife")
+
+#: Fewest segment blocks for the segment jackknife (below: Newey--West).
+MIN_JACKKNIFE_BLOCKS = 5
+#: Most blocks the jackknife refits (neighbouring segments are merged beyond).
+MAX_JACKKNIFE_BLOCKS = 20
 
 
 def _linear_solve(
@@ -104,6 +125,7 @@ def fit_experiment(
     tau_bounds: tuple[float, float] | None = None,
     robust: bool = False,
     tau_grid: NDArray | None = None,
+    stderr: str = "auto",
 ) -> FitResult:
     """Fit the first-order model to an :class:`Experiment` by least squares.
 
@@ -116,16 +138,23 @@ def fit_experiment(
         Use a soft-L1 loss (outlier-resistant) scaled by a first plain fit's sigma.
     tau_grid : ndarray, optional
         Time constants tried for the starting point, s.
+    stderr : {"auto", "jacobian", "newey_west"}
+        Covariance of the estimates: ``s^2 (J^T J)^-1`` (white residuals), the
+        Newey--West HAC sandwich (correlated residuals), or ``auto`` (default): the
+        sandwich when the residuals of noisy data fail the Ljung--Box test
+        (:func:`ident.covariance.residual_whiteness`), else the plain one.
 
     Returns
     -------
     FitResult
         ``success=False`` with a message when the optimiser fails; never raises for
-        numerical trouble.
+        numerical trouble. ``stderr_method`` says which covariance was used.
     """
+    if stderr not in STDERR_METHODS:
+        raise UsageError(f"stderr must be one of {', '.join(STDERR_METHODS)}, got {stderr!r}")
     # overflow on hostile data makes a non-finite fit, reported as success=False
     with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-        return _fit_experiment(ex, tau_bounds, robust, tau_grid)
+        return _fit_experiment(ex, tau_bounds, robust, tau_grid, stderr)
 
 
 def _fit_experiment(
@@ -133,6 +162,7 @@ def _fit_experiment(
     tau_bounds: tuple[float, float] | None,
     robust: bool,
     tau_grid: NDArray | None,
+    stderr: str = "auto",
 ) -> FitResult:
     lay = Layout(ex)
     mask = np.isfinite(ex.y)
@@ -195,7 +225,7 @@ def _fit_experiment(
     sse = float(r @ r)
     dof = max(n_obs - lay.p, 1)
     sigma = math.sqrt(sse / dof)
-    cov = _covariance(J[mask], sigma)
+    cov, method, bandwidth = _choose_covariance(ex, J[mask], r, mask, sigma, stderr)
     if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
         success, message = False, "non-finite parameters or residuals"
     return FitResult(
@@ -216,23 +246,167 @@ def _fit_experiment(
         shift_index=_idx(lay.shift),
         initial_index=_idx(lay.init),
         nfev=nfev,
+        stderr_method=method,
+        hac_bandwidth=bandwidth,
     )
 
 
-def _covariance(J: NDArray, sigma: float) -> NDArray:
-    """``sigma^2 (J^T J)^+``, or NaN where it cannot be computed.
+def _series_groups(ex: Experiment, mask: NDArray) -> list[NDArray]:
+    """Rows of ``r[mask]`` of each residual series (one axis of one stretch)."""
+    k = ex.y.shape[1]
+    series = ex.sample_stretch[:, None] * k + np.arange(k)[None, :]
+    return covmod.residual_series(series, mask)
 
-    Non-finite entries are checked first: LAPACK's SVD can loop on them.
+
+def _choose_covariance(
+    ex: Experiment, J: NDArray, r: NDArray, mask: NDArray, sigma: float, stderr: str
+) -> tuple[NDArray, str, float | None]:
+    """``(cov, stderr_method, bandwidth)`` per the ``stderr`` choice."""
+    if stderr != "jacobian" and not st.is_noise_free(sigma, ex.y[mask]):
+        groups = _series_groups(ex, mask)
+        if stderr != "auto" or covmod.residual_whiteness(r, groups)[2]:
+            cov, bw = covmod.newey_west_covariance(J, r, groups)
+            blocks = segment_blocks(ex)
+            n_blocks = int(np.unique(blocks[np.any(mask, axis=1)]).size)
+            if stderr == "segment_jackknife" or (
+                stderr == "auto" and n_blocks >= MIN_JACKKNIFE_BLOCKS
+            ):
+                jk = _segment_jackknife(ex, blocks, cov)
+                if jk is not None:
+                    return jk, "segment_jackknife", None
+            return cov, "newey_west", bw
+    return _covariance(J, sigma), "jacobian", None
+
+
+def segment_blocks(ex: Experiment, max_blocks: int = MAX_JACKKNIFE_BLOCKS) -> NDArray:
+    """Block of every sample for the segment jackknife: its command interval.
+
+    Samples are numbered by the command interval in force (within their stretch, in
+    time order); neighbouring intervals are merged into at most ``max_blocks``
+    contiguous blocks of about equal sample counts (a per-tick command would
+    otherwise make one block per tick).
     """
-    p = J.shape[1]
-    with np.errstate(over="ignore", invalid="ignore"):
-        info = J.T @ J
-    if not (np.all(np.isfinite(info)) and math.isfinite(sigma)):
+    n = ex.t.size
+    key = np.zeros(n, dtype=float)
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        if samples.size == 0:
+            continue
+        j = np.searchsorted(ex.change_times[iv], ex.t[samples], side="right") - 1
+        key[samples] = s * (ex.change_times.size + 1) + np.clip(j, 0, None)
+    _, seg_id = np.unique(key, return_inverse=True)
+    n_seg = int(seg_id.max(initial=-1)) + 1
+    if n_seg <= max_blocks:
+        return seg_id
+    # merge whole intervals into max_blocks groups by cumulative sample count
+    counts = np.bincount(seg_id, minlength=n_seg)
+    edges = np.cumsum(counts) / max(n, 1)
+    group_of_seg = np.minimum((edges * max_blocks - 1e-9).astype(int), max_blocks - 1)
+    return group_of_seg[seg_id]
+
+
+def _segment_jackknife(ex: Experiment, blocks: NDArray, fallback: NDArray) -> NDArray | None:
+    """Delete-one-block jackknife covariance over the segment blocks (None: too few).
+
+    ``(m - 1) / m sum_j (theta_(j) - mean)(theta_(j) - mean)^T`` over the ``m`` refits
+    that each leave one block's samples out (Kunsch 1989's block jackknife with the
+    command segments as blocks). A parameter that some refit cannot determine (an
+    initial state whose only samples were left out) keeps its row of ``fallback``.
+    """
+    ids = np.unique(blocks)
+    if ids.size < 2:
+        return None
+    draws, ok = [], np.ones(fallback.shape[0], bool)
+    for j in ids:
+        y = np.array(ex.y, dtype=float)
+        y[blocks == j] = np.nan
+        if not np.any(np.isfinite(y)):
+            return None
+        fj = _fit_experiment(dataclasses.replace(ex, y=y), None, False, None, "jacobian")
+        if not (fj.success and np.all(np.isfinite(fj.x))):
+            return None
+        ok &= np.isfinite(np.diag(fj.cov_array))
+        draws.append(np.array(fj.x))
+    th = np.array(draws)
+    m = th.shape[0]
+    d = th - th.mean(axis=0)
+    cov = (m - 1) / m * (d.T @ d)
+    bad = ~ok | ~np.isfinite(np.diag(fallback))
+    cov[bad, :] = 0.0
+    cov[:, bad] = 0.0
+    cov[np.flatnonzero(bad), np.flatnonzero(bad)] = np.diag(fallback)[bad]
+    return cov
+
+
+def _covariance(J: NDArray, sigma: float) -> NDArray:
+    """``sigma^2 (J^T J)^-1`` with infinite variance where the data determine nothing.
+
+    See :func:`ident.covariance.jacobian_covariance` (non-finite entries are checked
+    first: LAPACK's SVD can loop on them).
+    """
+    return covmod.jacobian_covariance(J, sigma)
+
+
+def block_bootstrap_covariance(
+    ex: Experiment,
+    res: FitResult,
+    *,
+    n_boot: int = 200,
+    block_len: int | None = None,
+    seed: int = 0,
+) -> NDArray:
+    """Moving-block bootstrap covariance of a first-order fit's parameters.
+
+    Each replicate adds to the fitted output residuals resampled in blocks of
+    ``block_len`` consecutive samples within each residual series (one axis of one
+    stretch, so blocks never cross a segment boundary where the state restarts) and
+    refits from the estimate; the covariance of the replicates' parameters is the
+    estimate. Cost: ``n_boot`` fits.
+
+    Parameters
+    ----------
+    ex : Experiment
+    res : FitResult
+        The fit of ``ex``.
+    n_boot : int
+        Replicates.
+    block_len : int, optional
+        Block length, samples (default ``max(1, round(n^(1/3)))`` per series, the
+        rate-optimal order for variance estimation, Hall, Horowitz and Jing 1995).
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    ndarray, shape (p, p)
+    """
+    rng = np.random.default_rng(seed)
+    mask = np.isfinite(ex.y)
+    groups = _series_groups(ex, mask)
+    r = res.residuals[mask]
+    base = res.yhat[mask]
+    draws = []
+    tau_grid = np.unique(res.tau_s[np.isfinite(res.tau_s)])
+    for _ in range(n_boot):
+        rb = np.empty_like(r)
+        for g in groups:
+            n = g.size
+            b = block_len or max(1, int(round(n ** (1.0 / 3.0))))
+            b = min(b, n)
+            starts = rng.integers(0, n - b + 1, size=-(-n // b))
+            idx = (starts[:, None] + np.arange(b)[None, :]).ravel()[:n]
+            rb[g] = r[g][idx]
+        y = np.array(ex.y, dtype=float)
+        y[mask] = base + rb
+        exb = dataclasses.replace(ex, y=y)
+        fb = fit_experiment(exb, tau_grid=tau_grid if tau_grid.size else None, stderr="jacobian")
+        if fb.success and np.all(np.isfinite(fb.x)):
+            draws.append(np.array(fb.x))
+    p = res.x.size
+    if len(draws) < 2:
         return np.full((p, p), np.nan)
-    try:
-        return np.linalg.pinv(info) * sigma**2
-    except np.linalg.LinAlgError:
-        return np.full((p, p), np.nan)
+    return np.cov(np.array(draws), rowvar=False).reshape(p, p)
 
 
 def tau_profile_bounds(
@@ -345,6 +519,12 @@ def tau_estimate(
         notes.append(
             f"tau ({label}) cannot be bounded: the data show no settled response "
             "(longer segments or a step in the command needed)"
+        )
+        return Estimate(None), notes
+    if not math.isfinite(se):
+        notes.append(
+            f"tau ({label}) not identified: the data do not determine it (a direction of "
+            "the fit's parameters with no information)"
         )
         return Estimate(None), notes
     return Estimate(tau, se), notes

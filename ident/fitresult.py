@@ -76,6 +76,13 @@ class FitResult:
         weights ``c`` of a second-order fit) is empty for a first-order fit.
     order : int
         1, or 2 for :func:`fit_second_order`.
+    stderr_method : {"jacobian", "newey_west"}
+        How ``cov_array`` was computed: ``s^2 (J^T J)^-1`` (white residuals), or the
+        Newey--West HAC sandwich (the residuals failed the Ljung--Box test; see
+        :mod:`ident.covariance`). Either way a parameter the data do not determine
+        has variance ``inf``.
+    hac_bandwidth : float or None
+        With ``newey_west``: the Bartlett bandwidth, samples.
     """
 
     experiment: Experiment
@@ -97,6 +104,8 @@ class FitResult:
     mix_index: tuple[int, ...] = ()
     nfev: int = 0
     order: int = 1
+    stderr_method: str = "jacobian"
+    hac_bandwidth: float | None = None
 
     # ---------------------------------------------------------------- raw views
     def _take(self, idx: tuple[int, ...], se: bool = False) -> NDArray:
@@ -385,6 +394,8 @@ class FitResult:
             "success": self.success,
             "message": self.message,
             "nfev": self.nfev,
+            "stderr_method": self.stderr_method,
+            "hac_bandwidth": f(self.hac_bandwidth),
         }
 
     def __repr__(self) -> str:

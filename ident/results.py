@@ -39,6 +39,13 @@ __all__ = [
 
 _num = finite_or_none
 
+#: How the standard errors were computed, in words (``FitResult.stderr_method``).
+_STDERR_WORDS = {
+    "segment_jackknife": "widened for correlated residuals (Ljung-Box rejects whiteness): "
+    "delete-one-segment jackknife",
+    "newey_west": "widened for correlated residuals (Ljung-Box rejects whiteness): Newey-West HAC",
+}
+
 #: Entities shown by the repr of a file or a run (the rest are counted).
 REPR_ENTITIES = 20
 
@@ -47,8 +54,12 @@ def _param(fit: FitResult | None, index: int | None) -> Estimate | None:
     """Estimate of parameter ``index`` of ``fit`` (None when there is none)."""
     if fit is None or index is None or index >= fit.x.size:
         return None
-    se = float(np.sqrt(max(fit.cov_array[index, index], 0.0)))
-    return Estimate(float(fit.x[index]), se)
+    var = float(fit.cov_array[index, index])
+    value = float(fit.x[index])
+    # a non-converged fit, or a parameter the data do not determine, has no value
+    if not (fit.success and np.isfinite(var) and np.isfinite(value)):
+        return Estimate(None)
+    return Estimate(value, float(np.sqrt(max(var, 0.0))))
 
 
 @dataclass(frozen=True, slots=True, repr=False)
@@ -75,6 +86,12 @@ class ConfigurationResult:
         The identifiability decision for tau (:func:`ident.fit.tau_estimate`).
     tau_upper_bound_s : float or None
         With ``tau_status="upper_bound"``: the upper end of its profile interval, s.
+    vmax_status : {"estimated", "lower_bound", "not_identified"}
+        The decision for VMAX (:func:`ident.assemble.vmax_decision`): a terminal speed
+        the response never approached is only a lower bound.
+    vmax_lower_bound_mps : float or None
+        With ``vmax_status="lower_bound"``: the fastest speed along the command the
+        data reached, over the commanded fraction, m/s.
     kind : {"ship", "table"}
         A ship's gain is VMAX (m/s), a process's a gain K.
     mass_addition_kg, thrust_n, speed_factor : float
@@ -91,6 +108,8 @@ class ConfigurationResult:
     dead_time_index: int | None = None
     tau_status: str = "estimated"
     tau_upper_bound_s: float | None = None
+    vmax_status: str = "estimated"
+    vmax_lower_bound_mps: float | None = None
     kind: str = "ship"
     mass_addition_kg: float = 0.0
     thrust_n: float = 0.0
@@ -115,6 +134,10 @@ class ConfigurationResult:
         """Terminal velocity at full command, m/s (ships; None for tables)."""
         if self.kind != "ship":
             return None
+        if self.vmax_status == "lower_bound":
+            return Estimate(None, lower_bound=self.vmax_lower_bound_mps)
+        if self.vmax_status != "estimated":
+            return Estimate(None)
         return _param(self.fit, self.gain_index) or Estimate(None)
 
     @property
@@ -134,13 +157,15 @@ class ConfigurationResult:
         """``a_max = VMAX / tau`` from rest, m/s^2, its error through the covariance."""
         if self.kind != "ship" or self.tau_status != "estimated" or self.fit is None:
             return None
+        if self.vmax_status != "estimated" or not self.fit.success:
+            return None
         if self.tau_index is None or self.gain_index is None:
             return None
         idx = [self.tau_index, self.gain_index]
         x = self.fit.x[idx]
-        if not (np.all(np.isfinite(x)) and x[0] > 0.0):
-            return None
         cov = self.fit.cov_array[np.ix_(idx, idx)]
+        if not (np.all(np.isfinite(x)) and x[0] > 0.0 and np.all(np.isfinite(cov))):
+            return None
         v, se = propagate(lambda p: model.max_acceleration(p[1], p[0]), x, cov)
         return Estimate(v, se)
 
@@ -330,6 +355,7 @@ class EntityResult:
             "tick_s": self.tick_s,
             "measured": self.measured,
             "residual_rms": _num(self.fit.sigma) if self.fit is not None else None,
+            "stderr_method": self.fit.stderr_method if self.fit is not None else None,
             "notes": list(self.notes),
             "segments": [s.to_dict() for s in self.segments],
         }
@@ -357,6 +383,10 @@ class EntityResult:
             put(row, "tau_s", tau)
             row["tau_s_upper_bound"] = tau.upper_bound if tau.upper_bound is not None else np.nan
             put(row, "vmax_mps", c.vmax_mps)
+            vm = c.vmax_mps
+            row["vmax_mps_lower_bound"] = (
+                vm.lower_bound if vm is not None and vm.lower_bound is not None else np.nan
+            )
             put(row, "max_accel_mps2", c.max_accel_mps2)
             put(row, "gain", c.gain)
             put(row, "dead_time_s", c.dead_time_s if self.kind == "table" else self.dead_time_s)
@@ -413,6 +443,8 @@ class EntityResult:
             lines.append(
                 f"residual rms {self.fit.sigma:.4g} {self.units} over {self.fit.n_obs} values"
             )
+            if self.fit.stderr_method != "jacobian":
+                lines.append(f"standard errors: {_STDERR_WORDS.get(self.fit.stderr_method, '')}")
         counts: dict[str, int] = {}
         for s in self.segments:
             counts[s.status] = counts.get(s.status, 0) + 1
