@@ -414,7 +414,7 @@ def test_configurations_map_to_fit_groups_by_module_set(good):
     labels = {c.modules for c in er.configurations}
     assert set(groups) == labels and groups[()] == 0
     # the mapping is by label: it holds whatever the fitted numbers are
-    shifted = dataclasses.replace(er.fit, tau_s=er.fit.tau_s * 1.5, gain=er.fit.gain + 1.0)
+    shifted = dataclasses.replace(er.fit, x=er.fit.x * 1.5 + 1.0)
     assert config_groups(dataclasses.replace(er, fit=shifted), er.experiment) == groups
     (mod,) = [m for m in labels if m]
     assert groups[mod] == 1
