@@ -380,7 +380,9 @@ def segment_results(
             u = np.asarray(s.direction) * s.speed_fraction * gain
             if ex.measured == "velocity":
                 start = res.yhat[idx[0]]
-                if np.linalg.norm(u - start) < max(3.0 * sigma, floor):
+                # at the command within the noise, or within float rounding of it
+                at = max(3.0 * sigma, floor, REL_NOISE_FLOOR * float(np.linalg.norm(u)))
+                if np.linalg.norm(u - start) < at:
                     status = "no_excitation"
                     detail = "already at the commanded velocity: informs VMAX, not tau"
         out.append(
