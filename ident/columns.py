@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import itertools
+import operator
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -65,6 +66,9 @@ BATCH = 1 << 15
 BATCH_BYTES = 16 << 20
 
 _NAN3 = (float("nan"),) * 3
+_ENTITY = operator.attrgetter("entity")
+_VELOCITY = operator.attrgetter("velocity")
+_POSITION = operator.attrgetter("position")
 
 
 class Fallback(Exception):
@@ -142,16 +146,42 @@ class StreamedLog:
     warnings: tuple[str, ...]
 
 
-class _Pending:
-    """Payloads of one topic waiting for the next decode, and their fixed fields."""
+_SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"
+#: between the payloads of adjacent message records: the record header (opcode and
+#: length, 9 bytes) and the message's fixed fields (22 bytes)
+_HEADER = 9 + 22
+_HEADER_RAMP = np.arange(_HEADER)
 
-    __slots__ = ("log_time", "nbytes", "payloads", "position")
 
-    def __init__(self) -> None:
-        self.nbytes = 0
-        self.payloads: list[bytes] = []
-        self.log_time: list[np.ndarray] = []
-        self.position: list[np.ndarray] = []
+def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> bytearray:
+    """The payloads ``raw[starts[i]:ends[i]]`` (in order, not overlapping, each with
+    at least one byte before it) as one JSON array, built without a Python step per
+    payload: the span from the first to the last is copied once, everything between
+    payloads becomes spaces, and the byte before each payload a comma (``[`` for the
+    first). The same text as ``b"[" + b",".join(payloads) + b"]"`` up to whitespace
+    between the elements, which JSON ignores."""
+    lo, hi = int(starts[0]) - 1, int(ends[-1])
+    out = bytearray(hi - lo + 1)
+    arr = np.frombuffer(out, np.uint8)
+    arr[:-1] = raw[lo:hi]
+    gap_starts = ends[:-1] - lo
+    gap_lengths = starts[1:] - ends[:-1]
+    if len(gap_lengths):
+        # mostly the header of the next message record: one (n, 31) index
+        header = gap_lengths == _HEADER
+        if header.all():
+            arr[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
+        else:
+            arr[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
+            gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
+            # every byte of the other gaps: each gap's start repeated, plus a ramp
+            total = int(gap_lengths.sum())
+            first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
+            arr[first + np.arange(total)] = _SPACE
+        arr[starts[1:] - 1 - lo] = _COMMA
+    arr[0] = _OPEN
+    arr[-1] = _CLOSE
+    return out
 
 
 class _Sink:
@@ -164,7 +194,7 @@ class _Sink:
         self.counts: dict[int, int] = {}
         self.topic_of: dict[int, str | None] = {}
         self.codes: dict[str, int] = {}
-        self.pending = {topic: _Pending() for topic in _DECODERS}
+        self.keys: dict[str | int, int] = {}  # entity as decoded (7 or "7") -> code
         self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
         self.declared: list[dict] = []
 
@@ -190,71 +220,87 @@ class _Sink:
         first = int(log_time.min())
         if self.t0 is None or first < self.t0:
             self.t0 = first
-        ids, counts = np.unique(cid, return_counts=True)
-        for c, k in zip(ids.tolist(), counts.tolist(), strict=True):
+        counts = np.bincount(cid)
+        ids = np.flatnonzero(counts)
+        channels_of: dict[str, list[int]] = {}
+        for c, k in zip(ids.tolist(), counts[ids].tolist(), strict=True):
             self.counts[c] = self.counts.get(c, 0) + k
             if c in self.topic_of:
                 topic = self.topic_of[c]
             else:
                 topic = self.topic_of[c] = self._resolve(c)
-            if topic is None:
-                continue
-            pending = self.pending[topic]
-            if len(ids) == 1:
-                payloads = part.data
-                pending.log_time.append(log_time)
-                pending.position.append(position)
+            if topic is not None:
+                channels_of.setdefault(topic, []).append(c)
+        if not channels_of:
+            return
+        starts, ends = part.payload_bounds()
+        for topic, chosen in channels_of.items():
+            if len(chosen) == len(ids):
+                a, b, lt, pos = starts, ends, log_time, position
             else:
-                rows = np.flatnonzero(cid == c)
-                data = part.data
-                payloads = [data[i] for i in rows.tolist()]
-                pending.log_time.append(log_time[rows])
-                pending.position.append(position[rows])
-            pending.payloads.extend(payloads)
-            pending.nbytes += sum(map(len, payloads))
-            if len(pending.payloads) >= BATCH or pending.nbytes >= BATCH_BYTES:
-                self.decode(topic)
+                wanted = np.zeros(len(counts), bool)
+                wanted[chosen] = True
+                rows = np.flatnonzero(wanted[cid])
+                a, b, lt, pos = starts[rows], ends[rows], log_time[rows], position[rows]
+            self._batches(topic, part, a, b, lt, pos)
+
+    def _batches(self, topic, part, starts, ends, log_time, position) -> None:
+        """Decode the chosen payloads in batches of at most BATCH messages and about
+        BATCH_BYTES bytes (the transient Python objects stay bounded)."""
+        k = len(starts)
+        cum = np.cumsum(ends - starts)
+        raw = np.frombuffer(part.buffer, np.uint8)
+        a = 0
+        while a < k:
+            done = int(cum[a - 1]) if a else 0
+            b = min(a + BATCH, int(np.searchsorted(cum, done + BATCH_BYTES, "right")), k)
+            b = max(b, a + 1)
+            s, e = starts[a:b], ends[a:b]
+            span = int(e[-1] - s[0])
+            if span <= 2 * int(cum[b - 1] - done) + 64 * (b - a):
+                text = _joined(raw, s, e)  # the payloads lie close together: no slicing
+            else:  # far apart (few among many, or between large records): slice them
+                buf = part.buffer
+                payloads = [buf[p:q] for p, q in zip(s.tolist(), e.tolist(), strict=True)]
+                text = b"[" + b",".join(payloads) + b"]"
+            self.decode(topic, text, b - a, log_time[a:b], position[a:b])
+            a = b
 
     # -- decoding
-    def _entity_codes(self, objs: list) -> np.ndarray:
-        values = np.array([o.entity for o in objs], dtype=object)
-        local, uniques = pd.factorize(values)
-        codes = self.codes
-        table = np.empty(len(uniques), np.int64)
-        for k, u in enumerate(uniques.tolist()):
-            name = u if type(u) is str else str(u)  # 7 and "7" are one entity
-            table[k] = codes.setdefault(name, len(codes))
-        return table[local]
+    def _entity_codes(self, keys: list) -> np.ndarray:
+        known = self.keys
+        for key in dict.fromkeys(keys):
+            if key not in known:
+                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
+                known[key] = self.codes.setdefault(name, len(self.codes))
+        return np.fromiter(map(known.__getitem__, keys), np.int64, count=len(keys))
 
-    def decode(self, topic: str) -> None:
-        pending = self.pending[topic]
-        payloads = pending.payloads
-        if not payloads:
-            return
+    def decode(self, topic: str, text, n: int, log_time: np.ndarray, position) -> None:
         try:
-            objs = _DECODERS[topic].decode(b"[" + b",".join(payloads) + b"]")
+            objs = _DECODERS[topic].decode(text)
         except msgspec.MsgspecError as exc:
             raise Fallback(f"{topic}: {exc}") from None
-        if len(objs) != len(payloads):
+        if len(objs) != n:
             raise Fallback(f"{topic}: payloads do not decode one object each")
-        n = len(objs)
         out = self.out[topic]
         columns: dict[str, np.ndarray] = {
-            "log_time": np.concatenate(pending.log_time),
-            "position": np.concatenate(pending.position),
-            "entity": self._entity_codes(objs),
+            "log_time": log_time,
+            "position": position,
+            "entity": self._entity_codes(list(map(_ENTITY, objs))),
         }
-        self.pending[topic] = _Pending()
         if topic == STATE_TOPIC:
-            velocity = [o.velocity for o in objs]
-            position = [o.position for o in objs]
-            if velocity.count(None) or position.count(None):
+            try:  # every state with both vectors: straight into arrays
+                columns["velocity"] = _vectors(map(_VELOCITY, objs), n)
+                columns["xyz"] = _vectors(map(_POSITION, objs), n)
+            except TypeError:  # some None
+                velocity = list(map(_VELOCITY, objs))
+                position = list(map(_POSITION, objs))
                 if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
-                    raise Fallback("a state has neither velocity nor position")
+                    raise Fallback("a state has neither velocity nor position") from None
                 velocity = [_NAN3 if v is None else v for v in velocity]
                 position = [_NAN3 if p is None else p for p in position]
-            columns["velocity"] = _vectors(velocity, n)
-            columns["xyz"] = _vectors(position, n)
+                columns["velocity"] = _vectors(velocity, n)
+                columns["xyz"] = _vectors(position, n)
         elif topic == COMMAND_TOPIC:
             direction = [o.direction for o in objs]
             fraction = [o.speed_fraction for o in objs]
@@ -283,8 +329,6 @@ class _Sink:
             out.setdefault(name, []).append(column)
 
     def finish(self) -> dict[str, TopicColumns]:
-        for topic in _DECODERS:
-            self.decode(topic)
         topics = {}
         for topic, out in self.out.items():
             if not out:
@@ -313,10 +357,31 @@ def gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-def _vectors(rows: list, n: int) -> np.ndarray:
-    """A list of n 3-tuples of floats as an (n, 3) float array."""
+def _vectors(rows, n: int) -> np.ndarray:
+    """n 3-tuples of floats (an iterable) as an (n, 3) float array (TypeError for a
+    None among them)."""
     flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
     return flat.reshape(n, 3)
+
+
+def _by_entity_then_time(entity: np.ndarray, log_time: np.ndarray, n_entities: int) -> np.ndarray:
+    """The stable order by (entity, log time) of rows in file order.
+
+    The rows of a topic are collected in file order, so a stable sort by log time
+    breaks ties by file position (as the general path's stable sort does). Logs are
+    mostly in time order already (often exactly: then no time sort at all), and entity
+    codes fit 16 bits in any real log, where numpy's stable sort is a radix sort.
+    """
+    n = len(log_time)
+    if n > 1 and bool((log_time[1:] < log_time[:-1]).any()):
+        order = np.argsort(log_time, kind="stable")
+        entity = entity[order]
+    else:
+        order = None
+    if n_entities <= 1 << 16:
+        entity = entity.astype(np.uint16)
+    perm = np.argsort(entity, kind="stable")
+    return perm if order is None else order[perm]
 
 
 def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool) -> StreamedLog:
@@ -401,8 +466,7 @@ def _assemble(streamed: StreamedLog) -> Log:
 
     def by_entity(columns: TopicColumns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows sorted by (entity, time), the entities present, their row bounds."""
-        order = np.lexsort((columns.position, columns.log_time))  # stable by file order
-        perm = order[np.argsort(columns.entity[order], kind="stable")]
+        perm = _by_entity_then_time(columns.entity, columns.log_time, n_entities)
         counts = np.bincount(columns.entity, minlength=n_entities)
         bounds = np.concatenate([[0], np.cumsum(counts)])
         present = np.flatnonzero(counts)

@@ -309,9 +309,11 @@ class _Walker:
                     raise _Bad(f"CRC mismatch (stored 0x{crc:08x}, computed 0x{actual:08x})")
             offsets = _indexed_offsets(self.buf, self.size, end)
             if offsets is not None:
-                bodies, payloads, error = _walk_chunk_indexed(data, schemas, channels, offsets)
+                walked = _walk_chunk_indexed(data, schemas, channels, offsets)
+                bodies, payloads, ends, error = walked
             else:
                 _, bodies, payloads, error = _walk_chunk(data, schemas, channels)
+                ends = None
             if error is not None:
                 raise _Bad(error)
         except _Bad as exc:
@@ -334,7 +336,7 @@ class _Walker:
         for cid, value in channels.items():
             self._add_channel(cid, value, summary=False)
         if len(bodies):
-            self._add_part(_Part(data, bodies, payloads, pos))
+            self._add_part(_Part(data, bodies, payloads, pos, ends))
 
     def _read_summary(self) -> None:
         """Chunk indexes and channels from the summary (for naming and resyncing)."""
@@ -554,7 +556,7 @@ class _Walker:
                 offsets.append(np.full(len(part.bodies), part.offsets, np.int64))
             else:
                 offsets.append(np.asarray(part.offsets, np.int64))
-            payloads.extend(part.data)
+            payloads.extend(part.payloads())
         head = np.concatenate(heads) if heads else np.empty(0, _MESSAGE_HEAD)
         offset = np.concatenate(offsets) if offsets else np.empty(0, np.int64)
 

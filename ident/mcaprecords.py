@@ -231,8 +231,25 @@ class _Part:
 
     buffer: bytes
     bodies: list[int] | np.ndarray
-    data: list[bytes]
+    data: list[bytes] | None  # None: sliced from ``ends`` when first asked for
     offsets: list[int] | int  # per message (top level) or the chunk's offset
+    ends: np.ndarray | None = None  # where each message record ends (int64), if known
+
+    def payloads(self) -> list[bytes]:
+        """The payloads, one bytes object per message."""
+        if self.data is None:
+            buf, ends = self.buffer, self.ends
+            starts = np.asarray(self.bodies, np.int64) + _MESSAGE_HEAD_SIZE
+            self.data = [buf[p:e] for p, e in zip(starts.tolist(), ends.tolist(), strict=True)]
+        return self.data
+
+    def payload_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(start, end) of each payload in :attr:`buffer`, int64 arrays."""
+        starts = np.asarray(self.bodies, np.int64) + _MESSAGE_HEAD_SIZE
+        if self.ends is not None:
+            return starts, self.ends
+        lengths = np.fromiter(map(len, self.data), np.int64, count=len(self.data))
+        return starts, starts + lengths
 
 
 def _string(buf: bytes, p: int, end: int) -> tuple[str, int]:
@@ -335,32 +352,37 @@ def _walk_chunk(
 
 def _walk_chunk_indexed(
     data: bytes, schemas: dict, channels: dict, offsets: np.ndarray
-) -> tuple[list[int] | np.ndarray, list[bytes], str | None]:
+) -> tuple[list[int] | np.ndarray, list[bytes] | None, np.ndarray | None, str | None]:
     """:func:`_walk_chunk` with the message offsets of the chunk's message indexes.
 
     The listed offsets are checked, not trusted: every one must start a message
     record (opcode, length >= 22), and the message records together with the other
     records between them (schemas, channels, walked one by one as
     :func:`_walk_chunk` walks them) must tile the chunk exactly. Then the records are
-    the ones a full walk finds, in the same order, and the message bodies and
-    payloads are returned without a Python step per record header; otherwise (a
-    broken or incomplete index, a damaged chunk) the full walk decides, with its
-    error messages. Returns (message body offsets, payloads, error).
+    the ones a full walk finds, in the same order, and the message bodies and record
+    ends are returned without a Python step per record (payloads None: the caller
+    slices them if it needs them); otherwise (a broken or incomplete index, a damaged
+    chunk) the full walk decides, with its error messages. Returns (message body
+    offsets, payloads or None, record ends or None, error).
     """
     n = len(data)
-    starts = np.unique(offsets)
+    starts = np.sort(offsets, kind="stable")  # sorted runs, one per channel's index
+    if len(starts) > 1:
+        repeated = starts[1:] == starts[:-1]
+        if repeated.any():
+            starts = starts[np.concatenate(([True], ~repeated))]
     if not len(starts) or int(starts[-1]) > n - 9 - _MESSAGE_HEAD_SIZE:
-        return _walk_chunk(data, schemas, channels)[1:]
+        return _full_walk(data, schemas, channels)
     starts = starts.astype(np.int64)
     raw = np.frombuffer(data, np.uint8)
     lengths = raw[starts[:, None] + np.arange(1, 9)].view("<u8").ravel()
     if (raw[starts] != _MESSAGE).any() or (lengths < _MESSAGE_HEAD_SIZE).any():
-        return _walk_chunk(data, schemas, channels)[1:]
+        return _full_walk(data, schemas, channels)
     if (lengths > np.uint64(n)).any():
-        return _walk_chunk(data, schemas, channels)[1:]
+        return _full_walk(data, schemas, channels)
     ends = starts + 9 + lengths.astype(np.int64)
     if int(ends[-1]) > n:
-        return _walk_chunk(data, schemas, channels)[1:]
+        return _full_walk(data, schemas, channels)
     gaps = np.flatnonzero(ends[:-1] != starts[1:])
     # the stretches that are not message records: before the first, between, after
     stretches = [(0, int(starts[0]))]
@@ -372,20 +394,20 @@ def _walk_chunk_indexed(
         if a == b:
             continue
         if a > b:  # records overlap: the index is wrong
-            return _walk_chunk(data, schemas, channels)[1:]
+            return _full_walk(data, schemas, channels)
         consumed, bodies, _, error = _walk_chunk(data[a:b], found_schemas, found_channels)
         if error is not None or bodies or consumed != b - a:
-            return _walk_chunk(data, schemas, channels)[1:]
+            return _full_walk(data, schemas, channels)
     for sid, value in found_schemas.items():
         schemas.setdefault(sid, value)
     for cid, value in found_channels.items():
         channels.setdefault(cid, value)
-    bodies = starts + 9
-    payloads = [
-        data[p:e]
-        for p, e in zip((bodies + _MESSAGE_HEAD_SIZE).tolist(), ends.tolist(), strict=True)
-    ]
-    return bodies, payloads, None
+    return starts + 9, None, ends, None
+
+
+def _full_walk(data: bytes, schemas: dict, channels: dict) -> tuple:
+    _, bodies, payloads, error = _walk_chunk(data, schemas, channels)
+    return bodies, payloads, None, error
 
 
 def _indexed_offsets(buf: bytes, size: int, pos: int) -> np.ndarray | None:
@@ -454,6 +476,12 @@ def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> byte
     if usize > (16 << 20) and usize > _MAX_RATIO * max(len(raw), 1):
         raise _Bad(f"claims {usize} uncompressed bytes from {len(raw)} compressed")
     cap = usize + 1  # one byte more than promised reveals a lying header
+    if not partial:
+        # the common case in one call, no copies: a sound chunk that inflates to exactly
+        # its declared size; anything else is decided by the bounded streaming path
+        whole = _inflate_whole(compression, raw, usize)
+        if whole is not None:
+            return whole
     out = bytearray()
     try:
         if compression == "zstd":
@@ -477,3 +505,23 @@ def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> byte
         if not partial:
             raise _Bad(f"cannot decompress {compression} data ({exc})") from exc
     return bytes(out)
+
+
+def _inflate_whole(compression: str, raw: bytes, usize: int) -> bytes | None:
+    """The chunk's records in one decompression call, or None where that does not give
+    exactly ``usize`` bytes without error (several frames, a lying header, damage)."""
+    try:
+        if compression == "zstd":
+            if zstandard.get_frame_parameters(raw).content_size != usize:
+                return None  # unknown (a streamed frame) or not what the chunk says
+            dec = zstandard.ZstdDecompressor().decompressobj()
+        else:
+            if lz4.frame.get_frame_info(raw)["content_size"] != usize:
+                return None
+            dec = lz4.frame.LZ4FrameDecompressor()
+        out = dec.decompress(raw)  # at most usize bytes: the frame declares its size
+        if not dec.eof or dec.unused_data:
+            return None  # more frames or trailing bytes
+    except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError, KeyError):
+        return None
+    return out if len(out) == usize else None
