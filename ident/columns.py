@@ -48,7 +48,7 @@ from ident.logdata import (
 )
 from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
 from ident.mcapfile import _load, _Walker
-from ident.mcaprecords import MAGIC, ChannelInfo, _heads, _Part, topic_infos_of
+from ident.mcaprecords import MAGIC, ChannelInfo, _channels_and_times, _Part, topic_infos_of
 
 __all__ = [
     "BATCH",
@@ -69,6 +69,7 @@ _NAN3 = (float("nan"),) * 3
 _ENTITY = operator.attrgetter("entity")
 _VELOCITY = operator.attrgetter("velocity")
 _POSITION = operator.attrgetter("position")
+_BOTH = operator.attrgetter("velocity", "position")
 
 
 class Fallback(Exception):
@@ -122,8 +123,8 @@ class TopicColumns:
     ``log_time`` (uint64 ns), ``position`` (int64: the message's index in the file,
     which breaks log-time ties as the general path's stable sort does), ``entity``
     (int64 code into :attr:`StreamedLog.entities`) and the topic's fields by name
-    (float arrays, shape (n,) or (n, 3); object arrays for strings; bool for
-    ``active``); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    (float arrays, shape (n,), (n, 3), or (n, 6) for the states' ``vxyz``:
+    velocity then position; object arrays for strings; bool for ``active``); ``/ship/attributes`` keeps a list of dicts of its declared fields.
     """
 
     log_time: np.ndarray
@@ -213,8 +214,7 @@ class _Sink:
         n = len(part.bodies)
         if not n:
             return
-        head = _heads(part.buffer, part.bodies)
-        cid, log_time = head["channel_id"], head["log_time"]
+        cid, log_time = _channels_and_times(part.buffer, part.bodies)
         position = np.arange(self.n, self.n + n, dtype=np.int64)
         self.n += n
         first = int(log_time.min())
@@ -289,18 +289,20 @@ class _Sink:
             "entity": self._entity_codes(list(map(_ENTITY, objs))),
         }
         if topic == STATE_TOPIC:
-            try:  # every state with both vectors: straight into arrays
-                columns["velocity"] = _vectors(map(_VELOCITY, objs), n)
-                columns["xyz"] = _vectors(map(_POSITION, objs), n)
-            except TypeError:  # some None
+            # vx vy vz x y z per row, as the state table holds them
+            try:  # every state with both vectors: straight into one array
+                flat = itertools.chain.from_iterable(
+                    itertools.chain.from_iterable(map(_BOTH, objs))
+                )
+                columns["vxyz"] = np.fromiter(flat, float, count=6 * n).reshape(n, 6)
+            except TypeError:  # a None among them
                 velocity = list(map(_VELOCITY, objs))
                 position = list(map(_POSITION, objs))
                 if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
                     raise Fallback("a state has neither velocity nor position") from None
                 velocity = [_NAN3 if v is None else v for v in velocity]
                 position = [_NAN3 if p is None else p for p in position]
-                columns["velocity"] = _vectors(velocity, n)
-                columns["xyz"] = _vectors(position, n)
+                columns["vxyz"] = np.hstack([_vectors(velocity, n), _vectors(position, n)])
         elif topic == COMMAND_TOPIC:
             direction = [o.direction for o in objs]
             fraction = [o.speed_fraction for o in objs]
@@ -496,11 +498,12 @@ def _assemble(streamed: StreamedLog) -> Log:
     if STATE_TOPIC in topics:
         d = topics[STATE_TOPIC]
         perm, present, bounds = by_entity(d)
-        block = np.empty((7, len(perm)))  # rows in the order of _STATE_COLUMNS
-        block[0] = seconds(d, perm)
-        block[1:4] = d.fields["velocity"][perm].T
-        block[4:7] = d.fields["xyz"][perm].T
-        frame = pd.DataFrame(block.T, columns=pd.Index(_STATE_COLUMNS), copy=False)
+        # one (n, 7) array in the order of _STATE_COLUMNS, filled by one gather (the
+        # frame's block is its transpose: per-entity tables are views of it)
+        rows = np.empty((len(perm), 7))
+        rows[:, 0] = seconds(d, perm)
+        np.take(d.fields["vxyz"], perm, axis=0, out=rows[:, 1:], mode="clip")
+        frame = pd.DataFrame(rows, columns=pd.Index(_STATE_COLUMNS), copy=False)
         tables["states"] = split(frame, present, bounds)
     if COMMAND_TOPIC in topics:
         d = topics[COMMAND_TOPIC]

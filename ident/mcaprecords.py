@@ -463,6 +463,22 @@ def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:
     return out
 
 
+_TIME_RAMP = np.arange(6, 14)  # log_time: bytes 6..13 of a message body
+
+
+def _channels_and_times(buffer: bytes, bodies: list[int] | np.ndarray) -> tuple:
+    """(channel_id uint16, log_time uint64) at each body offset: :func:`_heads` for
+    the two fields a reader of the ident topics needs (10 of the 22 bytes)."""
+    raw = np.frombuffer(buffer, np.uint8)
+    at = np.asarray(bodies, np.int64)
+    cid = raw[at[:, None] + _CID_RAMP].view("<u2").ravel()
+    log_time = raw[at[:, None] + _TIME_RAMP].view("<u8").ravel()
+    return cid, log_time
+
+
+_CID_RAMP = np.arange(2)
+
+
 def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> bytes:
     """Decompress chunk records, never producing more than ``usize`` (+1) bytes.
 
