@@ -154,35 +154,46 @@ _HEADER = 9 + 22
 _HEADER_RAMP = np.arange(_HEADER)
 
 
-def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> bytearray:
-    """The payloads ``raw[starts[i]:ends[i]]`` (in order, not overlapping, each with
-    at least one byte before it) as one JSON array, built without a Python step per
-    payload: the span from the first to the last is copied once, everything between
-    payloads becomes spaces, and the byte before each payload a comma (``[`` for the
-    first). The same text as ``b"[" + b",".join(payloads) + b"]"`` up to whitespace
-    between the elements, which JSON ignores."""
+def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
+    """Write the payloads ``raw[starts[i]:ends[i]]`` (in order, not overlapping, each
+    with at least one byte before it) into ``out`` (``ends[-1] - starts[0] + 1``
+    bytes) as JSON array elements, without a Python step per payload: the span from
+    the first to the last is copied once, everything between payloads becomes
+    spaces, and the byte before each payload a comma; ``out[0]`` is left for the
+    caller (``[`` or ``,``). The same text as ``b",".join(payloads)`` up to
+    whitespace between the elements, which JSON ignores."""
     lo, hi = int(starts[0]) - 1, int(ends[-1])
-    out = bytearray(hi - lo + 1)
-    arr = np.frombuffer(out, np.uint8)
-    arr[:-1] = raw[lo:hi]
+    out[1:] = raw[lo + 1 : hi]
     gap_starts = ends[:-1] - lo
     gap_lengths = starts[1:] - ends[:-1]
     if len(gap_lengths):
         # mostly the header of the next message record: one (n, 31) index
         header = gap_lengths == _HEADER
         if header.all():
-            arr[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
+            out[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
         else:
-            arr[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
+            out[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
             gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
             # every byte of the other gaps: each gap's start repeated, plus a ramp
             total = int(gap_lengths.sum())
             first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
-            arr[first + np.arange(total)] = _SPACE
-        arr[starts[1:] - 1 - lo] = _COMMA
-    arr[0] = _OPEN
-    arr[-1] = _CLOSE
-    return out
+            out[first + np.arange(total)] = _SPACE
+        out[starts[1:] - 1 - lo] = _COMMA
+
+
+class _Pending:
+    """Payloads of one topic waiting for the next decode (from one or more parts)."""
+
+    __slots__ = ("log_time", "n", "nbytes", "pieces", "position", "size")
+
+    def __init__(self) -> None:
+        self.n = 0  # messages
+        self.nbytes = 0  # payload bytes
+        self.size = 1  # bytes of the JSON text: the pieces and the closing bracket
+        #: (chunk bytes, payload starts, payload ends) to copy, or (joined payloads,)
+        self.pieces: list[tuple] = []
+        self.log_time: list[np.ndarray] = []
+        self.position: list[np.ndarray] = []
 
 
 class _Sink:
@@ -197,7 +208,9 @@ class _Sink:
         self.codes: dict[str, int] = {}
         self.keys: dict[str | int, int] = {}  # entity as decoded (7 or "7") -> code
         self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
+        self.pending = {topic: _Pending() for topic in _DECODERS}
         self.declared: list[dict] = []
+        self.scratch = bytearray()  # where each batch's JSON text is built
 
     def _resolve(self, cid: int) -> str | None:
         value = self.walker.channels.get(cid)
@@ -242,29 +255,76 @@ class _Sink:
                 wanted[chosen] = True
                 rows = np.flatnonzero(wanted[cid])
                 a, b, lt, pos = starts[rows], ends[rows], log_time[rows], position[rows]
-            self._batches(topic, part, a, b, lt, pos)
+            self._add(topic, part, a, b, lt, pos)
 
-    def _batches(self, topic, part, starts, ends, log_time, position) -> None:
-        """Decode the chosen payloads in batches of at most BATCH messages and about
-        BATCH_BYTES bytes (the transient Python objects stay bounded)."""
+    def _add(self, topic, part, starts, ends, log_time, position) -> None:
+        """Queue the chosen payloads of a part; decode whenever BATCH messages or about
+        BATCH_BYTES bytes are queued (the transient Python objects stay bounded)."""
         k = len(starts)
         cum = np.cumsum(ends - starts)
-        raw = np.frombuffer(part.buffer, np.uint8)
+        raw = None
+        pending = self.pending[topic]
         a = 0
         while a < k:
             done = int(cum[a - 1]) if a else 0
-            b = min(a + BATCH, int(np.searchsorted(cum, done + BATCH_BYTES, "right")), k)
-            b = max(b, a + 1)
+            room = max(BATCH - pending.n, 1)
+            fits = np.searchsorted(cum, done + max(BATCH_BYTES - pending.nbytes, 0), "right")
+            b = max(min(a + room, int(fits), k), a + 1)
             s, e = starts[a:b], ends[a:b]
+            nbytes = int(cum[b - 1]) - done
             span = int(e[-1] - s[0])
-            if span <= 2 * int(cum[b - 1] - done) + 64 * (b - a):
-                text = _joined(raw, s, e)  # the payloads lie close together: no slicing
+            if span <= 2 * nbytes + 64 * (b - a):  # close together: copied in one piece
+                if raw is None:
+                    raw = np.frombuffer(part.buffer, np.uint8)
+                pending.pieces.append((raw, s, e))
+                pending.size += span + 1
             else:  # far apart (few among many, or between large records): slice them
                 buf = part.buffer
-                payloads = [buf[p:q] for p, q in zip(s.tolist(), e.tolist(), strict=True)]
-                text = b"[" + b",".join(payloads) + b"]"
-            self.decode(topic, text, b - a, log_time[a:b], position[a:b])
+                joined = b",".join([buf[p:q] for p, q in zip(s.tolist(), e.tolist(), strict=True)])
+                pending.pieces.append((joined,))
+                pending.size += len(joined) + 1
+            pending.log_time.append(log_time[a:b])
+            pending.position.append(position[a:b])
+            pending.n += b - a
+            pending.nbytes += nbytes
+            if pending.n >= BATCH or pending.nbytes >= BATCH_BYTES:
+                self.flush(topic)
+                pending = self.pending[topic]
             a = b
+
+    def flush(self, topic: str) -> None:
+        """Decode what is queued for ``topic``."""
+        pending = self.pending[topic]
+        if not pending.n:
+            return
+        self.pending[topic] = _Pending()
+        size = pending.size
+        if len(self.scratch) < size:
+            self.scratch = bytearray(max(size, 2 * len(self.scratch)))
+        text = memoryview(self.scratch)[:size]
+        out = np.frombuffer(text, np.uint8)
+        at = 0
+        for piece in pending.pieces:
+            if len(piece) == 3:
+                raw, s, e = piece
+                stop = at + int(e[-1] - s[0]) + 1
+                _joined(raw, s, e, out[at:stop])
+            else:
+                stop = at + len(piece[0]) + 1
+                out[at + 1 : stop] = np.frombuffer(piece[0], np.uint8)
+            out[at] = _COMMA if at else _OPEN
+            at = stop
+        out[at] = _CLOSE
+        del out
+        log_time = pending.log_time
+        position = pending.position
+        self.decode(
+            topic,
+            text,
+            pending.n,
+            log_time[0] if len(log_time) == 1 else np.concatenate(log_time),
+            position[0] if len(position) == 1 else np.concatenate(position),
+        )
 
     # -- decoding
     def _entity_codes(self, keys: list) -> np.ndarray:
@@ -331,11 +391,15 @@ class _Sink:
             out.setdefault(name, []).append(column)
 
     def finish(self) -> dict[str, TopicColumns]:
+        for topic in _DECODERS:
+            self.flush(topic)
         topics = {}
         for topic, out in self.out.items():
             if not out:
                 continue
-            joined = {name: np.concatenate(parts) for name, parts in out.items()}
+            joined = {}
+            for name in list(out):  # one column at a time: its parts go as it is joined
+                joined[name] = np.concatenate(out.pop(name))
             topics[topic] = TopicColumns(
                 log_time=joined.pop("log_time"),
                 position=joined.pop("position"),
@@ -443,7 +507,8 @@ def log_from_columns(streamed: StreamedLog) -> Log:
 
     Each topic becomes one frame sorted by (entity, log time, file position); every
     entity's table is a slice of it (a view, ~50 us, instead of a frame built per
-    entity, ~0.3 ms), with its own index from 0.
+    entity, ~0.3 ms), with its own index from 0. Uses up ``streamed``: its largest
+    columns are released as soon as they are in the tables (peak memory).
     """
     with gc_paused():
         return _assemble(streamed)
@@ -501,8 +566,8 @@ def _assemble(streamed: StreamedLog) -> Log:
         # one (n, 7) array in the order of _STATE_COLUMNS, filled by one gather (the
         # frame's block is its transpose: per-entity tables are views of it)
         rows = np.empty((len(perm), 7))
+        np.take(d.fields.pop("vxyz"), perm, axis=0, out=rows[:, 1:], mode="clip")
         rows[:, 0] = seconds(d, perm)
-        np.take(d.fields["vxyz"], perm, axis=0, out=rows[:, 1:], mode="clip")
         frame = pd.DataFrame(rows, columns=pd.Index(_STATE_COLUMNS), copy=False)
         tables["states"] = split(frame, present, bounds)
     if COMMAND_TOPIC in topics:

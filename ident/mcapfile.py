@@ -143,6 +143,21 @@ class _Walker:
             self.sunk += len(part.bodies)
             sink(part)
 
+    def _release(self, start: int, end: int) -> None:
+        """Drop the mapped pages of ``[start, end)`` from this process's memory (sink
+        mode: the chunk has been handed on). They stay in the OS page cache, and are
+        mapped again if anything reads them later."""
+        buf = self.buf
+        if not isinstance(buf, mmap.mmap) or not hasattr(mmap, "MADV_DONTNEED"):
+            return
+        first = -(-start // mmap.PAGESIZE) * mmap.PAGESIZE
+        last = end // mmap.PAGESIZE * mmap.PAGESIZE
+        if last > first:
+            try:
+                buf.madvise(mmap.MADV_DONTNEED, first, last - first)
+            except (OSError, ValueError):
+                pass  # only a memory hint
+
     def _add_channel(self, cid: int, value: tuple[str, str, int], summary: bool) -> None:
         target = self.summary_channels if summary else self.channels
         if cid not in target:
@@ -222,6 +237,8 @@ class _Walker:
             elif op == _CHUNK:
                 self.top = None
                 self._chunk(pos, body, end)
+                if self.sink is not None:
+                    self._release(pos, end)
             elif op == _MESSAGE_INDEX:
                 if self.last_chunk is not None and length >= 6:
                     self.chunk_channels.setdefault(self.last_chunk, set()).add(_U16(buf, body)[0])
