@@ -123,8 +123,9 @@ class TopicColumns:
     ``log_time`` (uint64 ns), ``position`` (int64: the message's index in the file,
     which breaks log-time ties as the general path's stable sort does), ``entity``
     (int64 code into :attr:`StreamedLog.entities`) and the topic's fields by name
-    (float arrays, shape (n,), (n, 3), or (n, 6) for the states' ``vxyz``:
-    velocity then position; object arrays for strings; bool for ``active``); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    (float arrays, shape (n,) or (n, 3); object arrays for strings; bool for
+    ``active``; the states' ``vxyz``, velocity then position, as a list of (k, 6)
+    blocks, in file order, that the tables are filled from without joining them); ``/ship/attributes`` keeps a list of dicts of its declared fields.
     """
 
     log_time: np.ndarray
@@ -399,7 +400,9 @@ class _Sink:
                 continue
             joined = {}
             for name in list(out):  # one column at a time: its parts go as it is joined
-                joined[name] = np.concatenate(out.pop(name))
+                parts = out.pop(name)
+                # the states' rows stay in blocks: the tables are filled from them
+                joined[name] = parts if name == "vxyz" else np.concatenate(parts)
             topics[topic] = TopicColumns(
                 log_time=joined.pop("log_time"),
                 position=joined.pop("position"),
@@ -565,8 +568,17 @@ def _assemble(streamed: StreamedLog) -> Log:
         perm, present, bounds = by_entity(d)
         # one (n, 7) array in the order of _STATE_COLUMNS, filled by one gather (the
         # frame's block is its transpose: per-entity tables are views of it)
-        rows = np.empty((len(perm), 7))
-        np.take(d.fields.pop("vxyz"), perm, axis=0, out=rows[:, 1:], mode="clip")
+        n = len(perm)
+        rows = np.empty((n, 7))
+        target = np.empty(n, np.int64)  # where each row in file order goes
+        target[perm] = np.arange(n)
+        blocks = d.fields.pop("vxyz")
+        at = 0
+        for i, block in enumerate(blocks):  # each block is released once placed
+            blocks[i] = None
+            rows[target[at : at + len(block)], 1:] = block
+            at += len(block)
+        del blocks, block, target
         rows[:, 0] = seconds(d, perm)
         frame = pd.DataFrame(rows, columns=pd.Index(_STATE_COLUMNS), copy=False)
         tables["states"] = split(frame, present, bounds)
