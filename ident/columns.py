@@ -4,10 +4,19 @@ The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
 decompressed, checked and walked (the file itself is memory-mapped, never read whole);
 the fixed message fields are read for the whole chunk at once (numpy), the payloads
-of each ident topic are gathered in batches of :data:`BATCH` messages and decoded by
-msgspec into typed structs (compiled; strict about types; unknown fields skipped), and
-the batch becomes numpy columns. What stays in memory is the columns, the current
-chunk and one batch of payloads per topic.
+of each ident topic are gathered in batches of :data:`BATCH` messages (across chunks)
+and decoded by msgspec into typed structs in one call per batch (compiled; strict
+about types; unknown fields skipped), and the batch becomes numpy columns. The JSON
+text of a batch is built without a Python step per message: each chunk's stretch of
+payloads is copied once into a reused buffer and the record headers between them are
+overwritten with whitespace and a comma (:func:`_joined`). What stays in memory is
+the columns, the current chunk and one batch of payloads per topic.
+
+Measured on a 2 M-message, 1000-entity zstd log (``benchmarks/bench_read.py``; one
+cProfile run, load 1.3 on 2 cores), of 5.6 s: msgspec's decode 1.0 s, the structs'
+fields into arrays (``np.fromiter``) 0.8 s, zstd 0.45 s, building the batch texts 0.3 s,
+the per-chunk walk (index check, CRC, fixed fields) 0.8 s, the tables (sort by entity,
+one scatter of the state rows, 1000 frames as views) 0.8 s.
 
 The fast decoder accepts a strict subset of what the general path
 (:func:`ident.read._log_from_messages`, Python's ``json`` over every payload) accepts:
@@ -579,7 +588,11 @@ def _assemble(streamed: StreamedLog) -> Log:
             rows[target[at : at + len(block)], 1:] = block
             at += len(block)
         del blocks, block, target
-        rows[:, 0] = seconds(d, perm)
+        ticks = d.log_time[perm]  # seconds(d, perm), computed in place (peak memory)
+        np.subtract(ticks, t0, out=ticks)
+        rows[:, 0] = ticks  # uint64 -> float64, as astype
+        del ticks
+        rows[:, 0] /= 1e9
         frame = pd.DataFrame(rows, columns=pd.Index(_STATE_COLUMNS), copy=False)
         tables["states"] = split(frame, present, bounds)
     if COMMAND_TOPIC in topics:

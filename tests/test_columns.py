@@ -253,3 +253,54 @@ def test_sound_chunks_take_the_indexed_walk(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ident.mcapfile, "_walk_chunk", no_full_walk)
     assert_same_log(read_log(path), expected)
+
+
+def test_joined_payloads_are_the_json_array_of_the_payloads():
+    """The in-place join (headers blanked, commas before payloads) reads as the
+    payloads joined by commas, whatever lies between them."""
+    from ident.columns import _HEADER, _joined
+
+    rng = np.random.default_rng(5)
+    buf, starts, ends, values = bytearray(), [], [], []
+    for i in range(300):
+        gap = _HEADER if rng.random() < 0.7 else int(rng.integers(1, 90))
+        buf += bytes(rng.integers(0, 256, gap, dtype=np.uint8))  # binary junk
+        value = {"i": i, "v": [float(x) for x in rng.normal(size=3)]}
+        payload = json.dumps(value).encode()
+        starts.append(len(buf))
+        buf += payload
+        ends.append(len(buf))
+        values.append(value)
+    buf += b"\x00" * 5
+    raw = np.frombuffer(bytes(buf), np.uint8)
+    for a, b in ((0, 300), (17, 18), (40, 211)):
+        s, e = np.array(starts[a:b]), np.array(ends[a:b])
+        out = np.zeros(int(e[-1] - s[0]) + 1, np.uint8)
+        _joined(raw, s, e, out)
+        out[0] = ord("[")
+        assert json.loads(out.tobytes() + b"]") == values[a:b]
+
+
+@pytest.mark.parametrize("case", ["sound", "two frames", "no content size", "lying size"])
+def test_one_call_inflate_agrees_with_the_bounded_stream(case):
+    import zstandard
+
+    from ident.mcaprecords import _Bad, _inflate, _inflate_whole
+
+    data = bytes(range(256)) * 4000
+    if case == "two frames":
+        raw = zstandard.ZstdCompressor().compress(data[:5000])
+        raw += zstandard.ZstdCompressor().compress(data[5000:])
+    elif case == "no content size":
+        raw = zstandard.ZstdCompressor(write_content_size=False).compress(data)
+    else:
+        raw = zstandard.ZstdCompressor().compress(data)
+    usize = len(data) - 1 if case == "lying size" else len(data)
+    whole = _inflate_whole("zstd", raw, usize)
+    assert whole == (data if case == "sound" else None)
+    if case == "lying size":  # the streaming path reveals the lie, as before
+        assert len(_inflate("zstd", raw, usize, partial=False)) == usize + 1
+    else:
+        assert _inflate("zstd", raw, usize, partial=False) == data
+    with pytest.raises(_Bad):
+        _inflate("zstd", raw[:-3] + b"\xff\xff\xff", len(data), partial=False)
