@@ -581,13 +581,15 @@ def _assemble(streamed: StreamedLog) -> Log:
         rows = np.empty((n, 7))
         target = np.empty(n, np.int64)  # where each row in file order goes
         target[perm] = np.arange(n)
+        # columns 1-6 of every row as one 48-byte item: a 1-d scatter, not a 2-d one
+        dest = np.ndarray((n,), dtype="V48", buffer=rows, offset=8, strides=(56,))
         blocks = d.fields.pop("vxyz")
         at = 0
         for i, block in enumerate(blocks):  # each block is released once placed
             blocks[i] = None
-            rows[target[at : at + len(block)], 1:] = block
+            dest[target[at : at + len(block)]] = np.ascontiguousarray(block).view("V48")[:, 0]
             at += len(block)
-        del blocks, block, target
+        del blocks, block, target, dest
         ticks = d.log_time[perm]  # seconds(d, perm), computed in place (peak memory)
         np.subtract(ticks, t0, out=ticks)
         rows[:, 0] = ticks  # uint64 -> float64, as astype

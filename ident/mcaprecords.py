@@ -13,6 +13,7 @@ from __future__ import annotations
 import mmap
 import os
 import struct
+import threading
 from dataclasses import dataclass, field
 
 import lz4.frame
@@ -523,6 +524,17 @@ def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> byte
     return bytes(out)
 
 
+_LOCAL = threading.local()
+
+
+def _zstd() -> zstandard.ZstdDecompressor:
+    """This thread's zstd decompression context (~20 us to make one; not thread-safe)."""
+    dctx = getattr(_LOCAL, "zstd", None)
+    if dctx is None:
+        dctx = _LOCAL.zstd = zstandard.ZstdDecompressor()
+    return dctx
+
+
 def _inflate_whole(compression: str, raw: bytes, usize: int) -> bytes | None:
     """The chunk's records in one decompression call, or None where that does not give
     exactly ``usize`` bytes without error (several frames, a lying header, damage)."""
@@ -530,7 +542,7 @@ def _inflate_whole(compression: str, raw: bytes, usize: int) -> bytes | None:
         if compression == "zstd":
             if zstandard.get_frame_parameters(raw).content_size != usize:
                 return None  # unknown (a streamed frame) or not what the chunk says
-            dec = zstandard.ZstdDecompressor().decompressobj()
+            dec = _zstd().decompressobj()
         else:
             if lz4.frame.get_frame_info(raw)["content_size"] != usize:
                 return None
