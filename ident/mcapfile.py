@@ -104,6 +104,7 @@ class _Walker:
         #: is handed to it in file order as soon as it is complete and then dropped
         self.sink = sink
         self.sunk = 0  # messages handed to the sink
+        self.released = 0  # file pages before this offset were dropped (sink mode)
         self.buf = buf
         self.size = len(buf)
         self.skip_corrupt = skip_corrupt
@@ -145,8 +146,8 @@ class _Walker:
 
     def _release(self, start: int, end: int) -> None:
         """Drop the mapped pages of ``[start, end)`` from this process's memory (sink
-        mode: the chunk has been handed on). They stay in the OS page cache, and are
-        mapped again if anything reads them later."""
+        mode: the chunks there and their message indexes have been handed on). They
+        stay in the OS page cache, and are mapped again if anything reads them later."""
         buf = self.buf
         if not isinstance(buf, mmap.mmap) or not hasattr(mmap, "MADV_DONTNEED"):
             return
@@ -236,9 +237,10 @@ class _Walker:
                     top.offsets.append(pos)  # type: ignore[union-attr]
             elif op == _CHUNK:
                 self.top = None
+                if self.sink is not None:  # the records before this chunk are done with
+                    self._release(self.released, pos)
+                    self.released = pos
                 self._chunk(pos, body, end)
-                if self.sink is not None:
-                    self._release(pos, end)
             elif op == _MESSAGE_INDEX:
                 if self.last_chunk is not None and length >= 6:
                     self.chunk_channels.setdefault(self.last_chunk, set()).add(_U16(buf, body)[0])
