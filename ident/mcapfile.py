@@ -34,8 +34,11 @@ Measured by ``benchmarks/bench_read.py`` against mcap 1.6.0 (one run on a loaded
   its chunks really produce; mcap accepts any record length up to 4 GiB.
 - Speed: the walk (``read_messages``, every message as columns) ran at 3.4x
   ``NonSeekingReader.iter_messages`` and 4.2x ``make_reader().iter_messages()``
-  on a 200 k-message, 1000-entity zstd log; ``read_log`` (tables per entity) at
-  7.8x the naive ``iter_messages`` + ``json.loads`` + DataFrame path.
+  on a 200 k-message, 1000-entity zstd log. On the 2 M-message, 1000-entity zstd log
+  (157 MiB, 64 KiB chunks; medians of 3 interleaved runs at load 6-13 on 2 cores):
+  ``read_log`` (tables per entity) 10.6x the naive ``iter_messages`` + ``json.loads``
+  + DataFrame path, peak RSS 569 MiB (205 of them the imports) against its 1989;
+  ``read_messages`` 20.6x.
 """
 
 from __future__ import annotations
