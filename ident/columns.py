@@ -4,14 +4,23 @@ The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
 decompressed, checked and walked (the file itself is memory-mapped, never read whole);
 the fixed message fields are read for the whole chunk at once (numpy), the payloads
-of each ident topic are gathered in batches of :data:`BATCH` messages and decoded by
-msgspec into typed structs (compiled; strict about types; unknown fields skipped), and
-the batch becomes numpy columns. What stays in memory is the columns, the current
-chunk and one batch of payloads per topic.
+of each ident topic are gathered in batches of :data:`BATCH` messages (across chunks)
+and decoded by msgspec into typed structs in one call per batch (compiled; strict
+about types; unknown fields skipped), and the batch becomes numpy columns. The JSON
+text of a batch is built without a Python step per message: each chunk's stretch of
+payloads is copied once into a reused buffer and the record headers between them are
+overwritten with whitespace and a comma (:func:`_joined`). What stays in memory is
+the columns, the current chunk and one batch of payloads per topic.
+
+Measured on a 2 M-message, 1000-entity zstd log (``benchmarks/bench_read.py``; one
+cProfile run, load 1.3 on 2 cores), of 5.6 s: msgspec's decode 1.0 s, the structs'
+fields into arrays (``np.fromiter``) 0.8 s, zstd 0.45 s, building the batch texts 0.3 s,
+the per-chunk walk (index check, CRC, fixed fields) 0.8 s, the tables (sort by entity,
+one scatter of the state rows, 1000 frames as views) 0.8 s.
 
 The fast decoder accepts a strict subset of what the general path
 (:func:`ident.read._log_from_messages`, Python's ``json`` over every payload) accepts:
-standard JSON with the field types of docs/log-format.md. Anything else -- a payload that
+standard JSON with the field types of SPEC section 4. Anything else -- a payload that
 is not such an object, the non-standard ``NaN`` / ``Infinity``, a number beyond the
 float range, a missing required field, a channel the data section has not defined
 when its first message arrives -- raises :class:`Fallback` before anything is warned
@@ -25,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import itertools
+import operator
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -48,7 +58,7 @@ from ident.logdata import (
 )
 from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
 from ident.mcapfile import _load, _Walker
-from ident.mcaprecords import MAGIC, ChannelInfo, _heads, _Part, topic_infos_of
+from ident.mcaprecords import MAGIC, ChannelInfo, _channels_and_times, _Part, topic_infos_of
 
 __all__ = [
     "BATCH",
@@ -66,6 +76,11 @@ BATCH = 1 << 15
 BATCH_BYTES = 16 << 20
 
 _NAN3 = (float("nan"),) * 3
+_ENTITY = operator.attrgetter("entity")
+_VELOCITY = operator.attrgetter("velocity")
+_POSITION = operator.attrgetter("position")
+_BOTH = operator.attrgetter("velocity", "position")
+_TICK = operator.attrgetter("tick")
 
 
 class Fallback(Exception):
@@ -121,7 +136,8 @@ class TopicColumns:
     which breaks log-time ties as the general path's stable sort does), ``entity``
     (int64 code into :attr:`StreamedLog.entities`) and the topic's fields by name
     (float arrays, shape (n,) or (n, 3); object arrays for strings; bool for
-    ``active``); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    ``active``; the states' ``vxyz``, velocity then position, as a list of (k, 6)
+    blocks, in file order, that the tables are filled from without joining them); ``/ship/attributes`` keeps a list of dicts of its declared fields.
     """
 
     log_time: np.ndarray
@@ -144,14 +160,51 @@ class StreamedLog:
     warnings: tuple[str, ...]
 
 
-class _Pending:
-    """Payloads of one topic waiting for the next decode, and their fixed fields."""
+_SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"
+#: between the payloads of adjacent message records: the record header (opcode and
+#: length, 9 bytes) and the message's fixed fields (22 bytes)
+_HEADER = 9 + 22
+_HEADER_RAMP = np.arange(_HEADER)
 
-    __slots__ = ("log_time", "nbytes", "payloads", "position")
+
+def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
+    """Write the payloads ``raw[starts[i]:ends[i]]`` (in order, not overlapping, each
+    with at least one byte before it) into ``out`` (``ends[-1] - starts[0] + 1``
+    bytes) as JSON array elements, without a Python step per payload: the span from
+    the first to the last is copied once, everything between payloads becomes
+    spaces, and the byte before each payload a comma; ``out[0]`` is left for the
+    caller (``[`` or ``,``). The same text as ``b",".join(payloads)`` up to
+    whitespace between the elements, which JSON ignores."""
+    lo, hi = int(starts[0]) - 1, int(ends[-1])
+    out[1:] = raw[lo + 1 : hi]
+    gap_starts = ends[:-1] - lo
+    gap_lengths = starts[1:] - ends[:-1]
+    if len(gap_lengths):
+        # mostly the header of the next message record: one (n, 31) index
+        header = gap_lengths == _HEADER
+        if header.all():
+            out[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
+        else:
+            out[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
+            gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
+            # every byte of the other gaps: each gap's start repeated, plus a ramp
+            total = int(gap_lengths.sum())
+            first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
+            out[first + np.arange(total)] = _SPACE
+        out[starts[1:] - 1 - lo] = _COMMA
+
+
+class _Pending:
+    """Payloads of one topic waiting for the next decode (from one or more parts)."""
+
+    __slots__ = ("log_time", "n", "nbytes", "pieces", "position", "size")
 
     def __init__(self) -> None:
-        self.nbytes = 0
-        self.payloads: list[bytes] = []
+        self.n = 0  # messages
+        self.nbytes = 0  # payload bytes
+        self.size = 1  # bytes of the JSON text: the pieces and the closing bracket
+        #: (chunk bytes, payload starts, payload ends) to copy, or (joined payloads,)
+        self.pieces: list[tuple] = []
         self.log_time: list[np.ndarray] = []
         self.position: list[np.ndarray] = []
 
@@ -166,10 +219,12 @@ class _Sink:
         self.counts: dict[int, int] = {}
         self.topic_of: dict[int, str | None] = {}
         self.codes: dict[str, int] = {}
-        self.pending = {topic: _Pending() for topic in _DECODERS}
+        self.keys: dict[str | int, int] = {}  # entity as decoded (7 or "7") -> code
         self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
+        self.pending = {topic: _Pending() for topic in _DECODERS}
         self.declared: list[dict] = []
         self.ticked = False  # some state carries the optional tick (format 1.1)
+        self.scratch = bytearray()  # where each batch's JSON text is built
 
     def _resolve(self, cid: int) -> str | None:
         value = self.walker.channels.get(cid)
@@ -186,79 +241,143 @@ class _Sink:
         n = len(part.bodies)
         if not n:
             return
-        head = _heads(part.buffer, part.bodies)
-        cid, log_time = head["channel_id"], head["log_time"]
+        cid, log_time = _channels_and_times(part.buffer, part.bodies)
         position = np.arange(self.n, self.n + n, dtype=np.int64)
         self.n += n
         first = int(log_time.min())
         if self.t0 is None or first < self.t0:
             self.t0 = first
-        ids, counts = np.unique(cid, return_counts=True)
-        for c, k in zip(ids.tolist(), counts.tolist(), strict=True):
+        counts = np.bincount(cid)
+        ids = np.flatnonzero(counts)
+        channels_of: dict[str, list[int]] = {}
+        for c, k in zip(ids.tolist(), counts[ids].tolist(), strict=True):
             self.counts[c] = self.counts.get(c, 0) + k
             if c in self.topic_of:
                 topic = self.topic_of[c]
             else:
                 topic = self.topic_of[c] = self._resolve(c)
-            if topic is None:
-                continue
-            pending = self.pending[topic]
-            if len(ids) == 1:
-                payloads = part.data
-                pending.log_time.append(log_time)
-                pending.position.append(position)
+            if topic is not None:
+                channels_of.setdefault(topic, []).append(c)
+        if not channels_of:
+            return
+        starts, ends = part.payload_bounds()
+        for topic, chosen in channels_of.items():
+            if len(chosen) == len(ids):
+                a, b, lt, pos = starts, ends, log_time, position
             else:
-                rows = np.flatnonzero(cid == c)
-                data = part.data
-                payloads = [data[i] for i in rows.tolist()]
-                pending.log_time.append(log_time[rows])
-                pending.position.append(position[rows])
-            pending.payloads.extend(payloads)
-            pending.nbytes += sum(map(len, payloads))
-            if len(pending.payloads) >= BATCH or pending.nbytes >= BATCH_BYTES:
-                self.decode(topic)
+                wanted = np.zeros(len(counts), bool)
+                wanted[chosen] = True
+                rows = np.flatnonzero(wanted[cid])
+                a, b, lt, pos = starts[rows], ends[rows], log_time[rows], position[rows]
+            self._add(topic, part, a, b, lt, pos)
+
+    def _add(self, topic, part, starts, ends, log_time, position) -> None:
+        """Queue the chosen payloads of a part; decode whenever BATCH messages or about
+        BATCH_BYTES bytes are queued (the transient Python objects stay bounded)."""
+        k = len(starts)
+        cum = np.cumsum(ends - starts)
+        raw = None
+        pending = self.pending[topic]
+        a = 0
+        while a < k:
+            done = int(cum[a - 1]) if a else 0
+            room = max(BATCH - pending.n, 1)
+            fits = np.searchsorted(cum, done + max(BATCH_BYTES - pending.nbytes, 0), "right")
+            b = max(min(a + room, int(fits), k), a + 1)
+            s, e = starts[a:b], ends[a:b]
+            nbytes = int(cum[b - 1]) - done
+            span = int(e[-1] - s[0])
+            if span <= 2 * nbytes + 64 * (b - a):  # close together: copied in one piece
+                if raw is None:
+                    raw = np.frombuffer(part.buffer, np.uint8)
+                pending.pieces.append((raw, s, e))
+                pending.size += span + 1
+            else:  # far apart (few among many, or between large records): slice them
+                buf = part.buffer
+                joined = b",".join([buf[p:q] for p, q in zip(s.tolist(), e.tolist(), strict=True)])
+                pending.pieces.append((joined,))
+                pending.size += len(joined) + 1
+            pending.log_time.append(log_time[a:b])
+            pending.position.append(position[a:b])
+            pending.n += b - a
+            pending.nbytes += nbytes
+            if pending.n >= BATCH or pending.nbytes >= BATCH_BYTES:
+                self.flush(topic)
+                pending = self.pending[topic]
+            a = b
+
+    def flush(self, topic: str) -> None:
+        """Decode what is queued for ``topic``."""
+        pending = self.pending[topic]
+        if not pending.n:
+            return
+        self.pending[topic] = _Pending()
+        size = pending.size
+        if len(self.scratch) < size:
+            self.scratch = bytearray(max(size, 2 * len(self.scratch)))
+        text = memoryview(self.scratch)[:size]
+        out = np.frombuffer(text, np.uint8)
+        at = 0
+        for piece in pending.pieces:
+            if len(piece) == 3:
+                raw, s, e = piece
+                stop = at + int(e[-1] - s[0]) + 1
+                _joined(raw, s, e, out[at:stop])
+            else:
+                stop = at + len(piece[0]) + 1
+                out[at + 1 : stop] = np.frombuffer(piece[0], np.uint8)
+            out[at] = _COMMA if at else _OPEN
+            at = stop
+        out[at] = _CLOSE
+        del out
+        log_time = pending.log_time
+        position = pending.position
+        self.decode(
+            topic,
+            text,
+            pending.n,
+            log_time[0] if len(log_time) == 1 else np.concatenate(log_time),
+            position[0] if len(position) == 1 else np.concatenate(position),
+        )
 
     # -- decoding
-    def _entity_codes(self, objs: list) -> np.ndarray:
-        values = np.array([o.entity for o in objs], dtype=object)
-        local, uniques = pd.factorize(values)
-        codes = self.codes
-        table = np.empty(len(uniques), np.int64)
-        for k, u in enumerate(uniques.tolist()):
-            name = u if type(u) is str else str(u)  # 7 and "7" are one entity
-            table[k] = codes.setdefault(name, len(codes))
-        return table[local]
+    def _entity_codes(self, keys: list) -> np.ndarray:
+        known = self.keys
+        for key in dict.fromkeys(keys):
+            if key not in known:
+                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
+                known[key] = self.codes.setdefault(name, len(self.codes))
+        return np.fromiter(map(known.__getitem__, keys), np.int64, count=len(keys))
 
-    def decode(self, topic: str) -> None:
-        pending = self.pending[topic]
-        payloads = pending.payloads
-        if not payloads:
-            return
+    def decode(self, topic: str, text, n: int, log_time: np.ndarray, position) -> None:
         try:
-            objs = _DECODERS[topic].decode(b"[" + b",".join(payloads) + b"]")
+            objs = _DECODERS[topic].decode(text)
         except msgspec.MsgspecError as exc:
             raise Fallback(f"{topic}: {exc}") from None
-        if len(objs) != len(payloads):
+        if len(objs) != n:
             raise Fallback(f"{topic}: payloads do not decode one object each")
-        n = len(objs)
         out = self.out[topic]
         columns: dict[str, np.ndarray] = {
-            "log_time": np.concatenate(pending.log_time),
-            "position": np.concatenate(pending.position),
-            "entity": self._entity_codes(objs),
+            "log_time": log_time,
+            "position": position,
+            "entity": self._entity_codes(list(map(_ENTITY, objs))),
         }
-        self.pending[topic] = _Pending()
         if topic == STATE_TOPIC:
-            velocity = [o.velocity for o in objs]
-            position = [o.position for o in objs]
-            if velocity.count(None) or position.count(None):
+            # vx vy vz x y z per row, as the state table holds them
+            try:  # every state with both vectors: straight into one array
+                flat = itertools.chain.from_iterable(
+                    itertools.chain.from_iterable(map(_BOTH, objs))
+                )
+                columns["vxyz"] = np.fromiter(flat, float, count=6 * n).reshape(n, 6)
+            except TypeError:  # a None among them
+                velocity = list(map(_VELOCITY, objs))
+                position = list(map(_POSITION, objs))
                 if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
-                    raise Fallback("a state has neither velocity nor position")
+                    raise Fallback("a state has neither velocity nor position") from None
                 velocity = [_NAN3 if v is None else v for v in velocity]
                 position = [_NAN3 if p is None else p for p in position]
-            columns["velocity"] = _vectors(velocity, n)
-            columns["xyz"] = _vectors(position, n)
-            ticks = [o.tick for o in objs]
+                columns["vxyz"] = np.hstack([_vectors(velocity, n), _vectors(position, n)])
+            ticks = list(map(_TICK, objs))
             if ticks.count(None) == n:
                 columns["tick"] = np.full(n, np.nan)
             else:
@@ -293,12 +412,16 @@ class _Sink:
 
     def finish(self) -> dict[str, TopicColumns]:
         for topic in _DECODERS:
-            self.decode(topic)
+            self.flush(topic)
         topics = {}
         for topic, out in self.out.items():
             if not out:
                 continue
-            joined = {name: np.concatenate(parts) for name, parts in out.items()}
+            joined = {}
+            for name in list(out):  # one column at a time: its parts go as it is joined
+                parts = out.pop(name)
+                # the states' rows stay in blocks: the tables are filled from them
+                joined[name] = parts if name == "vxyz" else np.concatenate(parts)
             if topic == STATE_TOPIC and not self.ticked:
                 del joined["tick"]
             topics[topic] = TopicColumns(
@@ -324,10 +447,31 @@ def gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-def _vectors(rows: list, n: int) -> np.ndarray:
-    """A list of n 3-tuples of floats as an (n, 3) float array."""
+def _vectors(rows, n: int) -> np.ndarray:
+    """n 3-tuples of floats (an iterable) as an (n, 3) float array (TypeError for a
+    None among them)."""
     flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
     return flat.reshape(n, 3)
+
+
+def _by_entity_then_time(entity: np.ndarray, log_time: np.ndarray, n_entities: int) -> np.ndarray:
+    """The stable order by (entity, log time) of rows in file order.
+
+    The rows of a topic are collected in file order, so a stable sort by log time
+    breaks ties by file position (as the general path's stable sort does). Logs are
+    mostly in time order already (often exactly: then no time sort at all), and entity
+    codes fit 16 bits in any real log, where numpy's stable sort is a radix sort.
+    """
+    n = len(log_time)
+    if n > 1 and bool((log_time[1:] < log_time[:-1]).any()):
+        order = np.argsort(log_time, kind="stable")
+        entity = entity[order]
+    else:
+        order = None
+    if n_entities <= 1 << 16:
+        entity = entity.astype(np.uint16)
+    perm = np.argsort(entity, kind="stable")
+    return perm if order is None else order[perm]
 
 
 def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool) -> StreamedLog:
@@ -387,7 +531,8 @@ def log_from_columns(streamed: StreamedLog) -> Log:
 
     Each topic becomes one frame sorted by (entity, log time, file position); every
     entity's table is a slice of it (a view, ~50 us, instead of a frame built per
-    entity, ~0.3 ms), with its own index from 0.
+    entity, ~0.3 ms), with its own index from 0. Uses up ``streamed``: its largest
+    columns are released as soon as they are in the tables (peak memory).
     """
     with gc_paused():
         return _assemble(streamed)
@@ -412,8 +557,7 @@ def _assemble(streamed: StreamedLog) -> Log:
 
     def by_entity(columns: TopicColumns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows sorted by (entity, time), the entities present, their row bounds."""
-        order = np.lexsort((columns.position, columns.log_time))  # stable by file order
-        perm = order[np.argsort(columns.entity[order], kind="stable")]
+        perm = _by_entity_then_time(columns.entity, columns.log_time, n_entities)
         counts = np.bincount(columns.entity, minlength=n_entities)
         bounds = np.concatenate([[0], np.cumsum(counts)])
         present = np.flatnonzero(counts)
@@ -443,11 +587,27 @@ def _assemble(streamed: StreamedLog) -> Log:
     if STATE_TOPIC in topics:
         d = topics[STATE_TOPIC]
         perm, present, bounds = by_entity(d)
-        block = np.empty((7, len(perm)))  # rows in the order of _STATE_COLUMNS
-        block[0] = seconds(d, perm)
-        block[1:4] = d.fields["velocity"][perm].T
-        block[4:7] = d.fields["xyz"][perm].T
-        frame = pd.DataFrame(block.T, columns=pd.Index(_STATE_COLUMNS), copy=False)
+        # one (n, 7) array in the order of _STATE_COLUMNS, filled by one gather (the
+        # frame's block is its transpose: per-entity tables are views of it)
+        n = len(perm)
+        rows = np.empty((n, 7))
+        target = np.empty(n, np.int64)  # where each row in file order goes
+        target[perm] = np.arange(n)
+        # columns 1-6 of every row as one 48-byte item: a 1-d scatter, not a 2-d one
+        dest = np.ndarray((n,), dtype="V48", buffer=rows, offset=8, strides=(56,))
+        blocks = d.fields.pop("vxyz")
+        at = 0
+        for i, block in enumerate(blocks):  # each block is released once placed
+            blocks[i] = None
+            dest[target[at : at + len(block)]] = np.ascontiguousarray(block).view("V48")[:, 0]
+            at += len(block)
+        del blocks, block, target, dest
+        ticks = d.log_time[perm]  # seconds(d, perm), computed in place (peak memory)
+        np.subtract(ticks, t0, out=ticks)
+        rows[:, 0] = ticks  # uint64 -> float64, as astype
+        del ticks
+        rows[:, 0] /= 1e9
+        frame = pd.DataFrame(rows, columns=pd.Index(_STATE_COLUMNS), copy=False)
         if "tick" in d.fields:  # format 1.1's optional server tick, NaN where absent
             frame["tick"] = d.fields["tick"][perm]
         tables["states"] = split(frame, present, bounds)

@@ -34,8 +34,11 @@ Measured by ``benchmarks/bench_read.py`` against mcap 1.6.0 (one run on a loaded
   its chunks really produce; mcap accepts any record length up to 4 GiB.
 - Speed: the walk (``read_messages``, every message as columns) ran at 3.4x
   ``NonSeekingReader.iter_messages`` and 4.2x ``make_reader().iter_messages()``
-  on a 200 k-message, 1000-entity zstd log; ``read_log`` (tables per entity) at
-  7.8x the naive ``iter_messages`` + ``json.loads`` + DataFrame path.
+  on a 200 k-message, 1000-entity zstd log. On the 2 M-message, 1000-entity zstd log
+  (157 MiB, 64 KiB chunks; medians of 3 interleaved runs at load 6-13 on 2 cores):
+  ``read_log`` (tables per entity) 10.6x the naive ``iter_messages`` + ``json.loads``
+  + DataFrame path, peak RSS 569 MiB (205 of them the imports) against its 1989;
+  ``read_messages`` 20.6x.
 """
 
 from __future__ import annotations
@@ -104,6 +107,7 @@ class _Walker:
         #: is handed to it in file order as soon as it is complete and then dropped
         self.sink = sink
         self.sunk = 0  # messages handed to the sink
+        self.released = 0  # file pages before this offset were dropped (sink mode)
         self.buf = buf
         self.size = len(buf)
         self.skip_corrupt = skip_corrupt
@@ -142,6 +146,21 @@ class _Walker:
         for part in parts:
             self.sunk += len(part.bodies)
             sink(part)
+
+    def _release(self, start: int, end: int) -> None:
+        """Drop the mapped pages of ``[start, end)`` from this process's memory (sink
+        mode: the chunks there and their message indexes have been handed on). They
+        stay in the OS page cache, and are mapped again if anything reads them later."""
+        buf = self.buf
+        if not isinstance(buf, mmap.mmap) or not hasattr(mmap, "MADV_DONTNEED"):
+            return
+        first = -(-start // mmap.PAGESIZE) * mmap.PAGESIZE
+        last = end // mmap.PAGESIZE * mmap.PAGESIZE
+        if last > first:
+            try:
+                buf.madvise(mmap.MADV_DONTNEED, first, last - first)
+            except (OSError, ValueError):
+                pass  # only a memory hint
 
     def _add_channel(self, cid: int, value: tuple[str, str, int], summary: bool) -> None:
         target = self.summary_channels if summary else self.channels
@@ -221,6 +240,9 @@ class _Walker:
                     top.offsets.append(pos)  # type: ignore[union-attr]
             elif op == _CHUNK:
                 self.top = None
+                if self.sink is not None:  # the records before this chunk are done with
+                    self._release(self.released, pos)
+                    self.released = pos
                 self._chunk(pos, body, end)
             elif op == _MESSAGE_INDEX:
                 if self.last_chunk is not None and length >= 6:
@@ -309,9 +331,11 @@ class _Walker:
                     raise _Bad(f"CRC mismatch (stored 0x{crc:08x}, computed 0x{actual:08x})")
             offsets = _indexed_offsets(self.buf, self.size, end)
             if offsets is not None:
-                bodies, payloads, error = _walk_chunk_indexed(data, schemas, channels, offsets)
+                walked = _walk_chunk_indexed(data, schemas, channels, offsets)
+                bodies, payloads, ends, error = walked
             else:
                 _, bodies, payloads, error = _walk_chunk(data, schemas, channels)
+                ends = None
             if error is not None:
                 raise _Bad(error)
         except _Bad as exc:
@@ -334,7 +358,7 @@ class _Walker:
         for cid, value in channels.items():
             self._add_channel(cid, value, summary=False)
         if len(bodies):
-            self._add_part(_Part(data, bodies, payloads, pos))
+            self._add_part(_Part(data, bodies, payloads, pos, ends))
 
     def _read_summary(self) -> None:
         """Chunk indexes and channels from the summary (for naming and resyncing)."""
@@ -554,7 +578,7 @@ class _Walker:
                 offsets.append(np.full(len(part.bodies), part.offsets, np.int64))
             else:
                 offsets.append(np.asarray(part.offsets, np.int64))
-            payloads.extend(part.data)
+            payloads.extend(part.payloads())
         head = np.concatenate(heads) if heads else np.empty(0, _MESSAGE_HEAD)
         offset = np.concatenate(offsets) if offsets else np.empty(0, np.int64)
 
