@@ -210,7 +210,7 @@ def _fit_experiment(
         sol = optimize.least_squares(fun, theta0, **kwargs)
         if robust:
             r = sol.fun
-            scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) or 1.0
+            scale = st.robust_scale(r) or 1.0
             sol = optimize.least_squares(fun, sol.x, loss="soft_l1", f_scale=scale, **kwargs)
         theta = sol.x
         success = bool(sol.success)

@@ -24,7 +24,7 @@ from ident.smooth_kalman import (
     _transition,
 )
 from ident.smooth_steady import _STEADY_MIN, _forward
-from ident.stats import noise_floor
+from ident.stats import noise_floor, robust_scale
 
 __all__ = ["estimate_noise"]
 
@@ -74,7 +74,7 @@ def _robust_std(r: NDArray) -> float:
     r = r[np.isfinite(r)]
     if r.size == 0:
         return math.nan
-    s = 1.482602218505602 * float(np.median(np.abs(r)))
+    s = robust_scale(r, center=False)
     for _ in range(2):
         if s <= 0.0:
             break
