@@ -136,12 +136,11 @@ def _check_module_mass(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
         return Check(name, None, th.z_max, None, "no propulsion-module segment (with the hull's)")
     gb = _config_group(er, ex, hull)
     parts, zs = [], []
-    n_tau = ex.n_tau
     for c in mods:
         gm = _config_group(er, ex, c)
         if gb is None or gm is None:
             continue
-        idx = [gb, gm, n_tau + gb, n_tau + gm]
+        idx = [fit.tau_index[gb], fit.tau_index[gm], fit.gain_index[gb], fit.gain_index[gm]]
         x = np.array([fit.tau_s[gb], fit.tau_s[gm], fit.gain[gb], fit.gain[gm]], dtype=float)
         cov = fit.cov_array[np.ix_(idx, idx)]
         m_mod, g, force = c.mass_addition_kg, c.speed_factor, c.thrust_n
