@@ -206,7 +206,7 @@ def test_parquet_without_pyarrow_is_one_line(tmp_path, monkeypatch):
 
 
 def test_parquet_with_zoned_datetimes(tmp_path):
-    pytest.importorskip("pyarrow", reason="the parquet extra is not installed")
+    pytest.importorskip("pyarrow")  # the test extra installs it: this runs in the suite
     when = pd.date_range("2026-10-25 00:30", periods=4, freq="30min", tz="Europe/Berlin")
     frame = pd.DataFrame({"when": when, "u [V]": [0.0, 1.0, 1.0, 1.0], "y": [0, 0.5, 0.75, 0.9]})
     path = tmp_path / "t.parquet"

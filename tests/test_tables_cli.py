@@ -196,7 +196,7 @@ def test_old_flag_names_still_work_with_a_note(tmp_path, capsys):
 
 
 def test_parquet_table(tmp_path, capsys, monkeypatch):
-    pytest.importorskip("pyarrow", reason="the parquet extra is not installed")
+    pytest.importorskip("pyarrow")  # the test extra installs it: this runs in the suite
     t, u, y = fopdt_frame(seed=3)
     when = pd.Timestamp("2026-01-01", tz="UTC") + pd.to_timedelta(t, unit="s")
     path = tmp_path / "p.parquet"
