@@ -7,11 +7,9 @@ CDR with ``mcap-ros2-support``, protobuf with ``mcap-protobuf-support`` (both in
 ``ros`` extra), JSON with the standard library. Other encodings are an error naming
 the encoding.
 
-Field paths are dotted (``twist.twist.linear.x``), with ``[i]`` for an array element
-(``velocity[0]``). A path that is not found as written is looked for as a suffix of
-the message's numeric fields, so ``linear.x`` names ``twist.linear.x`` in a
-``geometry_msgs/msg/TwistStamped`` and ``twist.twist.linear.x`` in a
-``nav_msgs/msg/Odometry``; it must then match exactly one field.
+The mapping specifications and presets live in :mod:`ident.mapping_spec`, the access
+to a decoded message's fields (dotted paths, ``[i]`` elements, suffix matching) in
+:mod:`ident.mapping_fields`; their public names are re-exported here.
 
 Like :mod:`ident.read`, this module imports mcap and its support libraries (the only
 other place besides the reader modules and :mod:`ident.write`). Fitting the tables is
@@ -22,7 +20,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,6 +35,8 @@ from ident.errors import (
     SchemaMismatchError,
     TopicNotFoundError,
 )
+from ident.mapping_fields import _resolve, _stamp_ns, get_field, numeric_fields
+from ident.mapping_spec import PRESETS, AxisMap, Preset, parse_axes, resolve_preset
 
 __all__ = [
     "DISTRIBUTION",
@@ -61,277 +60,6 @@ ENCODINGS = ("cdr", "protobuf", "json")
 
 #: Time sources: the MCAP log time, or the message's own stamp.
 TIME_SOURCES = ("log", "header")
-
-_INDEX = re.compile(r"^([^\[\]]*)\[(\d+)\]$")
-
-
-# --------------------------------------------------------------------------- presets
-
-
-@dataclass(frozen=True, slots=True)
-class Preset:
-    """A named mapping for a common recording layout.
-
-    Attributes
-    ----------
-    name : str
-    commands, states : tuple of str
-        ``TOPIC:FIELD`` per axis, paired in order.
-    time : {"log", "header"}
-        Default time source.
-    description : str
-        One line: which message types the preset expects.
-    """
-
-    name: str
-    commands: tuple[str, ...]
-    states: tuple[str, ...]
-    time: str
-    description: str
-
-
-PRESETS: dict[str, Preset] = {
-    p.name: p
-    for p in (
-        Preset(
-            "ros2-diff-drive",
-            ("/cmd_vel:linear.x", "/cmd_vel:angular.z"),
-            ("/odom:twist.twist.linear.x", "/odom:twist.twist.angular.z"),
-            "log",
-            "geometry_msgs/msg/Twist or TwistStamped on /cmd_vel -> nav_msgs/msg/Odometry on "
-            "/odom; forward speed (m/s) and yaw rate (rad/s)",
-        ),
-        Preset(
-            "ros2-twist-stamped",
-            ("/cmd_vel:twist.linear.x", "/cmd_vel:twist.angular.z"),
-            ("/odom:twist.twist.linear.x", "/odom:twist.twist.angular.z"),
-            "header",
-            "geometry_msgs/msg/TwistStamped on /cmd_vel -> nav_msgs/msg/Odometry on /odom, "
-            "timed by header.stamp",
-        ),
-        Preset(
-            "ros2-ackermann",
-            ("/ackermann_cmd:drive.speed",),
-            ("/odom:twist.twist.linear.x",),
-            "log",
-            "ackermann_msgs/msg/AckermannDriveStamped on /ackermann_cmd -> "
-            "nav_msgs/msg/Odometry on /odom; speed (m/s)",
-        ),
-        Preset(
-            "ros2-joint",
-            ("/forward_velocity_controller/commands:data[0]",),
-            ("/joint_states:velocity[0]",),
-            "log",
-            "std_msgs/msg/Float64MultiArray from a ros2_control forward velocity controller "
-            "-> sensor_msgs/msg/JointState on /joint_states; the first joint (rad/s)",
-        ),
-    )
-}
-
-
-def resolve_preset(
-    preset: str | None,
-    command: Sequence[str] | None,
-    state: Sequence[str] | None,
-    time: str | None,
-) -> tuple[list[str], list[str], str]:
-    """Commands, states and time source from a preset and explicit flags.
-
-    Explicit ``command``/``state`` replace the preset's; ``time`` overrides its time.
-
-    Raises
-    ------
-    ConfigError
-        An unknown preset (the message lists them).
-    """
-    commands, states, t = list(command or []), list(state or []), time
-    if preset is not None:
-        if preset not in PRESETS:
-            raise ConfigError(f"unknown preset {preset!r} (presets: {', '.join(PRESETS)})")
-        p = PRESETS[preset]
-        commands = commands or list(p.commands)
-        states = states or list(p.states)
-        t = t or p.time
-    return commands, states, t or "log"
-
-
-# --------------------------------------------------------------------------- mappings
-
-
-@dataclass(frozen=True, slots=True)
-class AxisMap:
-    """One axis: a command field driving a state field.
-
-    Attributes
-    ----------
-    command_topic, command_field : str
-    state_topic, state_field : str
-    measured : {"velocity", "position"}
-        ``"position"`` when the state field is a position (a path through ``pose`` or
-        ``position``): the smoother differentiates it before the fit.
-    """
-
-    command_topic: str
-    command_field: str
-    state_topic: str
-    state_field: str
-    measured: str
-
-    @property
-    def label(self) -> str:
-        """The axis name: the command field's last two components (``linear.x``)."""
-        return ".".join(self.command_field.split(".")[-2:])
-
-
-def _split(spec: str, flag: str) -> list[tuple[str, str]]:
-    """``/topic:a.b,c.d`` -> [("/topic", "a.b"), ("/topic", "c.d")]."""
-    topic, sep, fields = spec.partition(":")
-    if not sep or not topic or not fields.strip():
-        raise ConfigError(f"{flag} {spec!r}: expected TOPIC:FIELD, e.g. /cmd_vel:linear.x")
-    out = []
-    for f in fields.split(","):
-        f = f.strip()
-        if not f or any(not part for part in f.split(".")):
-            raise ConfigError(f"{flag} {spec!r}: empty field name in {fields!r}")
-        out.append((topic.strip(), f))
-    return out
-
-
-def parse_axes(command: Sequence[str], state: Sequence[str]) -> list[AxisMap]:
-    """Pair ``--command`` and ``--state`` specifications into axes, in order.
-
-    Parameters
-    ----------
-    command, state : sequence of str
-        ``TOPIC:FIELD`` or ``TOPIC:FIELD1,FIELD2``; the i-th command field drives the
-        i-th state field.
-
-    Raises
-    ------
-    ConfigError
-        A malformed specification, or unequal numbers of command and state fields.
-    """
-    cmds = [c for spec in command for c in _split(spec, "--command")]
-    sts = [s for spec in state for s in _split(spec, "--state")]
-    if not cmds or not sts:
-        raise ConfigError("a mapping needs --command TOPIC:FIELD and --state TOPIC:FIELD")
-    if len(cmds) != len(sts):
-        raise ConfigError(
-            f"{len(cmds)} command field(s) but {len(sts)} state field(s): "
-            "give one --state field per --command field, in the same order"
-        )
-    axes = []
-    for (ct, cf), (st, sf) in zip(cmds, sts, strict=True):
-        parts = {p.split("[")[0] for p in sf.split(".")}
-        measured = "position" if parts & {"pose", "position"} else "velocity"
-        axes.append(AxisMap(ct, cf, st, sf, measured))
-    return axes
-
-
-# --------------------------------------------------------------------------- fields
-
-
-def _child(obj: Any, name: str) -> Any:
-    if isinstance(obj, dict):
-        return obj[name]
-    if name.startswith("_") or not hasattr(obj, name):
-        raise KeyError(name)
-    return getattr(obj, name)
-
-
-def get_field(msg: Any, path: str) -> Any:
-    """The value at a dotted path (``a.b[2].c``) of a decoded message.
-
-    Raises
-    ------
-    KeyError, IndexError
-        The path does not exist in this message.
-    """
-    obj = msg
-    for part in path.split("."):
-        m = _INDEX.match(part)
-        if m:
-            name, index = m.group(1), int(m.group(2))
-            if name:
-                obj = _child(obj, name)
-            obj = obj[index]
-        else:
-            obj = _child(obj, part)
-    return obj
-
-
-def _children(obj: Any) -> Iterable[tuple[str, Any]]:
-    """(name, value) pairs of a decoded message: dict, protobuf or ROS 2 object."""
-    if isinstance(obj, dict):
-        return obj.items()
-    descriptor = getattr(obj, "DESCRIPTOR", None)
-    if descriptor is not None and hasattr(descriptor, "fields"):
-        return ((f.name, getattr(obj, f.name)) for f in descriptor.fields)
-    slots = getattr(type(obj), "__slots__", None)
-    if slots:
-        return ((s, getattr(obj, s)) for s in slots)
-    if hasattr(obj, "__dict__"):
-        return ((k, v) for k, v in vars(obj).items() if not k.startswith("_"))
-    return ()
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-
-
-def numeric_fields(msg: Any, prefix: str = "", depth: int = 0) -> list[str]:
-    """Dotted paths of every numeric scalar (and first array element) in a message."""
-    out: list[str] = []
-    if depth > 12:
-        return out
-    for name, value in _children(msg):
-        path = f"{prefix}{name}"
-        if _is_number(value):
-            out.append(path)
-        elif isinstance(value, (str, bytes, bytearray)):
-            continue
-        elif isinstance(value, (list, tuple)) or (
-            hasattr(value, "__len__") and hasattr(value, "__getitem__") and not _children(value)
-        ):
-            if len(value) and _is_number(value[0]):
-                out.append(f"{path}[0]")
-        else:
-            out.extend(numeric_fields(value, path + ".", depth + 1))
-    return out
-
-
-def _resolve(msg: Any, path: str, where: str) -> str:
-    """The full path a (possibly suffix) field path names in ``msg``."""
-    try:
-        get_field(msg, path)
-        return path
-    except (KeyError, IndexError, TypeError, AttributeError):
-        pass
-    fields = numeric_fields(msg)
-    hits = [f for f in fields if f == path or f.endswith("." + path)]
-    if len(hits) == 1:
-        return hits[0]
-    if len(hits) > 1:
-        raise ConfigError(f"{where}: field {path!r} is ambiguous ({', '.join(hits)})")
-    listing = ", ".join(fields[:24]) + (" ..." if len(fields) > 24 else "")
-    raise TopicNotFoundError(f"{where}: no field {path!r} (numeric fields: {listing})")
-
-
-def _stamp_ns(msg: Any) -> int | None:
-    """``header.stamp`` (ROS 2: sec + nanosec) or ``timestamp`` (protobuf: seconds + nanos)."""
-    for path in ("header.stamp", "timestamp", "stamp"):
-        try:
-            s = get_field(msg, path)
-        except (KeyError, IndexError, TypeError, AttributeError):
-            continue
-        if isinstance(s, dict):
-            sec, nsec = s.get("sec", s.get("seconds")), s.get("nanosec", s.get("nanos", 0))
-        else:
-            sec = getattr(s, "sec", getattr(s, "seconds", None))
-            nsec = getattr(s, "nanosec", getattr(s, "nanos", 0))
-        if sec is not None:
-            return int(sec) * 1_000_000_000 + int(nsec or 0)
-    return None
 
 
 # --------------------------------------------------------------------------- decoding
