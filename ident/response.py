@@ -16,7 +16,7 @@ from ident.errors import UsageError
 from ident.experiment import Experiment
 from ident.model import piecewise_response
 
-__all__ = ["Layout", "model_output", "simulate_experiment"]
+__all__ = ["Layout", "linear_design", "model_output", "simulate_experiment"]
 
 
 class Layout:
@@ -113,6 +113,106 @@ def simulate_experiment(
         if want_jac:
             jac[:, np.arange(k), lay.init.start + np.arange(k)] = 1.0
     return yhat, jac
+
+
+def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> NDArray:
+    """Design matrices of the linear parameters for several candidate tau and dead times.
+
+    For fixed time constants and dead times the model output is linear in the gains
+    and initial states (and is zero when they are zero), so it is ``A @ beta`` with
+    ``beta = theta[[gain..., initial...]]``. This evaluates ``A`` for ``G`` candidates
+    at once, without the tau and dead-time sensitivities that
+    :func:`simulate_experiment` propagates for the full Jacobian: the state at each
+    command change follows the exact per-interval update of
+    :func:`ident.model.piecewise_response`, vectorised over candidates and samples.
+
+    Parameters
+    ----------
+    ex : Experiment
+    lay : Layout
+    tau : ndarray, shape (G, n_tau)
+        Time constants per candidate, s (> 0).
+    shift : ndarray, shape (G, n_shift)
+        Dead times per candidate, s.
+
+    Returns
+    -------
+    ndarray, shape (G, n, k, q)
+        ``q = n_gain + n_init``: the columns of the gains then the initial states.
+    """
+    tau = np.atleast_2d(np.asarray(tau, dtype=float))
+    shift = np.asarray(shift, dtype=float).reshape(tau.shape[0], -1)
+    G, k = tau.shape[0], ex.k
+    ng = lay.n_gain
+    q = ng + lay.n_init
+    n = ex.t.size
+    pos = ex.measured == "position"
+    A = np.zeros((G, n, k, q))
+    ax = np.arange(k)
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        if samples.size == 0:
+            continue
+        m = iv.size
+        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+        T = np.repeat(ex.change_times[iv].astype(float)[None, :], G, axis=0)
+        has_shift = sg >= 0
+        T[:, has_shift] += shift[:, sg[has_shift]]
+        ts = ex.t[samples]
+        T[:, 0] = ts[0]
+        T = np.maximum.accumulate(T, axis=1)
+        TAU = tau[:, tg]  # (G, m)
+        dU = np.zeros((m, k, q))
+        dU[np.arange(m), :, gg] = ex.w[iv]
+        Sv = np.zeros((k, q))
+        Sx = np.zeros((k, q))
+        if ex.offset:
+            if ex.free_initial:
+                Sv[ax, ng + k * (1 + s) + ax] = 1.0
+        elif pos:
+            Sv[ax, ng + s * 2 * k + ax] = 1.0
+            Sx[ax, ng + s * 2 * k + k + ax] = 1.0
+        else:
+            Sv[ax, ng + s * k + ax] = 1.0
+        # states at the (shifted) change times: the exact update across each interval
+        V = np.empty((G, m, k, q))
+        V[:, 0] = Sv
+        if pos:
+            X = np.empty((G, m, k, q))
+            X[:, 0] = Sx
+        if m > 1:
+            span = np.diff(T, axis=1)  # (G, m - 1)
+            E = np.exp(-span / TAU[:, :-1])
+            for j in range(m - 1):
+                dvu = V[:, j] - dU[j]
+                e = E[:, j, None, None]
+                V[:, j + 1] = dU[j] + dvu * e
+                if pos:
+                    X[:, j + 1] = (
+                        X[:, j]
+                        + dU[j] * span[:, j, None, None]
+                        + dvu * (TAU[:, j] * (1.0 - E[:, j]))[:, None, None]
+                    )
+        # the interval of each sample (samples at a change time belong to the new one)
+        J = np.empty((G, ts.size), dtype=np.intp)
+        for g in range(G):
+            J[g] = np.searchsorted(T[g, 1:], ts, side="right")
+        rows = np.arange(G)[:, None]
+        h = ts[None, :] - T[rows, J]  # (G, ns)
+        tj = TAU[rows, J]
+        e = np.exp(-h / tj)[..., None, None]
+        Vj = V[rows, J]
+        Uj = dU[J]
+        out = Uj + (Vj - Uj) * e
+        if pos:
+            out = (
+                X[rows, J] + Uj * h[..., None, None] + (Vj - Uj) * (tj[..., None, None] * (1.0 - e))
+            )
+        A[:, samples] = out
+    if ex.offset:
+        A[:, :, ax, ng + ax] = 1.0
+    return A
 
 
 def model_output(
