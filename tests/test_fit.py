@@ -180,3 +180,80 @@ def test_second_order_weights_have_their_own_field():
     assert second.tau_s.size == 2
     assert second.x[second.names.index("mix[0]")] == second.mix[0]
     assert second.n_params == second.x.size == len(second.names)
+
+
+def _experiment_variants():
+    """Velocity with a dead time, position, and an offset process with a free start."""
+    t = np.linspace(0.0, 20.0, 81)
+    w = [[0.0, 0.0], [1.0, -0.5], [0.3, 0.8], [-1.0, 0.2]]
+    T = [0.0, 2.0, 7.5, 13.0]
+    ex_v = step_experiment(t, np.zeros((t.size, 2)), T, w, shift=(0.0, 1.5), groups=[0, 0, 1, 1])
+    ex_x = step_experiment(t, np.zeros((t.size, 2)), T, w, measured="position")
+    base = step_experiment(t, np.zeros((t.size, 2)), T, w, groups=[0, 1, 1, 0])
+    fields = {f: getattr(base, f) for f in base.__dataclass_fields__}
+    ex_o = Experiment(**{**fields, "offset": True, "free_initial": True})
+    return ex_v, ex_x, ex_o
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_linear_design_is_the_jacobian_of_the_linear_parameters(which):
+    # the cheap design matrix of the starting point must equal the columns of the full
+    # forward-sensitivity Jacobian, and A @ beta the simulated output
+    from ident.fit import _linear_columns
+    from ident.response import Layout, linear_design, simulate_experiment
+
+    ex = _experiment_variants()[which]
+    lay = Layout(ex)
+    rng = np.random.default_rng(which)
+    cols = _linear_columns(lay)
+    taus = rng.uniform(0.5, 4.0, size=(3, lay.n_tau))
+    shifts = rng.uniform(0.0, 1.5, size=(3, lay.n_shift))
+    A = linear_design(ex, lay, taus, shifts)
+    for g in range(3):
+        theta = np.zeros(lay.p)
+        theta[lay.tau], theta[lay.shift] = taus[g], shifts[g]
+        theta[cols] = rng.normal(0.0, 100.0, size=cols.size)
+        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        np.testing.assert_allclose(A[g], J[..., cols], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(A[g] @ theta[cols], yhat, rtol=1e-11, atol=1e-9)
+
+
+def test_coarse_to_fine_search_finds_the_grid_minimum():
+    from ident.fit import _grid_argmin
+
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 17, 40, 41):
+        for _ in range(20):
+            centre = rng.uniform(-0.2, 1.2) * (n - 1)
+            values = np.abs(np.arange(n) - centre) ** rng.uniform(0.5, 3.0) + 1.0
+            calls = []
+
+            def f(idx, values=values, calls=calls):
+                calls.append(idx)
+                return values[idx]
+
+            i, v = _grid_argmin(f, n)
+            assert i == int(np.argmin(values)) and v == values.min()
+            evaluated = np.concatenate(calls)
+            assert evaluated.size == np.unique(evaluated).size  # no point twice
+            assert evaluated.size <= max(n, 1) and (n < 40 or evaluated.size <= 20)
+    # ties go to the lowest index, as the exhaustive search did
+    assert _grid_argmin(lambda idx: np.ones(idx.size), 40)[0] == 0
+
+
+def test_new_start_gives_the_old_estimates(tmp_path):
+    # benchmarks/bench_fit.py keeps the old starting point (a grid of full
+    # simulations); every experiment of the seed fleet and of noisy simulated ships
+    # must end at the same estimates from both starts (1e-9 relative)
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_fit.py"
+    spec = importlib.util.spec_from_file_location("bench_fit", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rows = bench.compare([bench.SEED_FLEET, *bench.noisy_logs(tmp_path, quick=True)], floor=False)
+    assert len(rows) >= 40 + 8
+    assert all(r["success"] == (True, True) for r in rows)
+    bad = [r for r in rows if r["worst"] > 1.0 or r["worst_se"] > 1.0]
+    assert not bad, bad
