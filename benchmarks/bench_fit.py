@@ -186,7 +186,7 @@ def compare(paths, *, floor=True):
             worst = float(np.max(np.abs(b.x - a.x) / tol)) if a.x.size else 0.0
             moved = math.nan
             if floor and a.x.size:
-                moved = float(np.max(np.abs(c.x - a.x) / np.maximum(np.abs(a.x), 1e-300)))
+                moved = float(np.max(np.abs(c.x - a.x) / tol))
             sa, sb = np.sqrt(np.diag(a.cov_array)), np.sqrt(np.diag(b.cov_array))
             ok = np.isfinite(sa) & (sa > 1e-6 * scale)
             worst_se = (
@@ -249,8 +249,8 @@ def main(argv=None):
         f" x tolerance ({SE_RTOL:g})"
     )
     print(
-        "  for scale: the old start moved by 1e-12 relative changes a parameter by up to "
-        f"{max(r['floor'] for r in rows):.2g} of its own value (termination of least_squares)"
+        "  for scale: the old start moved by 1e-12 relative gives up to "
+        f"{max(r['floor'] for r in rows):.3g} x tolerance (termination of least_squares alone)"
     )
     print(f"  nfev old {sum(r['nfev_old'] for r in rows)}, new {sum(r['nfev_new'] for r in rows)}")
     for r in bad:
