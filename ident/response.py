@@ -5,6 +5,10 @@ its Jacobian, for a parameter vector laid out as :class:`Layout` says
 (``[tau..., gain..., shift..., initial...]``, the order of
 :meth:`~ident.experiment.Experiment.parameter_names`); the fitter and the fit
 result both use it. The response itself is :func:`ident.model.piecewise_response`.
+:func:`linear_design` gives, for many candidate time constants and dead times at
+once, the design matrix of the parameters the output is linear in (gains, initial
+states): the fitter's starting point and its profile likelihood need only that, not
+the full Jacobian.
 """
 
 from __future__ import annotations
