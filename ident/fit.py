@@ -79,7 +79,7 @@ def _linear_solve(
 
 def _linear_columns(lay: Layout) -> NDArray:
     """Indices of the gains and initial states in the parameter vector."""
-    return np.r_[np.arange(lay.gain.start, lay.gain.stop), np.arange(lay.init.start, lay.init.stop)]
+    return lay.linear
 
 
 def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: NDArray) -> NDArray:

@@ -41,6 +41,10 @@ class Layout:
         self.shift = slice(a, a + self.n_shift)
         self.init = slice(a + self.n_shift, a + self.n_shift + self.n_init)
         self.p = a + self.n_shift + self.n_init
+        #: indices of the parameters the output is linear in: gains, initial states
+        self.linear = np.r_[
+            np.arange(self.gain.start, self.gain.stop), np.arange(*self.init.indices(self.p))
+        ]
 
 
 def simulate_experiment(
@@ -153,32 +157,13 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
     pos = ex.measured == "position"
     A = np.zeros((G, n, k, q))
     ax = np.arange(k)
-    for s in range(ex.n_stretch):
-        iv = np.flatnonzero(ex.interval_stretch == s)
-        samples = np.flatnonzero(ex.sample_stretch == s)
-        if samples.size == 0:
-            continue
-        m = iv.size
-        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
-        T = np.repeat(ex.change_times[iv].astype(float)[None, :], G, axis=0)
-        has_shift = sg >= 0
+    for samples, ts, tg, sg, has_shift, T0, dU, Sv, Sx in _design_parts(ex, lay):
+        m = T0.size
+        T = np.repeat(T0[None, :], G, axis=0)
         T[:, has_shift] += shift[:, sg[has_shift]]
-        ts = ex.t[samples]
         T[:, 0] = ts[0]
         T = np.maximum.accumulate(T, axis=1)
         TAU = tau[:, tg]  # (G, m)
-        dU = np.zeros((m, k, q))
-        dU[np.arange(m), :, gg] = ex.w[iv]
-        Sv = np.zeros((k, q))
-        Sx = np.zeros((k, q))
-        if ex.offset:
-            if ex.free_initial:
-                Sv[ax, ng + k * (1 + s) + ax] = 1.0
-        elif pos:
-            Sv[ax, ng + s * 2 * k + ax] = 1.0
-            Sx[ax, ng + s * 2 * k + k + ax] = 1.0
-        else:
-            Sv[ax, ng + s * k + ax] = 1.0
         # states at the (shifted) change times: the exact update across each interval
         V = np.empty((G, m, k, q))
         V[:, 0] = Sv
@@ -217,6 +202,44 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
     if ex.offset:
         A[:, :, ax, ng + ax] = 1.0
     return A
+
+
+def _design_parts(ex: Experiment, lay: Layout) -> list[tuple]:
+    """Per stretch, what :func:`linear_design` needs that no parameter changes.
+
+    Kept on ``lay`` (one layout serves one experiment through a fit or a profile).
+    """
+    cached = getattr(lay, "_design_parts", None)
+    if cached is not None and cached[0] is ex:
+        return cached[1]
+    k, ng = ex.k, lay.n_gain
+    q = ng + lay.n_init
+    pos = ex.measured == "position"
+    ax = np.arange(k)
+    parts = []
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        if samples.size == 0:
+            continue
+        m = iv.size
+        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+        dU = np.zeros((m, k, q))
+        dU[np.arange(m), :, gg] = ex.w[iv]
+        Sv = np.zeros((k, q))
+        Sx = np.zeros((k, q))
+        if ex.offset:
+            if ex.free_initial:
+                Sv[ax, ng + k * (1 + s) + ax] = 1.0
+        elif pos:
+            Sv[ax, ng + s * 2 * k + ax] = 1.0
+            Sx[ax, ng + s * 2 * k + k + ax] = 1.0
+        else:
+            Sv[ax, ng + s * k + ax] = 1.0
+        T0 = ex.change_times[iv].astype(float)
+        parts.append((samples, ex.t[samples], tg, sg, sg >= 0, T0, dU, Sv, Sx))
+    lay._design_parts = (ex, parts)
+    return parts
 
 
 def model_output(
