@@ -60,19 +60,12 @@ def simulate_experiment(
     yhat = np.empty((n, k))
     jac = np.zeros((n, k, p)) if want_jac else None
     pos = ex.measured == "position"
-    for s in range(ex.n_stretch):
-        iv = np.flatnonzero(ex.interval_stretch == s)
-        samples = np.flatnonzero(ex.sample_stretch == s)
-        if samples.size == 0:
-            continue
-        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
-        T = ex.change_times[iv].astype(float).copy()
-        has_shift = sg >= 0
+    for s, samples, ts, tg, gg, sg, has_shift, T0, W in _sim_parts(ex, lay):
+        T = T0.copy()
         T[has_shift] += shift[sg[has_shift]]
-        T[0] = ex.t[samples[0]]
+        T[0] = ts[0]
         # a dead time may push a change past the next one only if bounds allow it
         T = np.maximum.accumulate(T)
-        W = ex.w[iv]
         U = W * gain[gg][:, None]
         if ex.offset:
             v0 = init[k * (1 + s) : k * (2 + s)] if ex.free_initial else np.zeros(k)
@@ -84,34 +77,8 @@ def simulate_experiment(
         else:
             v0 = init[s * k : (s + 1) * k]
             x0 = None
-        sens = None
-        if want_jac:
-            m = iv.size
-            dU = np.zeros((m, k, p))
-            dU[np.arange(m), :, lay.n_tau + gg] = W
-            dTAU = np.zeros((m, p))
-            dTAU[np.arange(m), tg] = 1.0
-            dshift = np.zeros((m, p))
-            rows = np.flatnonzero(has_shift)
-            rows = rows[rows > 0]
-            dshift[rows, lay.shift.start + sg[rows]] = 1.0
-            Sv = np.zeros((k, p))
-            Sx = np.zeros((k, p))
-            if ex.offset and ex.free_initial:
-                base = lay.init.start + k * (1 + s)
-                Sv[np.arange(k), base + np.arange(k)] = 1.0
-            if not ex.offset:
-                if pos:
-                    base = lay.init.start + s * 2 * k
-                    Sv[np.arange(k), base + np.arange(k)] = 1.0
-                    Sx[np.arange(k), base + k + np.arange(k)] = 1.0
-                else:
-                    base = lay.init.start + s * k
-                    Sv[np.arange(k), base + np.arange(k)] = 1.0
-            sens = {"u": dU, "tau": dTAU, "shift": dshift, "v0": Sv}
-            if pos:
-                sens["x0"] = Sx
-        out = piecewise_response(ex.t[samples], T, U, tau[tg], v0, x0, sensitivities=sens)
+        sens = _sensitivity_seeds(ex, lay, s) if want_jac else None
+        out = piecewise_response(ts, T, U, tau[tg], v0, x0, sensitivities=sens)
         key = "x" if pos else "v"
         yhat[samples] = out[key]
         if want_jac:
@@ -121,6 +88,70 @@ def simulate_experiment(
         if want_jac:
             jac[:, np.arange(k), lay.init.start + np.arange(k)] = 1.0
     return yhat, jac
+
+
+def _sim_parts(ex: Experiment, lay: Layout) -> list[tuple]:
+    """Per stretch, the parts of :func:`simulate_experiment` no parameter changes.
+
+    Kept on ``lay`` (one layout serves one experiment through a fit).
+    """
+    cached = getattr(lay, "_sim_parts", None)
+    if cached is not None and cached[0] is ex:
+        return cached[1]
+    parts = []
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        if samples.size == 0:
+            continue
+        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+        T0 = ex.change_times[iv].astype(float)
+        parts.append((s, samples, ex.t[samples], tg, gg, sg, sg >= 0, T0, ex.w[iv]))
+    lay._sim_parts = (ex, parts)
+    lay._sens_seeds = {}
+    return parts
+
+
+def _sensitivity_seeds(ex: Experiment, lay: Layout, s: int) -> dict[str, NDArray]:
+    """The forward-sensitivity seeds of stretch ``s`` (they do not depend on theta)."""
+    seeds = lay._sens_seeds.get(s)
+    if seeds is not None:
+        return seeds
+    k, p = ex.k, lay.p
+    pos = ex.measured == "position"
+    iv = np.flatnonzero(ex.interval_stretch == s)
+    tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+    has_shift = sg >= 0
+    W = ex.w[iv]
+    m = iv.size
+    dU = np.zeros((m, k, p))
+    dU[np.arange(m), :, lay.n_tau + gg] = W
+    dTAU = np.zeros((m, p))
+    dTAU[np.arange(m), tg] = 1.0
+    dshift = np.zeros((m, p))
+    rows = np.flatnonzero(has_shift)
+    rows = rows[rows > 0]
+    dshift[rows, lay.shift.start + sg[rows]] = 1.0
+    Sv = np.zeros((k, p))
+    Sx = np.zeros((k, p))
+    if ex.offset and ex.free_initial:
+        base = lay.init.start + k * (1 + s)
+        Sv[np.arange(k), base + np.arange(k)] = 1.0
+    if not ex.offset:
+        if pos:
+            base = lay.init.start + s * 2 * k
+            Sv[np.arange(k), base + np.arange(k)] = 1.0
+            Sx[np.arange(k), base + k + np.arange(k)] = 1.0
+        else:
+            base = lay.init.start + s * k
+            Sv[np.arange(k), base + np.arange(k)] = 1.0
+    seeds = {"u": dU, "tau": dTAU, "shift": dshift, "v0": Sv}
+    if pos:
+        seeds["x0"] = Sx
+    for arr in seeds.values():
+        arr.setflags(write=False)
+    lay._sens_seeds[s] = seeds
+    return seeds
 
 
 def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> NDArray:
