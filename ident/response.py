@@ -5,6 +5,10 @@ its Jacobian, for a parameter vector laid out as :class:`Layout` says
 (``[tau..., gain..., shift..., initial...]``, the order of
 :meth:`~ident.experiment.Experiment.parameter_names`); the fitter and the fit
 result both use it. The response itself is :func:`ident.model.piecewise_response`.
+:func:`linear_design` gives, for many candidate time constants and dead times at
+once, the design matrix of the parameters the output is linear in (gains, initial
+states): the fitter's starting point and its profile likelihood need only that, not
+the full Jacobian.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from ident.errors import UsageError
 from ident.experiment import Experiment
 from ident.model import piecewise_response
 
-__all__ = ["Layout", "model_output", "simulate_experiment"]
+__all__ = ["Layout", "linear_design", "model_output", "simulate_experiment"]
 
 
 class Layout:
@@ -37,6 +41,10 @@ class Layout:
         self.shift = slice(a, a + self.n_shift)
         self.init = slice(a + self.n_shift, a + self.n_shift + self.n_init)
         self.p = a + self.n_shift + self.n_init
+        #: indices of the parameters the output is linear in: gains, initial states
+        self.linear = np.r_[
+            np.arange(self.gain.start, self.gain.stop), np.arange(*self.init.indices(self.p))
+        ]
 
 
 def simulate_experiment(
@@ -52,19 +60,12 @@ def simulate_experiment(
     yhat = np.empty((n, k))
     jac = np.zeros((n, k, p)) if want_jac else None
     pos = ex.measured == "position"
-    for s in range(ex.n_stretch):
-        iv = np.flatnonzero(ex.interval_stretch == s)
-        samples = np.flatnonzero(ex.sample_stretch == s)
-        if samples.size == 0:
-            continue
-        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
-        T = ex.change_times[iv].astype(float).copy()
-        has_shift = sg >= 0
+    for s, samples, ts, tg, gg, sg, has_shift, T0, W in _sim_parts(ex, lay):
+        T = T0.copy()
         T[has_shift] += shift[sg[has_shift]]
-        T[0] = ex.t[samples[0]]
+        T[0] = ts[0]
         # a dead time may push a change past the next one only if bounds allow it
         T = np.maximum.accumulate(T)
-        W = ex.w[iv]
         U = W * gain[gg][:, None]
         if ex.offset:
             v0 = init[k * (1 + s) : k * (2 + s)] if ex.free_initial else np.zeros(k)
@@ -76,34 +77,8 @@ def simulate_experiment(
         else:
             v0 = init[s * k : (s + 1) * k]
             x0 = None
-        sens = None
-        if want_jac:
-            m = iv.size
-            dU = np.zeros((m, k, p))
-            dU[np.arange(m), :, lay.n_tau + gg] = W
-            dTAU = np.zeros((m, p))
-            dTAU[np.arange(m), tg] = 1.0
-            dshift = np.zeros((m, p))
-            rows = np.flatnonzero(has_shift)
-            rows = rows[rows > 0]
-            dshift[rows, lay.shift.start + sg[rows]] = 1.0
-            Sv = np.zeros((k, p))
-            Sx = np.zeros((k, p))
-            if ex.offset and ex.free_initial:
-                base = lay.init.start + k * (1 + s)
-                Sv[np.arange(k), base + np.arange(k)] = 1.0
-            if not ex.offset:
-                if pos:
-                    base = lay.init.start + s * 2 * k
-                    Sv[np.arange(k), base + np.arange(k)] = 1.0
-                    Sx[np.arange(k), base + k + np.arange(k)] = 1.0
-                else:
-                    base = lay.init.start + s * k
-                    Sv[np.arange(k), base + np.arange(k)] = 1.0
-            sens = {"u": dU, "tau": dTAU, "shift": dshift, "v0": Sv}
-            if pos:
-                sens["x0"] = Sx
-        out = piecewise_response(ex.t[samples], T, U, tau[tg], v0, x0, sensitivities=sens)
+        sens = _sensitivity_seeds(ex, lay, s) if want_jac else None
+        out = piecewise_response(ts, T, U, tau[tg], v0, x0, sensitivities=sens)
         key = "x" if pos else "v"
         yhat[samples] = out[key]
         if want_jac:
@@ -113,6 +88,189 @@ def simulate_experiment(
         if want_jac:
             jac[:, np.arange(k), lay.init.start + np.arange(k)] = 1.0
     return yhat, jac
+
+
+def _sim_parts(ex: Experiment, lay: Layout) -> list[tuple]:
+    """Per stretch, the parts of :func:`simulate_experiment` no parameter changes.
+
+    Kept on ``lay`` (one layout serves one experiment through a fit).
+    """
+    cached = getattr(lay, "_sim_parts", None)
+    if cached is not None and cached[0] is ex:
+        return cached[1]
+    parts = []
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        if samples.size == 0:
+            continue
+        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+        T0 = ex.change_times[iv].astype(float)
+        parts.append((s, samples, ex.t[samples], tg, gg, sg, sg >= 0, T0, ex.w[iv]))
+    lay._sim_parts = (ex, parts)
+    lay._sens_seeds = {}
+    return parts
+
+
+def _sensitivity_seeds(ex: Experiment, lay: Layout, s: int) -> dict[str, NDArray]:
+    """The forward-sensitivity seeds of stretch ``s`` (they do not depend on theta)."""
+    seeds = lay._sens_seeds.get(s)
+    if seeds is not None:
+        return seeds
+    k, p = ex.k, lay.p
+    pos = ex.measured == "position"
+    iv = np.flatnonzero(ex.interval_stretch == s)
+    tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+    has_shift = sg >= 0
+    W = ex.w[iv]
+    m = iv.size
+    dU = np.zeros((m, k, p))
+    dU[np.arange(m), :, lay.n_tau + gg] = W
+    dTAU = np.zeros((m, p))
+    dTAU[np.arange(m), tg] = 1.0
+    dshift = np.zeros((m, p))
+    rows = np.flatnonzero(has_shift)
+    rows = rows[rows > 0]
+    dshift[rows, lay.shift.start + sg[rows]] = 1.0
+    Sv = np.zeros((k, p))
+    Sx = np.zeros((k, p))
+    if ex.offset and ex.free_initial:
+        base = lay.init.start + k * (1 + s)
+        Sv[np.arange(k), base + np.arange(k)] = 1.0
+    if not ex.offset:
+        if pos:
+            base = lay.init.start + s * 2 * k
+            Sv[np.arange(k), base + np.arange(k)] = 1.0
+            Sx[np.arange(k), base + k + np.arange(k)] = 1.0
+        else:
+            base = lay.init.start + s * k
+            Sv[np.arange(k), base + np.arange(k)] = 1.0
+    seeds = {"u": dU, "tau": dTAU, "shift": dshift, "v0": Sv}
+    if pos:
+        seeds["x0"] = Sx
+    for arr in seeds.values():
+        arr.setflags(write=False)
+    lay._sens_seeds[s] = seeds
+    return seeds
+
+
+def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> NDArray:
+    """Design matrices of the linear parameters for several candidate tau and dead times.
+
+    For fixed time constants and dead times the model output is linear in the gains
+    and initial states (and is zero when they are zero), so it is ``A @ beta`` with
+    ``beta = theta[[gain..., initial...]]``. This evaluates ``A`` for ``G`` candidates
+    at once, without the tau and dead-time sensitivities that
+    :func:`simulate_experiment` propagates for the full Jacobian: the state at each
+    command change follows the exact per-interval update of
+    :func:`ident.model.piecewise_response`, vectorised over candidates and samples.
+
+    Parameters
+    ----------
+    ex : Experiment
+    lay : Layout
+    tau : ndarray, shape (G, n_tau)
+        Time constants per candidate, s (> 0).
+    shift : ndarray, shape (G, n_shift)
+        Dead times per candidate, s.
+
+    Returns
+    -------
+    ndarray, shape (G, n, k, q)
+        ``q = n_gain + n_init``: the columns of the gains then the initial states.
+    """
+    tau = np.atleast_2d(np.asarray(tau, dtype=float))
+    shift = np.asarray(shift, dtype=float).reshape(tau.shape[0], -1)
+    G, k = tau.shape[0], ex.k
+    ng = lay.n_gain
+    q = ng + lay.n_init
+    n = ex.t.size
+    pos = ex.measured == "position"
+    A = np.zeros((G, n, k, q))
+    ax = np.arange(k)
+    for samples, ts, tg, sg, has_shift, T0, dU, Sv, Sx in _design_parts(ex, lay):
+        m = T0.size
+        T = np.repeat(T0[None, :], G, axis=0)
+        T[:, has_shift] += shift[:, sg[has_shift]]
+        T[:, 0] = ts[0]
+        T = np.maximum.accumulate(T, axis=1)
+        TAU = tau[:, tg]  # (G, m)
+        # states at the (shifted) change times: the exact update across each interval
+        V = np.empty((G, m, k, q))
+        V[:, 0] = Sv
+        if pos:
+            X = np.empty((G, m, k, q))
+            X[:, 0] = Sx
+        if m > 1:
+            span = np.diff(T, axis=1)  # (G, m - 1)
+            E = np.exp(-span / TAU[:, :-1])
+            for j in range(m - 1):
+                dvu = V[:, j] - dU[j]
+                e = E[:, j, None, None]
+                V[:, j + 1] = dU[j] + dvu * e
+                if pos:
+                    X[:, j + 1] = (
+                        X[:, j]
+                        + dU[j] * span[:, j, None, None]
+                        + dvu * (TAU[:, j] * (1.0 - E[:, j]))[:, None, None]
+                    )
+        # the interval of each sample (samples at a change time belong to the new one)
+        J = np.empty((G, ts.size), dtype=np.intp)
+        for g in range(G):
+            J[g] = np.searchsorted(T[g, 1:], ts, side="right")
+        rows = np.arange(G)[:, None]
+        h = ts[None, :] - T[rows, J]  # (G, ns)
+        tj = TAU[rows, J]
+        e = np.exp(-h / tj)[..., None, None]
+        Vj = V[rows, J]
+        Uj = dU[J]
+        out = Uj + (Vj - Uj) * e
+        if pos:
+            out = (
+                X[rows, J] + Uj * h[..., None, None] + (Vj - Uj) * (tj[..., None, None] * (1.0 - e))
+            )
+        A[:, samples] = out
+    if ex.offset:
+        A[:, :, ax, ng + ax] = 1.0
+    return A
+
+
+def _design_parts(ex: Experiment, lay: Layout) -> list[tuple]:
+    """Per stretch, what :func:`linear_design` needs that no parameter changes.
+
+    Kept on ``lay`` (one layout serves one experiment through a fit or a profile).
+    """
+    cached = getattr(lay, "_design_parts", None)
+    if cached is not None and cached[0] is ex:
+        return cached[1]
+    k, ng = ex.k, lay.n_gain
+    q = ng + lay.n_init
+    pos = ex.measured == "position"
+    ax = np.arange(k)
+    parts = []
+    for s in range(ex.n_stretch):
+        iv = np.flatnonzero(ex.interval_stretch == s)
+        samples = np.flatnonzero(ex.sample_stretch == s)
+        if samples.size == 0:
+            continue
+        m = iv.size
+        tg, gg, sg = ex.tau_group[iv], ex.gain_group[iv], ex.shift_group[iv]
+        dU = np.zeros((m, k, q))
+        dU[np.arange(m), :, gg] = ex.w[iv]
+        Sv = np.zeros((k, q))
+        Sx = np.zeros((k, q))
+        if ex.offset:
+            if ex.free_initial:
+                Sv[ax, ng + k * (1 + s) + ax] = 1.0
+        elif pos:
+            Sv[ax, ng + s * 2 * k + ax] = 1.0
+            Sx[ax, ng + s * 2 * k + k + ax] = 1.0
+        else:
+            Sv[ax, ng + s * k + ax] = 1.0
+        T0 = ex.change_times[iv].astype(float)
+        parts.append((samples, ex.t[samples], tg, sg, sg >= 0, T0, dU, Sv, Sx))
+    lay._design_parts = (ex, parts)
+    return parts
 
 
 def model_output(
