@@ -97,7 +97,10 @@ def _fit_candidates(
         ex, used, segments = seg.build_experiment(t, y, measured, tl)
         if ex is None:
             continue
-        res = fit_experiment(ex, robust=robust)
+        # plain errors while choosing: a losing timing model's structured residuals
+        # must not cost an autocorrelation-consistent refit
+        many = len(candidates) > 1
+        res = fit_experiment(ex, robust=robust, stderr="jacobian" if many else "auto")
         if not np.isfinite(res.sse):
             continue
         score = res.bic if res.sse > 0 else -math.inf
@@ -106,6 +109,12 @@ def _fit_candidates(
     if best is None:
         raise InsufficientDataError("no state samples after the first command")
     _, tl, ex, used, segments, res = best
+    if len(candidates) > 1 and res.success:  # the winner's errors, widened where needed
+        taus = np.asarray(res.tau_s, dtype=float)
+        taus = taus[np.isfinite(taus) & (taus > 0)]
+        again = fit_experiment(ex, robust=robust, tau_grid=np.unique(taus) if taus.size else None)
+        if np.isfinite(again.sse):
+            res = again
     return tl, ex, used, segments, res
 
 
