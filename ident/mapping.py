@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from ident._dist import DISTRIBUTION, install_hint
 from ident.errors import (
     ConfigError,
     EntityNotFoundError,
@@ -52,9 +53,7 @@ __all__ = [
     "resolve_preset",
 ]
 
-#: The name ident is installed under (``pip install 'ident[ros]'``).
-DISTRIBUTION = "ident"
-_ROS_HINT = f"pip install '{DISTRIBUTION}[ros]'"
+_ROS_HINT = install_hint("ros")
 
 #: Encodings this module decodes.
 ENCODINGS = ("cdr", "protobuf", "json")

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ident._dist import install_hint
 from ident.errors import ConfigError, LogReadError, SchemaMismatchError, TopicNotFoundError
 
 __all__ = [
@@ -43,7 +44,7 @@ _DECIMAL_COMMA = re.compile(r"^[+-]?\d+,\d+(?:[eE][+-]?\d+)?$")
 _DECIMAL_POINT = re.compile(r"^[+-]?\d*\.\d+(?:[eE][+-]?\d+)?$")
 _UNIT = re.compile(r"^(?P<name>.*?\S)\s*(?:\[(?P<u1>[^\[\]]*)\]|\((?P<u2>[^()]*)\))$")
 _SNIFF_BYTES = 1 << 16
-_PARQUET_HINT = "pip install 'ident[parquet]' (pyarrow)"
+_PARQUET_HINT = f"{install_hint('parquet')} (pyarrow)"
 
 
 def is_table_path(path: str | os.PathLike) -> bool:

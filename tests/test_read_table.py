@@ -200,7 +200,7 @@ def test_parquet_without_pyarrow_is_one_line(tmp_path, monkeypatch):
         with pytest.raises(LogReadError) as info:
             read_table(tmp_path / name, time="t", input="u", output="y")
         assert str(info.value) == (
-            f"{tmp_path / name}: reading {kind} needs pyarrow: pip install 'ident[parquet]' "
+            f"{tmp_path / name}: reading {kind} needs pyarrow: pip install 'ident-sysid[parquet]' "
             "(pyarrow)"
         )
 

@@ -210,6 +210,6 @@ def test_parquet_table(tmp_path, capsys, monkeypatch):
     _, err = capsys.readouterr()
     assert code == 2
     assert err == (
-        f"ident: error: {path}: reading Parquet needs pyarrow: pip install 'ident[parquet]' "
+        f"ident: error: {path}: reading Parquet needs pyarrow: pip install 'ident-sysid[parquet]' "
         "(pyarrow)\n"
     )
