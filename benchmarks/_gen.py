@@ -1,4 +1,4 @@
-"""Fast, seeded fleet recordings for the benchmarks (valid ident logs, SPEC section 4).
+"""Fast, seeded fleet recordings for the benchmarks (valid ident logs, docs/log-format.md).
 
 :func:`ident.simulate.simulate` moves ships one entity at a time and writes each
 message through :class:`ident.write.LogWriter`; that is right for the sample logs

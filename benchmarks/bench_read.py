@@ -3,7 +3,7 @@
 Usage (from the repository root)::
 
     python benchmarks/bench_read.py                       # 200 k messages, 3 repetitions
-    python benchmarks/bench_read.py --messages 2000000    # the SPEC's 2 M-message log
+    python benchmarks/bench_read.py --messages 2000000    # the 2 M-message log
     python benchmarks/bench_read.py --conformance DIR     # conformance files elsewhere
 
 Four measurements, printed as Markdown:

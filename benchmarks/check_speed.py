@@ -1,4 +1,4 @@
-"""Check time against fit time per ship (SPEC section 8: a check costs at most ~2x its fit).
+"""Check time against fit time per ship (target: a check costs at most ~2x its fit).
 
 For every entity of a log (default ``logs/seed_fleet.mcap``, noise-free) and of a
 simulated noisy fleet (the false-alarm benchmark's good ships), times

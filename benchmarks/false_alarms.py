@@ -7,7 +7,7 @@ each to an MCAP log, reads and identifies it, and validates it at the default
 thresholds (the positions go to the integration-scheme check). Prints the fraction of
 ships failing any check, with a 95 % upper confidence bound, and which checks failed.
 
-The SPEC's target: at most 2 % of good ships fail any check.
+The target (docs/checks.md): at most about 2 % of good ships fail any check.
 
 Usage::
 

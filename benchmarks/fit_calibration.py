@@ -2,7 +2,7 @@
 
 Two studies, each measured in one run (not a timed test):
 
-1. SPEC section 5's case -- a 2.3 s tau step from rest, 10 Hz, 5 m/s noise -- fitted
+1. The efficiency case -- a 2.3 s tau step from rest, 10 Hz, 5 m/s noise -- fitted
    with :func:`ident.fit.fit_experiment`. The Cramér–Rao bound is
    ``sigma^2 [(J^T J)^-1]_tau`` with J the model's Jacobian at the truth for the
    parameters the fit estimates (tau, VMAX, initial velocity): white Gaussian noise
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     out = io.StringIO()
     a = spec_case(args.runs, args.seed)
-    print("SPEC section 5 case (2.3 s tau step, 10 Hz, 5 m/s noise):", file=out)
+    print("Efficiency case (2.3 s tau step, 10 Hz, 5 m/s noise):", file=out)
     for k, v in a.items():
         print(f"  {k:22s} {v:.4g}", file=out)
     b = pipeline_case(args.pipeline_runs, args.seed)

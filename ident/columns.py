@@ -20,7 +20,7 @@ one scatter of the state rows, 1000 frames as views) 0.8 s.
 
 The fast decoder accepts a strict subset of what the general path
 (:func:`ident.read._log_from_messages`, Python's ``json`` over every payload) accepts:
-standard JSON with the field types of SPEC section 4. Anything else -- a payload that
+standard JSON with the field types of docs/log-format.md. Anything else -- a payload that
 is not such an object, the non-standard ``NaN`` / ``Infinity``, a number beyond the
 float range, a missing required field, a channel the data section has not defined
 when its first message arrives -- raises :class:`Fallback` before anything is warned

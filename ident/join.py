@@ -1,4 +1,4 @@
-"""One recording in several files: rotated logs joined per entity (SPEC section 2.1).
+"""One recording in several files: rotated logs joined per entity (docs/simulate.md).
 
 Recorders split a long recording into files by size or time; a flight may start in
 one file and end in the next, with the attributes repeated at the top of each. Files

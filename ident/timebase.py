@@ -1,4 +1,4 @@
-"""Simulation time of a tick-rate log whose server was under time dilation (SPEC 2.1).
+"""Simulation time of a tick-rate log whose server was under time dilation (docs/simulate.md).
 
 Under load a server slows its clock: each tick still advances the simulation by one
 tick (EVE: 1 s) but takes up to 10 s of wall time, and a recorder that logs wall-clock

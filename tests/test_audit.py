@@ -1,4 +1,5 @@
-"""The audit of every reported number (issue 9 item 5, SPEC section 3).
+"""The audit of every reported number (issue 9 item 5; what can be
+recovered from what: docs/model.md).
 
 Edge-case logs (noise-free and noisy flights, a single segment, a ramp that never
 settles, a cut recording, the parts of a rotated recording -- one blind, one starting

@@ -1,5 +1,5 @@
-"""Bad input through the CLI (SPEC section 7): exit 2, one line naming the file and
-the problem, no traceback, nothing half-written; data faults reported, never dropped."""
+"""Bad input through the CLI (docs/exit-codes.md): exit 2, one line naming the file
+and the problem, no traceback, nothing half-written; data faults reported, never dropped."""
 
 from __future__ import annotations
 

@@ -95,7 +95,7 @@ def test_analytic_jacobian_matches_finite_differences():
 
 
 def monte_carlo(n_runs, seed):
-    """SPEC section 5's case: a 2.3 s tau step from rest at 10 Hz with 5 m/s noise."""
+    """The efficiency case: a 2.3 s tau step from rest at 10 Hz with 5 m/s noise."""
     tau, vmax, sigma = 2.3, 441.0, 5.0
     t = np.arange(0.0, 15.0, 0.1)
     clean = vmax * (1.0 - np.exp(-t / tau))

@@ -1,4 +1,4 @@
-"""Fuzzing: hostile input gets an IdentError, never anything else (SPEC section 7).
+"""Fuzzing: hostile input gets an IdentError, never anything else (docs/exit-codes.md).
 
 Property-based (hypothesis) mutations of the sample logs of ``tests/fuzz/seeds.py``
 (byte flips, truncations, insertions, corrupted length fields) and hostile JSON
@@ -621,7 +621,7 @@ def test_huge_speed_fraction_does_not_hang(tmp_path, value):
 
 @pytest.mark.parametrize("value", [2.0, -0.5, 1e20])
 def test_speed_fraction_outside_0_1_is_not_silent(workdir, value):
-    """SPEC section 4: speed_fraction is in [0, 1]. Found by fuzzing: 2.0, -0.5 and
+    """docs/log-format.md: speed_fraction is in [0, 1]. Found by fuzzing: 2.0, -0.5 and
     1e20 were fitted silently (VMAX scaled by 1/f). Either refuse the log naming the
     field, or say so in the result."""
     path = _write(workdir, _huge_speed_fraction(value))

@@ -326,8 +326,9 @@ def test_piecewise_shift_of_the_first_change_time():
     )
 
 
-def test_per_tick_factors_of_the_spec():
-    # SPEC section 2: for the Rifter the per-tick factor is 0.647, Euler's 0.564
+def test_per_tick_factors_of_the_rifter():
+    # docs/model.md (k = exp(-dt/tau)): for the Rifter the per-tick factor is 0.647,
+    # a forward-Euler server's 0.564
     assert model.exact_factor(1.0, 2.294) == pytest.approx(0.647, abs=5e-4)
     assert model.euler_factor(1.0, 2.294) == pytest.approx(0.564, abs=5e-4)
     assert model.tau_from_factor(model.exact_factor(1.0, 2.294), 1.0) == pytest.approx(2.294)
