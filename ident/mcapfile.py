@@ -81,7 +81,10 @@ from ident.mcaprecords import (
     _load,
     _parse_channel,
     _parse_chunk_head,
+    _parse_chunk_index,
+    _parse_footer,
     _parse_schema,
+    _parse_summary,
     _Part,
     _Problem,
     _Unsupported,
@@ -171,14 +174,7 @@ class _Walker:
 
     def _closed(self) -> tuple[int, int, int, int] | None:
         """The footer, if the file ends with a footer record and the magic."""
-        buf, size = self.buf, self.size
-        at = size - 8 - _FOOTER_SIZE
-        if at < 8 or buf[size - 8 :] != MAGIC:
-            return None
-        op, length = _RECORD_HEADER.unpack_from(buf, at)
-        if op != _FOOTER or length != _FOOTER_BODY.size:
-            return None
-        return (at, *_FOOTER_BODY.unpack_from(buf, at + 9))
+        return _parse_footer(self.buf, self.size)
 
     # -- the top-level walk
     def run(self) -> None:
@@ -290,22 +286,12 @@ class _Walker:
         return pos, False
 
     def _chunk_index(self, body: int, end: int) -> None:
-        buf = self.buf
         try:
-            if body + 36 > end:
-                raise _Bad("short")
-            (offset,) = _U64(buf, body + 16)
-            (n,) = _U32(buf, body + 32)
-            p, stop = body + 36, body + 36 + n
-            if stop > end:
-                raise _Bad("short")
-            ids = self.chunk_channels.setdefault(offset, set())
-            while p + 10 <= stop:
-                ids.add(_U16(buf, p)[0])
-                p += 10
-            self.chunk_index_offsets.add(offset)
+            offset, ids = _parse_chunk_index(self.buf, body, end)
         except _Bad:
-            pass  # the summary only helps name things; a broken one is ignored
+            return  # the summary only helps name things; a broken one is ignored
+        self.chunk_channels.setdefault(offset, set()).update(ids)
+        self.chunk_index_offsets.add(offset)
 
     def _chunk(self, pos: int, body: int, end: int) -> None:
         self.last_chunk = pos
@@ -365,29 +351,14 @@ class _Walker:
         if self.summary_read:
             return
         self.summary_read = True
-        footer = self._closed()
-        if footer is None or not (8 <= footer[1] < footer[0]):
-            return
-        buf, head = self.buf, _RECORD_HEADER.unpack_from
-        pos, limit = footer[1], footer[0]
-        while pos + 9 <= limit:
-            op, length = head(buf, pos)
-            body = pos + 9
-            if length > limit - body:
-                return
-            end = body + length
-            try:
-                if op == _CHUNK_INDEX:
-                    self._chunk_index(body, end)
-                elif op == _CHANNEL:
-                    cid, sid, topic, encoding = _parse_channel(buf, body, end)
-                    self._add_channel(cid, (topic, encoding, sid), summary=True)
-                elif op == _SCHEMA:
-                    sid, name, encoding = _parse_schema(buf, body, end)
-                    self.summary_schemas.setdefault(sid, (name, encoding))
-            except _Bad:
-                return
-            pos = end
+        indexes, channels, schemas = _parse_summary(self.buf, self._closed())
+        for offset, ids in indexes:
+            self.chunk_channels.setdefault(offset, set()).update(ids)
+            self.chunk_index_offsets.add(offset)
+        for cid, value in channels:
+            self._add_channel(cid, value, summary=True)
+        for sid, value in schemas:
+            self.summary_schemas.setdefault(sid, value)
 
     def _resync(self, pos: int) -> int | None:
         """The next chunk after ``pos`` that the summary's chunk index lists."""

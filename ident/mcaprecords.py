@@ -3,7 +3,8 @@
 The lowest level of the reader (docs/log-format.md): what one MCAP record looks like (a
 1-byte opcode, a uint64 body length and a body), how a Schema, Channel, Chunk or
 Message record is parsed with every length checked against the bytes that are really
-there, how a chunk's records are decompressed in bounded pieces, and the columnar
+there, how a chunk's records are decompressed in bounded pieces, how the footer and the
+summary section (chunk indexes, channels, schemas) are parsed, and the columnar
 results (:class:`ChannelInfo`, :class:`Messages`). The walk over a whole file is in
 :mod:`ident.mcapfile`; ident logs are assembled in :mod:`ident.read`.
 """
@@ -431,6 +432,81 @@ def _indexed_offsets(buf: bytes, size: int, pos: int) -> np.ndarray | None:
     if not found:
         return None
     return np.concatenate(found)
+
+
+# --------------------------------------------------------------------------- the summary
+def _parse_footer(buf: bytes, size: int) -> tuple[int, int, int, int] | None:
+    """The footer record, if the file ends with one and the magic.
+
+    Returns ``(offset of the footer record, summary start, summary offset start,
+    summary crc)``, or None.
+    """
+    at = size - 8 - _FOOTER_SIZE
+    if at < 8 or buf[size - 8 :] != MAGIC:
+        return None
+    op, length = _RECORD_HEADER.unpack_from(buf, at)
+    if op != _FOOTER or length != _FOOTER_BODY.size:
+        return None
+    return (at, *_FOOTER_BODY.unpack_from(buf, at + 9))
+
+
+def _parse_chunk_index(buf: bytes, body: int, end: int) -> tuple[int, set[int]]:
+    """A Chunk Index record: the chunk's offset and the channel ids it holds.
+
+    Raises :class:`_Bad` where the record is too short for what it declares.
+    """
+    if body + 36 > end:
+        raise _Bad("short")
+    (offset,) = _U64(buf, body + 16)
+    (n,) = _U32(buf, body + 32)
+    p, stop = body + 36, body + 36 + n
+    if stop > end:
+        raise _Bad("short")
+    ids: set[int] = set()
+    while p + 10 <= stop:
+        ids.add(_U16(buf, p)[0])
+        p += 10
+    return offset, ids
+
+
+def _parse_summary(buf: bytes, footer: tuple[int, int, int, int] | None) -> tuple:
+    """The chunk indexes, channels and schemas of the summary section, in file order.
+
+    Returns ``(chunk_indexes, channels, schemas)``: lists of ``(offset, channel ids)``,
+    ``(channel id, (topic, encoding, schema id))`` and ``(schema id, (name,
+    encoding))``. The summary only helps name things and resync: a broken chunk index
+    is passed over, and the walk stops (keeping what it found) at the first record
+    that runs past the summary or does not parse.
+    """
+    indexes: list[tuple[int, set[int]]] = []
+    channels: list[tuple[int, tuple[str, str, int]]] = []
+    schemas: list[tuple[int, tuple[str, str]]] = []
+    if footer is None or not (8 <= footer[1] < footer[0]):
+        return indexes, channels, schemas
+    head = _RECORD_HEADER.unpack_from
+    pos, limit = footer[1], footer[0]
+    while pos + 9 <= limit:
+        op, length = head(buf, pos)
+        body = pos + 9
+        if length > limit - body:
+            break
+        end = body + length
+        try:
+            if op == _CHUNK_INDEX:
+                try:
+                    indexes.append(_parse_chunk_index(buf, body, end))
+                except _Bad:
+                    pass
+            elif op == _CHANNEL:
+                cid, sid, topic, encoding = _parse_channel(buf, body, end)
+                channels.append((cid, (topic, encoding, sid)))
+            elif op == _SCHEMA:
+                sid, name, encoding = _parse_schema(buf, body, end)
+                schemas.append((sid, (name, encoding)))
+        except _Bad:
+            break
+        pos = end
+    return indexes, channels, schemas
 
 
 def _load(path: str | os.PathLike) -> bytes | mmap.mmap:
