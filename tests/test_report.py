@@ -143,6 +143,38 @@ def test_fleet_figures_label_every_ship(fleet):
     assert "Afterburner" in figs["fleet_afterburner"].axes[0].get_title()
 
 
+def test_a_fleet_of_more_than_max_labels_ships_labels_the_most_isolated(tmp_path):
+    """75 ships: exactly MAX_LABELS (60) labels, the least crowded points, and the
+    title says so."""
+    from matplotlib.text import Annotation
+
+    from ident import report_fleet
+    from ident.ships import SEED_FLEET
+
+    names = [s.name for s in SEED_FLEET]
+    path = tmp_path / "fleet75.mcap"
+    simulate(path, ships=[names[i % len(names)] for i in range(75)], noise_v=2.0,
+             duration=40.0, seed=1)  # fmt: skip
+    result = identify(path)
+    assert report_fleet.MAX_LABELS == 60
+    points = report_fleet._fleet_points(result, None)
+    assert len(points) == 75
+    ax = report.fleet_figure(result).axes[0]
+    assert ax.get_title().endswith("bare hulls; 75 ships (60 most isolated labelled)")
+    labels = [
+        t for t in ax.texts if isinstance(t, Annotation) and not t.get_text().startswith("τ =")
+    ]
+    assert len(labels) == 60
+    by_xy = {(p.a, p.v): p.label for p in points}
+    assert all(by_xy[tuple(t.xy)] == t.get_text() for t in labels)
+    centres = np.array([ax.transData.transform((p.a, p.v)) for p in points])
+    crowd = report_fleet._crowding(centres)
+    labelled = {tuple(t.xy) for t in labels}
+    inside = [c for p, c in zip(points, crowd, strict=True) if (p.a, p.v) in labelled]
+    outside = [c for p, c in zip(points, crowd, strict=True) if (p.a, p.v) not in labelled]
+    assert len(outside) == 15 and max(inside) <= min(outside)
+
+
 def test_fleet_figure_points_are_the_fitted_speeds_and_accelerations(noisy):
     result = noisy
     fig = report.fleet_figure(result)
