@@ -9,6 +9,13 @@ Each notebook is written with nbformat from the cells below, executed top to bot
 with nbclient in a kernel running this interpreter (so the project's venv), with
 ``notebooks/`` as the working directory, and saved with its outputs so that it reads
 well on a code host. ``tests/test_notebooks.py`` executes the stored notebooks again.
+
+The cells use the public API (``ident.identify``, ``ident.identify_table``,
+``ident.check``, ``ident.write_report``, ``ident.simulate``, the result types and
+their methods) and two modules that have no public equivalent: :mod:`ident.model`
+(the EVE formulas: align time, tau from inertia and mass, the propulsion-module
+speed and time constant, the piecewise step response) and ``ident.ships.SEED_FLEET``
+(the seed's catalogue of 20 ships).
 """
 
 from __future__ import annotations
