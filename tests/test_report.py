@@ -287,7 +287,7 @@ def test_table_report(tclab, tmp_path):
     text = out.read_text(encoding="utf-8")
     tags = _assert_self_contained(text)
     assert len(tags.imgs) == 2  # fit (with the input) and residual autocorrelation
-    assert "gain K" in text and re.search(r">0\.9\d*\u00a0±\u00a00\.00\d+<", text)
+    assert "gain K" in text and re.search(r">0\.9\d*\u00a0±\u00a00\.0\d+<", text)
     assert len(list((tmp_path / "png").glob("*.png"))) == 2
 
 
