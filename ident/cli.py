@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import textwrap
 import warnings
@@ -161,6 +162,7 @@ def _fit_kwargs(args: argparse.Namespace) -> dict:
         strict=args.strict,
         skip_corrupt=args.skip_corrupt,
         progress=_progress_wanted(args),
+        jobs=getattr(args, "jobs", 1),
     )
 
 
@@ -287,6 +289,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
         kw = _fit_kwargs(args)
         cols = {k: kw.pop(k) for k in ("time", "input", "output")}
+        kw.pop("jobs")
         validation = cross_validate(result, args.validate, **cols, **kw)
     if getattr(args, "annotate", None):  # --annotate: the recording plus the results
         _annotate(args, result)
@@ -339,7 +342,9 @@ def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
 
         expect = ships.load_catalogue(args.expect)
     result, bad = _identify_or_map(args)
-    report = validate_identification(result, thresholds=thresholds, expect=expect)
+    report = validate_identification(
+        result, thresholds=thresholds, expect=expect, jobs=getattr(args, "jobs", 1)
+    )
     return result, report, bad
 
 
@@ -540,7 +545,26 @@ def _add_fit_flags(p: argparse.ArgumentParser) -> None:
         "joined per entity)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="worker processes over the entities (default: the machine's cores, "
+        f"{os.cpu_count() or 1}; 1: in this process); the results are the same",
+    )
     _add_read_flags(p)
+
+
+def _positive_int(text: str) -> int:
+    """``--jobs``: a positive integer, else a usage error (exit 2)."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return n
 
 
 def _add_check_flags(p: argparse.ArgumentParser) -> None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
@@ -316,6 +316,7 @@ def identify_log(
     strict: bool = False,
     skip_corrupt: bool = False,
     progress: bool = False,
+    jobs: int | None = 1,
 ) -> FileResult:
     """Identify every entity (or one) of an ident log.
 
@@ -331,6 +332,9 @@ def identify_log(
         As :func:`ident.read.read_log`.
     progress : bool
         A progress bar over the entities (tqdm).
+    jobs : int or None
+        Worker processes over the entities (:mod:`ident.parallel`); ``None``: the
+        machine's cores; ``1``: in this process. The result is the same.
 
     Returns
     -------
@@ -354,18 +358,15 @@ def identify_log(
             shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
             raise EntityNotFoundError(f"{path}: no entity {entity!r} (entities: {shown})")
         names = [entity]
-    it: Iterable[str] = names
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(names, desc=os.path.basename(str(path)), unit="entity", leave=False)
     return _identify_entities(
         str(path),
-        [log.entities[name] for name in it],
+        [log.entities[name] for name in names],
         log.warnings,
         timing=timing,
         tick_s=tick_s,
         robust=robust,
+        progress=progress,
+        jobs=jobs,
     )
 
 
@@ -407,6 +408,22 @@ def identify_entity_log(
     return r
 
 
+def _entity_job(
+    e, timing: str, tick_s: float | None, robust: bool, extra: tuple[str, ...]
+) -> tuple[EntityResult, str | None]:
+    """One entity's work (in this process or a worker of :mod:`ident.parallel`): its
+    result, and why it could not be fitted (None when it was)."""
+    try:
+        return identify_entity_log(
+            e, timing=timing, tick_s=tick_s, robust=robust, notes=extra
+        ), None
+    except InsufficientDataError as exc:
+        r = asm.empty_result(e.entity, str(exc), e.attributes)
+        if extra:
+            r = dataclasses.replace(r, notes=tuple(extra) + r.notes)
+        return r, str(exc)
+
+
 def _identify_entities(
     label: str,
     entities: Sequence,
@@ -417,22 +434,29 @@ def _identify_entities(
     robust: bool,
     notes: dict[str, Sequence[str]] | None = None,
     files: Sequence[str] = (),
+    progress: bool = False,
+    jobs: int | None = 1,
 ) -> FileResult:
-    """Identify entity logs into one FileResult named ``label``; InsufficientDataError
-    when none can be fitted."""
+    """Identify entity logs into one FileResult named ``label``, ``jobs`` processes
+    over the entities (:mod:`ident.parallel`); InsufficientDataError when none can be
+    fitted."""
+    from ident.parallel import run_each
+
     notes = notes or {}
-    results = []
-    failures: list[str] = []
-    for e in entities:
-        extra = notes.get(e.entity, ())
-        try:
-            r = identify_entity_log(e, timing=timing, tick_s=tick_s, robust=robust, notes=extra)
-        except InsufficientDataError as exc:
-            failures.append(str(exc))
-            r = asm.empty_result(e.entity, str(exc), e.attributes)
-            if extra:
-                r = dataclasses.replace(r, notes=tuple(extra) + r.notes)
-        results.append(r)
+    items = [(e, timing, tick_s, robust, tuple(notes.get(e.entity, ()))) for e in entities]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        name = os.path.basename(label) if len(label) <= 60 else label[:57] + "..."
+        bar = tqdm(total=len(items), desc=name, unit="entity", leave=False)
+    try:
+        done = run_each(_entity_job, items, jobs=jobs, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    results = [r for r, _ in done]
+    failures = [why for _, why in done if why is not None]
     if entities and len(failures) == len(entities):
         more = f" (and {len(failures) - 1} more entities)" if len(failures) > 1 else ""
         raise InsufficientDataError(f"{label}: {failures[0]}{more}")
@@ -452,6 +476,7 @@ def identify_logs(
     strict: bool = False,
     skip_corrupt: bool = False,
     progress: bool = False,
+    jobs: int | None = 1,
 ) -> tuple[list[FileResult], list[tuple[int, str, IdentError]]]:
     """Identify logs given together, joining rotated files of one recording.
 
@@ -473,7 +498,7 @@ def identify_logs(
     from ident.join import join_logs
     from ident.read import read_log, require_topic
 
-    kw = dict(timing=timing, tick_s=tick_s, robust=robust)
+    kw = dict(timing=timing, tick_s=tick_s, robust=robust, progress=progress, jobs=jobs)
     results: list[tuple[int, FileResult]] = []
     bad: list[tuple[int, str, IdentError]] = []
     if separate or len(paths) == 1:
@@ -487,7 +512,6 @@ def identify_logs(
                             entity=entity,
                             strict=strict,
                             skip_corrupt=skip_corrupt,
-                            progress=progress,
                             **kw,
                         ),
                     )
@@ -570,6 +594,7 @@ def identify(
     sep: str | None = None,
     decimal: str | None = None,
     separate: bool = False,
+    jobs: int | None = 1,
 ) -> Identification:
     """Identify first-order models from logs (MCAP) or tables (CSV and the like).
 
@@ -595,6 +620,9 @@ def identify(
         Identify each log on its own. By default logs given together whose entities
         continue across them (rotated files of one recording) are joined per entity
         (:func:`identify_logs`).
+    jobs : int or None
+        Worker processes over a log's entities (:mod:`ident.parallel`); ``None``: the
+        machine's cores; ``1`` (the default): in this process. The result is the same.
 
     Returns
     -------
@@ -619,6 +647,9 @@ def identify(
     if not isinstance(paths, Sequence) or not all(isinstance(p, (str, os.PathLike)) for p in paths):
         raise TypeError(f"paths must be a path or a sequence of paths, got {paths!r:.80}")
     _check_options(timing, tick_s)
+    from ident.parallel import resolve_jobs
+
+    resolve_jobs(jobs)  # a bad value fails before any reading
     files = []
     if time is None and input is None and output is None:
         files, bad = identify_logs(
@@ -631,6 +662,7 @@ def identify(
             strict=strict,
             skip_corrupt=skip_corrupt,
             progress=progress,
+            jobs=jobs,
         )
         if bad:
             raise bad[0][2]

@@ -473,7 +473,7 @@ def validate_entity(
 
 
 def validate_identification(
-    identification, thresholds: Thresholds | None = None, expect=None
+    identification, thresholds: Thresholds | None = None, expect=None, *, jobs: int | None = 1
 ) -> ValidationReport:
     """Validate every entity of every file of an identification.
 
@@ -488,6 +488,9 @@ def validate_identification(
         declared ``type_name`` (case-insensitive) and checked against that entry; an
         entity without a type name, or with one the catalogue lacks, fails
         ``declared_attributes``.
+    jobs : int or None
+        Worker processes over the entities (:mod:`ident.parallel`); ``None``: the
+        machine's cores; ``1``: in this process. The report is the same.
 
     Returns
     -------
@@ -498,9 +501,10 @@ def validate_identification(
     catalogue = None
     if expect is not None:
         catalogue = {str(s.name).strip().casefold(): s for s in expect}
-    files = []
+    from ident.parallel import run_each
+
+    items = []
     for f in identification.files:
-        ents = []
         for er in f.entities:
             ship, miss = None, None
             if catalogue is not None and getattr(er, "kind", "ship") == "ship":
@@ -511,9 +515,17 @@ def validate_identification(
                     ship = catalogue.get(str(type_name).strip().casefold())
                     if ship is None:
                         miss = f"type_name {type_name!r} is not in the expected catalogue"
-            ents.append(validate_entity(er, th, ship, catalogue_miss=miss))
-        files.append(FileValidation(f.path, tuple(ents)))
+            items.append((er, th, ship, None, miss))
+    done = iter(run_each(_validate_job, items, jobs=jobs))
+    files = [
+        FileValidation(f.path, tuple(next(done) for _ in f.entities)) for f in identification.files
+    ]
     return ValidationReport(tuple(files), th)
+
+
+def _validate_job(er, th, ship, states, miss) -> EntityValidation:
+    """:func:`validate_entity` with positional arguments (for :mod:`ident.parallel`)."""
+    return validate_entity(er, th, ship, states=states, catalogue_miss=miss)
 
 
 def entity_checks(report: ValidationReport, entity: str, path: str | None = None):

@@ -1,0 +1,204 @@
+"""Per-entity work across processes: ``jobs=N`` / ``--jobs N``.
+
+Fitting and checking are per entity and independent, so :func:`run_each` runs one
+call per entity in a process pool and returns the results in the entities' order,
+exactly as a loop in this process would (``jobs=1`` *is* that loop).
+
+Design
+------
+- **Unit of work**: one entity after reading and joining (its tables, an
+  :class:`~ident.read.EntityLog`), or one :class:`~ident.results.EntityResult` to
+  check. Workers return the frozen result; results and inputs pickle (numpy arrays,
+  pandas objects, frozen dataclasses). Reading stays in the parent: a log is read
+  once, not once per worker.
+- **Start method**: ``forkserver`` where the platform has it (Linux, macOS), else
+  ``spawn`` (Windows). Not ``fork``: the parent may hold threads (BLAS pools, tqdm's
+  monitor) and forking a threaded process can deadlock. The fork server imports
+  :mod:`ident.pipeline` and :mod:`ident.validate` once (``set_forkserver_preload``),
+  so each worker starts by a cheap fork of an already-imported interpreter.
+- **BLAS**: each worker is pinned to one BLAS/OpenMP thread (threadpoolctl) in its
+  initializer, so N workers use N cores instead of fighting over them.
+- **Pools**: one pool per worker count, started on first use and kept for the
+  process's lifetime (``fit`` then ``check`` reuse it); none is started for a
+  single item or ``jobs=1``.
+- **Pickling**: results and inputs hold read-only mappings
+  (:class:`types.MappingProxyType`, e.g. a check's ``data``, a ship's attributes),
+  which plain pickle refuses; the pool's pickler sends them as the dict they wrap
+  and rebuilds the read-only view (registered with multiprocessing's pickler only,
+  not with :mod:`pickle` or :mod:`copyreg` globally).
+- **Errors** propagate as in this process: the exception of the first item (in
+  order) that raised is re-raised, with its type (an
+  :class:`~ident.errors.IdentError` stays one; anything else is an ident bug, exit
+  3). A worker that dies (killed, out of memory) is an
+  :class:`~ident.errors.InternalError`. Warnings a worker raises are re-issued here,
+  in item order.
+- **Progress**: a tqdm bar passed in is advanced as each item completes, whichever
+  worker ran it.
+"""
+
+from __future__ import annotations
+
+import atexit
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from multiprocessing.reduction import ForkingPickler
+from types import MappingProxyType
+from typing import Any
+
+from ident.errors import ConfigError, InternalError
+
+__all__ = ["default_jobs", "resolve_jobs", "run_each"]
+
+_PRELOAD = ["ident.pipeline", "ident.validate"]
+_POOLS: dict[int, cf.ProcessPoolExecutor] = {}
+_PINNED: Any = None  # the worker's threadpoolctl limits, kept alive
+
+
+def _mappingproxy(d: dict) -> MappingProxyType:
+    return MappingProxyType(d)
+
+
+def _reduce_mappingproxy(m: MappingProxyType):
+    return _mappingproxy, (dict(m),)
+
+
+ForkingPickler.register(MappingProxyType, _reduce_mappingproxy)
+
+
+def default_jobs() -> int:
+    """The machine's cores (:func:`os.cpu_count`), at least 1."""
+    return os.cpu_count() or 1
+
+
+def resolve_jobs(jobs: int | None) -> int:
+    """``jobs`` as a worker count: ``None`` is :func:`default_jobs`.
+
+    Raises
+    ------
+    ConfigError
+        ``jobs`` is not a positive integer.
+    """
+    if jobs is None:
+        return default_jobs()
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
+    return jobs
+
+
+def _init_worker() -> None:
+    """Pin BLAS/OpenMP to one thread in this worker."""
+    global _PINNED
+    from threadpoolctl import threadpool_limits
+
+    _PINNED = threadpool_limits(limits=1)
+
+
+def _call(func: Callable, args: tuple) -> tuple[Any, list[tuple[type, str]]]:
+    """Run ``func(*args)`` in a worker; the result and the warnings it raised."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = func(*args)
+    return out, [(w.category, str(w.message)) for w in caught]
+
+
+def _context():
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(_PRELOAD)
+        return ctx
+    return mp.get_context("spawn")
+
+
+def _pool(workers: int) -> cf.ProcessPoolExecutor:
+    pool = _POOLS.get(workers)
+    if pool is None:
+        pool = cf.ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker)
+        _POOLS[workers] = pool
+    return pool
+
+
+def _drop(workers: int) -> None:
+    pool = _POOLS.pop(workers, None)
+    if pool is not None:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+@atexit.register
+def _shutdown() -> None:
+    for workers in list(_POOLS):
+        pool = _POOLS.pop(workers)
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def run_each(
+    func: Callable[..., Any],
+    items: Sequence[tuple],
+    *,
+    jobs: int | None = 1,
+    progress: Any = None,
+) -> list:
+    """``[func(*item) for item in items]``, over ``jobs`` processes.
+
+    Parameters
+    ----------
+    func : callable
+        A module-level function (it is pickled by name).
+    items : sequence of tuple
+        The positional arguments of each call; each must pickle.
+    jobs : int or None
+        Worker processes; ``None``: the machine's cores; ``1`` (or a single item):
+        in this process, no pool.
+    progress : tqdm, optional
+        Advanced by one as each call completes.
+
+    Returns
+    -------
+    list
+        The results, in the order of ``items``.
+
+    Raises
+    ------
+    Exception
+        The first item's (in order) exception, re-raised as it was raised.
+    InternalError
+        A worker process died.
+    """
+    workers = min(resolve_jobs(jobs), len(items))
+    if workers <= 1:
+        out = []
+        for item in items:
+            out.append(func(*item))
+            if progress is not None:
+                progress.update(1)
+        return out
+    pool = _pool(workers)
+    try:
+        futures = [pool.submit(_call, func, tuple(item)) for item in items]
+        index = {f: n for n, f in enumerate(futures)}
+        first_bad = len(futures)
+        for f in cf.as_completed(futures):
+            if progress is not None:
+                progress.update(1)
+            if not f.cancelled() and f.exception() is not None and index[f] < first_bad:
+                first_bad = index[f]
+                for later in futures[first_bad + 1 :]:  # as a loop would: stop after it
+                    later.cancel()
+    except BaseException:
+        _drop(workers)
+        raise
+    results = []
+    try:
+        for f in futures[: first_bad + 1]:
+            out, caught = f.result()
+            for category, message in caught:
+                warnings.warn(message, category, stacklevel=2)
+            results.append(out)
+    except cf.process.BrokenProcessPool as exc:
+        _drop(workers)
+        raise InternalError(
+            f"a worker process died ({exc}); rerun with --jobs 1 (jobs=1) to see why"
+        ) from exc
+    return results
