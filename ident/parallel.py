@@ -18,9 +18,12 @@ Design
   so each worker starts by a cheap fork of an already-imported interpreter.
 - **BLAS**: each worker is pinned to one BLAS/OpenMP thread (threadpoolctl) in its
   initializer, so N workers use N cores instead of fighting over them.
-- **Pools**: one pool per worker count, started on first use and kept for the
-  process's lifetime (``fit`` then ``check`` reuse it); none is started for a
-  single item or ``jobs=1``.
+- **Pools**: one pool per ``jobs`` value, started on first use and kept for the
+  process's lifetime (``fit`` then ``check`` reuse it; its processes start as work
+  arrives, at most ``jobs``); none is started for a single item or ``jobs=1``.
+- **Scripts**: as with any forkserver/spawn pool, a script that calls
+  ``ident.identify(..., jobs=2)`` at import time needs the
+  ``if __name__ == "__main__":`` guard (the CLI and notebooks need nothing).
 - **Pickling**: results and inputs hold read-only mappings
   (:class:`types.MappingProxyType`, e.g. a check's ``data``, a ship's attributes),
   which plain pickle refuses; the pool's pickler sends them as the dict they wrap
@@ -166,8 +169,8 @@ def run_each(
     InternalError
         A worker process died.
     """
-    workers = min(resolve_jobs(jobs), len(items))
-    if workers <= 1:
+    workers = resolve_jobs(jobs)
+    if workers <= 1 or len(items) <= 1:
         out = []
         for item in items:
             out.append(func(*item))

@@ -623,6 +623,7 @@ def identify(
     jobs : int or None
         Worker processes over a log's entities (:mod:`ident.parallel`); ``None``: the
         machine's cores; ``1`` (the default): in this process. The result is the same.
+        From a script, call it under ``if __name__ == "__main__":`` when ``jobs > 1``.
 
     Returns
     -------

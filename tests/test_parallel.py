@@ -46,7 +46,7 @@ def test_seed_fleet_same_json_with_two_jobs():
     assert [e.entity for e in two.files[0].entities] == [e.entity for e in one.files[0].entities]
 
 
-def test_disturbed_rotated_fleet_same_json_with_two_jobs(disturbed):
+def test_disturbed_rotated_fleet_same_json_with_two_jobs(disturbed, monkeypatch):
     one = identify(disturbed, jobs=1)
     two = identify(disturbed, jobs=2)
     assert len(one.files) == 1 and len(one.files[0].entities) == 8
@@ -57,8 +57,22 @@ def test_disturbed_rotated_fleet_same_json_with_two_jobs(disturbed):
     assert _dumps(c2.to_dict()) == _dumps(c1.to_dict())
     assert c2.to_junit() == c1.to_junit()
     sep1 = identify(disturbed, jobs=1, separate=True)
-    sep2 = identify(disturbed, jobs=2, separate=True)
+    import tqdm
+
+    bars = []
+
+    class Bar(tqdm.tqdm):
+        def close(self):  # (tqdm calls it again when the bar is collected)
+            if not getattr(self, "_counted", False):
+                self._counted = True
+                bars.append((self.desc, self.n, self.total))
+            super().close()
+
+    monkeypatch.setattr(tqdm, "tqdm", Bar)
+    sep2 = identify(disturbed, jobs=2, separate=True, progress=True)
     assert _dumps(sep2.to_dict()) == _dumps(sep1.to_dict())
+    # one bar per file, counting its entities as they complete in the workers
+    assert bars == [(Path(f.path).name, len(f.entities), len(f.entities)) for f in sep2.files]
 
 
 def test_cli_check_same_output_and_exit_code_with_jobs(disturbed, capsys):
