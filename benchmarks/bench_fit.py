@@ -168,6 +168,9 @@ def compare(paths, *, floor=True):
     rows = []
     for path in paths:
         for ex, kwargs in experiments(path):
+            # the plain covariance: the autocorrelation-consistent ones refit subsets,
+            # which is not what the starting point is compared on
+            kwargs = {**kwargs, "stderr": "jacobian"}
             with start(OLD):
                 a = fit_mod.fit_experiment(ex, **kwargs)
             with start(NEW):
