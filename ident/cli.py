@@ -3,13 +3,13 @@
 Exit codes: 0 success (every check passed), 1 a check failed, 2 bad input or usage,
 3 an internal error (a bug: reported in one line too).
 No traceback reaches a user: bad input is one line on stderr naming the file and the
-problem. Output files are written whole or not at all.
+problem. Output files are written whole or not at all. The parser is here; what each
+subcommand does is in :mod:`ident.cli_commands`.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import textwrap
@@ -17,10 +17,22 @@ import warnings
 from collections.abc import Callable, Sequence
 
 from ident import __version__
-from ident.atomic import write_atomic
+from ident.atomic import write_atomic  # noqa: F401 - re-exported
+from ident.cli_commands import (  # noqa: F401 - the subcommands, re-exported
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_INTERNAL,
+    EXIT_OK,
+    cmd_check,
+    cmd_fit,
+    cmd_info,
+    cmd_report,
+    cmd_schema,
+    cmd_ships,
+    cmd_simulate,
+)
 from ident.errors import ConfigError, IdentError, InternalError
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 #: Mapping presets (ident.mapping.PRESETS; listed here so the parser needs no mcap import).
 _PRESET_NAMES = ("ros2-ackermann", "ros2-diff-drive", "ros2-joint", "ros2-twist-stamped")
 
@@ -30,376 +42,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise ConfigError(f"{self.prog}: {message}")
-
-
-def _emit(args: argparse.Namespace, text: str) -> None:
-    out = getattr(args, "output", None)
-    if out:
-        write_atomic(out, text if text.endswith("\n") else text + "\n")
-    else:
-        sys.stdout.write(text if text.endswith("\n") else text + "\n")
-
-
-#: Version of the JSON output's structure (docs/json-output.md), its top-level field.
-JSON_FORMAT_VERSION = 1
-
-
-def _dumps(obj: object) -> str:
-    if isinstance(obj, dict):
-        obj = {"format_version": JSON_FORMAT_VERSION, **obj}
-    return json.dumps(obj, indent=2, allow_nan=False)
-
-
-# --------------------------------------------------------------------------- commands
-
-
-def cmd_info(args: argparse.Namespace) -> int:
-    from ident.read import inspect
-
-    infos = [inspect(p, strict=args.strict, skip_corrupt=args.skip_corrupt) for p in args.files]
-    maps = [_mappable(i) for i in infos]
-    if args.format == "json":
-        dicts = [i.to_dict() for i in infos]
-        for d, m in zip(dicts, maps, strict=True):
-            if m is not None:
-                d["mappable"] = [t.to_dict() for t in m]
-        _emit(args, _dumps({"files": dicts}))
-    else:
-        texts = [i.summary() for i in infos]
-        if any(m is not None for m in maps):
-            from ident.mapping import describe_text
-
-            texts = [
-                t if m is None else f"{t}\n{describe_text(m)}"
-                for t, m in zip(texts, maps, strict=True)
-            ]
-        _emit(args, "\n\n".join(texts))
-    return EXIT_OK
-
-
-def _mappable(info):
-    """For an MCAP file that is not an ident log: what ident can map on it, else None."""
-    if info.entities or any(t.topic.startswith("/ship/") for t in info.topics) or not info.topics:
-        return None
-    from ident.mapping import describe
-
-    return describe(info.path)
-
-
-def cmd_ships(args: argparse.Namespace) -> int:
-    from ident import ships
-
-    fleet = ships.load_catalogue(args.catalogue) if args.catalogue else ships.SEED_FLEET
-    if args.format == "json":
-        _emit(args, _dumps(ships.ships_to_dicts(fleet)))
-    else:
-        _emit(args, ships.ships_table(fleet))
-    return EXIT_OK
-
-
-def cmd_simulate(args: argparse.Namespace) -> int:
-    from ident import ships, simulate
-
-    catalogue = ships.load_catalogue(args.catalogue) if args.catalogue else ships.SEED_FLEET
-    plan = simulate.load_plan(args.plan, catalogue) if args.plan else None
-    names = [s.strip() for s in args.ships.split(",") if s.strip()] if args.ships else None
-    kwargs = dict(
-        ships=names,
-        plan=plan,
-        catalogue=catalogue,
-        tick_s=args.tick,
-        scheme=args.scheme,
-        rate_hz=args.rate,
-        noise_v=args.noise_v,
-        noise_x=args.noise_x,
-        seed=args.seed,
-        drop=args.drop,
-        plates_kg=args.plates,
-        module_kind=args.module,
-    )
-    if args.states:
-        kwargs["states"] = args.states
-    if args.duration:
-        kwargs["duration"] = args.duration
-    kwargs.update(tidi=args.tidi, tick_field=args.tick_field, rotate_s=args.rotate)
-    if args.fleet is not None:
-        for key in ("ships", "plan", "noise_v", "noise_x", "seed", "plates_kg", "module_kind"):
-            kwargs.pop(key)
-        truth = simulate.simulate_disturbed_fleet(
-            args.out,
-            args.fleet,
-            args.fraction,
-            [k for k in (args.disturb or "collision,warp,gap,teleport,session_change").split(",")
-             if k.strip()],
-            args.noise_v,
-            args.seed,
-            **kwargs,
-        )  # fmt: skip
-    else:
-        truth = simulate.simulate(args.out, disturb=args.disturb, **kwargs)
-    if args.truth:
-        write_atomic(args.truth, json.dumps(truth.to_dict(), indent=1, sort_keys=True) + "\n")
-    return EXIT_OK
-
-
-def _fit_kwargs(args: argparse.Namespace) -> dict:
-    if not (args.time_col or args.input_col or args.output_col):
-        from ident.tables import is_table_path, require_columns
-
-        for path in args.files:
-            if is_table_path(path):
-                require_columns(path, time=None, output=None, sep=args.sep, decimal=args.decimal)
-    return dict(
-        entity=getattr(args, "entity", None),
-        time=args.time_col,
-        input=args.input_col,
-        output=args.output_col,
-        sep=args.sep,
-        decimal=args.decimal,
-        timing=args.timing,
-        tick_s=args.tick,
-        robust=args.robust,
-        strict=args.strict,
-        skip_corrupt=args.skip_corrupt,
-        progress=_progress_wanted(args),
-        jobs=getattr(args, "jobs", 1),
-    )
-
-
-def _progress_wanted(args: argparse.Namespace) -> bool:
-    return not getattr(args, "quiet", False) and sys.stderr.isatty()
-
-
-def _identify_each(args: argparse.Namespace) -> tuple[object, list[tuple[int, str, IdentError]]]:
-    """Identify each file on its own: the results of the good ones and the bad ones' errors.
-
-    Returns the :class:`~ident.results.Identification` of the files that could be read,
-    and ``(position in args.files, path, error)`` for each that could not. When no file
-    could be read the first error is raised after the others are printed (one line
-    each), so nothing is written.
-    """
-    from ident.pipeline import identify
-    from ident.results import Identification
-
-    kwargs = _fit_kwargs(args)
-    if len(args.files) == 1:
-        return identify(args.files, **kwargs), []
-    good, bad = [], []
-    if not (args.time_col or args.input_col or args.output_col):  # logs: rotated files joined
-        from ident.pipeline import identify_logs
-
-        for key in ("time", "input", "output", "sep", "decimal"):
-            kwargs.pop(key)
-        good, bad = identify_logs(args.files, separate=getattr(args, "separate", False), **kwargs)
-    for n, path in enumerate(args.files if not (good or bad) else ()):
-        try:
-            good.extend(identify([path], **kwargs).files)
-        except InternalError:
-            raise
-        except IdentError as exc:
-            bad.append((n, str(path), exc))
-    if not good:
-        for _n, _path, exc in bad[1:]:
-            print(f"ident: error: {exc}", file=sys.stderr)
-        raise bad[0][2]
-    return Identification(files=tuple(good)), bad
-
-
-def _report_file_errors(bad: Sequence[tuple[int, str, IdentError]]) -> None:
-    """One line on stderr per file that could not be processed."""
-    for _n, _path, exc in bad:
-        print(f"ident: error: {exc}", file=sys.stderr)
-
-
-def _error_entry(path: str, exc: IdentError) -> dict:
-    return {"path": path, "error": {"type": type(exc).__name__, "message": str(exc)}}
-
-
-def _with_error_entries(files: list, bad: Sequence[tuple[int, str, IdentError]]) -> list:
-    """The JSON ``files`` list with an ``error`` entry at each bad file's position."""
-    out = list(files)
-    for n, path, exc in bad:  # ascending positions: each insert lands where the file was
-        out.insert(n, _error_entry(path, exc))
-    return out
-
-
-def _junit_with_errors(xml: str, bad: Sequence[tuple[int, str, IdentError]]) -> str:
-    """The JUnit document with a testsuite holding one ``error`` testcase per bad file."""
-    if not bad:
-        return xml
-    import xml.etree.ElementTree as ET
-
-    root = ET.fromstring(xml)
-    for n, path, exc in bad:
-        suite = ET.Element("testsuite", name=path, tests="1", failures="0", errors="1")
-        suite.set("skipped", "0")
-        case = ET.SubElement(suite, "testcase", classname=path, name="read", time="0")
-        err = ET.SubElement(case, "error", message=str(exc), type=f"ident.{type(exc).__name__}")
-        err.text = str(exc)
-        root.insert(n, suite)
-    root.set("tests", str(int(root.get("tests", "0")) + len(bad)))
-    root.set("errors", str(int(root.get("errors", "0")) + len(bad)))
-    ET.indent(root)
-    body = ET.tostring(root, encoding="us-ascii", xml_declaration=False).decode("ascii")
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n"
-
-
-def _worst(code: int, bad: Sequence) -> int:
-    return max(code, EXIT_BAD_INPUT) if bad else code
-
-
-def _is_mapped(args: argparse.Namespace) -> bool:
-    return bool(getattr(args, "command_map", None) or getattr(args, "state", None) or args.preset)
-
-
-def _mapped(args: argparse.Namespace):
-    """The identification of mapped recordings (--command/--state/--preset), or None."""
-    if not _is_mapped(args):
-        return None
-    from ident.mapped import identify_mapped
-
-    if args.input_col or args.output_col:
-        raise ConfigError("--command/--state/--preset read MCAP recordings, not table columns")
-    return identify_mapped(
-        args.files,
-        command=args.command_map,
-        state=args.state,
-        entity=args.entity,
-        time=args.time_source or "log",
-        preset=args.preset,
-        robust=args.robust,
-    )
-
-
-def _identify_or_map(args: argparse.Namespace):
-    """A mapped recording's identification, else :func:`_identify_each`."""
-    mapped = _mapped(args)
-    return (mapped, []) if mapped is not None else _identify_each(args)
-
-
-def cmd_fit(args: argparse.Namespace) -> int:
-    if getattr(args, "annotate", None) and (
-        len(args.files) != 1 or args.time_col or args.input_col or args.output_col
-    ):
-        raise ConfigError("--annotate takes one MCAP recording (not several files, not a table)")
-    result, bad = _identify_or_map(args)
-    validation = None
-    if getattr(args, "validate", None):  # --validate: the trained model on other data
-        from ident.crossval import cross_validate
-
-        kw = _fit_kwargs(args)
-        cols = {k: kw.pop(k) for k in ("time", "input", "output")}
-        kw.pop("jobs")
-        validation = cross_validate(result, args.validate, **cols, **kw)
-    if getattr(args, "annotate", None):  # --annotate: the recording plus the results
-        _annotate(args, result)
-    if args.format == "json":
-        d = result.to_dict()
-        d["files"] = _with_error_entries(d["files"], bad)
-        if validation is not None:
-            d["validation"] = validation.to_list()
-        text = _dumps(d)
-    else:
-        text = result.summary()
-        text += "".join(f"\nfile {path}: error: {exc}" for _n, path, exc in bad)
-        if validation is not None:
-            text += "\n\n" + validation.summary()
-    _report_file_errors(bad)
-    _emit(args, text)
-    return _worst(EXIT_OK, bad)
-
-
-def _annotate(args: argparse.Namespace, result) -> None:
-    """``fit --annotate OUT.mcap``: copy the one recording with the results added."""
-    from ident.annotate import mapped_origin_ns, write_annotated
-
-    t0_ns = None
-    if _is_mapped(args):
-        t0_ns = mapped_origin_ns(
-            args.files[0],
-            command=args.command_map,
-            state=args.state,
-            entity=args.entity,
-            time=args.time_source or "log",
-            preset=args.preset,
-        )
-    write_annotated(args.files[0], args.annotate, result.files[0], t0_ns=t0_ns)
-
-
-def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
-    """Identify and check once: ``(identification, validation report, bad files)``.
-
-    ``check`` and ``report`` both call this, so the checks run once per invocation.
-    Thresholds and the expected catalogue are read first: a bad option fails before
-    the (slow) fitting.
-    """
-    from ident.validate import load_thresholds, validate_identification
-
-    thresholds = load_thresholds(config=args.config, overrides=args.threshold or [])
-    expect = None
-    if args.expect:
-        from ident import ships
-
-        expect = ships.load_catalogue(args.expect)
-    result, bad = _identify_or_map(args)
-    report = validate_identification(
-        result, thresholds=thresholds, expect=expect, jobs=getattr(args, "jobs", 1)
-    )
-    return result, report, bad
-
-
-def _write_junit(args: argparse.Namespace, report, bad: Sequence) -> None:
-    if args.junit:
-        write_atomic(args.junit, _junit_with_errors(report.to_junit(), bad))
-
-
-def _check_exit(report, bad: Sequence) -> int:
-    return _worst(EXIT_OK if report.passed else EXIT_FAILED, bad)
-
-
-def cmd_check(args: argparse.Namespace) -> int:
-    _result, report, bad = _checked(args)
-    if args.format == "json":
-        d = report.to_dict()
-        d["files"] = _with_error_entries(d["files"], bad)
-        if bad:
-            d["passed"] = False
-        text = _dumps(d)
-    else:
-        text = report.summary()
-        text += "".join(f"\nfile {path}: error: {exc}" for _n, path, exc in bad)
-    _write_junit(args, report, bad)
-    _report_file_errors(bad)
-    _emit(args, text)
-    return _check_exit(report, bad)
-
-
-def cmd_report(args: argparse.Namespace) -> int:
-    from ident.report import write_report
-
-    result, report, bad = _checked(args)
-    file_errors = [(path, str(exc)) for _n, path, exc in bad]
-    write_report(
-        result,
-        report,
-        args.out,
-        png_dir=args.png,
-        progress=_progress_wanted(args),
-        file_errors=file_errors,
-    )
-    _write_junit(args, report, bad)
-    _report_file_errors(bad)
-    return _check_exit(report, bad)
-
-
-def cmd_schema(args: argparse.Namespace) -> int:
-    from ident.logformat import schema_document
-
-    _emit(args, json.dumps(schema_document(args.name), indent=2))
-    return EXIT_OK
-
-
-# --------------------------------------------------------------------------- parser
 
 
 def _examples(*lines: str) -> str:
