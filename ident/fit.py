@@ -46,7 +46,14 @@ from ident.errors import UsageError
 from ident.estimate import Estimate
 from ident.experiment import Experiment
 from ident.fitresult import FitResult, _idx, _ro
-from ident.response import Layout, linear_design, model_output, simulate_experiment
+from ident.fitstart import (  # noqa: F401 - the starting point; names kept importable here
+    _grid_argmin,
+    _grid_sse,
+    _initial_guess,
+    _linear_columns,
+    _linear_solve,
+)
+from ident.response import Layout, model_output, simulate_experiment
 
 __all__ = [
     "STDERR_METHODS",
@@ -69,124 +76,6 @@ STDERR_METHODS = ("auto", "jacobian", "newey_west", "segment_jackknife")
 MIN_JACKKNIFE_BLOCKS = 5
 #: Most blocks the jackknife refits (neighbouring segments are merged beyond).
 MAX_JACKKNIFE_BLOCKS = 20
-
-
-def _linear_solve(
-    ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: NDArray
-) -> tuple[NDArray, float]:
-    """Best gains and initial states for fixed time constants and dead times.
-
-    The model is linear in them (its output at zero gains and zero initial state is
-    zero), so they solve a linear least-squares problem with the design matrix of
-    :func:`ident.response.linear_design`: no tau or dead-time sensitivities.
-    """
-    theta = np.zeros(lay.p)
-    theta[lay.tau] = tau
-    theta[lay.shift] = shift
-    cols = _linear_columns(lay)
-    A = linear_design(ex, lay, np.asarray(tau, dtype=float)[None], np.asarray(shift)[None])[0]
-    A = A[mask]
-    b = ex.y[mask]
-    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
-        return theta, math.inf
-    try:
-        beta, *_ = np.linalg.lstsq(A, b, rcond=None)
-    except np.linalg.LinAlgError:
-        return theta, math.inf
-    r = b - A @ beta
-    theta[cols] = beta
-    return theta, float(r @ r)
-
-
-def _linear_columns(lay: Layout) -> NDArray:
-    """Indices of the gains and initial states in the parameter vector."""
-    return lay.linear
-
-
-def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: NDArray) -> NDArray:
-    """Residual sum of squares of the linear solve at each of ``G`` candidates.
-
-    ``tau`` (G, n_tau) and ``shift`` (G, n_shift); ``inf`` where a candidate's design
-    is not finite. The solves are batched through the column-scaled normal equations
-    (a pseudo-inverse by eigendecomposition), the residual itself computed explicitly:
-    accurate enough to rank candidates, far cheaper than one ``lstsq`` each.
-    """
-    A = linear_design(ex, lay, tau, shift)[:, mask]  # (G, N, q)
-    b = ex.y[mask]
-    G, N, q = A.shape
-    sse = np.full(G, math.inf)
-    ok = np.all(np.isfinite(A), axis=(1, 2)) & bool(np.all(np.isfinite(b)))
-    if not ok.any() or q == 0:
-        if q == 0 and ok.any():
-            sse[ok] = float(b @ b)
-        return sse
-    A = A[ok]
-    norm = np.sqrt(np.einsum("gnq,gnq->gq", A, A))
-    norm[norm == 0] = 1.0
-    As = A / norm[:, None, :]
-    At = As.transpose(0, 2, 1)
-    w, V = np.linalg.eigh(At @ As)
-    keep = w > w[:, -1:] * 1e-13  # normal equations: rounding near eps * w_max
-    inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
-    c = At @ b  # (G, q)
-    beta = V @ (inv * np.einsum("gqr,gq->gr", V, c))[..., None]
-    r = b - (As @ beta)[..., 0]
-    sse[ok] = np.einsum("gn,gn->g", r, r)
-    sse[~np.isfinite(sse)] = math.inf
-    return sse
-
-
-def _grid_argmin(sse_at, n: int) -> tuple[int, float]:
-    """Index of the smallest of ``n`` grid values, searched coarse to fine.
-
-    ``sse_at(indices)`` evaluates a batch. The grid is sampled every ``stride``
-    points, then around the best so far with a stride a third as long, down to one:
-    about 15 evaluations instead of 40, the same point as the full search whenever
-    the values fall and rise once along the grid. Ties go to the lowest index.
-    """
-    values = np.full(n, np.nan)
-    stride = max(1, math.ceil(n / 6))
-    lo, hi = 0, n - 1
-    while True:
-        idx = np.unique(np.r_[np.arange(lo, hi + 1, stride), hi])
-        idx = idx[np.isnan(values[idx])]
-        if idx.size:
-            values[idx] = sse_at(idx)
-        done = np.flatnonzero(~np.isnan(values))
-        best = int(done[np.argmin(values[done])])
-        if stride == 1:
-            return best, float(values[best])
-        lo, hi = max(best - stride, 0), min(best + stride, n - 1)
-        stride = max(1, math.ceil(stride / 3))
-
-
-def _initial_guess(ex: Experiment, lay: Layout, mask: NDArray, tau_grid: NDArray) -> NDArray:
-    """Search over one shared tau (and the dead times) with a linear solve each.
-
-    The tau grid is searched coarse to fine (:func:`_grid_argmin`), each batch of
-    candidates evaluated at once (:func:`_grid_sse`); the dead times are then refined
-    one at a time on their grids, each move kept only when it lowers the sum of
-    squares. The start is the exact linear solve at the best point.
-    """
-    shift_grids = [np.linspace(lo, hi, 6) for lo, hi in ex.shift_bounds]
-    shift = np.array([g[0] for g in shift_grids]) if shift_grids else np.zeros(0)
-    tau_grid = np.asarray(tau_grid, dtype=float)
-    taus = np.repeat(tau_grid[:, None], lay.n_tau, axis=1)
-
-    def tau_sse(idx: NDArray) -> NDArray:
-        return _grid_sse(ex, lay, taus[idx], np.tile(shift, (idx.size, 1)), mask)
-
-    i, best = _grid_argmin(tau_sse, tau_grid.size)
-    tau = taus[i]
-    # refine the dead times one at a time on their grids
-    for s_i, grid in enumerate(shift_grids):
-        cand = np.tile(shift, (grid.size, 1))
-        cand[:, s_i] = grid
-        sse = _grid_sse(ex, lay, np.tile(tau, (grid.size, 1)), cand, mask)
-        j = int(np.argmin(sse))
-        if sse[j] < best:
-            best, shift = sse[j], cand[j]
-    return _linear_solve(ex, lay, tau, shift, mask)[0]
 
 
 def fit_experiment(
