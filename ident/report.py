@@ -307,6 +307,33 @@ def _checks_table(ev) -> str:
     return "\n".join(out)
 
 
+def _events_table(e: EntityResult) -> str:
+    """What the data showed besides first-order motion: kind, when, size, detail."""
+    events = [ev.to_dict() if hasattr(ev, "to_dict") else dict(ev) for ev in e.events]
+    if not events:
+        return ""
+
+    def when(x) -> str:
+        return "" if x is None else f"{x:.6g}"
+
+    def detail(d) -> str:
+        if not isinstance(d, dict):
+            return _esc(str(d))
+        return _esc(", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                              for k, v in d.items()))  # fmt: skip
+
+    rows = "".join(
+        f"<tr><td class=l>{_esc(str(ev.get('kind', '')))}</td>"
+        f"<td>{when(ev.get('t_start_s'))}</td><td>{when(ev.get('t_end_s'))}</td>"
+        f"<td class=l>{detail(ev.get('detail'))}</td></tr>"
+        for ev in events
+    )
+    return (
+        f"<h4>Events ({len(events)})</h4><table><tr><th class=l>kind</th>"
+        "<th>start [s]</th><th>end [s]</th><th class=l>detail</th></tr>" + rows + "</table>"
+    )
+
+
 def _segments_table(e: EntityResult) -> str:
     if not e.segments:
         return ""
@@ -488,6 +515,7 @@ def render_report(
             + "</p>"
         )
         parts.append(_parameters_table(e))
+        parts.append(_events_table(e))
         figs = per_entity.get(n, [])
         if figs:
             for r in figs:
