@@ -35,6 +35,7 @@ from ident import segment as seg
 from ident.assemble import empty_result
 from ident.derive import declared_attributes
 from ident.errors import ConfigError, EntityNotFoundError, InsufficientDataError, UsageError
+from ident.events import EVENT_KINDS, Event, EventPlan, detect_events, plan_around
 from ident.experiment import Experiment
 from ident.fit import FitResult, fit_experiment
 from ident.logformat import STATE_TOPIC
@@ -57,6 +58,8 @@ __all__ = [
 
 # --------------------------------------------------------------------------- ships
 
+_NO_BREAKS = np.zeros(0)
+
 
 def _fit_candidates(
     t: NDArray,
@@ -67,6 +70,7 @@ def _fit_candidates(
     timing: str,
     tick_s: float | None,
     robust: bool,
+    breaks: NDArray = _NO_BREAKS,
 ) -> tuple[seg.Timeline, Experiment, NDArray, list[seg.Segment], FitResult]:
     """Fit under each plausible timing model and keep the best by BIC."""
     det_tick, det_phase = seg.detect_tick(t)
@@ -88,7 +92,7 @@ def _fit_candidates(
     best = None
     for kind, tk, phase in candidates:
         tl = seg.command_timeline(commands, modules, timing=kind, tick_s=tk, tick_phase_s=phase)
-        ex, used, segments = seg.build_experiment(t, y, measured, tl)
+        ex, used, segments = seg.build_experiment(t, y, measured, tl, breaks=breaks)
         if ex is None:
             continue
         res = fit_experiment(ex, robust=robust)
@@ -113,6 +117,7 @@ def identify_entity(
     timing: str = "auto",
     tick_s: float | None = None,
     robust: bool = False,
+    prior_events: Sequence[Event] = (),
 ) -> EntityResult:
     """Identify one entity from its state, command and module tables.
 
@@ -133,15 +138,27 @@ def identify_entity(
         Force the server tick length, s.
     robust : bool
         Soft-L1 loss, for outliers.
+    prior_events : sequence of Event
+        Events found earlier in the pipeline (e.g. ``time_dilation`` from the
+        reader), merged into the result's ``events``.
 
     Returns
     -------
     EntityResult
+        With ``events``: what :func:`ident.events.detect_events` (the smoother's
+        innovation test) finds in the states, and ``prior_events``, in time order.
 
     Raises
     ------
     InsufficientDataError
         Fewer than 3 usable samples, or (without commands) no step in the speed.
+
+    Notes
+    -----
+    The fit goes around the events (:func:`ident.events.plan_around`): a collision,
+    a session change and a warp's landing start a new stretch with a free initial
+    state (the same tau and VMAX carry on); warp and outlier samples are excluded;
+    gaps are bridged by the model. Each is noted.
     """
     _check_options(timing, tick_s)
     attributes, notes = declared_attributes(attributes)
@@ -157,11 +174,20 @@ def identify_entity(
         )
     commands, more = seg.usable_commands(commands)
     notes += more
+    events, plan = _entity_events(
+        entity, states, t_all, keep, t, measured, commands, modules, attributes, notes
+    )
+    events = merge_events(events, prior_events)
+    if plan.exclude.any():
+        keep = keep.copy()
+        keep[np.flatnonzero(keep)[plan.exclude]] = False
+        t, y = t_all[keep], y_all[keep]
     if len(commands) == 0:
-        return _identify_blind(entity, t, y, measured, notes, attributes, states)
+        r = _identify_blind(entity, t, y, measured, notes, attributes, states)
+        return dataclasses.replace(r, events=events)
 
     tl, ex, used, segments, res = _fit_candidates(
-        t, y, measured, commands, modules, timing, tick_s, robust
+        t, y, measured, commands, modules, timing, tick_s, robust, plan.breaks
     )
     if not res.success:
         notes.append(f"fit did not converge: {res.message}")
@@ -215,7 +241,61 @@ def identify_entity(
         dead_time_index=dead_index,
         attributes=attributes,
         states=states,
+        events=events,
     )
+
+
+def _entity_events(
+    entity: str,
+    states: pd.DataFrame,
+    t_all: NDArray,
+    keep: NDArray,
+    t: NDArray,
+    measured: str,
+    commands: pd.DataFrame,
+    modules: pd.DataFrame,
+    attributes: dict,
+    notes: list[str],
+) -> tuple[tuple[Event, ...], EventPlan]:
+    """Events in the clean samples (the smoother's innovation test) and the plan around them.
+
+    The notes get one line per event. Too few samples for the smoother: no events,
+    and a note.
+    """
+    cols = {}
+    for name, c in (("velocity", ["vx", "vy", "vz"]), ("position", ["x", "y", "z"])):
+        a = states[c].to_numpy(dtype=float)[keep]
+        if np.isfinite(a).any():
+            cols[name] = np.where(np.isfinite(a), a, np.nan)
+    vmax = attributes.get("max_velocity_mps")
+    limit = None
+    if isinstance(vmax, (int, float)) and math.isfinite(vmax) and vmax > 0:
+        factor = 0.0
+        if len(modules) and "speed_factor" in modules:
+            sf = pd.to_numeric(modules["speed_factor"], errors="coerce").to_numpy(dtype=float)
+            sf = sf[np.isfinite(sf)]
+            factor = float(sf.max()) if sf.size else 0.0
+        limit = float(vmax) * (1.0 + max(factor, 0.0))
+    ct = commands["t_s"].to_numpy(dtype=float) if len(commands) else None
+    modes = None
+    if ct is not None and "mode" in commands:
+        modes = [str(m) if isinstance(m, str) else "" for m in commands["mode"]]
+    try:
+        found = detect_events(t, command_t=ct, command_mode=modes, vmax_mps=limit, **cols)
+    except InsufficientDataError as exc:
+        notes.append(f"events not searched for: {exc}")
+        found = ()
+    plan = plan_around(found, t, measured)
+    notes += list(plan.notes)
+    return found, plan
+
+
+def merge_events(found: Sequence[Event], prior: Sequence[Event]) -> tuple[Event, ...]:
+    """``found`` and ``prior`` events together, in time order (then kind)."""
+    order = {k: j for j, k in enumerate(EVENT_KINDS)}
+    both = list(found) + list(prior)
+    both.sort(key=lambda e: (e.t_start_s, order.get(e.kind, len(order)), e.kind))
+    return tuple(both)
 
 
 def _identify_blind(

@@ -13,7 +13,9 @@ string that renders as HTML in a notebook).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -27,6 +29,9 @@ from ident.experiment import Experiment
 from ident.fit import FitResult
 from ident.numeric import finite_or_none
 from ident.summary import Section, Summary, Table
+
+if TYPE_CHECKING:
+    from ident.events import Event
 
 __all__ = [
     "ConfigurationResult",
@@ -271,6 +276,9 @@ class EntityResult:
         Segment of each fitted sample.
     states : DataFrame or None
         The raw state samples.
+    events : tuple of ident.events.Event
+        What the recording holds that the model does not (collisions, warps, gaps,
+        session changes, ...; :func:`ident.events.detect_events`), in time order.
     """
 
     entity: str
@@ -291,6 +299,7 @@ class EntityResult:
     fit: FitResult | None = field(default=None, compare=False)
     sample_segment: NDArray | None = field(default=None, compare=False)
     states: pd.DataFrame | None = field(default=None, compare=False)
+    events: tuple[Event, ...] = ()
 
     @property
     def experiment(self) -> Experiment | None:
@@ -332,6 +341,7 @@ class EntityResult:
             "residual_rms": _num(self.fit.sigma) if self.fit is not None else None,
             "notes": list(self.notes),
             "segments": [s.to_dict() for s in self.segments],
+            "events": [e.to_dict() for e in self.events],
         }
         if self.attributes:
             d["declared"] = {
@@ -421,6 +431,12 @@ class EntityResult:
             + ", ".join(f"{v} {k}" for k, v in counts.items())
             + ")"
         )
+        for e in self.events:
+            size = f" {e.size:.4g} {e.unit}" if math.isfinite(e.size) else ""
+            span = f"t = {e.t_start_s:.6g} s" + (
+                f" to {e.t_end_s:.6g} s" if e.t_end_s != e.t_start_s else ""
+            )
+            lines.append(f"event: {span}  {e.kind}{size}")
         tables = (
             Table(header, tuple(rows)),
             Table(("derived", "estimate", "unit"), tuple(derived)),

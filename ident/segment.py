@@ -29,6 +29,7 @@ dropped silently.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -295,13 +296,19 @@ def build_experiment(
     timeline: Timeline,
     *,
     max_dead_time_s: float | None = None,
+    breaks: NDArray | Sequence[float] = (),
 ) -> tuple[Experiment | None, NDArray, list[Segment]]:
     """The fitter's experiment for samples ``(t, y)`` under a timeline.
 
     Samples before the first change takes effect have no known command and are not
-    fitted. The data form one continuous stretch (velocity is continuous), except
-    that a command that cannot be modelled (non-finite values) leaves its samples
-    out and starts a new stretch, with a fresh initial state, after it.
+    fitted (never as if the command were zero: a log that starts mid-flight has no
+    known command before its first one). The data form one continuous stretch
+    (velocity is continuous; a gap in the samples is bridged exactly by the model),
+    except that a command that cannot be modelled (non-finite values) leaves its
+    samples out and starts a new stretch, with a fresh initial state, after it, and
+    that each time in ``breaks`` (s; a collision's kick, a session change's return,
+    a warp's landing) starts a new stretch: the state there is free, the command,
+    tau and VMAX carry on.
 
     Returns
     -------
@@ -335,12 +342,28 @@ def build_experiment(
         )
     if m == 0:
         return None, np.zeros(t.size, dtype=bool), segments
+    # a break inside an interval splits it: the same command from the break on, in a
+    # new stretch (free initial state)
+    W, cfg_iv = timeline.w, timeline.configuration
+    brk = np.zeros(m, dtype=bool)
+    for b in sorted({float(b) for b in np.asarray(breaks, dtype=float).reshape(-1)}):
+        j = int(np.searchsorted(T, b, side="right")) - 1
+        if j < 0:
+            continue  # before the first command: not modelled anyway
+        if T[j] == b:
+            brk[j] = True
+            continue
+        T = np.insert(T, j + 1, b)
+        W = np.insert(W, j + 1, W[j], axis=0)
+        cfg_iv = np.insert(cfg_iv, j + 1, cfg_iv[j])
+        brk = np.insert(brk, j + 1, True)
+    m = T.size
     # a command that cannot be modelled (non-finite direction or fraction) breaks the
     # data: its samples are left out and the state after it starts a new stretch
-    iv_ok = np.all(np.isfinite(timeline.w), axis=1)
+    iv_ok = np.all(np.isfinite(W), axis=1)
     j_of = np.searchsorted(T, t, side="right") - 1
     used = (j_of >= 0) & iv_ok[np.clip(j_of, 0, m - 1)]
-    stretch_of_iv = np.cumsum(~iv_ok)  # bumps after every bad interval
+    stretch_of_iv = np.cumsum(~iv_ok) + np.cumsum(brk)  # bumps at every break
     t_list, y_list, ss_list = [], [], []
     T_list, w_list, cfg_list, is_list, first_list = [], [], [], [], []
     n_stretch = 0
@@ -357,8 +380,8 @@ def build_experiment(
         y_list.append(y[samples])
         ss_list.append(np.full(samples.size, n_stretch))
         T_list.append(T[ivs])
-        w_list.append(timeline.w[ivs])
-        cfg_list.append(timeline.configuration[ivs])
+        w_list.append(W[ivs])
+        cfg_list.append(cfg_iv[ivs])
         is_list.append(np.full(ivs.size, n_stretch))
         first_list.append(np.r_[True, np.zeros(ivs.size - 1, dtype=bool)])
         n_stretch += 1
@@ -371,7 +394,7 @@ def build_experiment(
     bounds = np.zeros((0, 2))
     if timeline.timing == "dead_time":
         shift_group[~first] = 0
-        gaps = np.diff(T)
+        gaps = np.diff(timeline.t_effective_s)
         hi = max_dead_time_s
         if hi is None:
             hi = 0.5 * float(np.min(gaps)) if gaps.size else 1.0
