@@ -150,6 +150,36 @@ def _duplicates(t: NDArray, cols: list[NDArray], noisy: bool) -> tuple[NDArray, 
     return ~dup, events
 
 
+#: A velocity jump up to this many median sample steps after a command is its response.
+COMMAND_RESPONSE_STEPS = 2.0
+
+
+def _after_command(t_s: float, command_t: NDArray, dt0: float) -> bool:
+    """Whether ``t_s`` is within :data:`COMMAND_RESPONSE_STEPS` steps after a command."""
+    j = int(np.searchsorted(command_t, t_s, side="left")) - 1
+    return j >= 0 and t_s - float(command_t[j]) <= COMMAND_RESPONSE_STEPS * dt0 * (1 + 1e-9)
+
+
+def _noisy(t: NDArray, cols: list[NDArray]) -> bool:
+    """Whether exactly repeated values are impossible: no value repeats by itself.
+
+    On noisy (unquantised) data no component repeats exactly from one sample to the
+    next; on noise-free or quantised data components repeat (an axis at rest, a ship
+    at rest), and a repeated sample is motion, not a duplicate. Noisy when under 1 %
+    of the consecutive component pairs of distinct times repeat alone (the other
+    components of the sample changed) and under 5 % of the samples repeat whole.
+    """
+    step = np.diff(t) > 0.0
+    if not step.any():
+        return False
+    same = np.concatenate([c[1:] == c[:-1] for c in cols], axis=1)[step]
+    whole = np.all(same, axis=1)
+    partial = same[~whole]
+    if partial.size == 0 or float(whole.mean()) >= 0.05:
+        return False
+    return float(partial.mean()) < 0.01
+
+
 def _speeds(t: NDArray, vel: NDArray | None, pos: NDArray | None) -> NDArray:
     """Speed at each sample, m/s: measured, else from the position step into it."""
     if vel is not None:
@@ -256,7 +286,9 @@ def detect_events(
     position : array_like, shape (n,) or (n, k), optional
         Measured position, m. At least one of ``velocity`` and ``position``.
     command_t : array_like, shape (c,), optional
-        Times of the entity's commands, s (sorted).
+        Times of the entity's commands (and module changes), s (sorted). A velocity
+        jump within :data:`COMMAND_RESPONSE_STEPS` median steps after one is its
+        response, not a collision.
     command_mode : sequence of str, length c, optional
         Their modes (``"warp"`` marks a warp; other modes are not used).
     vmax_mps : float, optional
@@ -341,9 +373,11 @@ def detect_events(
         _noise_level(tt, pos[distinct & ok] if pos is not None else None, 4),
         _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3),
     )
-    keep, events = _duplicates(t, cols, noisy=noise > 0.0)
+    keep, events = _duplicates(t, cols, noisy=noise > 0.0 and _noisy(t, cols))
     t, vel, pos = t[keep], None if vel is None else vel[keep], None if pos is None else pos[keep]
     idx = np.flatnonzero(keep)  # original sample of each kept one (for messages)
+
+    pos_noise = _noise_level(t, pos, 4) if pos is not None and vel is not None else 0.0
 
     # warps: from the speeds and the warp commands
     speed = _speeds(t, vel, pos)
@@ -400,17 +434,33 @@ def detect_events(
         )
         if int(finite.sum()) < MIN_SAMPLES:
             continue
-        sm = smooth(
-            t[piece],
-            velocity=None if vel is None else vel[piece],
-            position=None if pos is None else pos[piece],
-        )
+        # velocity measured: the smoother runs on it (a kick shows there, not in the
+        # integrated positions) and the positions are checked against it for jumps
+        if vel is not None:
+            sm = smooth(t[piece], velocity=vel[piece])
+        else:
+            sm = smooth(t[piece], position=pos[piece])
         events += [
             _event(
-                g, t[piece], idx[a:b], finite, pos[piece] if pos is not None else None, speed[piece]
+                g,
+                t[piece],
+                idx[a:b],
+                finite,
+                pos[piece] if pos is not None and vel is None else None,
+                speed[piece],
             )
             for g in sm.glitches
             if g.shape != "undecided"  # too few samples after it to say what it is
+        ]
+        if vel is not None and pos is not None:
+            events += _position_jumps(t[piece], vel[piece], pos[piece], idx[a:b], dt0, pos_noise)
+    # a velocity jump right after a command (or module) change is its response, not a
+    # collision: the first samples after it show it
+    if ct.size:
+        events = [
+            e
+            for e in events
+            if not (e.kind == "collision" and _after_command(e.t_start_s, ct, dt0))
         ]
     # a duplicate left out leaves a hole of one sample: not also a gap
     dup_t = [e.t_start_s for e in events if e.kind == "duplicate"]
@@ -426,6 +476,43 @@ def detect_events(
     order = {k: j for j, k in enumerate(EVENT_KINDS)}
     events.sort(key=lambda e: (e.t_start_s, order[e.kind]))
     return tuple(events)
+
+
+def _position_jumps(
+    t: NDArray, vel: NDArray, pos: NDArray, idx: NDArray, dt0: float, noise: float
+) -> list[Event]:
+    """Teleports: position steps the measured velocities cannot make (no gap between).
+
+    Each step is compared with the trapezoid of the velocities at its ends; a step off
+    by more than 1.5 times the distance the fastest speed around it covers (plus the
+    position noise) is a jump.
+    """
+    out = []
+    ok = np.all(np.isfinite(vel), axis=1) & np.all(np.isfinite(pos), axis=1)
+    steps = np.diff(t)
+    speed = np.linalg.norm(vel, axis=1)
+    for i in range(1, t.size):
+        dt = float(steps[i - 1])
+        if not (ok[i] and ok[i - 1]) or dt > GAP_FACTOR * dt0:
+            continue
+        off = float(np.linalg.norm(pos[i] - pos[i - 1] - 0.5 * (vel[i] + vel[i - 1]) * dt))
+        lo, hi = max(i - 4, 0), min(i + 2, t.size)
+        near = speed[lo:hi][ok[lo:hi]]
+        reach = 1.5 * float(np.max(near)) * dt + JUMP_SIGMA * math.sqrt(2.0) * noise
+        if off > reach:
+            jump = float(np.linalg.norm(pos[i] - pos[i - 1]))
+            out.append(
+                Event(
+                    "teleport",
+                    float(t[i]),
+                    float(t[i]),
+                    jump,
+                    "m",
+                    f"sample {idx[i]}: the position jumped {jump:.4g} m, {off:.4g} m more "
+                    "than the measured velocities move it",
+                )
+            )
+    return out
 
 
 def _event(

@@ -276,10 +276,16 @@ def _entity_events(
             sf = sf[np.isfinite(sf)]
             factor = float(sf.max()) if sf.size else 0.0
         limit = float(vmax) * (1.0 + max(factor, 0.0))
-    ct = commands["t_s"].to_numpy(dtype=float) if len(commands) else None
-    modes = None
-    if ct is not None and "mode" in commands:
-        modes = [str(m) if isinstance(m, str) else "" for m in commands["mode"]]
+    # command and module times (a module change is a step in the command too)
+    ct = np.r_[
+        commands["t_s"].to_numpy(dtype=float) if len(commands) else [],
+        modules["t_s"].to_numpy(dtype=float) if len(modules) else [],
+    ]
+    modes = [""] * ct.size
+    if len(commands) and "mode" in commands:
+        modes[: len(commands)] = [str(m) if isinstance(m, str) else "" for m in commands["mode"]]
+    order = np.argsort(ct, kind="stable")
+    ct, modes = ct[order], [modes[i] for i in order]
     try:
         found = detect_events(t, command_t=ct, command_mode=modes, vmax_mps=limit, **cols)
     except InsufficientDataError as exc:
