@@ -206,8 +206,13 @@ def _warps(
     limit: float,
     warp_t: NDArray,
     next_t: NDArray,
+    one_step_jumps: bool = False,
 ) -> tuple[NDArray, list[Event]]:
-    """Samples inside warps (excluded), and the warp events."""
+    """Samples inside warps (excluded), and the warp events.
+
+    With ``one_step_jumps`` (speeds from position steps) a single fast step is left
+    to the jump test: a teleport, not a warp.
+    """
     fast = np.nan_to_num(speed, nan=0.0) > limit
     inside = np.zeros(t.size, dtype=bool)
     events = []
@@ -240,6 +245,8 @@ def _warps(
     for a, b in runs:
         if (a, b) in used:
             continue
+        if one_step_jumps and b - a == 1 and b < t.size:
+            continue  # one fast step between positions: a jump (teleport), not a warp
         inside[a:b] = True
         peak = float(np.max(speed[a:b]))
         events.append(
@@ -384,7 +391,9 @@ def detect_events(
     limit = WARP_FACTOR * float(vmax_mps) if vmax_mps is not None else WARP_SPEED_MPS
     warp = np.array([m == "warp" for m in modes], dtype=bool)
     next_t = np.r_[ct[1:], np.inf] if ct.size else ct
-    in_warp, warp_events = _warps(t, speed, limit, ct[warp], next_t[warp])
+    in_warp, warp_events = _warps(
+        t, speed, limit, ct[warp], next_t[warp], one_step_jumps=vel is None
+    )
     events += warp_events
 
     # cut points: warps, and gaps that are session changes
@@ -539,7 +548,9 @@ def _event(
     if pos is not None and i > 0 and finite[i - 1]:
         # a position step no speed around it can make is a teleport, whatever the shape
         jump = float(np.linalg.norm(pos[i] - pos[i - 1]))
-        near = speed[max(i - 4, 1) : i]
+        # the steps before it and the one after (a kick keeps the speed up after it;
+        # after a jump the steps are back to normal)
+        near = np.r_[speed[max(i - 4, 1) : i], speed[i + 1 : i + 2]]
         near = near[np.isfinite(near)]
         reach = 1.5 * (float(np.max(near)) if near.size else 0.0) * float(t[i] - t[i - 1])
         if (g.shape == "step" and g.unit == "m") or jump > 2.0 * reach:

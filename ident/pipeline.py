@@ -44,6 +44,7 @@ from ident.results import (
     EntityResult,
     FileResult,
     Identification,
+    SegmentResult,
 )
 from ident.segment import fopdt_experiment
 
@@ -191,7 +192,7 @@ def identify_entity(
     )
     if not res.success:
         notes.append(f"fit did not converge: {res.message}")
-    floor = asm.noise_floor(ex.y)
+    floor = _stretch_floor(ex)
     seg_cfg = np.array([s.configuration for s in segments])
     sample_seg = seg.sample_segments(ex.t, np.array([s.t_start_s for s in segments]))
     configs = [
@@ -225,6 +226,7 @@ def identify_entity(
     seg_results = asm.segment_results(
         ex, res, segments, sample_seg, tl, t_all, keep, used, units, floor
     )
+    seg_results = _segments_with_events(seg_results, events)
     return asm.entity_result(
         entity,
         configs,
@@ -243,6 +245,17 @@ def identify_entity(
         states=states,
         events=events,
     )
+
+
+def _stretch_floor(ex: Experiment) -> float:
+    """Noise floor of the data, stretch by stretch (the largest).
+
+    Stretches after a warp or a session change may lie far apart (positions): the
+    spread across them is not the signal's.
+    """
+    if ex.n_stretch <= 1:
+        return asm.noise_floor(ex.y)
+    return max(asm.noise_floor(ex.y[ex.sample_stretch == k]) for k in range(ex.n_stretch))
 
 
 def _entity_events(
@@ -294,6 +307,36 @@ def _entity_events(
     plan = plan_around(found, t, measured)
     notes += list(plan.notes)
     return found, plan
+
+
+#: What the fit does about each kind of event, for the segments it falls in.
+_EVENT_ACTION = {
+    "warp": "samples excluded, free state after the landing",
+    "outlier": "sample excluded",
+    "duplicate": "repeat excluded",
+    "collision": "free state from the kick on",
+    "session_change": "free state after it",
+}
+
+
+def _segments_with_events(
+    segments: Sequence[SegmentResult], events: Sequence[Event]
+) -> list[SegmentResult]:
+    """Each segment's detail names the events the fit goes around in it."""
+    out = []
+    for s in segments:
+        said = []
+        for e in events:
+            if e.kind not in _EVENT_ACTION or e.t_start_s >= s.t_end_s:
+                continue
+            if e.t_end_s < s.t_start_s or (e.t_end_s == s.t_start_s and e.t_end_s > e.t_start_s):
+                continue
+            said.append(f"{e.kind} at t = {e.t_start_s:.6g} s: {_EVENT_ACTION[e.kind]}")
+        if said and s.status != "no_command":
+            detail = "; ".join(([s.detail] if s.detail and s.status != "no_samples" else []) + said)
+            s = dataclasses.replace(s, detail=detail)
+        out.append(s)
+    return out
 
 
 def merge_events(found: Sequence[Event], prior: Sequence[Event]) -> tuple[Event, ...]:

@@ -207,3 +207,20 @@ def test_clean_fleet_claims_no_events(tmp_path):
         if (r := identify_entity(name, e.states, e.commands, e.modules, e.attributes)).events
     }
     assert claimed == {}
+
+
+@pytest.mark.parametrize("kind", ["collision", "warp", "teleport", "session_change"])
+def test_position_only_trace_goes_around_each_event(tmp_path, kind):
+    """Position fits: a teleport needs a free position too; far-apart stretches too."""
+    path = tmp_path / "r.mcap"
+    truth = simulate(
+        path, "Rifter", disturb=kind, states="position", noise_v=1.0, noise_x=1.0, seed=3
+    )
+    r = _identify(path, "rifter-1")
+    tr = truth["rifter-1"]
+    assert r.measured == "position"
+    assert [e.kind for e in r.events] == [kind]
+    assert r.experiment.n_stretch == 2
+    h = r.hull
+    assert abs(h.tau_s.value - tr.tau_s) <= 3.0 * h.tau_s.stderr
+    assert abs(h.vmax_mps.value - tr.vmax_mps) <= 3.0 * h.vmax_mps.stderr
