@@ -51,9 +51,7 @@ __all__ = [
     "WARP_FACTOR",
     "WARP_SPEED_MPS",
     "Event",
-    "EventPlan",
     "detect_events",
-    "plan_around",
 ]
 
 #: The kinds of :class:`Event`, in the order a report lists them.
@@ -556,99 +554,3 @@ def _event(
         if (g.shape == "step" and g.unit == "m") or jump > 2.0 * reach:
             kind, size, unit = "teleport", jump, "m"
     return Event(kind, float(t[i]), float(t[i]), size, unit, f"sample {idx[i]}: {g.detail}")
-
-
-@dataclass(frozen=True, slots=True)
-class EventPlan:
-    """How a fit goes around an entity's events (:func:`plan_around`).
-
-    Attributes
-    ----------
-    exclude : ndarray of bool, shape (n,)
-        Samples left out of the fit (warps, outliers, repeated values).
-    breaks : ndarray, shape (b,)
-        Times a new stretch (free initial state) starts, s: after a collision's kick,
-        a session change, a warp's landing (and a teleport, for position fits).
-    notes : tuple of str
-        One line per event: what it is and what the fit does about it.
-    """
-
-    exclude: NDArray
-    breaks: NDArray
-    notes: tuple[str, ...]
-
-
-def plan_around(events: Sequence[Event], t: ArrayLike, measured: str) -> EventPlan:
-    """The samples to exclude and the stretch breaks for a fit around ``events``.
-
-    Parameters
-    ----------
-    events : sequence of Event
-        From :func:`detect_events` (other kinds, e.g. ``time_dilation``, are noted
-        only).
-    t : array_like, shape (n,)
-        The sample times the fit uses, s.
-    measured : {"velocity", "position"}
-        What is fitted: a teleport needs a free state only when position is.
-
-    Notes
-    -----
-    A collision splits its segment (the state from the first kicked sample on is free;
-    the command, tau and VMAX carry on); a session change likewise from the first
-    sample after it, and a warp from its landing, its samples (from the warp
-    command) excluded; outliers and repeated values are excluded; a plain gap is
-    bridged by the model (which is continuous in time) and needs nothing.
-    """
-    t = np.asarray(t, dtype=float)
-    exclude = np.zeros(t.size, dtype=bool)
-    breaks: list[float] = []
-    notes: list[str] = []
-    for e in events:
-        at = f"at t = {e.t_start_s:.6g} s"
-        size = f"{e.size:.4g} {e.unit}" if math.isfinite(e.size) else ""
-        if e.kind == "collision":
-            breaks.append(e.t_start_s)
-            notes.append(
-                f"collision {at} (velocity kick {size}): the fit restarts there with a free "
-                "velocity; the same tau and VMAX carry on"
-            )
-        elif e.kind == "session_change":
-            breaks.append(e.t_end_s)
-            notes.append(
-                f"session change from t = {e.t_start_s:.6g} s to {e.t_end_s:.6g} s "
-                f"(gone {size}): the fit restarts after it with a free state"
-            )
-        elif e.kind == "warp":
-            inside = (t >= e.t_start_s) & (t < e.t_end_s)
-            exclude |= inside
-            breaks.append(e.t_end_s)
-            notes.append(
-                f"warp from t = {e.t_start_s:.6g} s to {e.t_end_s:.6g} s (top speed {size}): "
-                f"{int(inside.sum())} sample(s) excluded, the fit restarts at the landing "
-                "with a free state"
-            )
-        elif e.kind == "teleport":
-            if measured == "position":
-                breaks.append(e.t_start_s)
-                notes.append(
-                    f"teleport {at} (position jump {size}): the fit restarts there with a "
-                    "free state"
-                )
-            else:
-                notes.append(
-                    f"teleport {at} (position jump {size}): the velocity fit is not affected"
-                )
-        elif e.kind in ("outlier", "duplicate"):
-            hit = t == e.t_start_s
-            exclude |= hit
-            notes.append(
-                f"{e.kind} {at}{f' ({size})' if size else ''}: {int(hit.sum())} sample(s) excluded"
-            )
-        elif e.kind == "gap":
-            notes.append(
-                f"gap from t = {e.t_start_s:.6g} s to {e.t_end_s:.6g} s ({size}): bridged by "
-                "the model"
-            )
-        else:
-            notes.append(f"{e.kind} {at}: {e.detail}")
-    return EventPlan(exclude, np.asarray(sorted(set(breaks)), dtype=float), tuple(notes))

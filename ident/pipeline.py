@@ -31,11 +31,12 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ident import assemble as asm
+from ident import eventplan as evp
 from ident import segment as seg
 from ident.assemble import empty_result
 from ident.derive import declared_attributes
 from ident.errors import ConfigError, EntityNotFoundError, InsufficientDataError, UsageError
-from ident.events import EVENT_KINDS, Event, EventPlan, detect_events, plan_around
+from ident.events import Event
 from ident.experiment import Experiment
 from ident.fit import FitResult, fit_experiment
 from ident.logformat import STATE_TOPIC
@@ -44,7 +45,6 @@ from ident.results import (
     EntityResult,
     FileResult,
     Identification,
-    SegmentResult,
 )
 from ident.segment import fopdt_experiment
 
@@ -175,15 +175,20 @@ def identify_entity(
         )
     commands, more = seg.usable_commands(commands)
     notes += more
-    events, plan = _entity_events(
+    events, plan = evp.entity_events(
         entity, states, t_all, keep, t, measured, commands, modules, attributes, notes
     )
-    events = merge_events(events, prior_events)
+    events = evp.merge_events(events, prior_events)
     if plan.exclude.any():
         keep = keep.copy()
         keep[np.flatnonzero(keep)[plan.exclude]] = False
         t, y = t_all[keep], y_all[keep]
     if len(commands) == 0:
+        if plan.breaks.size:
+            notes.append(
+                f"{plan.breaks.size} event(s) would start a free state, but a fit without "
+                "commands is one stretch: segments found blindly run across them"
+            )
         r = _identify_blind(entity, t, y, measured, notes, attributes, states)
         return dataclasses.replace(r, events=events)
 
@@ -192,7 +197,7 @@ def identify_entity(
     )
     if not res.success:
         notes.append(f"fit did not converge: {res.message}")
-    floor = _stretch_floor(ex)
+    floor = evp.stretch_floor(ex)
     seg_cfg = np.array([s.configuration for s in segments])
     sample_seg = seg.sample_segments(ex.t, np.array([s.t_start_s for s in segments]))
     configs = [
@@ -226,7 +231,7 @@ def identify_entity(
     seg_results = asm.segment_results(
         ex, res, segments, sample_seg, tl, t_all, keep, used, units, floor
     )
-    seg_results = _segments_with_events(seg_results, events)
+    seg_results = evp.segments_with_events(seg_results, events)
     return asm.entity_result(
         entity,
         configs,
@@ -245,106 +250,6 @@ def identify_entity(
         states=states,
         events=events,
     )
-
-
-def _stretch_floor(ex: Experiment) -> float:
-    """Noise floor of the data, stretch by stretch (the largest).
-
-    Stretches after a warp or a session change may lie far apart (positions): the
-    spread across them is not the signal's.
-    """
-    if ex.n_stretch <= 1:
-        return asm.noise_floor(ex.y)
-    return max(asm.noise_floor(ex.y[ex.sample_stretch == k]) for k in range(ex.n_stretch))
-
-
-def _entity_events(
-    entity: str,
-    states: pd.DataFrame,
-    t_all: NDArray,
-    keep: NDArray,
-    t: NDArray,
-    measured: str,
-    commands: pd.DataFrame,
-    modules: pd.DataFrame,
-    attributes: dict,
-    notes: list[str],
-) -> tuple[tuple[Event, ...], EventPlan]:
-    """Events in the clean samples (the smoother's innovation test) and the plan around them.
-
-    The notes get one line per event. Too few samples for the smoother: no events,
-    and a note.
-    """
-    cols = {}
-    for name, c in (("velocity", ["vx", "vy", "vz"]), ("position", ["x", "y", "z"])):
-        a = states[c].to_numpy(dtype=float)[keep]
-        if np.isfinite(a).any():
-            cols[name] = np.where(np.isfinite(a), a, np.nan)
-    vmax = attributes.get("max_velocity_mps")
-    limit = None
-    if isinstance(vmax, (int, float)) and math.isfinite(vmax) and vmax > 0:
-        factor = 0.0
-        if len(modules) and "speed_factor" in modules:
-            sf = pd.to_numeric(modules["speed_factor"], errors="coerce").to_numpy(dtype=float)
-            sf = sf[np.isfinite(sf)]
-            factor = float(sf.max()) if sf.size else 0.0
-        limit = float(vmax) * (1.0 + max(factor, 0.0))
-    # command and module times (a module change is a step in the command too)
-    ct = np.r_[
-        commands["t_s"].to_numpy(dtype=float) if len(commands) else [],
-        modules["t_s"].to_numpy(dtype=float) if len(modules) else [],
-    ]
-    modes = [""] * ct.size
-    if len(commands) and "mode" in commands:
-        modes[: len(commands)] = [str(m) if isinstance(m, str) else "" for m in commands["mode"]]
-    order = np.argsort(ct, kind="stable")
-    ct, modes = ct[order], [modes[i] for i in order]
-    try:
-        found = detect_events(t, command_t=ct, command_mode=modes, vmax_mps=limit, **cols)
-    except InsufficientDataError as exc:
-        notes.append(f"events not searched for: {exc}")
-        found = ()
-    plan = plan_around(found, t, measured)
-    notes += list(plan.notes)
-    return found, plan
-
-
-#: What the fit does about each kind of event, for the segments it falls in.
-_EVENT_ACTION = {
-    "warp": "samples excluded, free state after the landing",
-    "outlier": "sample excluded",
-    "duplicate": "repeat excluded",
-    "collision": "free state from the kick on",
-    "session_change": "free state after it",
-}
-
-
-def _segments_with_events(
-    segments: Sequence[SegmentResult], events: Sequence[Event]
-) -> list[SegmentResult]:
-    """Each segment's detail names the events the fit goes around in it."""
-    out = []
-    for s in segments:
-        said = []
-        for e in events:
-            if e.kind not in _EVENT_ACTION or e.t_start_s >= s.t_end_s:
-                continue
-            if e.t_end_s < s.t_start_s or (e.t_end_s == s.t_start_s and e.t_end_s > e.t_start_s):
-                continue
-            said.append(f"{e.kind} at t = {e.t_start_s:.6g} s: {_EVENT_ACTION[e.kind]}")
-        if said and s.status != "no_command":
-            detail = "; ".join(([s.detail] if s.detail and s.status != "no_samples" else []) + said)
-            s = dataclasses.replace(s, detail=detail)
-        out.append(s)
-    return out
-
-
-def merge_events(found: Sequence[Event], prior: Sequence[Event]) -> tuple[Event, ...]:
-    """``found`` and ``prior`` events together, in time order (then kind)."""
-    order = {k: j for j, k in enumerate(EVENT_KINDS)}
-    both = list(found) + list(prior)
-    both.sort(key=lambda e: (e.t_start_s, order.get(e.kind, len(order)), e.kind))
-    return tuple(both)
 
 
 def _identify_blind(

@@ -15,7 +15,8 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from ident.events import Event, plan_around
+from ident.eventplan import plan_around
+from ident.events import Event
 from ident.pipeline import identify_entity
 from ident.read import read_log
 from ident.segment import build_experiment, command_timeline
