@@ -36,7 +36,7 @@ def _score(files, truth, counts):
                 continue
             counts["tau"] += abs(hull.tau_s.value - tau_true) <= Z95 * hull.tau_s.stderr
             counts["vmax"] += abs(hull.vmax_mps.value - vmax_true) <= Z95 * hull.vmax_mps.stderr
-            counts["named"] += any(ev["kind"] == "time_dilation" for ev in e.events)
+            counts["named"] += any(ev.kind == "time_dilation" for ev in e.events)
 
 
 def run(n_ships: int, mode: str, tmp: str) -> dict:

@@ -32,6 +32,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ident import assemble as asm
+from ident import eventplan as evp
 from ident import segment as seg
 from ident.assemble import empty_result
 from ident.derive import declared_attributes
@@ -41,6 +42,7 @@ from ident.errors import (
     IdentError,
     InsufficientDataError,
 )
+from ident.events import Event
 from ident.experiment import Experiment
 from ident.fit import FitResult, fit_experiment
 from ident.logformat import STATE_TOPIC
@@ -64,6 +66,8 @@ __all__ = [
 
 # --------------------------------------------------------------------------- ships
 
+_NO_BREAKS = np.zeros(0)
+
 
 def _fit_candidates(
     t: NDArray,
@@ -74,6 +78,7 @@ def _fit_candidates(
     timing: str,
     tick_s: float | None,
     robust: bool,
+    breaks: NDArray = _NO_BREAKS,
 ) -> tuple[seg.Timeline, Experiment, NDArray, list[seg.Segment], FitResult]:
     """Fit under each plausible timing model and keep the best by BIC."""
     det_tick, det_phase = seg.detect_tick(t)
@@ -95,7 +100,7 @@ def _fit_candidates(
     best = None
     for kind, tk, phase in candidates:
         tl = seg.command_timeline(commands, modules, timing=kind, tick_s=tk, tick_phase_s=phase)
-        ex, used, segments = seg.build_experiment(t, y, measured, tl)
+        ex, used, segments = seg.build_experiment(t, y, measured, tl, breaks=breaks)
         if ex is None:
             continue
         # plain errors while choosing: a losing timing model's structured residuals
@@ -129,7 +134,7 @@ def identify_entity(
     timing: str = "auto",
     tick_s: float | None = None,
     robust: bool = False,
-    prior_events: Sequence[dict] = (),
+    prior_events: Sequence[Event] = (),
 ) -> EntityResult:
     """Identify one entity from its state, command and module tables.
 
@@ -150,25 +155,39 @@ def identify_entity(
         Force the server tick length, s.
     robust : bool
         Soft-L1 loss, for outliers.
-    prior_events : sequence of dict
-        Events found before this stage (e.g. time dilation, :mod:`ident.timebase`),
-        ``{"kind", "t_start_s", "t_end_s", "detail"}``; kept in the result's ``events``.
+    prior_events : sequence of Event
+        Events found earlier in the pipeline (e.g. ``time_dilation`` from the
+        reader), merged into the result's ``events``.
 
     Returns
     -------
     EntityResult
+        With ``events``: what :func:`ident.events.detect_events` (the smoother's
+        innovation test) finds in the states, and ``prior_events``, in time order.
 
     Raises
     ------
     InsufficientDataError
         Fewer than 3 usable samples, or (without commands) no step in the speed.
+
+    Notes
+    -----
+    The fit goes around the events (:func:`ident.events.plan_around`): a collision,
+    a session change and a warp's landing start a new stretch with a free initial
+    state (the same tau and VMAX carry on); warp and outlier samples are excluded;
+    gaps are bridged by the model. Each is noted.
     """
-    result = _identify_entity(
-        entity, states, commands, modules, attributes, timing=timing, tick_s=tick_s, robust=robust
+    return _identify_entity(
+        entity,
+        states,
+        commands,
+        modules,
+        attributes,
+        timing=timing,
+        tick_s=tick_s,
+        robust=robust,
+        prior_events=prior_events,
     )
-    if prior_events:
-        result = dataclasses.replace(result, events=tuple(prior_events) + result.events)
-    return result
 
 
 def _identify_entity(
@@ -181,6 +200,7 @@ def _identify_entity(
     timing: str,
     tick_s: float | None,
     robust: bool,
+    prior_events: Sequence[Event] = (),
 ) -> EntityResult:
     _check_options(timing, tick_s)
     attributes, notes = declared_attributes(attributes)
@@ -196,15 +216,29 @@ def _identify_entity(
         )
     commands, more = seg.usable_commands(commands)
     notes += more
+    events, plan = evp.entity_events(
+        entity, states, t_all, keep, t, measured, commands, modules, attributes, notes
+    )
+    events = evp.merge_events(events, prior_events)
+    if plan.exclude.any():
+        keep = keep.copy()
+        keep[np.flatnonzero(keep)[plan.exclude]] = False
+        t, y = t_all[keep], y_all[keep]
     if len(commands) == 0:
-        return _identify_blind(entity, t, y, measured, notes, attributes, states)
+        if plan.breaks.size:
+            notes.append(
+                f"{plan.breaks.size} event(s) would start a free state, but a fit without "
+                "commands is one stretch: segments found blindly run across them"
+            )
+        r = _identify_blind(entity, t, y, measured, notes, attributes, states)
+        return dataclasses.replace(r, events=events)
 
     tl, ex, used, segments, res = _fit_candidates(
-        t, y, measured, commands, modules, timing, tick_s, robust
+        t, y, measured, commands, modules, timing, tick_s, robust, plan.breaks
     )
     if not res.success:
         notes.append(f"fit did not converge: {res.message}")
-    floor = asm.noise_floor(ex.y)
+    floor = evp.stretch_floor(ex)
     seg_cfg = np.array([s.configuration for s in segments])
     sample_seg = seg.sample_segments(ex.t, np.array([s.t_start_s for s in segments]))
     configs = [
@@ -238,6 +272,7 @@ def _identify_entity(
     seg_results = asm.segment_results(
         ex, res, segments, sample_seg, tl, t_all, keep, used, units, floor
     )
+    seg_results = evp.segments_with_events(seg_results, events)
     return asm.entity_result(
         entity,
         configs,
@@ -254,6 +289,7 @@ def _identify_entity(
         dead_time_index=dead_index,
         attributes=attributes,
         states=states,
+        events=events,
     )
 
 

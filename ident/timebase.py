@@ -34,6 +34,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from ident.events import Event
+
 __all__ = ["DilatedStretch", "TimeBase", "simulation_time"]
 
 #: an interval is dilated when it advances the simulation by less than this fraction
@@ -107,21 +109,22 @@ class TimeBase:
             out.append(table)
         return tuple(out)
 
-    def events(self) -> list[dict]:
-        """``{"kind": "time_dilation", "t_start_s", "t_end_s", "detail"}`` per stretch
-        (log times; ``detail`` holds the factor, the simulation times and the source)."""
+    def events(self) -> list[Event]:
+        """A ``time_dilation`` event per stretch (log times; ``size`` the factor, the
+        simulation seconds per log second; ``detail`` the simulation times and the source)."""
         return [
-            {
-                "kind": "time_dilation",
-                "t_start_s": s.t_start_s,
-                "t_end_s": s.t_end_s,
-                "detail": {
-                    "factor": s.factor,
-                    "sim_start_s": s.sim_start_s,
-                    "sim_end_s": s.sim_end_s,
-                    "source": self.source,
-                },
-            }
+            Event(
+                kind="time_dilation",
+                t_start_s=s.t_start_s,
+                t_end_s=s.t_end_s,
+                size=s.factor,
+                unit="sim s per log s",
+                detail=(
+                    f"factor {s.factor:.4g}: simulation {s.sim_start_s:.6g} s to "
+                    f"{s.sim_end_s:.6g} s (from the "
+                    f"{'tick field' if self.source == 'tick' else 'tick spacing'})"
+                ),
+            )
             for s in self.stretches
         ]
 

@@ -43,7 +43,7 @@ def test_a_dilated_stretch_is_mapped_exactly(with_tick):
     # a command logged inside a dilated tick maps linearly; outside the samples slope 1
     np.testing.assert_allclose(base.to_sim([35.0, -1.0, wall[-1] + 2.5]), [31.5, -1.0, 91.5])
     (event,) = base.events()
-    assert event["kind"] == "time_dilation" and event["detail"]["factor"] == pytest.approx(0.3)
+    assert event.kind == "time_dilation" and event.size == pytest.approx(0.3)
 
 
 @pytest.mark.parametrize("tick_field", [True, False])
@@ -57,13 +57,13 @@ def test_dilated_log_is_fitted_in_simulation_time(tmp_path, tick_field):
         tau_true = truth.entities[e.entity].configurations[()][0]
         tau = e.hull.tau_s
         assert abs(tau.value - tau_true) < 4 * tau.stderr, (e.entity, tau, tau_true)
-        (event,) = e.events
-        assert event["kind"] == "time_dilation"
-        assert event["t_start_s"] == pytest.approx(20.0)
-        assert event["t_end_s"] == pytest.approx(20 + 40 / 0.3, abs=1e-6)
-        assert event["detail"]["factor"] == pytest.approx(0.3, abs=1e-6)
+        # the dropped samples are named too (gaps); one dilation
+        (event,) = [ev for ev in e.events if ev.kind == "time_dilation"]
+        assert event.t_start_s == pytest.approx(20.0)
+        assert event.t_end_s == pytest.approx(20 + 40 / 0.3, abs=1e-6)
+        assert event.size == pytest.approx(0.3, abs=1e-6)
         assert any("fitted in simulation seconds" in n for n in e.notes)
-        assert e.to_dict()["events"][0]["kind"] == "time_dilation"
+        assert "time_dilation" in [ev["kind"] for ev in e.to_dict()["events"]]
 
 
 def test_without_dilation_the_fit_is_unchanged(tmp_path):
