@@ -63,6 +63,9 @@ sys.path.insert(0, str(HERE))
 
 import _gen  # noqa: E402
 
+sys.path.insert(0, str(ROOT))
+from ident._dist import DISTRIBUTION  # noqa: E402 - the name pip knows ident by
+
 LIBRARIES = ("ident", "numpy", "scipy", "pandas", "filterpy", "mcap", "zstandard", "matplotlib")
 
 #: sizes: full run, --quick
@@ -486,7 +489,8 @@ def _header(mode, repeat, started, load_start, load_end, args) -> str:
     versions = []
     for lib in LIBRARIES:
         try:
-            versions.append(f"{lib} {metadata.version(lib)}")
+            dist = DISTRIBUTION if lib == "ident" else lib  # ident's is ident-sysid
+            versions.append(f"{lib} {metadata.version(dist)}")
         except metadata.PackageNotFoundError:
             versions.append(f"{lib} (not installed)")
     loaded = max(load_start[0], load_end[0]) > 0.5 * (cores or 1)

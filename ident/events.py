@@ -179,12 +179,17 @@ def _noisy(t: NDArray, cols: list[NDArray]) -> bool:
 
 
 def _speeds(t: NDArray, vel: NDArray | None, pos: NDArray | None) -> NDArray:
-    """Speed at each sample, m/s: measured, else from the position step into it."""
+    """Speed at each sample, m/s: measured, else from the position step into it.
+
+    Absurd values (1e308 m/s) give an infinite speed, which the warp test names.
+    """
     if vel is not None:
-        return np.linalg.norm(vel, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return np.linalg.norm(vel, axis=1)
     s = np.zeros(t.size)
     steps = np.diff(t)
-    s[1:] = np.linalg.norm(np.diff(pos, axis=0), axis=1) / steps
+    with np.errstate(over="ignore", invalid="ignore"):
+        s[1:] = np.linalg.norm(np.diff(pos, axis=0), axis=1) / steps
     # a move across a gap is judged as a session change, not as a speed
     s[1:][steps > GAP_FACTOR * float(np.median(steps))] = np.nan
     s[0] = s[1] if t.size > 1 else 0.0
