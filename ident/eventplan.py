@@ -16,6 +16,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -24,8 +25,10 @@ from numpy.typing import ArrayLike, NDArray
 from ident.errors import InsufficientDataError
 from ident.events import EVENT_KINDS, Event, detect_events
 from ident.experiment import Experiment
-from ident.results import SegmentResult
 from ident.stats import noise_floor
+
+if TYPE_CHECKING:  # the segment results it annotates (assembled later)
+    from ident.results import SegmentResult
 
 __all__ = [
     "EventPlan",
