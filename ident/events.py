@@ -42,7 +42,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
-from ident.smooth import GAP_FACTOR, JUMP_SIGMA, MIN_SAMPLES, Glitch, estimate_noise, smooth
+from ident.smooth import (
+    GAP_FACTOR,
+    JUMP_SIGMA,
+    MIN_SAMPLES,
+    Glitch,
+    _shaped,
+    estimate_noise,
+    smooth,
+)
 
 __all__ = [
     "EVENT_KINDS",
@@ -104,19 +112,6 @@ class Event:
             "size": self.size if math.isfinite(self.size) else None,
             "unit": self.unit,
         }
-
-
-def _columns(name: str, a: ArrayLike | None, n: int) -> NDArray | None:
-    if a is None:
-        return None
-    a = np.asarray(a, dtype=float)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2 or a.shape[0] != n:
-        raise InvalidDataError(
-            f"{name} has shape {np.shape(a)}; expected ({n},) or ({n}, k) to match the time"
-        )
-    return a
 
 
 def _duplicates(t: NDArray, cols: list[NDArray], noisy: bool) -> tuple[NDArray, list[Event]]:
@@ -346,8 +341,8 @@ def detect_events(
     if t.ndim != 1:
         raise InvalidDataError(f"time has shape {t.shape}; expected (n,)")
     n = t.size
-    vel = _columns("velocity", velocity, n)
-    pos = _columns("position", position, n)
+    vel = _shaped("velocity", velocity, n)
+    pos = _shaped("position", position, n)
     if vel is None and pos is None:
         raise InvalidDataError("detect_events needs velocity, position or both")
     cols = [c for c in (pos, vel) if c is not None]

@@ -238,7 +238,8 @@ def _fmt_axes(a: NDArray) -> str:
 # --------------------------------------------------------------------------- smooth
 
 
-def _as_columns(name: str, a: ArrayLike | None, n: int) -> NDArray | None:
+def _shaped(name: str, a: ArrayLike | None, n: int) -> NDArray | None:
+    """``a`` as float columns, shape (n, k), or an error naming ``name``'s shape."""
     if a is None:
         return None
     a = np.asarray(a, dtype=float)
@@ -248,6 +249,13 @@ def _as_columns(name: str, a: ArrayLike | None, n: int) -> NDArray | None:
         raise InvalidDataError(
             f"{name} has shape {np.shape(a)}; expected ({n},) or ({n}, k) to match the time"
         )
+    return a
+
+
+def _as_columns(name: str, a: ArrayLike | None, n: int) -> NDArray | None:
+    a = _shaped(name, a, n)
+    if a is None:
+        return None
     bad = np.argwhere(np.isinf(a))
     if bad.size:
         i, c = bad[0]

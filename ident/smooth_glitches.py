@@ -210,17 +210,7 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
         and abs(float(coef_ko[ko, -1])) >= 2.0 * JUMP_SIGMA
     ):
         size = abs(float(coef_ko[ko, -1])) * sd
-        data.skip[i] = True
-        return Glitch(
-            i,
-            float(t[i]),
-            "outlier",
-            f"off the track by {size:.4g} {unit} ({sigma:.3g} sigma), the samples after it back "
-            "on it; update skipped",
-            "",
-            size,
-            unit,
-        )
+        return _outlier(data, t, i, size, sigma, unit)
     b = int(np.argmin(rss))
     if names[b].startswith("kick") and rss[0] <= rss[b] + _LOCAL_MARGIN:
         b = 0  # a kick must explain the samples clearly better than a single bad sample
@@ -242,17 +232,7 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     others = np.delete(rss, b)
     clear = others.size and rss_best <= 0.25 * float(np.min(others))
     if best == "outlier" and (not runaway or clear):  # a clear outlier on a curved track
-        data.skip[i] = True
-        return Glitch(
-            i,
-            float(t[i]),
-            "outlier",
-            f"off the track by {size:.4g} {unit} ({sigma:.3g} sigma), the samples after it back "
-            "on it; update skipped",
-            "",
-            size,
-            unit,
-        )
+        return _outlier(data, t, i, size, sigma, unit)
     add = np.zeros((data.k, data.d))
     shape, size_unit = ("runaway" if runaway else best), unit
     if best == "kick" and not runaway:
@@ -325,3 +305,18 @@ def _structural_glitches(t: NDArray, ok: NDArray, dt0: float) -> list[Glitch]:
             )
         )
     return out
+
+
+def _outlier(data, t: NDArray, i: int, size: float, sigma: float, unit: str) -> Glitch:
+    """Sample ``i`` is off the track, the samples after it back on it: skip its update."""
+    data.skip[i] = True
+    return Glitch(
+        i,
+        float(t[i]),
+        "outlier",
+        f"off the track by {size:.4g} {unit} ({sigma:.3g} sigma), the samples after it back "
+        "on it; update skipped",
+        "",
+        size,
+        unit,
+    )
