@@ -45,6 +45,25 @@ def smooth_trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return t, x + SMOOTH_NOISE_M * rng.standard_normal(x.shape)
 
 
+def _columns_mb(log) -> float:
+    """The output of ``read_log``: every per-entity table's bytes, MB."""
+    total = 0
+    for e in log.entities.values():
+        for table in (e.states, e.commands, e.modules):
+            total += int(table.memory_usage(deep=True).sum())
+    return total / 2**20
+
+
+def _largest_chunk_mb(path: str) -> float:
+    """The largest decompressed chunk of an MCAP file, from its summary, MB."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    sizes = [c.uncompressed_size for c in summary.chunk_indexes] if summary else []
+    return max(sizes, default=0) / 2**20
+
+
 def main(argv: list[str]) -> int:
     step, side, arg = argv
     out: dict = {}
@@ -54,14 +73,17 @@ def main(argv: list[str]) -> int:
 
             t0 = time.perf_counter()
             log = read_log(arg)
+            out["seconds"] = time.perf_counter() - t0
             out["n_entities"] = len(log.entities)
+            out["columns_mb"] = _columns_mb(log)
+            out["largest_chunk_mb"] = _largest_chunk_mb(arg)
         else:
             import naive
 
             t0 = time.perf_counter()
             states, _, _ = naive.read_tables(arg)
             out["n_entities"] = len(states)
-        out["seconds"] = time.perf_counter() - t0
+        out.setdefault("seconds", time.perf_counter() - t0)
     elif step == "fit":
         if side == "ident":
             import ident

@@ -481,7 +481,87 @@ def _tables(res: Results, size: dict, read_info, n_fleet: int, e2e: list, jobs: 
         "| stage | size | ident | naive | ident speed-up | ident peak RSS | naive peak RSS | notes |\n"
         "|---|---|---|---|---|---|---|---|\n"
     )
-    return "## Results\n\n" + head + "\n".join(rows) + "\n"
+    text = "## Results\n\n" + head + "\n".join(rows) + "\n"
+    return text + _targets(res, size, read_info, n_fleet, e2e, jobs)
+
+
+def _targets(res: Results, size: dict, read_info, n_fleet: int, e2e: list, jobs: bool) -> str:
+    """Each of the speed issue's targets against what this run measured."""
+    rows = []
+
+    def target(what: str, value: float | None, shown: str, ok) -> None:
+        if value is None:
+            verdict = "not measured"
+        else:
+            verdict = "met" if ok(value) else "**not met**"
+        rows.append(f"| {what} | {shown if value is not None else '—'} | {verdict} |")
+
+    ti, tn = res.median("read/ident", "seconds"), res.median("read/naive", "seconds")
+    m = read_info.n_messages
+    rate = m / ti if ti else None
+    target("read_log >= 600,000 msg/s", rate, f"{rate or 0:,.0f} msg/s", lambda v: v >= 6e5)
+    ratio = tn / ti if ti and tn else None
+    target("read_log >= 11x naive", ratio, f"{ratio or 0:.1f}x", lambda v: v >= 11)
+    out_mb = res.median("read/ident", "columns_mb")
+    chunk_mb = res.median("read/ident", "largest_chunk_mb")
+    rss = res.rss("read/ident")
+    if out_mb is not None and chunk_mb is not None and rss is not None:
+        bound = out_mb + 4 * chunk_mb + 300
+        target(
+            "read_log peak RSS <= output columns + 4 chunks + 300 MB",
+            rss,
+            f"{rss:,.0f} MB (bound {bound:,.0f} MB: columns {out_mb:,.0f} MB, "
+            f"chunk {chunk_mb:,.1f} MB)",
+            lambda v: v <= bound,
+        )
+    fi, fn = res.median("fit/ident", "fit_s"), res.median("fit/naive", "fit_s")
+    per_i = fi / n_fleet if fi is not None else None
+    target("fit <= 0.012 s per ship", per_i, f"{per_i or 0:.4f} s", lambda v: v <= 0.012)
+    faster = fn / fi if fi and fn else None
+    target("fit faster than naive curve_fit", faster, f"{faster or 0:.2f}x", lambda v: v > 1)
+    wf, wc, wr = res.median("cli/fit"), res.median("cli/check"), res.median("cli/report")
+    check = (wc - wf) / n_fleet if wc is not None and wf is not None else None
+    mult = check / per_i if check is not None and per_i else None
+    target("check <= 2x fit per ship", mult, f"{mult or 0:.2f}x", lambda v: v <= 2)
+    figs = (wr - wc) / n_fleet if wr is not None and wc is not None else None
+    target("report figures <= 0.05 s per ship", figs, f"{figs or 0:.4f} s", lambda v: v <= 0.05)
+    tn = res.median("smooth/naive", "seconds")
+    ts = res.median("smooth/ident-steady_state", "seconds")
+    sr = tn / ts if tn and ts else None
+    target("smoother >= 300x filterpy", sr, f"{sr or 0:,.0f}x", lambda v: v >= 300)
+    sps = size["smooth"] / ts if ts else None
+    target("smoother >= 5 M samples/s", sps, f"{sps or 0:,.0f} samples/s", lambda v: v >= 5e6)
+    one = next(((p, i) for f, p, i in e2e if f == 1.0), None)
+    if one is not None:
+        wi = res.median("e2e1.0/ident")
+        target("end to end 1x <= 60 s", wi, f"{wi or 0:.1f} s", lambda v: v <= 60)
+        r1 = res.rss("e2e1.0/ident")
+        target("end to end 1x <= 1.5 GB", r1, f"{r1 or 0:,.0f} MB", lambda v: v <= 1536)
+    per = [
+        (f, res.median(f"e2e{f}/ident") / i.n_messages)
+        for f, _p, i in e2e
+        if res.median(f"e2e{f}/ident")
+    ]
+    if len(per) == len(e2e) and len(per) > 1:
+        spread = max(v for _f, v in per) / min(v for _f, v in per)
+        target(
+            "end to end linear (time per message within 1.25x over 0.5x-2x)",
+            spread,
+            f"{spread:.2f}x",
+            lambda v: v <= 1.25,
+        )
+    if jobs:
+        w1, w2 = res.median("jobs1"), res.median("jobs2")
+        sp = w1 / w2 if w1 and w2 else None
+        target("--jobs 2 >= 1.8x --jobs 1", sp, f"{sp or 0:.2f}x", lambda v: v >= 1.8)
+    head = "| target | measured | verdict |\n|---|---|---|\n"
+    intro = "The speed issue's targets, at the full sizes, against this run.\n\n"
+    if size is SIZES["quick"]:
+        intro = (
+            "The speed issue's targets hold at the full sizes: at --quick sizes start-up "
+            "dominates and these verdicts say nothing.\n\n"
+        )
+    return "\n## Targets\n\n" + intro + head + "\n".join(rows) + "\n"
 
 
 def _header(mode, repeat, started, load_start, load_end, args) -> str:

@@ -27,6 +27,22 @@ ROWS = [
     "--jobs 2 vs 1",
 ]
 COLUMNS = 8
+#: the speed issue's targets, one row each, judged by the run
+TARGETS = [
+    "read_log >= 600,000 msg/s",
+    "read_log >= 11x naive",
+    "read_log peak RSS <= output columns + 4 chunks + 300 MB",
+    "fit <= 0.012 s per ship",
+    "fit faster than naive curve_fit",
+    "check <= 2x fit per ship",
+    "report figures <= 0.05 s per ship",
+    "smoother >= 300x filterpy",
+    "smoother >= 5 M samples/s",
+    "end to end 1x <= 60 s",
+    "end to end 1x <= 1.5 GB",
+    "end to end linear (time per message within 1.25x over 0.5x-2x)",
+    "--jobs 2 >= 1.8x --jobs 1",
+]
 NUMBER = re.compile(r"\d[\d,]*(\.\d+)?")
 
 
@@ -62,7 +78,8 @@ def test_quick_benchmark_writes_the_table(tmp_path):
         assert re.search(rf"\b{lib} \d", text), lib
     assert "## Failures" not in text
 
-    table = [line for line in text.splitlines() if line.startswith("| ")]
+    results, _, targets = text.partition("## Targets")
+    table = [line for line in results.splitlines() if line.startswith("| ")]
     header, body = table[0], table[1:]
     assert header.count("|") == COLUMNS + 1
     cells = {}
@@ -98,3 +115,12 @@ def test_quick_benchmark_writes_the_table(tmp_path):
     # the end-to-end sizes double: 0.5x, 1x, 2x the ships
     ships = [int(re.search(r"(\d+) ships", cells[n][1]).group(1)) for n in ROWS[6:9]]
     assert ships[1] == 2 * ships[0] and ships[2] == 2 * ships[1]
+    # every target is judged from the run's own figures
+    judged = [line for line in targets.splitlines() if line.startswith("| ")][1:]
+    verdicts = {}
+    for line in judged:
+        what, measured, verdict = (p.strip() for p in line.strip().strip("|").split("|"))
+        assert NUMBER.search(measured), line
+        verdicts[what] = verdict
+    assert list(verdicts) == TARGETS
+    assert set(verdicts.values()) <= {"met", "**not met**"}
