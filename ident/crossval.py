@@ -178,7 +178,9 @@ def _predict_entity(trained, valid) -> tuple[float | None, int, str]:
         t_gain = t_cfg.vmax_mps.value if t_cfg.vmax_mps is not None else None
         if t_tau is None or t_gain is None:
             return None, 0, f"tau or VMAX of configuration {name} not identified in training"
-        tau[g], gain[g] = t_tau, t_gain
+        gain[g] = t_gain
+        if cfg.group is not None:
+            tau[cfg.group] = t_tau
     shift = np.array(vfit.shift_s, dtype=float)
     note = "initial states from the validation data"
     tshift = np.asarray(trained.fit.shift_s, dtype=float)
@@ -191,24 +193,19 @@ def _predict_entity(trained, valid) -> tuple[float | None, int, str]:
 
 
 def _group_configurations(valid) -> dict | None:
-    """Parameter group of the validation fit -> its ConfigurationResult.
+    """Gain group of the validation fit -> its ConfigurationResult.
 
-    Each configuration's VMAX is its group's gain, so the two are matched by value;
-    failing that, the configurations are in group order.
+    Each configuration names its terminal-speed parameter (``gain_index``, an index
+    into the fit's parameters); the fit's ``gain_index`` maps gain groups to those
+    parameters, so the match is exact. None when a group used by the experiment has
+    no configuration.
     """
     ex, fit = valid.experiment, valid.fit
-    used = [int(g) for g in np.unique(ex.gain_group)]
-    configs = list(valid.configurations)
-    out = {}
-    for g in used:
-        match = [
-            c for c in configs if c.vmax_mps is not None and c.vmax_mps.value == float(fit.gain[g])
-        ]
-        if len(match) != 1:
-            break
-        out[g] = match[0]
-    else:
-        return out
-    if len(used) == len(configs):
-        return dict(zip(used, configs, strict=True))
-    return None
+    group_of = {int(p): g for g, p in enumerate(fit.gain_index)}
+    out = {
+        group_of[c.gain_index]: c
+        for c in valid.configurations
+        if c.gain_index is not None and c.gain_index in group_of
+    }
+    used = {int(g) for g in np.unique(ex.gain_group)}
+    return out if used <= set(out) else None
