@@ -63,6 +63,7 @@ __all__ = [
     "fit_experiment",
     "fit_second_order",
     "model_output",
+    "refine_errors",
     "tau_estimate",
     "tau_profile_bounds",
 ]
@@ -207,6 +208,40 @@ def _fit_experiment(
         nfev=nfev,
         stderr_method=method,
         hac_bandwidth=bandwidth,
+    )
+
+
+def refine_errors(res: FitResult, stderr: str = "auto") -> FitResult:
+    """``res`` with its covariance chosen by ``stderr`` (the estimates kept).
+
+    The covariance :func:`fit_experiment` would give at the same solution, without
+    refitting: the fitter's choice of timing model fits each candidate with plain
+    errors and widens only the winner's.
+
+    Parameters
+    ----------
+    res : FitResult
+        A first-order fit from :func:`fit_experiment`.
+    stderr : {"auto", "jacobian", "newey_west", "segment_jackknife"}
+
+    Returns
+    -------
+    FitResult
+        ``res`` itself when the choice is the plain covariance it already holds.
+    """
+    if stderr not in STDERR_METHODS:
+        raise UsageError(f"stderr must be one of {', '.join(STDERR_METHODS)}, got {stderr!r}")
+    ex = res.experiment
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        lay = Layout(ex)
+        mask = np.isfinite(ex.y)
+        _, J = simulate_experiment(ex, lay, np.array(res.x, dtype=float), want_jac=True)
+        r = np.asarray(res.residuals)[mask]
+        cov, method, bandwidth = _choose_covariance(ex, J[mask], r, mask, res.sigma, stderr)
+    if method == res.stderr_method == "jacobian":
+        return res
+    return dataclasses.replace(
+        res, cov_array=_ro(cov), stderr_method=method, hac_bandwidth=bandwidth
     )
 
 

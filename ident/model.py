@@ -393,92 +393,78 @@ def piecewise_response(
     T = np.asarray(change_times, dtype=float)
     U = np.asarray(u, dtype=float)
     TAU = np.asarray(tau, dtype=float)
-    v = np.array(v0, dtype=float)
     m, k = U.shape
     want_x = x0 is not None
-    x = np.array(x0, dtype=float) if want_x else np.zeros(k)
     n = t.size
-
-    out_v = np.empty((n, k))
-    out_x = np.empty((n, k)) if want_x else None
-
     sens = sensitivities is not None
+
+    # the state at each change time T_j (V[j], X[j], and their sensitivities SV[j],
+    # SX[j]): the exact update across each interval, one interval after the other
+    H = T[1:] - T[:-1]
+    E = np.exp(-H / TAU[:-1])
+    V = np.empty((m, k))
+    V[0] = v0
+    X = np.empty((m, k))
+    X[0] = x0 if want_x else 0.0
     if sens:
         p = next(np.shape(s)[-1] for s in sensitivities.values())
         dU = np.asarray(sensitivities.get("u", np.zeros((m, k, p))), dtype=float)
         dTAU = np.asarray(sensitivities.get("tau", np.zeros((m, p))), dtype=float)
         dshift = np.asarray(sensitivities.get("shift", np.zeros((m, p))), dtype=float)
-        Sv = np.array(sensitivities.get("v0", np.zeros((k, p))), dtype=float)
-        Sx = np.array(sensitivities.get("x0", np.zeros((k, p))), dtype=float)
-        out_dv = np.empty((n, k, p))
-        out_dx = np.empty((n, k, p)) if want_x else None
+        SV = np.empty((m, k, p))
+        SX = np.empty((m, k, p))
+        SV[0] = sensitivities.get("v0", 0.0)
+        SX[0] = sensitivities.get("x0", 0.0)
         # moving the first change time T_0 later with (v0, x0) held at T_0 moves the
         # whole first interval: dv = -a(T_0) dT_0 and dx = -v0 dT_0 at T_0
-        a0 = (U[0] - v) / TAU[0]
-        Sv = Sv - a0[:, None] * dshift[0][None, :]
-        Sx = Sx - v[:, None] * dshift[0][None, :]
-
-    # sample index ranges per interval
-    edges = np.searchsorted(t, T, side="left")
-    edges = np.append(edges, n)
-    edges[0] = 0
-
-    for j in range(m):
-        uj = U[j]
-        tj = TAU[j]
-        lo, hi = edges[j], edges[j + 1]
-        t_end = T[j + 1] if j + 1 < m else None
-        # evaluation times: the samples in this interval, then the next change time
-        if t_end is None:
-            h = t[lo:hi] - T[j]
-        else:
-            h = np.append(t[lo:hi] - T[j], t_end - T[j])
-        e = np.exp(-h / tj)[:, None]
-        dvu = v - uj
-        vv = uj + dvu * e
+        a0 = (U[0] - V[0]) / TAU[0]
+        SV[0] = SV[0] - a0[:, None] * dshift[0][None, :]
+        SX[0] = SX[0] - V[0][:, None] * dshift[0][None, :]
+    for j in range(m - 1):
+        uj, tj, h, e = U[j], TAU[j], H[j], E[j]
+        dvu = V[j] - uj
+        V[j + 1] = uj + dvu * e
         if want_x:
-            xx = x + uj * h[:, None] + dvu * tj * (1.0 - e)
+            X[j + 1] = X[j] + uj * h + dvu * tj * (1.0 - e)
         if sens:
-            # de/dp = e * h / tau^2 * dtau/dp
-            de = (e * (h[:, None] / tj**2))[:, :, None] * dTAU[j][None, None, :]  # (q,1,p)
-            dvv = (
-                dU[j][None] * (1.0 - e)[:, :, None]
-                + Sv[None] * e[:, :, None]
-                + dvu[None, :, None] * de
-            )
+            de = (e * (h / tj**2)) * dTAU[j]  # de/dp = e h / tau^2 dtau/dp
+            dvv = dU[j] * (1.0 - e) + SV[j] * e + dvu[:, None] * de[None, :]
             if want_x:
-                dxx = (
-                    Sx[None]
-                    + dU[j][None] * h[:, None, None]
-                    + (Sv - dU[j])[None] * (tj * (1.0 - e))[:, :, None]
-                    + dvu[None, :, None]
-                    * ((1.0 - e)[:, :, None] * dTAU[j][None, None, :] - tj * de)
+                SX[j + 1] = (
+                    SX[j]
+                    + dU[j] * h
+                    + (SV[j] - dU[j]) * (tj * (1.0 - e))
+                    + dvu[:, None] * ((1.0 - e) * dTAU[j] - tj * de)[None, :]
                 )
-        q = hi - lo
-        out_v[lo:hi] = vv[:q]
-        if want_x:
-            out_x[lo:hi] = xx[:q]
-        if sens:
-            out_dv[lo:hi] = dvv[:q]
-            if want_x:
-                out_dx[lo:hi] = dxx[:q]
-        if t_end is None:
-            break
-        v_new = vv[-1]
-        if want_x:
-            x = xx[-1]
-        if sens:
-            Sv_new = dvv[-1]
-            if want_x:
-                Sx = dxx[-1]
             # shifting T_{j+1}: state jump (a_before - a_after) * d T_{j+1}
-            a_before = (uj - v_new) / tj
-            a_after = (U[j + 1] - v_new) / TAU[j + 1]
-            Sv = Sv_new + (a_before - a_after)[:, None] * dshift[j + 1][None, :]
-            # the start of the interval also moves: d(t - T_j)/dT_j = -1 is already
-            # inside the jump term; the time shift of interval j's own start only
-            # matters through that jump, so nothing else to add here.
-        v = v_new
+            a_before = (uj - V[j + 1]) / tj
+            a_after = (U[j + 1] - V[j + 1]) / TAU[j + 1]
+            SV[j + 1] = dvv + (a_before - a_after)[:, None] * dshift[j + 1][None, :]
+
+    # every sample from the state at the start of its interval (a sample at a change
+    # time belongs to the new interval; samples before T_0 to the first)
+    edges = np.searchsorted(t, T, side="left")
+    J = np.searchsorted(edges[1:], np.arange(n), side="right")
+    h = t - T[J]
+    tj = TAU[J][:, None]
+    e = np.exp(-h / TAU[J])[:, None]
+    Uj = U[J]
+    dvu = V[J] - Uj
+    out_v = Uj + dvu * e
+    if want_x:
+        out_x = X[J] + Uj * h[:, None] + dvu * tj * (1.0 - e)
+    if sens:
+        dUj, SVj = dU[J], SV[J]
+        de = (e * (h[:, None] / tj**2))[:, :, None] * dTAU[J][:, None, :]
+        out_dv = dUj * (1.0 - e)[:, :, None] + SVj * e[:, :, None] + dvu[:, :, None] * de
+        if want_x:
+            out_dx = (
+                SX[J]
+                + dUj * h[:, None, None]
+                + (SVj - dUj) * (tj * (1.0 - e))[:, :, None]
+                + dvu[:, :, None]
+                * ((1.0 - e)[:, :, None] * dTAU[J][:, None, :] - tj[..., None] * de)
+            )
 
     result = {"v": out_v}
     if want_x:

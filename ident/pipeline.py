@@ -44,7 +44,7 @@ from ident.errors import (
 )
 from ident.events import Event
 from ident.experiment import Experiment
-from ident.fit import FitResult, fit_experiment
+from ident.fit import FitResult, fit_experiment, refine_errors
 from ident.logformat import STATE_TOPIC
 from ident.numeric import require_positive_finite
 from ident.results import (
@@ -116,11 +116,7 @@ def _fit_candidates(
         raise InsufficientDataError("no state samples after the first command")
     _, tl, ex, used, segments, res = best
     if len(candidates) > 1 and res.success:  # the winner's errors, widened where needed
-        taus = np.asarray(res.tau_s, dtype=float)
-        taus = taus[np.isfinite(taus) & (taus > 0)]
-        again = fit_experiment(ex, robust=robust, tau_grid=np.unique(taus) if taus.size else None)
-        if np.isfinite(again.sse):
-            res = again
+        res = refine_errors(res)
     return tl, ex, used, segments, res
 
 
