@@ -33,6 +33,7 @@ scipy.optimize is imported here and nowhere else.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Sequence
 
@@ -63,6 +64,7 @@ __all__ = [
     "fit_experiment",
     "fit_second_order",
     "model_output",
+    "fit_unless_worse",
     "refine_errors",
     "tau_estimate",
     "tau_profile_bounds",
@@ -117,13 +119,70 @@ def fit_experiment(
         return _fit_experiment(ex, tau_bounds, robust, tau_grid, stderr)
 
 
+def fit_unless_worse(ex: Experiment, bic_above: float) -> FitResult | None:
+    """:func:`fit_experiment` (plain errors), or None once it cannot beat ``bic_above``.
+
+    For choosing between models by BIC: the fit runs as :func:`fit_experiment` runs it
+    (same start, same iterates), but stops as soon as its BIC is certain to stay
+    above ``bic_above`` (:func:`_cannot_beat`). A fit that completes is exactly the
+    one :func:`fit_experiment` gives.
+
+    Parameters
+    ----------
+    ex : Experiment
+    bic_above : float
+        The BIC to beat (a competing model's).
+
+    Returns
+    -------
+    FitResult or None
+        None when stopped: the model's BIC stays above ``bic_above``.
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        return _fit_experiment(ex, None, False, None, "jacobian", bic_above=bic_above)
+
+
+#: Tolerances of the fit (``ftol``, ``xtol``, ``gtol`` of ``least_squares``).
+FIT_TOL = 1e-15
+#: :func:`fit_unless_worse` stops only once a Gauss--Newton step would lower the sum
+#: of squares by less than this fraction of it (the quadratic model holds), and
+#: bounds the minimum by ten times that decrement below the current sum.
+STOP_DECREMENT = 1e-4
+#: Whether ``least_squares`` takes a ``callback`` (scipy >= 1.16); without it,
+#: :func:`fit_unless_worse` always completes.
+_HAS_CALLBACK = "callback" in inspect.signature(optimize.least_squares).parameters
+
+
+def _cannot_beat(f: NDArray, J: NDArray, n_obs: int, p: int, bic_above: float) -> bool:
+    """Whether a fit at residuals ``f`` (Jacobian ``J``) must end with a BIC above ``bic_above``.
+
+    Near a minimum the sum of squares falls by at most about the Gauss--Newton
+    decrement ``d = |Q^T f|^2`` (``Q`` an orthonormal basis of ``J``'s columns); the
+    fit is given up when ``d`` is below ``STOP_DECREMENT`` of the sum and even
+    ``sse - 10 d`` (and ``sse (1 - 1e-3)``) gives a BIC above ``bic_above``.
+    """
+    sse = float(f @ f)
+    if not (math.isfinite(sse) and sse > 0 and math.isfinite(bic_above)):
+        return False
+    if not st.bic(sse * (1.0 - 1e-3), n_obs, p) > bic_above:
+        return False
+    if not np.all(np.isfinite(J)):
+        return False
+    q = np.linalg.qr(J)[0]
+    d = float(np.sum((q.T @ f) ** 2))
+    floor = sse - 10.0 * d
+    return d < STOP_DECREMENT * sse and floor > 0 and st.bic(floor, n_obs, p) > bic_above
+
+
 def _fit_experiment(
     ex: Experiment,
     tau_bounds: tuple[float, float] | None,
     robust: bool,
     tau_grid: NDArray | None,
     stderr: str = "auto",
-) -> FitResult:
+    *,
+    bic_above: float | None = None,
+) -> FitResult | None:
     lay = Layout(ex)
     mask = np.isfinite(ex.y)
     n_obs = int(mask.sum())
@@ -152,22 +211,40 @@ def _fit_experiment(
         yhat, _ = simulate_experiment(ex, lay, theta, want_jac=False)
         return (yhat - ex.y)[mask]
 
+    last: list = []  # the latest Jacobian evaluation: (theta, yhat, J)
+
     def jac(theta: NDArray) -> NDArray:
-        _, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        last[:] = [theta.copy(), yhat, J]
         return J[mask]
 
     kwargs = dict(
         jac=jac,
         bounds=(lower, upper),
         x_scale="jac",
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
+        xtol=FIT_TOL,
+        ftol=FIT_TOL,
+        gtol=FIT_TOL,
         max_nfev=500,
         method="trf",
     )
+    stopped = False
+    if bic_above is not None and _HAS_CALLBACK:
+
+        def callback(intermediate_result: optimize.OptimizeResult) -> None:
+            # (scipy passes the OptimizeResult only to a parameter of this name)
+            nonlocal stopped
+            x, f = intermediate_result.x, intermediate_result.fun
+            if last and np.array_equal(last[0], x):
+                stopped = _cannot_beat(f, last[2][mask], n_obs, lay.p, bic_above)
+            if stopped:
+                raise StopIteration
+
+        kwargs["callback"] = callback
     try:
         sol = optimize.least_squares(fun, theta0, **kwargs)
+        if stopped:
+            return None
         if robust:
             r = sol.fun
             scale = st.robust_scale(r) or 1.0
@@ -179,7 +256,10 @@ def _fit_experiment(
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         theta, success, message, nfev = theta0, False, f"optimiser failed: {exc}", 0
 
-    yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+    if last and np.array_equal(last[0], theta):  # the optimiser's last Jacobian
+        yhat, J = last[1], last[2]
+    else:
+        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
     resid = ex.y - yhat
     r = resid[mask]
     sse = float(r @ r)

@@ -44,7 +44,7 @@ from ident.errors import (
 )
 from ident.events import Event
 from ident.experiment import Experiment
-from ident.fit import FitResult, fit_experiment, refine_errors
+from ident.fit import FitResult, fit_experiment, fit_unless_worse, refine_errors
 from ident.logformat import STATE_TOPIC
 from ident.numeric import require_positive_finite
 from ident.results import (
@@ -97,6 +97,7 @@ def _fit_candidates(
         candidates.append(("dead_time", None, 0.0))
     if timing == "immediate":
         candidates.append(("immediate", None, 0.0))
+    many = len(candidates) > 1
     best = None
     for kind, tk, phase in candidates:
         tl = seg.command_timeline(commands, modules, timing=kind, tick_s=tk, tick_phase_s=phase)
@@ -104,9 +105,14 @@ def _fit_candidates(
         if ex is None:
             continue
         # plain errors while choosing: a losing timing model's structured residuals
-        # must not cost an autocorrelation-consistent refit
-        many = len(candidates) > 1
-        res = fit_experiment(ex, robust=robust, stderr="jacobian" if many else "auto")
+        # must not cost an autocorrelation-consistent refit; once one model is
+        # fitted, the next is given up as soon as it cannot beat it
+        if best is not None and not robust and math.isfinite(best[0]):
+            res = fit_unless_worse(ex, best[0] - 1e-9 * abs(best[0]))
+            if res is None:
+                continue
+        else:
+            res = fit_experiment(ex, robust=robust, stderr="jacobian" if many else "auto")
         if not np.isfinite(res.sse):
             continue
         score = res.bic if res.sse > 0 else -math.inf
@@ -115,7 +121,7 @@ def _fit_candidates(
     if best is None:
         raise InsufficientDataError("no state samples after the first command")
     _, tl, ex, used, segments, res = best
-    if len(candidates) > 1 and res.success:  # the winner's errors, widened where needed
+    if many and res.success:  # the winner's errors, widened where needed (no refit)
         res = refine_errors(res)
     return tl, ex, used, segments, res
 
