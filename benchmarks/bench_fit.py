@@ -120,16 +120,24 @@ def experiments(path):
     """Every experiment :func:`ident.identify` fits on a log (all timing candidates)."""
     seen = []
     original = pipeline_mod.fit_experiment
+    original_unless = pipeline_mod.fit_unless_worse
 
     def capture(ex, **kwargs):
         seen.append((ex, kwargs))
         return original(ex, **kwargs)
 
+    def capture_unless(ex, bic_above):
+        # a candidate the pipeline may give up early: compared fitted in full
+        seen.append((ex, {"stderr": "jacobian"}))
+        return original_unless(ex, bic_above)
+
     pipeline_mod.fit_experiment = capture
+    pipeline_mod.fit_unless_worse = capture_unless
     try:
         ident.identify(path)
     finally:
         pipeline_mod.fit_experiment = original
+        pipeline_mod.fit_unless_worse = original_unless
     return seen
 
 
