@@ -215,9 +215,12 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
                         + dvu * (TAU[:, j] * (1.0 - E[:, j]))[:, None, None]
                     )
         # the interval of each sample (samples at a change time belong to the new one)
-        J = np.empty((G, ts.size), dtype=np.intp)
-        for g in range(G):
-            J[g] = np.searchsorted(T[g, 1:], ts, side="right")
+        if G * ts.size * m <= 200_000:  # searchsorted (side="right"), all candidates at once
+            J = np.count_nonzero(T[:, None, 1:] <= ts[None, :, None], axis=2)
+        else:
+            J = np.empty((G, ts.size), dtype=np.intp)
+            for g in range(G):
+                J[g] = np.searchsorted(T[g, 1:], ts, side="right")
         rows = np.arange(G)[:, None]
         h = ts[None, :] - T[rows, J]  # (G, ns)
         tj = TAU[rows, J]
