@@ -207,9 +207,11 @@ def _fit_experiment(
     theta0 = np.where(theta0 <= lower, lower + 1e-9 * span, theta0)
     theta0 = np.where(theta0 >= upper, upper - 1e-9 * span, theta0)
 
+    every = bool(mask.all())  # no missing sample: the residuals need no gathering
+
     def fun(theta: NDArray) -> NDArray:
         yhat, _ = simulate_experiment(ex, lay, theta, want_jac=False)
-        return (yhat - ex.y)[mask]
+        return (yhat - ex.y).ravel() if every else (yhat - ex.y)[mask]
 
     last: list = []  # the latest Jacobian evaluation: (theta, yhat, J)
 

@@ -60,9 +60,10 @@ def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: N
     (a pseudo-inverse by eigendecomposition), the residual itself computed explicitly:
     accurate enough to rank candidates, far cheaper than one ``lstsq`` each.
     """
-    A = linear_design(ex, lay, tau, shift)[:, mask]  # (G, N, q)
+    A = linear_design(ex, lay, tau, shift)
+    G, q = A.shape[0], A.shape[-1]
+    A = A.reshape(G, -1, q) if mask.all() else A[:, mask]  # (G, N, q)
     b = ex.y[mask]
-    G, N, q = A.shape
     sse = np.full(G, math.inf)
     ok = np.all(np.isfinite(A), axis=(1, 2)) & bool(np.all(np.isfinite(b)))
     if not ok.any() or q == 0:

@@ -57,10 +57,12 @@ def simulate_experiment(
     shift = theta[lay.shift]
     init = theta[lay.init]
     n = ex.t.size
-    yhat = np.empty((n, k))
-    jac = np.zeros((n, k, p)) if want_jac else None
+    parts = _sim_parts(ex, lay)
+    whole = len(parts) == 1 and parts[0][1].size == n  # one stretch, every sample
+    yhat = None if whole else np.empty((n, k))
+    jac = np.zeros((n, k, p)) if want_jac and not whole else None
     pos = ex.measured == "position"
-    for s, samples, ts, tg, gg, sg, has_shift, T0, W in _sim_parts(ex, lay):
+    for s, samples, ts, tg, gg, sg, has_shift, T0, W in parts:
         T = T0.copy()
         T[has_shift] += shift[sg[has_shift]]
         T[0] = ts[0]
@@ -80,6 +82,9 @@ def simulate_experiment(
         sens = _sensitivity_seeds(ex, lay, s) if want_jac else None
         out = piecewise_response(ts, T, U, tau[tg], v0, x0, sensitivities=sens)
         key = "x" if pos else "v"
+        if whole:
+            yhat, jac = out[key], out.get("d" + key)
+            continue
         yhat[samples] = out[key]
         if want_jac:
             jac[samples] = out["d" + key]
@@ -186,9 +191,11 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
     q = ng + lay.n_init
     n = ex.t.size
     pos = ex.measured == "position"
-    A = np.zeros((G, n, k, q))
+    parts = _design_parts(ex, lay)
+    whole = len(parts) == 1 and parts[0][0].size == n  # one stretch, every sample
+    A = None if whole else np.zeros((G, n, k, q))
     ax = np.arange(k)
-    for samples, ts, tg, sg, has_shift, T0, dU, Sv, Sx in _design_parts(ex, lay):
+    for samples, ts, tg, sg, has_shift, T0, dU, Sv, Sx in parts:
         m = T0.size
         T = np.repeat(T0[None, :], G, axis=0)
         T[:, has_shift] += shift[:, sg[has_shift]]
@@ -232,7 +239,10 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
             out = (
                 X[rows, J] + Uj * h[..., None, None] + (Vj - Uj) * (tj[..., None, None] * (1.0 - e))
             )
-        A[:, samples] = out
+        if whole:
+            A = out
+        else:
+            A[:, samples] = out
     if ex.offset:
         A[:, :, ax, ng + ax] = 1.0
     return A
