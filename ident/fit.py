@@ -314,14 +314,14 @@ def refine_errors(res: FitResult, stderr: str = "auto") -> FitResult:
     if stderr not in STDERR_METHODS:
         raise UsageError(f"stderr must be one of {', '.join(STDERR_METHODS)}, got {stderr!r}")
     ex = res.experiment
+    mask = np.isfinite(ex.y)
+    r = np.asarray(res.residuals)[mask]
+    if res.stderr_method == "jacobian" and _widening(ex, r, mask, res.sigma, stderr) is None:
+        return res  # the plain covariance it holds (no Jacobian needed to decide)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
         lay = Layout(ex)
-        mask = np.isfinite(ex.y)
         _, J = simulate_experiment(ex, lay, np.array(res.x, dtype=float), want_jac=True)
-        r = np.asarray(res.residuals)[mask]
         cov, method, bandwidth = _choose_covariance(ex, J[mask], r, mask, res.sigma, stderr)
-    if method == res.stderr_method == "jacobian":
-        return res
     return dataclasses.replace(
         res, cov_array=_ro(cov), stderr_method=method, hac_bandwidth=bandwidth
     )
@@ -334,23 +334,36 @@ def _series_groups(ex: Experiment, mask: NDArray) -> list[NDArray]:
     return covmod.residual_series(series, mask)
 
 
+def _widening(
+    ex: Experiment, r: NDArray, mask: NDArray, sigma: float, stderr: str
+) -> list[NDArray] | None:
+    """The residual series when ``stderr`` asks for a widened covariance, else None.
+
+    Widened: ``newey_west`` or ``segment_jackknife`` asked for, or ``auto`` and the
+    residuals fail the Ljung--Box test; never for noise-free data.
+    """
+    if stderr == "jacobian" or st.is_noise_free(sigma, ex.y[mask]):
+        return None
+    groups = _series_groups(ex, mask)
+    if stderr != "auto" or covmod.residual_whiteness(r, groups)[2]:
+        return groups
+    return None
+
+
 def _choose_covariance(
     ex: Experiment, J: NDArray, r: NDArray, mask: NDArray, sigma: float, stderr: str
 ) -> tuple[NDArray, str, float | None]:
     """``(cov, stderr_method, bandwidth)`` per the ``stderr`` choice."""
-    if stderr != "jacobian" and not st.is_noise_free(sigma, ex.y[mask]):
-        groups = _series_groups(ex, mask)
-        if stderr != "auto" or covmod.residual_whiteness(r, groups)[2]:
-            cov, bw = covmod.newey_west_covariance(J, r, groups)
-            blocks = segment_blocks(ex)
-            n_blocks = int(np.unique(blocks[np.any(mask, axis=1)]).size)
-            if stderr == "segment_jackknife" or (
-                stderr == "auto" and n_blocks >= MIN_JACKKNIFE_BLOCKS
-            ):
-                jk = _segment_jackknife(ex, blocks, cov)
-                if jk is not None:
-                    return jk, "segment_jackknife", None
-            return cov, "newey_west", bw
+    groups = _widening(ex, r, mask, sigma, stderr)
+    if groups is not None:
+        cov, bw = covmod.newey_west_covariance(J, r, groups)
+        blocks = segment_blocks(ex)
+        n_blocks = int(np.unique(blocks[np.any(mask, axis=1)]).size)
+        if stderr == "segment_jackknife" or (stderr == "auto" and n_blocks >= MIN_JACKKNIFE_BLOCKS):
+            jk = _segment_jackknife(ex, blocks, cov)
+            if jk is not None:
+                return jk, "segment_jackknife", None
+        return cov, "newey_west", bw
     return _covariance(J, sigma), "jacobian", None
 
 
