@@ -33,18 +33,20 @@ scipy.optimize is imported here and nowhere else.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, stats
+from scipy import optimize
 
 from ident import covariance as covmod
 from ident import stats as st
 from ident.errors import UsageError
-from ident.estimate import Estimate
 from ident.experiment import Experiment
+from ident.fitbounds import TAU_MIN as _TAU_MIN
+from ident.fitbounds import tau_estimate, tau_profile_bounds
 from ident.fitresult import FitResult, _idx, _ro
 from ident.fitstart import (  # noqa: F401 - the starting point; names kept importable here
     _grid_argmin,
@@ -63,11 +65,12 @@ __all__ = [
     "fit_experiment",
     "fit_second_order",
     "model_output",
+    "fit_unless_worse",
+    "refine_errors",
     "tau_estimate",
     "tau_profile_bounds",
 ]
 
-_TAU_MIN = 1e-6
 
 #: ``stderr`` choices of :func:`fit_experiment`.
 STDERR_METHODS = ("auto", "jacobian", "newey_west", "segment_jackknife")
@@ -116,13 +119,70 @@ def fit_experiment(
         return _fit_experiment(ex, tau_bounds, robust, tau_grid, stderr)
 
 
+def fit_unless_worse(ex: Experiment, bic_above: float) -> FitResult | None:
+    """:func:`fit_experiment` (plain errors), or None once it cannot beat ``bic_above``.
+
+    For choosing between models by BIC: the fit runs as :func:`fit_experiment` runs it
+    (same start, same iterates), but stops as soon as its BIC is certain to stay
+    above ``bic_above`` (:func:`_cannot_beat`). A fit that completes is exactly the
+    one :func:`fit_experiment` gives.
+
+    Parameters
+    ----------
+    ex : Experiment
+    bic_above : float
+        The BIC to beat (a competing model's).
+
+    Returns
+    -------
+    FitResult or None
+        None when stopped: the model's BIC stays above ``bic_above``.
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        return _fit_experiment(ex, None, False, None, "jacobian", bic_above=bic_above)
+
+
+#: Tolerances of the fit (``ftol``, ``xtol``, ``gtol`` of ``least_squares``).
+FIT_TOL = 1e-15
+#: :func:`fit_unless_worse` stops only once a Gauss--Newton step would lower the sum
+#: of squares by less than this fraction of it (the quadratic model holds), and
+#: bounds the minimum by ten times that decrement below the current sum.
+STOP_DECREMENT = 1e-4
+#: Whether ``least_squares`` takes a ``callback`` (scipy >= 1.16); without it,
+#: :func:`fit_unless_worse` always completes.
+_HAS_CALLBACK = "callback" in inspect.signature(optimize.least_squares).parameters
+
+
+def _cannot_beat(f: NDArray, J: NDArray, n_obs: int, p: int, bic_above: float) -> bool:
+    """Whether a fit at residuals ``f`` (Jacobian ``J``) must end with a BIC above ``bic_above``.
+
+    Near a minimum the sum of squares falls by at most about the Gauss--Newton
+    decrement ``d = |Q^T f|^2`` (``Q`` an orthonormal basis of ``J``'s columns); the
+    fit is given up when ``d`` is below ``STOP_DECREMENT`` of the sum and even
+    ``sse - 10 d`` (and ``sse (1 - 1e-3)``) gives a BIC above ``bic_above``.
+    """
+    sse = float(f @ f)
+    if not (math.isfinite(sse) and sse > 0 and math.isfinite(bic_above)):
+        return False
+    if not st.bic(sse * (1.0 - 1e-3), n_obs, p) > bic_above:
+        return False
+    if not np.all(np.isfinite(J)):
+        return False
+    q = np.linalg.qr(J)[0]
+    d = float(np.sum((q.T @ f) ** 2))
+    floor = sse - 10.0 * d
+    return d < STOP_DECREMENT * sse and floor > 0 and st.bic(floor, n_obs, p) > bic_above
+
+
 def _fit_experiment(
     ex: Experiment,
     tau_bounds: tuple[float, float] | None,
     robust: bool,
     tau_grid: NDArray | None,
     stderr: str = "auto",
-) -> FitResult:
+    *,
+    bic_above: float | None = None,
+) -> FitResult | None:
     lay = Layout(ex)
     mask = np.isfinite(ex.y)
     n_obs = int(mask.sum())
@@ -147,26 +207,46 @@ def _fit_experiment(
     theta0 = np.where(theta0 <= lower, lower + 1e-9 * span, theta0)
     theta0 = np.where(theta0 >= upper, upper - 1e-9 * span, theta0)
 
+    every = bool(mask.all())  # no missing sample: the residuals need no gathering
+
     def fun(theta: NDArray) -> NDArray:
         yhat, _ = simulate_experiment(ex, lay, theta, want_jac=False)
-        return (yhat - ex.y)[mask]
+        return (yhat - ex.y).ravel() if every else (yhat - ex.y)[mask]
+
+    last: list = []  # the latest Jacobian evaluation: (theta, yhat, J)
 
     def jac(theta: NDArray) -> NDArray:
-        _, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        last[:] = [theta.copy(), yhat, J]
         return J[mask]
 
     kwargs = dict(
         jac=jac,
         bounds=(lower, upper),
         x_scale="jac",
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
+        xtol=FIT_TOL,
+        ftol=FIT_TOL,
+        gtol=FIT_TOL,
         max_nfev=500,
         method="trf",
     )
+    stopped = False
+    if bic_above is not None and _HAS_CALLBACK:
+
+        def callback(intermediate_result: optimize.OptimizeResult) -> None:
+            # (scipy passes the OptimizeResult only to a parameter of this name)
+            nonlocal stopped
+            x, f = intermediate_result.x, intermediate_result.fun
+            if last and np.array_equal(last[0], x):
+                stopped = _cannot_beat(f, last[2][mask], n_obs, lay.p, bic_above)
+            if stopped:
+                raise StopIteration
+
+        kwargs["callback"] = callback
     try:
         sol = optimize.least_squares(fun, theta0, **kwargs)
+        if stopped:
+            return None
         if robust:
             r = sol.fun
             scale = st.robust_scale(r) or 1.0
@@ -178,7 +258,10 @@ def _fit_experiment(
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         theta, success, message, nfev = theta0, False, f"optimiser failed: {exc}", 0
 
-    yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+    if last and np.array_equal(last[0], theta):  # the optimiser's last Jacobian
+        yhat, J = last[1], last[2]
+    else:
+        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
     resid = ex.y - yhat
     r = resid[mask]
     sse = float(r @ r)
@@ -210,6 +293,40 @@ def _fit_experiment(
     )
 
 
+def refine_errors(res: FitResult, stderr: str = "auto") -> FitResult:
+    """``res`` with its covariance chosen by ``stderr`` (the estimates kept).
+
+    The covariance :func:`fit_experiment` would give at the same solution, without
+    refitting: the fitter's choice of timing model fits each candidate with plain
+    errors and widens only the winner's.
+
+    Parameters
+    ----------
+    res : FitResult
+        A first-order fit from :func:`fit_experiment`.
+    stderr : {"auto", "jacobian", "newey_west", "segment_jackknife"}
+
+    Returns
+    -------
+    FitResult
+        ``res`` itself when the choice is the plain covariance it already holds.
+    """
+    if stderr not in STDERR_METHODS:
+        raise UsageError(f"stderr must be one of {', '.join(STDERR_METHODS)}, got {stderr!r}")
+    ex = res.experiment
+    mask = np.isfinite(ex.y)
+    r = np.asarray(res.residuals)[mask]
+    if res.stderr_method == "jacobian" and _widening(ex, r, mask, res.sigma, stderr) is None:
+        return res  # the plain covariance it holds (no Jacobian needed to decide)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        lay = Layout(ex)
+        _, J = simulate_experiment(ex, lay, np.array(res.x, dtype=float), want_jac=True)
+        cov, method, bandwidth = _choose_covariance(ex, J[mask], r, mask, res.sigma, stderr)
+    return dataclasses.replace(
+        res, cov_array=_ro(cov), stderr_method=method, hac_bandwidth=bandwidth
+    )
+
+
 def _series_groups(ex: Experiment, mask: NDArray) -> list[NDArray]:
     """Rows of ``r[mask]`` of each residual series (one axis of one stretch)."""
     k = ex.y.shape[1]
@@ -217,23 +334,36 @@ def _series_groups(ex: Experiment, mask: NDArray) -> list[NDArray]:
     return covmod.residual_series(series, mask)
 
 
+def _widening(
+    ex: Experiment, r: NDArray, mask: NDArray, sigma: float, stderr: str
+) -> list[NDArray] | None:
+    """The residual series when ``stderr`` asks for a widened covariance, else None.
+
+    Widened: ``newey_west`` or ``segment_jackknife`` asked for, or ``auto`` and the
+    residuals fail the Ljung--Box test; never for noise-free data.
+    """
+    if stderr == "jacobian" or st.is_noise_free(sigma, ex.y[mask]):
+        return None
+    groups = _series_groups(ex, mask)
+    if stderr != "auto" or covmod.residual_whiteness(r, groups)[2]:
+        return groups
+    return None
+
+
 def _choose_covariance(
     ex: Experiment, J: NDArray, r: NDArray, mask: NDArray, sigma: float, stderr: str
 ) -> tuple[NDArray, str, float | None]:
     """``(cov, stderr_method, bandwidth)`` per the ``stderr`` choice."""
-    if stderr != "jacobian" and not st.is_noise_free(sigma, ex.y[mask]):
-        groups = _series_groups(ex, mask)
-        if stderr != "auto" or covmod.residual_whiteness(r, groups)[2]:
-            cov, bw = covmod.newey_west_covariance(J, r, groups)
-            blocks = segment_blocks(ex)
-            n_blocks = int(np.unique(blocks[np.any(mask, axis=1)]).size)
-            if stderr == "segment_jackknife" or (
-                stderr == "auto" and n_blocks >= MIN_JACKKNIFE_BLOCKS
-            ):
-                jk = _segment_jackknife(ex, blocks, cov)
-                if jk is not None:
-                    return jk, "segment_jackknife", None
-            return cov, "newey_west", bw
+    groups = _widening(ex, r, mask, sigma, stderr)
+    if groups is not None:
+        cov, bw = covmod.newey_west_covariance(J, r, groups)
+        blocks = segment_blocks(ex)
+        n_blocks = int(np.unique(blocks[np.any(mask, axis=1)]).size)
+        if stderr == "segment_jackknife" or (stderr == "auto" and n_blocks >= MIN_JACKKNIFE_BLOCKS):
+            jk = _segment_jackknife(ex, blocks, cov)
+            if jk is not None:
+                return jk, "segment_jackknife", None
+        return cov, "newey_west", bw
     return _covariance(J, sigma), "jacobian", None
 
 
@@ -366,127 +496,6 @@ def block_bootstrap_covariance(
     if len(draws) < 2:
         return np.full((p, p), np.nan)
     return np.cov(np.array(draws), rowvar=False).reshape(p, p)
-
-
-def tau_profile_bounds(
-    ex: Experiment,
-    result: FitResult,
-    group: int,
-    *,
-    level: float = 0.95,
-    sigma_floor: float = 0.0,
-) -> tuple[float, float]:
-    """Profile-likelihood interval of one time constant, s.
-
-    The time constant ``group`` is moved from its estimate while gains and initial
-    states are re-solved (dead times and other time constants held), until the sum of
-    squares rises by ``chi2(level, 1) * s^2``. The lower end is 0 when even a vanishing
-    time constant fits the data as well: the data then only bound tau from above.
-
-    Returns
-    -------
-    (lower, upper) : float
-        ``upper`` is ``inf`` when the data cannot bound tau from above.
-    """
-    lay = Layout(ex)
-    mask = np.isfinite(ex.y)
-    s2 = max(result.sigma, sigma_floor) ** 2
-    limit = result.sse + stats.chi2.ppf(level, 1) * s2
-    taus = result.tau_s.copy()
-    shifts = result.shift_s
-
-    def sse_at(tau: float) -> float:
-        tt = taus.copy()
-        tt[group] = tau
-        return _linear_solve(ex, lay, tt, shifts, mask)[1]
-
-    tau_hat = taus[group]
-    # lower end
-    lower = 0.0
-    if sse_at(_TAU_MIN) > limit:
-        a, b = _TAU_MIN, tau_hat
-        for _ in range(60):
-            mid = math.sqrt(a * b)
-            if sse_at(mid) > limit:
-                a = mid
-            else:
-                b = mid
-        lower = b
-    # upper end
-    duration = float(np.ptp(ex.t)) or 1.0
-    a, b = tau_hat, max(2.0 * tau_hat, 1e-3)
-    upper = math.inf
-    while b < 1e4 * duration:
-        if sse_at(b) > limit:
-            for _ in range(60):
-                mid = math.sqrt(a * b)
-                if sse_at(mid) > limit:
-                    b = mid
-                else:
-                    a = mid
-            upper = b
-            break
-        a, b = b, b * 2.0
-    return lower, upper
-
-
-def tau_estimate(
-    ex: Experiment, res: FitResult, group: int, floor: float, label: str
-) -> tuple[Estimate, list[str]]:
-    """The identifiability decision for one time constant: a value, a bound, or nothing.
-
-    A time constant is reported with its standard error unless it is suspicious
-    (no finite error, below three sample intervals, error above 30 %, or longer
-    than half the record); then its profile-likelihood interval
-    (:func:`tau_profile_bounds`) decides: only an upper bound when a vanishing tau
-    fits as well, nothing when the data cannot bound it from above.
-
-    Parameters
-    ----------
-    ex : Experiment
-    res : FitResult
-        The fit of ``ex``.
-    group : int
-        Time-constant group.
-    floor : float
-        Noise floor of the data (the residual sigma is taken at least this large),
-        data units.
-    label : str
-        Name of the group for the notes.
-
-    Returns
-    -------
-    estimate : Estimate
-    notes : list of str
-    """
-    tau, se = float(res.tau_s[group]), float(res.tau_stderr[group])
-    dt = float(np.median(np.diff(ex.t))) if ex.t.size > 1 else 1.0
-    notes: list[str] = []
-    suspicious = (
-        not math.isfinite(se) or tau < 3.0 * dt or se > 0.3 * tau or tau > 0.5 * float(np.ptp(ex.t))
-    )
-    if not suspicious:
-        return Estimate(tau, se), notes
-    lower, upper = tau_profile_bounds(ex, res, group, sigma_floor=floor)
-    if lower <= 0.0 and math.isfinite(upper):
-        notes.append(
-            f"tau ({label}) far below the {dt:.3g} s sample interval: < {upper:.2g} s "
-            "(the response completes between samples, so only an upper bound is supported)"
-        )
-        return Estimate(None, None, upper), notes
-    if not math.isfinite(upper):
-        notes.append(
-            f"tau ({label}) cannot be bounded: the data show no settled response "
-            "(longer segments or a step in the command needed)"
-        )
-        return Estimate(None), notes
-    if not math.isfinite(se):
-        notes.append(
-            f"tau ({label}) not identified: the data do not determine it (a direction of "
-            "the fit's parameters with no information)"
-        )
-        return Estimate(None), notes
-    return Estimate(tau, se), notes
 
 
 #: Starting points ``(tau2 / tau1, c)`` of the second-order fit.
