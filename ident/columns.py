@@ -58,7 +58,15 @@ from ident.logdata import (
 )
 from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
 from ident.mcapfile import _load, _Walker
-from ident.mcaprecords import MAGIC, ChannelInfo, _channels_and_times, _Part, topic_infos_of
+from ident.mcaprecords import (
+    MAGIC,
+    ChannelInfo,
+    _Ahead,
+    _channels_and_times,
+    _Part,
+    topic_infos_of,
+)
+from ident.staterows import StateRows
 
 __all__ = [
     "BATCH",
@@ -79,7 +87,6 @@ _NAN3 = (float("nan"),) * 3
 _ENTITY = operator.attrgetter("entity")
 _VELOCITY = operator.attrgetter("velocity")
 _POSITION = operator.attrgetter("position")
-_BOTH = operator.attrgetter("velocity", "position")
 _TICK = operator.attrgetter("tick")
 
 
@@ -136,8 +143,9 @@ class TopicColumns:
     which breaks log-time ties as the general path's stable sort does), ``entity``
     (int64 code into :attr:`StreamedLog.entities`) and the topic's fields by name
     (float arrays, shape (n,) or (n, 3); object arrays for strings; bool for
-    ``active``; the states' ``vxyz``, velocity then position, as a list of (k, 6)
-    blocks, in file order, that the tables are filled from without joining them); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    ``active``); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    The ``/ship/state`` rows are not kept here but per entity
+    (:class:`~ident.staterows.StateRows`).
     """
 
     log_time: np.ndarray
@@ -156,7 +164,8 @@ class StreamedLog:
     counts: dict[int, int]  # channel id -> messages
     t0_ns: int  # earliest log time of any message (0 without messages)
     entities: list[str]  # entity code -> name
-    topics: dict[str, TopicColumns]
+    topics: dict[str, TopicColumns]  # all but /ship/state
+    states: StateRows
     warnings: tuple[str, ...]
 
 
@@ -223,7 +232,7 @@ class _Sink:
         self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
         self.pending = {topic: _Pending() for topic in _DECODERS}
         self.declared: list[dict] = []
-        self.ticked = False  # some state carries the optional tick (format 1.1)
+        self.states = StateRows()
         self.scratch = bytearray()  # where each batch's JSON text is built
 
     def _resolve(self, cid: int) -> str | None:
@@ -363,26 +372,28 @@ class _Sink:
             "entity": self._entity_codes(list(map(_ENTITY, objs))),
         }
         if topic == STATE_TOPIC:
-            # vx vy vz x y z per row, as the state table holds them
-            try:  # every state with both vectors: straight into one array
-                flat = itertools.chain.from_iterable(
-                    itertools.chain.from_iterable(map(_BOTH, objs))
-                )
-                columns["vxyz"] = np.fromiter(flat, float, count=6 * n).reshape(n, 6)
+            # one row per state as its table holds it: the log time's bits (seconds
+            # once the file's first time is known), vx vy vz, x y z
+            rows = np.empty((n, 7))
+            rows.view(np.uint64)[:, 0] = log_time
+            try:  # every state with both vectors: straight into the rows
+                rows[:, 1:4] = _vectors(map(_VELOCITY, objs), n)
+                rows[:, 4:7] = _vectors(map(_POSITION, objs), n)
             except TypeError:  # a None among them
                 velocity = list(map(_VELOCITY, objs))
                 position = list(map(_POSITION, objs))
                 if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
                     raise Fallback("a state has neither velocity nor position") from None
-                velocity = [_NAN3 if v is None else v for v in velocity]
-                position = [_NAN3 if p is None else p for p in position]
-                columns["vxyz"] = np.hstack([_vectors(velocity, n), _vectors(position, n)])
-            ticks = list(map(_TICK, objs))
-            if ticks.count(None) == n:
-                columns["tick"] = np.full(n, np.nan)
-            else:
-                self.ticked = True
-                columns["tick"] = np.array([np.nan if k is None else k for k in ticks], dtype=float)
+                rows[:, 1:4] = _vectors([_NAN3 if v is None else v for v in velocity], n)
+                rows[:, 4:7] = _vectors([_NAN3 if p is None else p for p in position], n)
+            # the optional tick: where the batch's text never names it (nor escapes a
+            # character, as in "ti\\u0063k"), no message has it
+            ticks = list(map(_TICK, objs)) if _may_name(text, b'"tick"') else None
+            tick = None
+            if ticks is not None and ticks.count(None) != n:
+                tick = np.array([np.nan if k is None else k for k in ticks], dtype=float)
+            self.states.add(rows, columns["entity"], columns["position"], tick)
+            return
         elif topic == COMMAND_TOPIC:
             direction = [o.direction for o in objs]
             fraction = [o.speed_fraction for o in objs]
@@ -419,11 +430,7 @@ class _Sink:
                 continue
             joined = {}
             for name in list(out):  # one column at a time: its parts go as it is joined
-                parts = out.pop(name)
-                # the states' rows stay in blocks: the tables are filled from them
-                joined[name] = parts if name == "vxyz" else np.concatenate(parts)
-            if topic == STATE_TOPIC and not self.ticked:
-                del joined["tick"]
+                joined[name] = np.concatenate(out.pop(name))
             topics[topic] = TopicColumns(
                 log_time=joined.pop("log_time"),
                 position=joined.pop("position"),
@@ -445,6 +452,14 @@ def gc_paused() -> Iterator[None]:
     finally:
         if enabled:
             gc.enable()
+
+
+def _may_name(text: memoryview, key: bytes) -> bool:
+    """Whether the JSON ``text`` (a view of a bytearray) may hold the object key
+    ``key`` (quoted): it contains it, or an escape (which could spell it)."""
+    buf = text.obj if isinstance(text, memoryview) else text
+    size = len(text)
+    return buf.find(key, 0, size) >= 0 or buf.find(b"\\", 0, size) >= 0
 
 
 def _vectors(rows, n: int) -> np.ndarray:
@@ -502,13 +517,15 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
     walker = _Walker(path, buf, skip_corrupt)
     sink = _Sink(walker)
     walker.sink = sink
+    walker.ahead = _Ahead()
     try:
         with gc_paused():
             walker.run()
             walker.flush()
             topics = sink.finish()
     finally:
-        walker.sink = None  # no cycle: the mapping is released as soon as the walk ends
+        walker.ahead.close()
+        walker.sink = walker.ahead = None  # no cycle: the mapping goes as the walk ends
     channels = walker.channel_table()
     known = {info.id for info in channels}
     if any(cid not in known for cid in sink.counts):
@@ -521,6 +538,7 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
         t0_ns=sink.t0 if sink.t0 is not None else 0,
         entities=list(sink.codes),
         topics=topics,
+        states=sink.states,
         warnings=tuple(lost),
     )
 
@@ -584,33 +602,14 @@ def _assemble(streamed: StreamedLog) -> Log:
 
     topics = streamed.topics
     tables: dict[str, dict] = {}
-    if STATE_TOPIC in topics:
-        d = topics[STATE_TOPIC]
-        perm, present, bounds = by_entity(d)
-        # one (n, 7) array in the order of _STATE_COLUMNS, filled by one gather (the
-        # frame's block is its transpose: per-entity tables are views of it)
-        n = len(perm)
-        rows = np.empty((n, 7))
-        target = np.empty(n, np.int64)  # where each row in file order goes
-        target[perm] = np.arange(n)
-        # columns 1-6 of every row as one 48-byte item: a 1-d scatter, not a 2-d one
-        dest = np.ndarray((n,), dtype="V48", buffer=rows, offset=8, strides=(56,))
-        blocks = d.fields.pop("vxyz")
-        at = 0
-        for i, block in enumerate(blocks):  # each block is released once placed
-            blocks[i] = None
-            dest[target[at : at + len(block)]] = np.ascontiguousarray(block).view("V48")[:, 0]
-            at += len(block)
-        del blocks, block, target, dest
-        ticks = d.log_time[perm]  # seconds(d, perm), computed in place (peak memory)
-        np.subtract(ticks, t0, out=ticks)
-        rows[:, 0] = ticks  # uint64 -> float64, as astype
-        del ticks
-        rows[:, 0] /= 1e9
-        frame = pd.DataFrame(rows, columns=pd.Index(_STATE_COLUMNS), copy=False)
-        if "tick" in d.fields:  # format 1.1's optional server tick, NaN where absent
-            frame["tick"] = d.fields["tick"][perm]
-        tables["states"] = split(frame, present, bounds)
+    rows = streamed.states
+    rows.group()
+    if rows.blocks:  # /ship/state: gathered per entity as it was decoded
+        present = np.array(sorted(rows.blocks), np.int64)
+        first_time[present] = rows.first_time[present]
+        first_position[present] = rows.first_position[present]
+        seen[present] = True
+        tables["states"] = rows.tables(streamed.t0_ns)
     if COMMAND_TOPIC in topics:
         d = topics[COMMAND_TOPIC]
         perm, present, bounds = by_entity(d)

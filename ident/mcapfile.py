@@ -74,10 +74,13 @@ from ident.mcaprecords import (
     MAGIC,
     ChannelInfo,
     Messages,
+    _after_indexes,
+    _Ahead,
     _Bad,
     _heads,
     _indexed_offsets,
     _inflate,
+    _inflate_and_crc,
     _load,
     _parse_channel,
     _parse_chunk_head,
@@ -109,6 +112,8 @@ class _Walker:
         #: with a sink, each part (a chunk's messages, or a run of top-level messages)
         #: is handed to it in file order as soon as it is complete and then dropped
         self.sink = sink
+        #: if set (:mod:`ident.columns`), the next chunk is decompressed in a thread
+        self.ahead: _Ahead | None = None
         self.sunk = 0  # messages handed to the sink
         self.released = 0  # file pages before this offset were dropped (sink mode)
         self.buf = buf
@@ -305,14 +310,21 @@ class _Walker:
             usize, compression, crc, rstart, rlen = _parse_chunk_head(self.buf, body, end)
             if rlen > end - rstart:
                 raise _Bad(f"records length {rlen} runs past the end of the chunk")
-            data = _inflate(compression, self.buf[rstart : rstart + rlen], usize, partial=False)
+            ahead = self.ahead.take(pos) if self.ahead is not None else None
+            if self.ahead is not None:  # the next chunk is decompressed while this one is used
+                self.ahead.submit(self.buf, self.size, _after_indexes(self.buf, self.size, end))
+            if ahead is not None:
+                data, actual = ahead.result()
+            else:
+                data, actual = _inflate_and_crc(
+                    compression, self.buf[rstart : rstart + rlen], usize, crc
+                )
             if len(data) != usize:
                 more = "more than " if len(data) > usize else ""
                 raise _Bad(
                     f"records inflate to {more}{len(data)} bytes, the chunk header says {usize}"
                 )
             if crc != 0:
-                actual = zlib.crc32(data)
                 if actual != crc:
                     raise _Bad(f"CRC mismatch (stored 0x{crc:08x}, computed 0x{actual:08x})")
             offsets = _indexed_offsets(self.buf, self.size, end)

@@ -1,0 +1,136 @@
+"""The ``/ship/state`` rows of a streamed log, gathered per entity as they are decoded.
+
+:mod:`ident.columns` decodes the states in batches (file order) into rows of seven
+float64 values -- the log time (its uint64 bits, until the file's first time is
+known), then ``vx vy vz x y z`` -- and hands each batch to :class:`StateRows`. Every
+:data:`GROUP` rows, the rows are sorted by entity (a stable radix sort: file order is
+kept within an entity) and each entity's rows are copied into that entity's list of
+blocks; the batch is then dropped. At the end each entity's blocks are joined into
+one (k, 7) array that its table is a view of, the times sorted (stable) where they
+were not in order and turned into float seconds in place. So memory holds the
+output rows, one group, and one entity's join; no table-wide sort or scatter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ident.logdata import _STATE_COLUMNS
+
+__all__ = ["GROUP", "StateRows"]
+
+#: rows gathered before they are sorted out to their entities
+GROUP = 1 << 18
+
+_COLUMNS = pd.Index(_STATE_COLUMNS)
+_NO_TIME = np.iinfo(np.uint64).max
+_NO_POSITION = np.iinfo(np.int64).max
+
+
+class StateRows:
+    """Per-entity ``/ship/state`` rows (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self.blocks: dict[int, list[np.ndarray]] = {}  # entity code -> (k, 7) blocks
+        self.ticks: dict[int, list[np.ndarray | None]] = {}  # aligned with blocks
+        self.ticked = False  # some state carries the optional tick (format 1.1)
+        #: per entity code: log time and file position of its first state
+        self.first_time = np.full(0, _NO_TIME, np.uint64)
+        self.first_position = np.full(0, _NO_POSITION, np.int64)
+        self.pending: list[tuple] = []  # (rows, codes, positions, ticks or None)
+        self.n_pending = 0
+
+    def add(
+        self, rows: np.ndarray, codes: np.ndarray, position: np.ndarray, tick: np.ndarray | None
+    ) -> None:
+        """Queue a decoded batch: ``rows`` (n, 7) float64 with the log time's bits in
+        column 0, the entity ``codes``, the messages' file ``position`` and the
+        ``tick`` column (None where no message of the batch has one)."""
+        self.pending.append((rows, codes, position, tick))
+        self.n_pending += len(rows)
+        if tick is not None:
+            self.ticked = True
+        if self.n_pending >= GROUP:
+            self.group()
+
+    def group(self) -> None:
+        """Sort the queued rows out to their entities."""
+        if not self.pending:
+            return
+        pending, self.pending, self.n_pending = self.pending, [], 0
+        if len(pending) == 1:
+            rows, codes, position, tick = pending[0]
+        else:
+            rows = np.concatenate([p[0] for p in pending])
+            codes = np.concatenate([p[1] for p in pending])
+            position = np.concatenate([p[2] for p in pending])
+            if any(p[3] is not None for p in pending):
+                tick = np.concatenate(
+                    [np.full(len(p[0]), np.nan) if p[3] is None else p[3] for p in pending]
+                )
+            else:
+                tick = None
+        del pending
+        n_codes = int(codes.max()) + 1
+        if n_codes > len(self.first_time):
+            grow = n_codes - len(self.first_time)
+            self.first_time = np.concatenate([self.first_time, np.full(grow, _NO_TIME, np.uint64)])
+            self.first_position = np.concatenate(
+                [self.first_position, np.full(grow, _NO_POSITION, np.int64)]
+            )
+        keys = codes.astype(np.uint16) if n_codes <= 1 << 16 else codes
+        order = np.argsort(keys, kind="stable")
+        counts = np.bincount(codes, minlength=n_codes)
+        present = np.flatnonzero(counts)
+        ends = np.cumsum(counts[present])
+        starts = ends - counts[present]
+        rows = rows[order]
+        position = position[order]
+        if tick is not None:
+            tick = tick[order]
+        # each entity's first state here: its earliest time, the first row with it
+        times = rows.view(np.uint64)[:, 0]
+        earliest = np.minimum.reduceat(times, starts)
+        at = np.flatnonzero(times == np.repeat(earliest, counts[present]))
+        at = at[np.searchsorted(at, starts)]
+        first = position[at]
+        known_time, known_position = self.first_time[present], self.first_position[present]
+        better = (earliest < known_time) | ((earliest == known_time) & (first < known_position))
+        self.first_time[present[better]] = earliest[better]
+        self.first_position[present[better]] = first[better]
+        for code, a, b in zip(present.tolist(), starts.tolist(), ends.tolist(), strict=True):
+            block = rows[a:b].copy()  # its own memory: the group goes when this ends
+            self.blocks.setdefault(code, []).append(block)
+            self.ticks.setdefault(code, []).append(None if tick is None else tick[a:b].copy())
+
+    def tables(self, t0_ns: int) -> dict[int, pd.DataFrame]:
+        """Each entity's state table (uses the rows up: each entity's blocks go as its
+        table is made), times in float s from ``t0_ns``."""
+        self.group()
+        t0 = np.uint64(t0_ns)
+        out = {}
+        for code in sorted(self.blocks):
+            blocks = self.blocks.pop(code)
+            lengths = [len(b) for b in blocks]
+            rows = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+            del blocks
+            times = rows.view(np.uint64)[:, 0]
+            order = None
+            if len(rows) > 1 and bool((times[1:] < times[:-1]).any()):
+                order = np.argsort(times, kind="stable")
+                rows = rows[order]
+                times = rows.view(np.uint64)[:, 0]
+            rows[:, 0] = (times - t0).astype(np.float64) / 1e9
+            frame = pd.DataFrame(rows, columns=_COLUMNS, copy=False)
+            ticks = self.ticks.pop(code)
+            if self.ticked:  # format 1.1's optional server tick, NaN where absent
+                tick = np.concatenate(
+                    [
+                        np.full(k, np.nan) if t is None else t
+                        for k, t in zip(lengths, ticks, strict=True)
+                    ]
+                )
+                frame["tick"] = tick if order is None else tick[order]
+            out[code] = frame
+        return out
