@@ -33,19 +33,16 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import itertools
-import operator
 import os
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Annotated
 
-import msgspec
 import numpy as np
 import pandas as pd
 
+from ident.jsonbatch import TOPICS, Batch, Fallback, decode_batch
 from ident.logdata import (
-    _ATTRIBUTE_FIELDS,
     _COMMAND_COLUMNS,
     _IDENT_TOPICS,
     _MODULE_COLUMNS,
@@ -82,57 +79,6 @@ __all__ = [
 BATCH = 1 << 15
 #: ... or fewer, once their bytes add up to this (a log of huge messages)
 BATCH_BYTES = 16 << 20
-
-_NAN3 = (float("nan"),) * 3
-_ENTITY = operator.attrgetter("entity")
-_VELOCITY = operator.attrgetter("velocity")
-_POSITION = operator.attrgetter("position")
-_TICK = operator.attrgetter("tick")
-
-
-class Fallback(Exception):
-    """The file needs the general reader (internal; never reaches a user)."""
-
-
-# the four topics as msgspec structs: absent or null optional fields are None;
-# gc=False: a struct of scalars holds no references the collector must follow
-class _State(msgspec.Struct, gc=False):
-    entity: str | int
-    velocity: tuple[float, float, float] | None = None
-    position: tuple[float, float, float] | None = None
-    tick: Annotated[int, msgspec.Meta(ge=0, le=1 << 53)] | None = None
-
-
-class _Command(msgspec.Struct, gc=False):
-    entity: str | int
-    direction: tuple[float, float, float] | None = None
-    speed_fraction: float | None = None
-    mode: str | None = None
-
-
-class _Module(msgspec.Struct, gc=False):
-    entity: str | int
-    module: str | None = None
-    active: bool | None = None
-    mass_addition_kg: float | None = None
-    thrust_n: float | None = None
-    speed_factor: float | None = None
-
-
-class _Attributes(msgspec.Struct, gc=False):
-    entity: str | int
-    type_name: str | None = None
-    mass_kg: float | None = None
-    inertia_modifier: float | None = None
-    max_velocity_mps: float | None = None
-
-
-_DECODERS = {
-    STATE_TOPIC: msgspec.json.Decoder(list[_State]),
-    COMMAND_TOPIC: msgspec.json.Decoder(list[_Command]),
-    MODULE_TOPIC: msgspec.json.Decoder(list[_Module]),
-    ATTRIBUTES_TOPIC: msgspec.json.Decoder(list[_Attributes]),
-}
 
 
 @dataclass(slots=True, eq=False)
@@ -221,16 +167,20 @@ class _Pending:
 class _Sink:
     """Receives each part from the walker and turns ident payloads into columns."""
 
-    def __init__(self, walker: _Walker) -> None:
+    def __init__(self, walker: _Walker, pool=None) -> None:
         self.walker = walker
+        #: a process pool (``--jobs``) that decodes the batches while the walk goes on
+        self.pool = pool
+        self.inflight: deque = deque()  # (future, topic, log_time, position), in order
+        self.max_inflight = 2 * (getattr(pool, "_max_workers", 1) or 1)
         self.n = 0  # messages seen
         self.t0: int | None = None
         self.counts: dict[int, int] = {}
         self.topic_of: dict[int, str | None] = {}
         self.codes: dict[str, int] = {}
         self.keys: dict[str | int, int] = {}  # entity as decoded (7 or "7") -> code
-        self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
-        self.pending = {topic: _Pending() for topic in _DECODERS}
+        self.out: dict[str, dict[str, list]] = {topic: {} for topic in TOPICS}
+        self.pending = {topic: _Pending() for topic in TOPICS}
         self.declared: list[dict] = []
         self.states = StateRows()
         self.scratch = bytearray()  # where each batch's JSON text is built
@@ -240,7 +190,7 @@ class _Sink:
         if value is None:
             raise Fallback(f"channel {cid} is not defined before its first message")
         topic, encoding, _ = value
-        if topic not in _DECODERS:
+        if topic not in TOPICS:
             return None
         if encoding != "json":
             raise Fallback(f"topic {topic} has encoding {encoding!r}")
@@ -350,80 +300,52 @@ class _Sink:
         )
 
     # -- decoding
-    def _entity_codes(self, keys: list) -> np.ndarray:
-        known = self.keys
-        for key in dict.fromkeys(keys):
-            if key not in known:
-                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
-                known[key] = self.codes.setdefault(name, len(self.codes))
-        return np.fromiter(map(known.__getitem__, keys), np.int64, count=len(keys))
-
     def decode(self, topic: str, text, n: int, log_time: np.ndarray, position) -> None:
-        try:
-            objs = _DECODERS[topic].decode(text)
-        except msgspec.MsgspecError as exc:
-            raise Fallback(f"{topic}: {exc}") from None
-        if len(objs) != n:
-            raise Fallback(f"{topic}: payloads do not decode one object each")
-        out = self.out[topic]
-        columns: dict[str, np.ndarray] = {
-            "log_time": log_time,
-            "position": position,
-            "entity": self._entity_codes(list(map(_ENTITY, objs))),
-        }
-        if topic == STATE_TOPIC:
-            # one row per state as its table holds it: the log time's bits (seconds
-            # once the file's first time is known), vx vy vz, x y z
-            rows = np.empty((n, 7))
-            rows.view(np.uint64)[:, 0] = log_time
-            try:  # every state with both vectors: straight into the rows
-                rows[:, 1:4] = _vectors(map(_VELOCITY, objs), n)
-                rows[:, 4:7] = _vectors(map(_POSITION, objs), n)
-            except TypeError:  # a None among them
-                velocity = list(map(_VELOCITY, objs))
-                position = list(map(_POSITION, objs))
-                if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
-                    raise Fallback("a state has neither velocity nor position") from None
-                rows[:, 1:4] = _vectors([_NAN3 if v is None else v for v in velocity], n)
-                rows[:, 4:7] = _vectors([_NAN3 if p is None else p for p in position], n)
-            # the optional tick: where the batch's text never names it (nor escapes a
-            # character, as in "ti\\u0063k"), no message has it
-            ticks = list(map(_TICK, objs)) if _may_name(text, b'"tick"') else None
-            tick = None
-            if ticks is not None and ticks.count(None) != n:
-                tick = np.array([np.nan if k is None else k for k in ticks], dtype=float)
-            self.states.add(rows, columns["entity"], columns["position"], tick)
+        """Decode a batch here, or hand it to the pool (then absorbed in order)."""
+        if self.pool is None:
+            self.absorb(topic, decode_batch(topic, text, n), log_time, position)
             return
-        elif topic == COMMAND_TOPIC:
-            direction = [o.direction for o in objs]
-            fraction = [o.speed_fraction for o in objs]
-            if direction.count(None) or fraction.count(None):
-                raise Fallback("a command lacks a required field")
-            columns["direction"] = _vectors(direction, n)
-            columns["speed_fraction"] = np.array(fraction, dtype=float)
-            columns["mode"] = np.array([o.mode for o in objs], dtype=object)
-        elif topic == MODULE_TOPIC:
-            values = {
-                name: [getattr(o, name) for o in objs]
-                for name in ("module", "active", "mass_addition_kg", "thrust_n", "speed_factor")
-            }
-            if any(v.count(None) for v in values.values()):
-                raise Fallback("a module event lacks a required field")
-            columns["module"] = np.array(values.pop("module"), dtype=object)
-            columns["active"] = np.array(values.pop("active"), dtype=bool)
-            for name, v in values.items():
-                columns[name] = np.array(v, dtype=float)
-        else:
-            for o in objs:
-                self.declared.append(
-                    {k: getattr(o, k) for k in _ATTRIBUTE_FIELDS if getattr(o, k) is not None}
-                )
+        future = self.pool.submit(decode_batch, topic, bytes(text), n)
+        self.inflight.append((future, topic, log_time, position))
+        while len(self.inflight) > self.max_inflight or (
+            self.inflight and self.inflight[0][0].done()
+        ):
+            self.drain_one()
+
+    def drain_one(self) -> None:
+        """Absorb the oldest batch handed to the pool (file order is kept)."""
+        future, topic, log_time, position = self.inflight.popleft()
+        self.absorb(topic, future.result(), log_time, position)
+
+    def absorb(self, topic: str, batch: Batch, log_time: np.ndarray, position) -> None:
+        """Store a decoded batch: entity codes made global, states to their entities."""
+        known = self.keys
+        lut = np.empty(len(batch.keys), np.int64)
+        for i, key in enumerate(batch.keys):
+            code = known.get(key)
+            if code is None:
+                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
+                code = known[key] = self.codes.setdefault(name, len(self.codes))
+            lut[i] = code
+        entity = lut[batch.codes]
+        if topic == STATE_TOPIC:
+            rows = batch.fields["rows"]
+            rows.view(np.uint64)[:, 0] = log_time  # its bits, until t0 is known
+            self.states.add(rows, entity, position, batch.fields.get("tick"))
+            return
+        if topic == ATTRIBUTES_TOPIC:
+            self.declared.extend(batch.declared)
+        out = self.out[topic]
+        columns = {"log_time": log_time, "position": position, "entity": entity}
+        columns.update(batch.fields)
         for name, column in columns.items():
             out.setdefault(name, []).append(column)
 
     def finish(self) -> dict[str, TopicColumns]:
-        for topic in _DECODERS:
+        for topic in TOPICS:
             self.flush(topic)
+        while self.inflight:
+            self.drain_one()
         topics = {}
         for topic, out in self.out.items():
             if not out:
@@ -454,21 +376,6 @@ def gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-def _may_name(text: memoryview, key: bytes) -> bool:
-    """Whether the JSON ``text`` (a view of a bytearray) may hold the object key
-    ``key`` (quoted): it contains it, or an escape (which could spell it)."""
-    buf = text.obj if isinstance(text, memoryview) else text
-    size = len(text)
-    return buf.find(key, 0, size) >= 0 or buf.find(b"\\", 0, size) >= 0
-
-
-def _vectors(rows, n: int) -> np.ndarray:
-    """n 3-tuples of floats (an iterable) as an (n, 3) float array (TypeError for a
-    None among them)."""
-    flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
-    return flat.reshape(n, 3)
-
-
 def _by_entity_then_time(entity: np.ndarray, log_time: np.ndarray, n_entities: int) -> np.ndarray:
     """The stable order by (entity, log time) of rows in file order.
 
@@ -489,7 +396,14 @@ def _by_entity_then_time(entity: np.ndarray, log_time: np.ndarray, n_entities: i
     return perm if order is None else order[perm]
 
 
-def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool) -> StreamedLog:
+def stream_columns(
+    path: str | os.PathLike,
+    *,
+    strict: bool,
+    skip_corrupt: bool,
+    pool=None,
+    stacklevel: int = 4,
+) -> StreamedLog:
     """Walk ``path`` once and decode its ident topics into columns.
 
     Parameters
@@ -498,6 +412,12 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
         The MCAP file.
     strict, skip_corrupt : bool
         As for :func:`ident.read.read_messages`.
+    pool : concurrent.futures.Executor, optional
+        Decode the payload batches there (:func:`ident.jsonbatch.decode_batch`, a few
+        at a time, absorbed in file order) while this process walks, decompresses and
+        checks the file; the result is the same.
+    stacklevel : int
+        Of the DataLossWarnings: 4 points at the caller of this function's caller.
 
     Returns
     -------
@@ -515,7 +435,7 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
     if len(buf) < 8 or buf[:8] != MAGIC:
         raise Fallback("not an MCAP file: the general path words the error")
     walker = _Walker(path, buf, skip_corrupt)
-    sink = _Sink(walker)
+    sink = _Sink(walker, pool)
     walker.sink = sink
     walker.ahead = _Ahead()
     try:
@@ -524,13 +444,16 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
             walker.flush()
             topics = sink.finish()
     finally:
+        for future, *_ in sink.inflight:  # given up on (an error): not waited for
+            future.cancel()
+        sink.inflight.clear()
         walker.ahead.close()
         walker.sink = walker.ahead = None  # no cycle: the mapping goes as the walk ends
     channels = walker.channel_table()
     known = {info.id for info in channels}
     if any(cid not in known for cid in sink.counts):
         raise Fallback("messages on undefined channels")
-    lost = walker._report(strict, stacklevel=4)
+    lost = walker._report(strict, stacklevel=stacklevel)
     return StreamedLog(
         path=path,
         channels=channels,

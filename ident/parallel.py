@@ -17,7 +17,11 @@ Design
   :mod:`ident.pipeline` and :mod:`ident.validate` once (``set_forkserver_preload``),
   so each worker starts by a cheap fork of an already-imported interpreter.
 - **BLAS**: each worker is pinned to one BLAS/OpenMP thread (threadpoolctl) in its
-  initializer, so N workers use N cores instead of fighting over them.
+  initializer, so N workers use N cores instead of fighting over them. ``jobs=1``
+  pins this process too while it runs the items (restored after): a threaded BLAS
+  sums in another order (fits differing in the 11th digit from the workers'), and on
+  a loaded machine its threads fight the other processes (a 3600-sample ship's fit
+  and check took 4.4 s of CPU with OpenBLAS's two threads, 1.0 s with one).
 - **Pools**: one pool per ``jobs`` value, started on first use and kept for the
   process's lifetime (``fit`` then ``check`` reuse it; its processes start as work
   arrives, at most ``jobs``); none is started for a single item or ``jobs=1``.
@@ -43,10 +47,11 @@ from __future__ import annotations
 
 import atexit
 import concurrent.futures as cf
+import contextlib
 import multiprocessing as mp
 import os
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.reduction import ForkingPickler
 from types import MappingProxyType
 from typing import Any
@@ -97,6 +102,18 @@ def _init_worker() -> None:
     from threadpoolctl import threadpool_limits
 
     _PINNED = threadpool_limits(limits=1)
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """BLAS/OpenMP pinned to one thread inside (restored after), as in a worker."""
+    if _PINNED is not None:  # in a worker already
+        yield
+        return
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        yield
 
 
 def _call(func: Callable, args: tuple) -> tuple[Any, list[tuple[type, str]]]:
@@ -172,10 +189,11 @@ def run_each(
     workers = resolve_jobs(jobs)
     if workers <= 1 or len(items) <= 1:
         out = []
-        for item in items:
-            out.append(func(*item))
-            if progress is not None:
-                progress.update(1)
+        with _one_blas_thread():  # as in a worker: the same arithmetic, the same results
+            for item in items:
+                out.append(func(*item))
+                if progress is not None:
+                    progress.update(1)
         return out
     pool = _pool(workers)
     try:

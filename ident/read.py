@@ -453,8 +453,16 @@ def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: boo
     Python's JSON reader accepts the non-standard ``NaN`` and ``Infinity``; they are
     kept as float nan / inf. Both paths give the same tables, warnings and errors.
     """
+    return _read_log(path, strict=strict, skip_corrupt=skip_corrupt)
+
+
+def _read_log(path, *, strict: bool, skip_corrupt: bool, pool=None, stacklevel: int = 5) -> Log:
+    """:func:`read_log`, the payloads decoded in ``pool`` if given
+    (:func:`ident.parallel.read_log`); the warnings point at the caller's caller."""
     try:
-        streamed = stream_columns(path, strict=strict, skip_corrupt=skip_corrupt)
+        streamed = stream_columns(
+            path, strict=strict, skip_corrupt=skip_corrupt, pool=pool, stacklevel=stacklevel
+        )
     except Fallback:
         messages = read_messages(path, strict=strict, skip_corrupt=skip_corrupt)
         return _log_from_messages(messages)

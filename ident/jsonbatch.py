@@ -1,0 +1,200 @@
+"""Decode one batch of ident payloads (a JSON array text) into numpy columns.
+
+The compiled step of :func:`ident.read.read_log`'s streaming path
+(:mod:`ident.columns`): msgspec decodes the batch into typed structs in one call
+(strict about types; unknown fields skipped) and the structs' fields become arrays.
+:func:`decode_batch` is a pure function of the text, so it runs in this process or,
+for ``--jobs N`` (:func:`ident.parallel.read_log`), in a worker process while the
+reader walks on; its result (:class:`Batch`) pickles as a few arrays.
+
+Anything the strict decoder refuses -- a payload that is not such an object, the
+non-standard ``NaN`` / ``Infinity``, a number beyond the float range, a missing
+required field -- raises :class:`Fallback`, and the general path reads the file.
+"""
+
+from __future__ import annotations
+
+import itertools
+import operator
+from dataclasses import dataclass, field
+from typing import Annotated
+
+import msgspec
+import numpy as np
+
+from ident.logdata import _ATTRIBUTE_FIELDS
+from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
+
+__all__ = ["Batch", "Fallback", "TOPICS", "decode_batch"]
+
+
+class Fallback(Exception):
+    """The file needs the general reader (internal; never reaches a user)."""
+
+
+_NAN3 = (float("nan"),) * 3
+_ENTITY = operator.attrgetter("entity")
+_VELOCITY = operator.attrgetter("velocity")
+_POSITION = operator.attrgetter("position")
+_TICK = operator.attrgetter("tick")
+
+
+# the four topics as msgspec structs: absent or null optional fields are None;
+# gc=False: a struct of scalars holds no references the collector must follow
+class _State(msgspec.Struct, gc=False):
+    entity: str | int
+    velocity: tuple[float, float, float] | None = None
+    position: tuple[float, float, float] | None = None
+    tick: Annotated[int, msgspec.Meta(ge=0, le=1 << 53)] | None = None
+
+
+class _Command(msgspec.Struct, gc=False):
+    entity: str | int
+    direction: tuple[float, float, float] | None = None
+    speed_fraction: float | None = None
+    mode: str | None = None
+
+
+class _Module(msgspec.Struct, gc=False):
+    entity: str | int
+    module: str | None = None
+    active: bool | None = None
+    mass_addition_kg: float | None = None
+    thrust_n: float | None = None
+    speed_factor: float | None = None
+
+
+class _Attributes(msgspec.Struct, gc=False):
+    entity: str | int
+    type_name: str | None = None
+    mass_kg: float | None = None
+    inertia_modifier: float | None = None
+    max_velocity_mps: float | None = None
+
+
+_DECODERS = {
+    STATE_TOPIC: msgspec.json.Decoder(list[_State]),
+    COMMAND_TOPIC: msgspec.json.Decoder(list[_Command]),
+    MODULE_TOPIC: msgspec.json.Decoder(list[_Module]),
+    ATTRIBUTES_TOPIC: msgspec.json.Decoder(list[_Attributes]),
+}
+#: the topics :func:`decode_batch` reads
+TOPICS = tuple(_DECODERS)
+
+
+@dataclass(slots=True, eq=False)
+class Batch:
+    """A decoded batch: each message's entity as a code into ``keys`` (the distinct
+    ``entity`` values as decoded, str or int, in order of first appearance), and the
+    topic's fields (see :func:`decode_batch`)."""
+
+    keys: list
+    codes: np.ndarray
+    fields: dict[str, np.ndarray]
+    declared: list[dict] = field(default_factory=list)
+
+
+def decode_batch(topic: str, text, n: int) -> Batch:
+    """Decode ``text``, a JSON array of ``n`` payloads of ``topic``.
+
+    Parameters
+    ----------
+    topic : str
+        One of :data:`TOPICS`.
+    text : bytes-like
+        The payloads as one JSON array.
+    n : int
+        How many payloads it holds.
+
+    Returns
+    -------
+    Batch
+        ``/ship/state``: ``rows`` (n, 7) float64 with column 0 left for the caller
+        (the log time) and ``vx vy vz x y z`` (m/s, m; NaN where a vector is
+        absent), and ``tick`` (float, NaN where absent) only where some message has
+        one. ``/ship/command``: ``direction`` (n, 3), ``speed_fraction``, ``mode``
+        (object). ``/ship/module``: ``module`` (object), ``active`` (bool),
+        ``mass_addition_kg``, ``thrust_n``, ``speed_factor``. ``/ship/attributes``:
+        ``declared``, one dict of the declared fields per message.
+
+    Raises
+    ------
+    Fallback
+        The batch needs the general reader.
+    """
+    try:
+        objs = _DECODERS[topic].decode(text)
+    except msgspec.MsgspecError as exc:
+        raise Fallback(f"{topic}: {exc}") from None
+    if len(objs) != n:
+        raise Fallback(f"{topic}: payloads do not decode one object each")
+    keys = list(map(_ENTITY, objs))
+    local: dict = {}
+    for key in dict.fromkeys(keys):
+        local[key] = len(local)
+    codes = np.fromiter(map(local.__getitem__, keys), np.int32, count=n)
+    del keys
+    fields: dict[str, np.ndarray] = {}
+    declared: list[dict] = []
+    if topic == STATE_TOPIC:
+        # one row per state as its table holds it: column 0 for the time, then
+        # vx vy vz, x y z
+        rows = np.empty((n, 7))
+        try:  # every state with both vectors: straight into the rows
+            rows[:, 1:4] = _vectors(map(_VELOCITY, objs), n)
+            rows[:, 4:7] = _vectors(map(_POSITION, objs), n)
+        except TypeError:  # a None among them
+            velocity = list(map(_VELOCITY, objs))
+            position = list(map(_POSITION, objs))
+            if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
+                raise Fallback("a state has neither velocity nor position") from None
+            rows[:, 1:4] = _vectors([_NAN3 if v is None else v for v in velocity], n)
+            rows[:, 4:7] = _vectors([_NAN3 if p is None else p for p in position], n)
+        fields["rows"] = rows
+        # the optional tick: where the batch's text never names it (nor escapes a
+        # character, as in "ti\\u0063k"), no message has it
+        if _may_name(text, b'"tick"'):
+            ticks = list(map(_TICK, objs))
+            if ticks.count(None) != n:
+                fields["tick"] = np.array([np.nan if k is None else k for k in ticks], float)
+    elif topic == COMMAND_TOPIC:
+        direction = [o.direction for o in objs]
+        fraction = [o.speed_fraction for o in objs]
+        if direction.count(None) or fraction.count(None):
+            raise Fallback("a command lacks a required field")
+        fields["direction"] = _vectors(direction, n)
+        fields["speed_fraction"] = np.array(fraction, dtype=float)
+        fields["mode"] = np.array([o.mode for o in objs], dtype=object)
+    elif topic == MODULE_TOPIC:
+        values = {
+            name: [getattr(o, name) for o in objs]
+            for name in ("module", "active", "mass_addition_kg", "thrust_n", "speed_factor")
+        }
+        if any(v.count(None) for v in values.values()):
+            raise Fallback("a module event lacks a required field")
+        fields["module"] = np.array(values.pop("module"), dtype=object)
+        fields["active"] = np.array(values.pop("active"), dtype=bool)
+        for name, v in values.items():
+            fields[name] = np.array(v, dtype=float)
+    else:
+        for o in objs:
+            declared.append(
+                {k: getattr(o, k) for k in _ATTRIBUTE_FIELDS if getattr(o, k) is not None}
+            )
+    return Batch(list(local), codes, fields, declared)
+
+
+def _may_name(text, key: bytes) -> bool:
+    """Whether the JSON ``text`` (bytes, or a view of a bytearray from its start) may
+    hold the object key ``key`` (quoted): it contains it, or an escape (which could
+    spell it)."""
+    buf = text.obj if isinstance(text, memoryview) else text
+    size = len(text)
+    return buf.find(key, 0, size) >= 0 or buf.find(b"\\", 0, size) >= 0
+
+
+def _vectors(rows, n: int) -> np.ndarray:
+    """n 3-tuples of floats (an iterable) as an (n, 3) float array (TypeError for a
+    None among them)."""
+    flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
+    return flat.reshape(n, 3)
