@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ident.jsonbatch import TOPICS, Batch, Fallback, decode_batch
+from ident.jsonbatch import TOPICS, Batch, Fallback, build_text, decode_batch, decode_pieces
 from ident.logdata import (
     _COMMAND_COLUMNS,
     _IDENT_TOPICS,
@@ -113,40 +113,6 @@ class StreamedLog:
     topics: dict[str, TopicColumns]  # all but /ship/state
     states: StateRows
     warnings: tuple[str, ...]
-
-
-_SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"
-#: between the payloads of adjacent message records: the record header (opcode and
-#: length, 9 bytes) and the message's fixed fields (22 bytes)
-_HEADER = 9 + 22
-_HEADER_RAMP = np.arange(_HEADER)
-
-
-def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
-    """Write the payloads ``raw[starts[i]:ends[i]]`` (in order, not overlapping, each
-    with at least one byte before it) into ``out`` (``ends[-1] - starts[0] + 1``
-    bytes) as JSON array elements, without a Python step per payload: the span from
-    the first to the last is copied once, everything between payloads becomes
-    spaces, and the byte before each payload a comma; ``out[0]`` is left for the
-    caller (``[`` or ``,``). The same text as ``b",".join(payloads)`` up to
-    whitespace between the elements, which JSON ignores."""
-    lo, hi = int(starts[0]) - 1, int(ends[-1])
-    out[1:] = raw[lo + 1 : hi]
-    gap_starts = ends[:-1] - lo
-    gap_lengths = starts[1:] - ends[:-1]
-    if len(gap_lengths):
-        # mostly the header of the next message record: one (n, 31) index
-        header = gap_lengths == _HEADER
-        if header.all():
-            out[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
-        else:
-            out[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
-            gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
-            # every byte of the other gaps: each gap's start repeated, plus a ramp
-            total = int(gap_lengths.sum())
-            first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
-            out[first + np.arange(total)] = _SPACE
-        out[starts[1:] - 1 - lo] = _COMMA
 
 
 class _Pending:
@@ -271,51 +237,32 @@ class _Sink:
         if not pending.n:
             return
         self.pending[topic] = _Pending()
+        log_time = pending.log_time
+        log_time = log_time[0] if len(log_time) == 1 else np.concatenate(log_time)
+        position = pending.position
+        position = position[0] if len(position) == 1 else np.concatenate(position)
+        if self.pool is not None:  # the text is built and decoded in a worker
+            pieces = [_compact(piece) for piece in pending.pieces]
+            args = (topic, pieces, pending.size, pending.n, log_time, position)
+            self.inflight.append((self.pool.submit(decode_pieces, *args), topic, position))
+            while len(self.inflight) > self.max_inflight or (
+                self.inflight and self.inflight[0][0].done()
+            ):
+                self.drain_one()
+            return
         size = pending.size
         if len(self.scratch) < size:
             self.scratch = bytearray(max(size, 2 * len(self.scratch)))
         text = memoryview(self.scratch)[:size]
-        out = np.frombuffer(text, np.uint8)
-        at = 0
-        for piece in pending.pieces:
-            if len(piece) == 3:
-                raw, s, e = piece
-                stop = at + int(e[-1] - s[0]) + 1
-                _joined(raw, s, e, out[at:stop])
-            else:
-                stop = at + len(piece[0]) + 1
-                out[at + 1 : stop] = np.frombuffer(piece[0], np.uint8)
-            out[at] = _COMMA if at else _OPEN
-            at = stop
-        out[at] = _CLOSE
-        del out
-        log_time = pending.log_time
-        position = pending.position
-        self.decode(
-            topic,
-            text,
-            pending.n,
-            log_time[0] if len(log_time) == 1 else np.concatenate(log_time),
-            position[0] if len(position) == 1 else np.concatenate(position),
-        )
+        build_text(pending.pieces, np.frombuffer(text, np.uint8))
+        batch = decode_batch(topic, text, pending.n)
+        self.absorb(topic, batch, log_time, position)
 
     # -- decoding
-    def decode(self, topic: str, text, n: int, log_time: np.ndarray, position) -> None:
-        """Decode a batch here, or hand it to the pool (then absorbed in order)."""
-        if self.pool is None:
-            self.absorb(topic, decode_batch(topic, text, n), log_time, position)
-            return
-        future = self.pool.submit(decode_batch, topic, bytes(text), n)
-        self.inflight.append((future, topic, log_time, position))
-        while len(self.inflight) > self.max_inflight or (
-            self.inflight and self.inflight[0][0].done()
-        ):
-            self.drain_one()
-
     def drain_one(self) -> None:
         """Absorb the oldest batch handed to the pool (file order is kept)."""
-        future, topic, log_time, position = self.inflight.popleft()
-        self.absorb(topic, future.result(), log_time, position)
+        future, topic, position = self.inflight.popleft()
+        self.absorb(topic, future.result(), None, position)
 
     def absorb(self, topic: str, batch: Batch, log_time: np.ndarray, position) -> None:
         """Store a decoded batch: entity codes made global, states to their entities."""
@@ -327,6 +274,9 @@ class _Sink:
                 name = key if type(key) is str else str(key)  # 7 and "7" are one entity
                 code = known[key] = self.codes.setdefault(name, len(self.codes))
             lut[i] = code
+        if topic == STATE_TOPIC and "blocks" in batch.fields:  # grouped by the worker
+            self.states.add_grouped(lut, batch.fields)
+            return
         entity = lut[batch.codes]
         if topic == STATE_TOPIC:
             rows = batch.fields["rows"]
@@ -338,6 +288,8 @@ class _Sink:
         out = self.out[topic]
         columns = {"log_time": log_time, "position": position, "entity": entity}
         columns.update(batch.fields)
+        if log_time is None:  # decoded in a worker, which sends the times back
+            columns["log_time"] = columns.pop("log_time_back")
         for name, column in columns.items():
             out.setdefault(name, []).append(column)
 
@@ -361,6 +313,16 @@ class _Sink:
                 declared=self.declared if topic == ATTRIBUTES_TOPIC else [],
             )
         return topics
+
+
+def _compact(piece: tuple) -> tuple:
+    """A queued piece (chunk bytes, payload starts, payload ends) with only the span
+    of its payloads (what a worker needs, and all that is pickled)."""
+    if len(piece) != 3:
+        return piece
+    raw, starts, ends = piece
+    lo = int(starts[0]) - 1
+    return raw[lo : int(ends[-1])], starts - lo, ends - lo
 
 
 @contextlib.contextmanager

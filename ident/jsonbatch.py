@@ -25,7 +25,7 @@ import numpy as np
 from ident.logdata import _ATTRIBUTE_FIELDS
 from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
 
-__all__ = ["Batch", "Fallback", "TOPICS", "decode_batch"]
+__all__ = ["Batch", "Fallback", "TOPICS", "build_text", "decode_batch", "decode_pieces"]
 
 
 class Fallback(Exception):
@@ -182,6 +182,102 @@ def decode_batch(topic: str, text, n: int) -> Batch:
                 {k: getattr(o, k) for k in _ATTRIBUTE_FIELDS if getattr(o, k) is not None}
             )
     return Batch(list(local), codes, fields, declared)
+
+
+_SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"
+#: between the payloads of adjacent message records: the record header (opcode and
+#: length, 9 bytes) and the message's fixed fields (22 bytes)
+_HEADER = 9 + 22
+_HEADER_RAMP = np.arange(_HEADER)
+
+
+def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
+    """Write the payloads ``raw[starts[i]:ends[i]]`` (in order, not overlapping, each
+    with at least one byte before it) into ``out`` (``ends[-1] - starts[0] + 1``
+    bytes) as JSON array elements, without a Python step per payload: the span from
+    the first to the last is copied once, everything between payloads becomes
+    spaces, and the byte before each payload a comma; ``out[0]`` is left for the
+    caller (``[`` or ``,``). The same text as ``b",".join(payloads)`` up to
+    whitespace between the elements, which JSON ignores."""
+    lo, hi = int(starts[0]) - 1, int(ends[-1])
+    out[1:] = raw[lo + 1 : hi]
+    gap_starts = ends[:-1] - lo
+    gap_lengths = starts[1:] - ends[:-1]
+    if len(gap_lengths):
+        # mostly the header of the next message record: one (n, 31) index
+        header = gap_lengths == _HEADER
+        if header.all():
+            out[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
+        else:
+            out[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
+            gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
+            # every byte of the other gaps: each gap's start repeated, plus a ramp
+            total = int(gap_lengths.sum())
+            first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
+            out[first + np.arange(total)] = _SPACE
+        out[starts[1:] - 1 - lo] = _COMMA
+
+
+def build_text(pieces: list[tuple], out: np.ndarray) -> None:
+    """Write queued payloads into ``out`` (uint8, exactly their size) as one JSON
+    array: each piece is (bytes as uint8, payload starts, payload ends), joined by
+    :func:`_joined`, or (a bytes object of payloads already joined by commas,)."""
+    at = 0
+    for piece in pieces:
+        if len(piece) == 3:
+            raw, s, e = piece
+            stop = at + int(e[-1] - s[0]) + 1
+            _joined(raw, s, e, out[at:stop])
+        else:
+            stop = at + len(piece[0]) + 1
+            out[at + 1 : stop] = np.frombuffer(piece[0], np.uint8)
+        out[at] = _COMMA if at else _OPEN
+        at = stop
+    out[at] = _CLOSE
+
+
+_SCRATCH = bytearray()  # a worker's text buffer, reused
+
+
+def decode_pieces(
+    topic: str, pieces: list[tuple], size: int, n: int, log_time: np.ndarray, position
+) -> Batch:
+    """:func:`build_text` and :func:`decode_batch` in a worker process; the states
+    come back grouped by entity (fields ``blocks``, ``ticks``, ``earliest`` and
+    ``first``: per key, its rows in file order with the log time's bits in column 0,
+    its earliest log time and the file position of the first row with it), the
+    other topics with ``log_time_back``."""
+    global _SCRATCH
+    if len(_SCRATCH) < size:
+        _SCRATCH = bytearray(max(size, 2 * len(_SCRATCH)))
+    text = memoryview(_SCRATCH)[:size]
+    build_text(pieces, np.frombuffer(text, np.uint8))
+    batch = decode_batch(topic, text, n)
+    del text
+    if topic != STATE_TOPIC:
+        batch.fields["log_time_back"] = log_time
+        return batch
+    rows = batch.fields.pop("rows")
+    tick = batch.fields.pop("tick", None)
+    rows.view(np.uint64)[:, 0] = log_time
+    order = np.argsort(batch.codes, kind="stable")
+    counts = np.bincount(batch.codes, minlength=len(batch.keys))
+    ends = np.cumsum(counts)
+    starts = ends - counts
+    rows, position = rows[order], position[order]
+    times = rows.view(np.uint64)[:, 0]
+    earliest = np.minimum.reduceat(times, starts)
+    at = np.flatnonzero(times == np.repeat(earliest, counts))
+    at = at[np.searchsorted(at, starts)]
+    cuts = ends[:-1]
+    batch.fields = {
+        "blocks": np.split(rows, cuts),
+        "ticks": None if tick is None else np.split(tick[order], cuts),
+        "earliest": earliest,
+        "first": position[at],
+    }
+    batch.codes = np.empty(0, np.int32)
+    return batch
 
 
 def _may_name(text, key: bytes) -> bool:

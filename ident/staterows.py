@@ -54,6 +54,35 @@ class StateRows:
         if self.n_pending >= GROUP:
             self.group()
 
+    def add_grouped(self, codes: np.ndarray, fields: dict) -> None:
+        """Take a batch a worker grouped (:func:`ident.jsonbatch.decode_pieces`):
+        per entity ``codes[i]``, its rows ``fields["blocks"][i]`` and so on."""
+        self.group()  # anything queued goes first: file order
+        n_codes = int(codes.max()) + 1 if len(codes) else 0
+        self._grow(n_codes)
+        ticks = fields["ticks"]
+        if ticks is not None:
+            self.ticked = True
+        for i, code in enumerate(codes.tolist()):
+            self.blocks.setdefault(code, []).append(fields["blocks"][i])
+            self.ticks.setdefault(code, []).append(None if ticks is None else ticks[i])
+        self._firsts(codes, fields["earliest"], fields["first"])
+
+    def _grow(self, n_codes: int) -> None:
+        if n_codes > len(self.first_time):
+            grow = n_codes - len(self.first_time)
+            self.first_time = np.concatenate([self.first_time, np.full(grow, _NO_TIME, np.uint64)])
+            self.first_position = np.concatenate(
+                [self.first_position, np.full(grow, _NO_POSITION, np.int64)]
+            )
+
+    def _firsts(self, present: np.ndarray, earliest: np.ndarray, first: np.ndarray) -> None:
+        """Keep each entity's first state: its earliest time, first in the file."""
+        known_time, known_position = self.first_time[present], self.first_position[present]
+        better = (earliest < known_time) | ((earliest == known_time) & (first < known_position))
+        self.first_time[present[better]] = earliest[better]
+        self.first_position[present[better]] = first[better]
+
     def group(self) -> None:
         """Sort the queued rows out to their entities."""
         if not self.pending:
@@ -73,12 +102,7 @@ class StateRows:
                 tick = None
         del pending
         n_codes = int(codes.max()) + 1
-        if n_codes > len(self.first_time):
-            grow = n_codes - len(self.first_time)
-            self.first_time = np.concatenate([self.first_time, np.full(grow, _NO_TIME, np.uint64)])
-            self.first_position = np.concatenate(
-                [self.first_position, np.full(grow, _NO_POSITION, np.int64)]
-            )
+        self._grow(n_codes)
         keys = codes.astype(np.uint16) if n_codes <= 1 << 16 else codes
         order = np.argsort(keys, kind="stable")
         counts = np.bincount(codes, minlength=n_codes)
@@ -94,11 +118,7 @@ class StateRows:
         earliest = np.minimum.reduceat(times, starts)
         at = np.flatnonzero(times == np.repeat(earliest, counts[present]))
         at = at[np.searchsorted(at, starts)]
-        first = position[at]
-        known_time, known_position = self.first_time[present], self.first_position[present]
-        better = (earliest < known_time) | ((earliest == known_time) & (first < known_position))
-        self.first_time[present[better]] = earliest[better]
-        self.first_position[present[better]] = first[better]
+        self._firsts(present, earliest, position[at])
         for code, a, b in zip(present.tolist(), starts.tolist(), ends.tolist(), strict=True):
             block = rows[a:b].copy()  # its own memory: the group goes when this ends
             self.blocks.setdefault(code, []).append(block)

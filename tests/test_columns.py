@@ -312,7 +312,7 @@ def test_a_bad_tick_is_named(tmp_path, tick):
 def test_joined_payloads_are_the_json_array_of_the_payloads():
     """The in-place join (headers blanked, commas before payloads) reads as the
     payloads joined by commas, whatever lies between them."""
-    from ident.columns import _HEADER, _joined
+    from ident.jsonbatch import _HEADER, _joined
 
     rng = np.random.default_rng(5)
     buf, starts, ends, values = bytearray(), [], [], []
@@ -358,3 +358,54 @@ def test_one_call_inflate_agrees_with_the_bounded_stream(case):
         assert _inflate("zstd", raw, usize, partial=False) == data
     with pytest.raises(_Bad):
         _inflate("zstd", raw[:-3] + b"\xff\xff\xff", len(data), partial=False)
+
+
+@pytest.fixture(scope="module")
+def pool():
+    """The pool of ``--jobs 2`` (ident.parallel), as ``ident check --jobs 2`` reads with it."""
+    from ident import parallel
+
+    return parallel._pool(2)
+
+
+def pooled(path, pool, **kwargs):
+    """read_log with the payload batches decoded in worker processes."""
+    kwargs = {"strict": False, "skip_corrupt": False, **kwargs}
+    return _log_from_columns(stream_columns(path, pool=pool, **kwargs))
+
+
+@pytest.mark.parametrize("batch", [7, 1 << 15])
+def test_decoding_in_worker_processes_gives_the_same_log(tmp_path, pool, monkeypatch, batch):
+    """Shuffled times, int and str entity ids, ticks, a non-ident topic, several chunks
+    per batch and several batches per chunk: the same Log as in one process."""
+    import ident.columns
+
+    monkeypatch.setattr(ident.columns, "BATCH", batch)
+    records = shuffled_records() + _ticked_records()
+    path = write_mcap(tmp_path / "f.mcap", records, chunk_size=4096)
+    assert_same_log(pooled(path, pool), general(path))
+    assert "tick" in pooled(path, pool).entities["a"].states
+
+
+def test_decoding_in_workers_keeps_warnings_and_fallbacks(tmp_path, pool):
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records(), chunk_size=16 * 1024)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with warnings.catch_warnings(record=True) as pooled_warnings:
+        warnings.simplefilter("always")
+        a = pooled(cut, pool)
+    with warnings.catch_warnings(record=True) as general_warnings:
+        warnings.simplefilter("always")
+        b = general(cut)
+    assert [str(w.message) for w in pooled_warnings] == [str(w.message) for w in general_warnings]
+    assert_same_log(a, b)
+    # a payload the worker's strict decoder refuses: Fallback, as in one process
+    records = sample_records(n=50)
+    records.insert(20, (STATE_TOPIC, 1_000_000_050, b'{"entity": "a", "velocity": [NaN, 1, 2]}'))
+    path = write_mcap(tmp_path / "nan.mcap", records)
+    with pytest.raises(Fallback):
+        pooled(path, pool)
+    from ident import parallel
+
+    assert_same_log(parallel.read_log(path, jobs=2), general(path))
