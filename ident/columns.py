@@ -274,7 +274,7 @@ class _Sink:
                 name = key if type(key) is str else str(key)  # 7 and "7" are one entity
                 code = known[key] = self.codes.setdefault(name, len(self.codes))
             lut[i] = code
-        if topic == STATE_TOPIC and "blocks" in batch.fields:  # grouped by the worker
+        if topic == STATE_TOPIC and "ends" in batch.fields:  # sorted by the worker
             self.states.add_grouped(lut, batch.fields)
             return
         entity = lut[batch.codes]

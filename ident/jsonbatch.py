@@ -243,10 +243,11 @@ def decode_pieces(
     topic: str, pieces: list[tuple], size: int, n: int, log_time: np.ndarray, position
 ) -> Batch:
     """:func:`build_text` and :func:`decode_batch` in a worker process; the states
-    come back grouped by entity (fields ``blocks``, ``ticks``, ``earliest`` and
-    ``first``: per key, its rows in file order with the log time's bits in column 0,
-    its earliest log time and the file position of the first row with it), the
-    other topics with ``log_time_back``."""
+    come back sorted by entity (fields ``rows``, with the log time's bits in column
+    0, file order kept within an entity; ``ends``, where each key's rows end;
+    ``tick`` or None; ``earliest`` and ``first``: per key, its earliest log time and
+    the file position of the first row with it), the other topics with
+    ``log_time_back``."""
     global _SCRATCH
     if len(_SCRATCH) < size:
         _SCRATCH = bytearray(max(size, 2 * len(_SCRATCH)))
@@ -269,10 +270,10 @@ def decode_pieces(
     earliest = np.minimum.reduceat(times, starts)
     at = np.flatnonzero(times == np.repeat(earliest, counts))
     at = at[np.searchsorted(at, starts)]
-    cuts = ends[:-1]
     batch.fields = {
-        "blocks": np.split(rows, cuts),
-        "ticks": None if tick is None else np.split(tick[order], cuts),
+        "rows": rows,
+        "ends": ends,
+        "tick": None if tick is None else tick[order],
         "earliest": earliest,
         "first": position[at],
     }

@@ -55,17 +55,25 @@ class StateRows:
             self.group()
 
     def add_grouped(self, codes: np.ndarray, fields: dict) -> None:
-        """Take a batch a worker grouped (:func:`ident.jsonbatch.decode_pieces`):
-        per entity ``codes[i]``, its rows ``fields["blocks"][i]`` and so on."""
+        """Take a batch a worker sorted by entity (:func:`ident.jsonbatch.decode_pieces`):
+        ``fields["rows"]`` holds the rows of entity ``codes[i]`` up to
+        ``fields["ends"][i]``. Its rows are handed out as views (no copy; the batch
+        stays in memory until the tables are made)."""
         self.group()  # anything queued goes first: file order
-        n_codes = int(codes.max()) + 1 if len(codes) else 0
-        self._grow(n_codes)
-        ticks = fields["ticks"]
-        if ticks is not None:
+        self._grow(int(codes.max()) + 1 if len(codes) else 0)
+        rows, ends, tick = fields["rows"], fields["ends"].tolist(), fields["tick"]
+        if tick is not None:
             self.ticked = True
-        for i, code in enumerate(codes.tolist()):
-            self.blocks.setdefault(code, []).append(fields["blocks"][i])
-            self.ticks.setdefault(code, []).append(None if ticks is None else ticks[i])
+        blocks, ticks = self.blocks, self.ticks
+        a = 0
+        for code, b in zip(codes.tolist(), ends, strict=True):
+            if code in blocks:
+                blocks[code].append(rows[a:b])
+                ticks[code].append(None if tick is None else tick[a:b])
+            else:
+                blocks[code] = [rows[a:b]]
+                ticks[code] = [None if tick is None else tick[a:b]]
+            a = b
         self._firsts(codes, fields["earliest"], fields["first"])
 
     def _grow(self, n_codes: int) -> None:
@@ -133,7 +141,7 @@ class StateRows:
         for code in sorted(self.blocks):
             blocks = self.blocks.pop(code)
             lengths = [len(b) for b in blocks]
-            rows = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+            rows = np.concatenate(blocks) if len(blocks) > 1 else blocks[0].copy()
             del blocks
             times = rows.view(np.uint64)[:, 0]
             order = None
