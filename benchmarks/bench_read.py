@@ -10,7 +10,10 @@ Four measurements, printed as Markdown:
 
 1. speed and peak RSS on a generated fleet log (seeded; ident.write.LogWriter; 1000
    entities, zstd), each reader in a fresh subprocess, interleaved over the
-   repetitions, medians: ident's ``read_log`` (streaming columnar path), its general
+   repetitions, medians: ident's ``read_log`` (streaming columnar path), the same with
+   the JSON decoding in two worker processes (``ident.parallel.read_log(jobs=2)``,
+   as ``--jobs 2`` reads; the pool started before the clock, peak RSS of the
+   reading process only), its general
    path (``read_messages`` + one ``json.loads`` per topic), ident's record walk alone
    (``read_messages``), mcap's ``NonSeekingReader.iter_messages`` and
    ``make_reader().iter_messages()`` without decoding, and the naive user's path
@@ -46,6 +49,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = (
     "ident.read_log",
+    "ident.read_log.jobs2",
     "ident.general",
     "ident.read_messages",
     "mcap.NonSeekingReader",
@@ -104,9 +108,18 @@ def run_one(method: str, path: str) -> tuple[int, float]:
 
     from ident.read import _log_from_messages, read_log, read_messages
 
+    if method == "ident.read_log.jobs2":  # the pool's start is paid once per process
+        import os
+
+        from ident import parallel
+
+        parallel.run_each(os.getpid, [()] * 2, jobs=2)
     start = time.perf_counter()
     if method == "ident.read_log":
         log = read_log(path)
+        n = sum(t.messages for t in log.topics)
+    elif method == "ident.read_log.jobs2":
+        log = parallel.read_log(path, jobs=2)
         n = sum(t.messages for t in log.topics)
     elif method == "ident.general":
         log = _log_from_messages(read_messages(path))
