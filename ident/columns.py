@@ -2,21 +2,27 @@
 
 The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
-decompressed, checked and walked (the file itself is memory-mapped, never read whole);
-the fixed message fields are read for the whole chunk at once (numpy), the payloads
-of each ident topic are gathered in batches of :data:`BATCH` messages (across chunks)
-and decoded by msgspec into typed structs in one call per batch (compiled; strict
-about types; unknown fields skipped), and the batch becomes numpy columns. The JSON
-text of a batch is built without a Python step per message: each chunk's stretch of
-payloads is copied once into a reused buffer and the record headers between them are
-overwritten with whitespace and a comma (:func:`_joined`). What stays in memory is
-the columns, the current chunk and one batch of payloads per topic.
+decompressed, checked and walked (the file itself is memory-mapped, never read whole;
+the next chunk is decompressed and CRC'd in a background thread meanwhile, which
+zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
+the whole chunk at once (numpy), the payloads of each ident topic are gathered in
+batches of :data:`BATCH` messages (across chunks), their JSON text built without a
+Python step per message (:func:`ident.jsonbatch.build_text`: each chunk's stretch of
+payloads copied once, the record headers between them overwritten with whitespace and
+a comma) and decoded by msgspec in one call per batch
+(:func:`ident.jsonbatch.decode_batch`). The states go straight to their entities
+(:class:`~ident.staterows.StateRows`); the other topics stay columns until the end.
+What stays in memory is the output rows, the current chunk, one batch of payloads per
+topic and one group of state rows: on the 2 M-message, 1000-entity log of
+``benchmarks/bench_read.py`` (112 MiB of state rows), a peak RSS of 287 MiB, 110 of them
+the imports (494 MiB before the rows were gathered per entity).
 
-Measured on a 2 M-message, 1000-entity zstd log (``benchmarks/bench_read.py``; one
-cProfile run, load 1.3 on 2 cores), of 5.6 s: msgspec's decode 1.0 s, the structs'
-fields into arrays (``np.fromiter``) 0.8 s, zstd 0.45 s, building the batch texts 0.3 s,
-the per-chunk walk (index check, CRC, fixed fields) 0.8 s, the tables (sort by entity,
-one scatter of the state rows, 1000 frames as views) 0.8 s.
+With a process pool (``--jobs N``: :func:`ident.parallel.read_log`) the batches are
+built, decoded and sorted by entity in the workers
+(:func:`ident.jsonbatch.decode_pieces`), a few at a time, and absorbed here in file
+order: this process only walks, decompresses and checks the file (its CPU time on that
+log 2.0 s instead of 4.9 s, at load 12 on 2 cores), and holds each batch's rows until
+the tables are made (peak 370 MiB there).
 
 The fast decoder accepts a strict subset of what the general path
 (:func:`ident.read._log_from_messages`, Python's ``json`` over every payload) accepts:

@@ -9,8 +9,10 @@ Design
 - **Unit of work**: one entity after reading and joining (its tables, an
   :class:`~ident.read.EntityLog`), or one :class:`~ident.results.EntityResult` to
   check. Workers return the frozen result; results and inputs pickle (numpy arrays,
-  pandas objects, frozen dataclasses). Reading stays in the parent: a log is read
-  once, not once per worker.
+  pandas objects, frozen dataclasses). A log is read once, by the parent, but
+  :func:`read_log` hands its JSON decoding (two thirds of a read) to the pool: the
+  parent walks, decompresses and checks the file while the workers decode batches of
+  payloads into per-entity rows.
 - **Start method**: ``forkserver`` where the platform has it (Linux, macOS), else
   ``spawn`` (Windows). Not ``fork``: the parent may hold threads (BLAS pools, tqdm's
   monitor) and forking a threaded process can deadlock. The fork server imports
