@@ -179,3 +179,24 @@ def test_read_only_mappings_cross_the_pool():
     out = parallel.run_each(operator.getitem, items, jobs=2)
     assert [type(m) for m in out] == [MappingProxyType, MappingProxyType]
     assert [dict(m) for m in out] == [{"a": [1, 2]}, {"b": 1}]
+
+
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+
+
+def test_one_job_runs_with_one_blas_thread_like_a_worker():
+    """jobs=1 pins BLAS as the workers do (a threaded BLAS sums in another order: a
+    40-ship check differed in the 11th digit), and restores it after."""
+    import numpy  # noqa: F401  (loads the BLAS)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = _blas_threads()
+        inside = parallel.run_each(_blas_threads, [(), ()], jobs=1)
+        assert _blas_threads() == before
+    workers = parallel.run_each(_blas_threads, [(), ()], jobs=2)
+    assert inside == workers and all(n == 1 for threads in inside for n in threads)
+    assert inside[0]  # numpy's BLAS was seen
