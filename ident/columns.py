@@ -2,21 +2,27 @@
 
 The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
-decompressed, checked and walked (the file itself is memory-mapped, never read whole);
-the fixed message fields are read for the whole chunk at once (numpy), the payloads
-of each ident topic are gathered in batches of :data:`BATCH` messages (across chunks)
-and decoded by msgspec into typed structs in one call per batch (compiled; strict
-about types; unknown fields skipped), and the batch becomes numpy columns. The JSON
-text of a batch is built without a Python step per message: each chunk's stretch of
-payloads is copied once into a reused buffer and the record headers between them are
-overwritten with whitespace and a comma (:func:`_joined`). What stays in memory is
-the columns, the current chunk and one batch of payloads per topic.
+decompressed, checked and walked (the file itself is memory-mapped, never read whole;
+the next chunk is decompressed and CRC'd in a background thread meanwhile, which
+zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
+the whole chunk at once (numpy), the payloads of each ident topic are gathered in
+batches of :data:`BATCH` messages (across chunks), their JSON text built without a
+Python step per message (:func:`ident.jsonbatch.build_text`: each chunk's stretch of
+payloads copied once, the record headers between them overwritten with whitespace and
+a comma) and decoded by msgspec in one call per batch
+(:func:`ident.jsonbatch.decode_batch`). The states go straight to their entities
+(:class:`~ident.staterows.StateRows`); the other topics stay columns until the end.
+What stays in memory is the output rows, the current chunk, one batch of payloads per
+topic and one group of state rows: on the 2 M-message, 1000-entity log of
+``benchmarks/bench_read.py`` (112 MiB of state rows), a peak RSS of 287 MiB, 110 of them
+the imports (494 MiB before the rows were gathered per entity).
 
-Measured on a 2 M-message, 1000-entity zstd log (``benchmarks/bench_read.py``; one
-cProfile run, load 1.3 on 2 cores), of 5.6 s: msgspec's decode 1.0 s, the structs'
-fields into arrays (``np.fromiter``) 0.8 s, zstd 0.45 s, building the batch texts 0.3 s,
-the per-chunk walk (index check, CRC, fixed fields) 0.8 s, the tables (sort by entity,
-one scatter of the state rows, 1000 frames as views) 0.8 s.
+With a process pool (``--jobs N``: :func:`ident.parallel.read_log`) the batches are
+built, decoded and sorted by entity in the workers
+(:func:`ident.jsonbatch.decode_pieces`), a few at a time, and absorbed here in file
+order: this process only walks, decompresses and checks the file (its CPU time on that
+log 2.0 s instead of 4.9 s, at load 12 on 2 cores), and holds each batch's rows until
+the tables are made (peak 370 MiB there).
 
 The fast decoder accepts a strict subset of what the general path
 (:func:`ident.read._log_from_messages`, Python's ``json`` over every payload) accepts:
@@ -33,19 +39,16 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import itertools
-import operator
 import os
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Annotated
 
-import msgspec
 import numpy as np
 import pandas as pd
 
+from ident.jsonbatch import TOPICS, Batch, Fallback, build_text, decode_batch, decode_pieces
 from ident.logdata import (
-    _ATTRIBUTE_FIELDS,
     _COMMAND_COLUMNS,
     _IDENT_TOPICS,
     _MODULE_COLUMNS,
@@ -58,7 +61,15 @@ from ident.logdata import (
 )
 from ident.logformat import ATTRIBUTES_TOPIC, COMMAND_TOPIC, MODULE_TOPIC, STATE_TOPIC
 from ident.mcapfile import _load, _Walker
-from ident.mcaprecords import MAGIC, ChannelInfo, _channels_and_times, _Part, topic_infos_of
+from ident.mcaprecords import (
+    MAGIC,
+    ChannelInfo,
+    _Ahead,
+    _channels_and_times,
+    _Part,
+    topic_infos_of,
+)
+from ident.staterows import StateRows
 
 __all__ = [
     "BATCH",
@@ -75,58 +86,6 @@ BATCH = 1 << 15
 #: ... or fewer, once their bytes add up to this (a log of huge messages)
 BATCH_BYTES = 16 << 20
 
-_NAN3 = (float("nan"),) * 3
-_ENTITY = operator.attrgetter("entity")
-_VELOCITY = operator.attrgetter("velocity")
-_POSITION = operator.attrgetter("position")
-_BOTH = operator.attrgetter("velocity", "position")
-_TICK = operator.attrgetter("tick")
-
-
-class Fallback(Exception):
-    """The file needs the general reader (internal; never reaches a user)."""
-
-
-# the four topics as msgspec structs: absent or null optional fields are None;
-# gc=False: a struct of scalars holds no references the collector must follow
-class _State(msgspec.Struct, gc=False):
-    entity: str | int
-    velocity: tuple[float, float, float] | None = None
-    position: tuple[float, float, float] | None = None
-    tick: Annotated[int, msgspec.Meta(ge=0, le=1 << 53)] | None = None
-
-
-class _Command(msgspec.Struct, gc=False):
-    entity: str | int
-    direction: tuple[float, float, float] | None = None
-    speed_fraction: float | None = None
-    mode: str | None = None
-
-
-class _Module(msgspec.Struct, gc=False):
-    entity: str | int
-    module: str | None = None
-    active: bool | None = None
-    mass_addition_kg: float | None = None
-    thrust_n: float | None = None
-    speed_factor: float | None = None
-
-
-class _Attributes(msgspec.Struct, gc=False):
-    entity: str | int
-    type_name: str | None = None
-    mass_kg: float | None = None
-    inertia_modifier: float | None = None
-    max_velocity_mps: float | None = None
-
-
-_DECODERS = {
-    STATE_TOPIC: msgspec.json.Decoder(list[_State]),
-    COMMAND_TOPIC: msgspec.json.Decoder(list[_Command]),
-    MODULE_TOPIC: msgspec.json.Decoder(list[_Module]),
-    ATTRIBUTES_TOPIC: msgspec.json.Decoder(list[_Attributes]),
-}
-
 
 @dataclass(slots=True, eq=False)
 class TopicColumns:
@@ -136,8 +95,9 @@ class TopicColumns:
     which breaks log-time ties as the general path's stable sort does), ``entity``
     (int64 code into :attr:`StreamedLog.entities`) and the topic's fields by name
     (float arrays, shape (n,) or (n, 3); object arrays for strings; bool for
-    ``active``; the states' ``vxyz``, velocity then position, as a list of (k, 6)
-    blocks, in file order, that the tables are filled from without joining them); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    ``active``); ``/ship/attributes`` keeps a list of dicts of its declared fields.
+    The ``/ship/state`` rows are not kept here but per entity
+    (:class:`~ident.staterows.StateRows`).
     """
 
     log_time: np.ndarray
@@ -156,42 +116,9 @@ class StreamedLog:
     counts: dict[int, int]  # channel id -> messages
     t0_ns: int  # earliest log time of any message (0 without messages)
     entities: list[str]  # entity code -> name
-    topics: dict[str, TopicColumns]
+    topics: dict[str, TopicColumns]  # all but /ship/state
+    states: StateRows
     warnings: tuple[str, ...]
-
-
-_SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"
-#: between the payloads of adjacent message records: the record header (opcode and
-#: length, 9 bytes) and the message's fixed fields (22 bytes)
-_HEADER = 9 + 22
-_HEADER_RAMP = np.arange(_HEADER)
-
-
-def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
-    """Write the payloads ``raw[starts[i]:ends[i]]`` (in order, not overlapping, each
-    with at least one byte before it) into ``out`` (``ends[-1] - starts[0] + 1``
-    bytes) as JSON array elements, without a Python step per payload: the span from
-    the first to the last is copied once, everything between payloads becomes
-    spaces, and the byte before each payload a comma; ``out[0]`` is left for the
-    caller (``[`` or ``,``). The same text as ``b",".join(payloads)`` up to
-    whitespace between the elements, which JSON ignores."""
-    lo, hi = int(starts[0]) - 1, int(ends[-1])
-    out[1:] = raw[lo + 1 : hi]
-    gap_starts = ends[:-1] - lo
-    gap_lengths = starts[1:] - ends[:-1]
-    if len(gap_lengths):
-        # mostly the header of the next message record: one (n, 31) index
-        header = gap_lengths == _HEADER
-        if header.all():
-            out[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
-        else:
-            out[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
-            gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
-            # every byte of the other gaps: each gap's start repeated, plus a ramp
-            total = int(gap_lengths.sum())
-            first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
-            out[first + np.arange(total)] = _SPACE
-        out[starts[1:] - 1 - lo] = _COMMA
 
 
 class _Pending:
@@ -212,18 +139,22 @@ class _Pending:
 class _Sink:
     """Receives each part from the walker and turns ident payloads into columns."""
 
-    def __init__(self, walker: _Walker) -> None:
+    def __init__(self, walker: _Walker, pool=None) -> None:
         self.walker = walker
+        #: a process pool (``--jobs``) that decodes the batches while the walk goes on
+        self.pool = pool
+        self.inflight: deque = deque()  # (future, topic, log_time, position), in order
+        self.max_inflight = 2 * (getattr(pool, "_max_workers", 1) or 1)
         self.n = 0  # messages seen
         self.t0: int | None = None
         self.counts: dict[int, int] = {}
         self.topic_of: dict[int, str | None] = {}
         self.codes: dict[str, int] = {}
         self.keys: dict[str | int, int] = {}  # entity as decoded (7 or "7") -> code
-        self.out: dict[str, dict[str, list]] = {topic: {} for topic in _DECODERS}
-        self.pending = {topic: _Pending() for topic in _DECODERS}
+        self.out: dict[str, dict[str, list]] = {topic: {} for topic in TOPICS}
+        self.pending = {topic: _Pending() for topic in TOPICS}
         self.declared: list[dict] = []
-        self.ticked = False  # some state carries the optional tick (format 1.1)
+        self.states = StateRows()
         self.scratch = bytearray()  # where each batch's JSON text is built
 
     def _resolve(self, cid: int) -> str | None:
@@ -231,7 +162,7 @@ class _Sink:
         if value is None:
             raise Fallback(f"channel {cid} is not defined before its first message")
         topic, encoding, _ = value
-        if topic not in _DECODERS:
+        if topic not in TOPICS:
             return None
         if encoding != "json":
             raise Fallback(f"topic {topic} has encoding {encoding!r}")
@@ -312,118 +243,74 @@ class _Sink:
         if not pending.n:
             return
         self.pending[topic] = _Pending()
+        log_time = pending.log_time
+        log_time = log_time[0] if len(log_time) == 1 else np.concatenate(log_time)
+        position = pending.position
+        position = position[0] if len(position) == 1 else np.concatenate(position)
+        if self.pool is not None:  # the text is built and decoded in a worker
+            pieces = [_compact(piece) for piece in pending.pieces]
+            args = (topic, pieces, pending.size, pending.n, log_time, position)
+            self.inflight.append((self.pool.submit(decode_pieces, *args), topic, position))
+            while len(self.inflight) > self.max_inflight or (
+                self.inflight and self.inflight[0][0].done()
+            ):
+                self.drain_one()
+            return
         size = pending.size
         if len(self.scratch) < size:
             self.scratch = bytearray(max(size, 2 * len(self.scratch)))
         text = memoryview(self.scratch)[:size]
-        out = np.frombuffer(text, np.uint8)
-        at = 0
-        for piece in pending.pieces:
-            if len(piece) == 3:
-                raw, s, e = piece
-                stop = at + int(e[-1] - s[0]) + 1
-                _joined(raw, s, e, out[at:stop])
-            else:
-                stop = at + len(piece[0]) + 1
-                out[at + 1 : stop] = np.frombuffer(piece[0], np.uint8)
-            out[at] = _COMMA if at else _OPEN
-            at = stop
-        out[at] = _CLOSE
-        del out
-        log_time = pending.log_time
-        position = pending.position
-        self.decode(
-            topic,
-            text,
-            pending.n,
-            log_time[0] if len(log_time) == 1 else np.concatenate(log_time),
-            position[0] if len(position) == 1 else np.concatenate(position),
-        )
+        build_text(pending.pieces, np.frombuffer(text, np.uint8))
+        batch = decode_batch(topic, text, pending.n)
+        self.absorb(topic, batch, log_time, position)
 
     # -- decoding
-    def _entity_codes(self, keys: list) -> np.ndarray:
-        known = self.keys
-        for key in dict.fromkeys(keys):
-            if key not in known:
-                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
-                known[key] = self.codes.setdefault(name, len(self.codes))
-        return np.fromiter(map(known.__getitem__, keys), np.int64, count=len(keys))
+    def drain_one(self) -> None:
+        """Absorb the oldest batch handed to the pool (file order is kept)."""
+        future, topic, position = self.inflight.popleft()
+        self.absorb(topic, future.result(), None, position)
 
-    def decode(self, topic: str, text, n: int, log_time: np.ndarray, position) -> None:
-        try:
-            objs = _DECODERS[topic].decode(text)
-        except msgspec.MsgspecError as exc:
-            raise Fallback(f"{topic}: {exc}") from None
-        if len(objs) != n:
-            raise Fallback(f"{topic}: payloads do not decode one object each")
-        out = self.out[topic]
-        columns: dict[str, np.ndarray] = {
-            "log_time": log_time,
-            "position": position,
-            "entity": self._entity_codes(list(map(_ENTITY, objs))),
-        }
+    def absorb(self, topic: str, batch: Batch, log_time: np.ndarray, position) -> None:
+        """Store a decoded batch: entity codes made global, states to their entities."""
+        known = self.keys
+        lut = np.empty(len(batch.keys), np.int64)
+        for i, key in enumerate(batch.keys):
+            code = known.get(key)
+            if code is None:
+                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
+                code = known[key] = self.codes.setdefault(name, len(self.codes))
+            lut[i] = code
+        if topic == STATE_TOPIC and "ends" in batch.fields:  # sorted by the worker
+            self.states.add_grouped(lut, batch.fields)
+            return
+        entity = lut[batch.codes]
         if topic == STATE_TOPIC:
-            # vx vy vz x y z per row, as the state table holds them
-            try:  # every state with both vectors: straight into one array
-                flat = itertools.chain.from_iterable(
-                    itertools.chain.from_iterable(map(_BOTH, objs))
-                )
-                columns["vxyz"] = np.fromiter(flat, float, count=6 * n).reshape(n, 6)
-            except TypeError:  # a None among them
-                velocity = list(map(_VELOCITY, objs))
-                position = list(map(_POSITION, objs))
-                if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
-                    raise Fallback("a state has neither velocity nor position") from None
-                velocity = [_NAN3 if v is None else v for v in velocity]
-                position = [_NAN3 if p is None else p for p in position]
-                columns["vxyz"] = np.hstack([_vectors(velocity, n), _vectors(position, n)])
-            ticks = list(map(_TICK, objs))
-            if ticks.count(None) == n:
-                columns["tick"] = np.full(n, np.nan)
-            else:
-                self.ticked = True
-                columns["tick"] = np.array([np.nan if k is None else k for k in ticks], dtype=float)
-        elif topic == COMMAND_TOPIC:
-            direction = [o.direction for o in objs]
-            fraction = [o.speed_fraction for o in objs]
-            if direction.count(None) or fraction.count(None):
-                raise Fallback("a command lacks a required field")
-            columns["direction"] = _vectors(direction, n)
-            columns["speed_fraction"] = np.array(fraction, dtype=float)
-            columns["mode"] = np.array([o.mode for o in objs], dtype=object)
-        elif topic == MODULE_TOPIC:
-            values = {
-                name: [getattr(o, name) for o in objs]
-                for name in ("module", "active", "mass_addition_kg", "thrust_n", "speed_factor")
-            }
-            if any(v.count(None) for v in values.values()):
-                raise Fallback("a module event lacks a required field")
-            columns["module"] = np.array(values.pop("module"), dtype=object)
-            columns["active"] = np.array(values.pop("active"), dtype=bool)
-            for name, v in values.items():
-                columns[name] = np.array(v, dtype=float)
-        else:
-            for o in objs:
-                self.declared.append(
-                    {k: getattr(o, k) for k in _ATTRIBUTE_FIELDS if getattr(o, k) is not None}
-                )
+            rows = batch.fields["rows"]
+            rows.view(np.uint64)[:, 0] = log_time  # its bits, until t0 is known
+            self.states.add(rows, entity, position, batch.fields.get("tick"))
+            return
+        if topic == ATTRIBUTES_TOPIC:
+            self.declared.extend(batch.declared)
+        out = self.out[topic]
+        columns = {"log_time": log_time, "position": position, "entity": entity}
+        columns.update(batch.fields)
+        if log_time is None:  # decoded in a worker, which sends the times back
+            columns["log_time"] = columns.pop("log_time_back")
         for name, column in columns.items():
             out.setdefault(name, []).append(column)
 
     def finish(self) -> dict[str, TopicColumns]:
-        for topic in _DECODERS:
+        for topic in TOPICS:
             self.flush(topic)
+        while self.inflight:
+            self.drain_one()
         topics = {}
         for topic, out in self.out.items():
             if not out:
                 continue
             joined = {}
             for name in list(out):  # one column at a time: its parts go as it is joined
-                parts = out.pop(name)
-                # the states' rows stay in blocks: the tables are filled from them
-                joined[name] = parts if name == "vxyz" else np.concatenate(parts)
-            if topic == STATE_TOPIC and not self.ticked:
-                del joined["tick"]
+                joined[name] = np.concatenate(out.pop(name))
             topics[topic] = TopicColumns(
                 log_time=joined.pop("log_time"),
                 position=joined.pop("position"),
@@ -432,6 +319,16 @@ class _Sink:
                 declared=self.declared if topic == ATTRIBUTES_TOPIC else [],
             )
         return topics
+
+
+def _compact(piece: tuple) -> tuple:
+    """A queued piece (chunk bytes, payload starts, payload ends) with only the span
+    of its payloads (what a worker needs, and all that is pickled)."""
+    if len(piece) != 3:
+        return piece
+    raw, starts, ends = piece
+    lo = int(starts[0]) - 1
+    return raw[lo : int(ends[-1])], starts - lo, ends - lo
 
 
 @contextlib.contextmanager
@@ -445,13 +342,6 @@ def gc_paused() -> Iterator[None]:
     finally:
         if enabled:
             gc.enable()
-
-
-def _vectors(rows, n: int) -> np.ndarray:
-    """n 3-tuples of floats (an iterable) as an (n, 3) float array (TypeError for a
-    None among them)."""
-    flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
-    return flat.reshape(n, 3)
 
 
 def _by_entity_then_time(entity: np.ndarray, log_time: np.ndarray, n_entities: int) -> np.ndarray:
@@ -474,7 +364,14 @@ def _by_entity_then_time(entity: np.ndarray, log_time: np.ndarray, n_entities: i
     return perm if order is None else order[perm]
 
 
-def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool) -> StreamedLog:
+def stream_columns(
+    path: str | os.PathLike,
+    *,
+    strict: bool,
+    skip_corrupt: bool,
+    pool=None,
+    stacklevel: int = 4,
+) -> StreamedLog:
     """Walk ``path`` once and decode its ident topics into columns.
 
     Parameters
@@ -483,6 +380,12 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
         The MCAP file.
     strict, skip_corrupt : bool
         As for :func:`ident.read.read_messages`.
+    pool : concurrent.futures.Executor, optional
+        Decode the payload batches there (:func:`ident.jsonbatch.decode_batch`, a few
+        at a time, absorbed in file order) while this process walks, decompresses and
+        checks the file; the result is the same.
+    stacklevel : int
+        Of the DataLossWarnings: 4 points at the caller of this function's caller.
 
     Returns
     -------
@@ -500,20 +403,25 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
     if len(buf) < 8 or buf[:8] != MAGIC:
         raise Fallback("not an MCAP file: the general path words the error")
     walker = _Walker(path, buf, skip_corrupt)
-    sink = _Sink(walker)
+    sink = _Sink(walker, pool)
     walker.sink = sink
+    walker.ahead = _Ahead()
     try:
         with gc_paused():
             walker.run()
             walker.flush()
             topics = sink.finish()
     finally:
-        walker.sink = None  # no cycle: the mapping is released as soon as the walk ends
+        for future, *_ in sink.inflight:  # given up on (an error): not waited for
+            future.cancel()
+        sink.inflight.clear()
+        walker.ahead.close()
+        walker.sink = walker.ahead = None  # no cycle: the mapping goes as the walk ends
     channels = walker.channel_table()
     known = {info.id for info in channels}
     if any(cid not in known for cid in sink.counts):
         raise Fallback("messages on undefined channels")
-    lost = walker._report(strict, stacklevel=4)
+    lost = walker._report(strict, stacklevel=stacklevel)
     return StreamedLog(
         path=path,
         channels=channels,
@@ -521,6 +429,7 @@ def stream_columns(path: str | os.PathLike, *, strict: bool, skip_corrupt: bool)
         t0_ns=sink.t0 if sink.t0 is not None else 0,
         entities=list(sink.codes),
         topics=topics,
+        states=sink.states,
         warnings=tuple(lost),
     )
 
@@ -584,33 +493,14 @@ def _assemble(streamed: StreamedLog) -> Log:
 
     topics = streamed.topics
     tables: dict[str, dict] = {}
-    if STATE_TOPIC in topics:
-        d = topics[STATE_TOPIC]
-        perm, present, bounds = by_entity(d)
-        # one (n, 7) array in the order of _STATE_COLUMNS, filled by one gather (the
-        # frame's block is its transpose: per-entity tables are views of it)
-        n = len(perm)
-        rows = np.empty((n, 7))
-        target = np.empty(n, np.int64)  # where each row in file order goes
-        target[perm] = np.arange(n)
-        # columns 1-6 of every row as one 48-byte item: a 1-d scatter, not a 2-d one
-        dest = np.ndarray((n,), dtype="V48", buffer=rows, offset=8, strides=(56,))
-        blocks = d.fields.pop("vxyz")
-        at = 0
-        for i, block in enumerate(blocks):  # each block is released once placed
-            blocks[i] = None
-            dest[target[at : at + len(block)]] = np.ascontiguousarray(block).view("V48")[:, 0]
-            at += len(block)
-        del blocks, block, target, dest
-        ticks = d.log_time[perm]  # seconds(d, perm), computed in place (peak memory)
-        np.subtract(ticks, t0, out=ticks)
-        rows[:, 0] = ticks  # uint64 -> float64, as astype
-        del ticks
-        rows[:, 0] /= 1e9
-        frame = pd.DataFrame(rows, columns=pd.Index(_STATE_COLUMNS), copy=False)
-        if "tick" in d.fields:  # format 1.1's optional server tick, NaN where absent
-            frame["tick"] = d.fields["tick"][perm]
-        tables["states"] = split(frame, present, bounds)
+    rows = streamed.states
+    rows.group()
+    if rows.blocks:  # /ship/state: gathered per entity as it was decoded
+        present = np.array(sorted(rows.blocks), np.int64)
+        first_time[present] = rows.first_time[present]
+        first_position[present] = rows.first_position[present]
+        seen[present] = True
+        tables["states"] = rows.tables(streamed.t0_ns)
     if COMMAND_TOPIC in topics:
         d = topics[COMMAND_TOPIC]
         perm, present, bounds = by_entity(d)
