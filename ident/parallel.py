@@ -155,6 +155,18 @@ def _shutdown() -> None:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+#: Files smaller than this are decoded in this process: starting the pool's workers
+#: costs more than decoding a few MB of JSON.
+POOL_READ_MIN_BYTES = 16 * 2**20
+
+
+def _file_bytes(path) -> int:
+    try:
+        return os.path.getsize(path)
+    except (OSError, TypeError, ValueError):
+        return 0  # not a local file (or not there): read_log reports it
+
+
 def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: bool = False, jobs=1):
     """:func:`ident.read.read_log`, its JSON decoding spread over ``jobs`` processes.
 
@@ -183,7 +195,7 @@ def read_log(path: str | os.PathLike, *, strict: bool = False, skip_corrupt: boo
     from ident.read import _read_log
 
     workers = resolve_jobs(jobs)
-    if workers <= 1:
+    if workers <= 1 or _file_bytes(path) < POOL_READ_MIN_BYTES:
         return _read_log(path, strict=strict, skip_corrupt=skip_corrupt)
     pool = _pool(workers)
     try:

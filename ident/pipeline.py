@@ -398,9 +398,10 @@ def identify_log(
     EntityNotFoundError, TopicNotFoundError, LogReadError
         Bad input.
     """
-    from ident.read import read_log, require_topic
+    from ident.parallel import read_log
+    from ident.read import require_topic
 
-    log = read_log(path, strict=strict, skip_corrupt=skip_corrupt)
+    log = read_log(path, strict=strict, skip_corrupt=skip_corrupt, jobs=jobs)
     require_topic(log, STATE_TOPIC)
     names = list(log.entities)
     if entity is not None:
@@ -546,7 +547,8 @@ def identify_logs(
     """
     from ident.errors import InternalError
     from ident.join import join_logs
-    from ident.read import read_log, require_topic
+    from ident.parallel import read_log
+    from ident.read import require_topic
 
     kw = dict(timing=timing, tick_s=tick_s, robust=robust, progress=progress, jobs=jobs)
     results: list[tuple[int, FileResult]] = []
@@ -574,7 +576,7 @@ def identify_logs(
     logs, where = [], []
     for n, p in enumerate(paths):
         try:
-            log = read_log(p, strict=strict, skip_corrupt=skip_corrupt)
+            log = read_log(p, strict=strict, skip_corrupt=skip_corrupt, jobs=jobs)
             require_topic(log, STATE_TOPIC)
         except InternalError:
             raise

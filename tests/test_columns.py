@@ -387,7 +387,7 @@ def test_decoding_in_worker_processes_gives_the_same_log(tmp_path, pool, monkeyp
     assert "tick" in pooled(path, pool).entities["a"].states
 
 
-def test_decoding_in_workers_keeps_warnings_and_fallbacks(tmp_path, pool):
+def test_decoding_in_workers_keeps_warnings_and_fallbacks(tmp_path, pool, monkeypatch):
     path = write_mcap(tmp_path / "f.mcap", shuffled_records(), chunk_size=16 * 1024)
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
@@ -408,4 +408,19 @@ def test_decoding_in_workers_keeps_warnings_and_fallbacks(tmp_path, pool):
         pooled(path, pool)
     from ident import parallel
 
+    monkeypatch.setattr(parallel, "POOL_READ_MIN_BYTES", 0)  # this small file in the pool too
+    assert_same_log(parallel.read_log(path, jobs=2), general(path))
+
+
+def test_a_small_file_is_decoded_without_the_pool(tmp_path, monkeypatch):
+    """Below POOL_READ_MIN_BYTES the workers' start-up would cost more than decoding."""
+    from ident import parallel
+
+    path = write_mcap(tmp_path / "f.mcap", shuffled_records())
+    assert path.stat().st_size < parallel.POOL_READ_MIN_BYTES
+
+    def no_pool(workers):
+        raise AssertionError("the pool was started for a small file")
+
+    monkeypatch.setattr(parallel, "_pool", no_pool)
     assert_same_log(parallel.read_log(path, jobs=2), general(path))
