@@ -24,7 +24,9 @@ pipeline. Kinds (docs/simulate.md):
     The position jumped and stayed (position measured), with no gap.
 ``collision``
     The velocity jumped, far beyond the noise, with no command to explain it: a kick
-    that relaxes back (or, in positions, a velocity jump).
+    that relaxes back (or, in positions, a velocity jump). Where the command times
+    are known, the first-order relation between consecutive velocity samples
+    (:mod:`ident.eventkicks`) also finds the kicks the smoother's local models miss.
 ``outlier``
     A single sample off the track, the samples after it back on it.
 
@@ -42,6 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
+from ident.eventkicks import first_order_kicks
 from ident.smooth import (
     GAP_FACTOR,
     JUMP_SIGMA,
@@ -324,7 +327,9 @@ def detect_events(
     through :func:`ident.smooth.smooth`, whose innovation test (normalised
     innovations beyond :data:`ident.smooth.JUMP_SIGMA`, noise estimated from the
     data) gives the outliers, teleports (position steps) and collisions (velocity
-    kicks and jumps), and whose time steps give the gaps. A command change, however
+    kicks and jumps), and whose time steps give the gaps. With velocity measured and
+    command times given, :func:`ident.eventkicks.first_order_kicks` names the
+    single-step kicks the smoother found nothing at. A command change, however
     sharp, is not an event.
 
     Examples
@@ -461,6 +466,9 @@ def detect_events(
         ]
         if vel is not None and pos is not None:
             events += _position_jumps(t[piece], vel[piece], pos[piece], idx[a:b], dt0, pos_noise)
+        if vel is not None:
+            seen = {g.index for g in sm.glitches if g.kind in ("outlier", "jump")}
+            events += _kick_events(t[piece], vel[piece], finite, idx[a:b], ct, modes, seen)
     # a velocity jump right after a command (or module) change is its response, not a
     # collision: the first samples after it show it
     if ct.size:
@@ -483,6 +491,43 @@ def detect_events(
     order = {k: j for j, k in enumerate(EVENT_KINDS)}
     events.sort(key=lambda e: (e.t_start_s, order[e.kind]))
     return tuple(events)
+
+
+def _kick_events(
+    t: NDArray,
+    vel: NDArray,
+    finite: NDArray,
+    idx: NDArray,
+    ct: NDArray,
+    modes: Sequence[str],
+    seen: set[int],
+) -> list[Event]:
+    """Collisions the first-order relation finds (:mod:`ident.eventkicks`) in a piece
+    where the smoother found nothing at or next to the kicked sample (``seen``: its
+    glitches' samples)."""
+    if not ct.size or int(finite.sum()) < MIN_SAMPLES:
+        return []
+    v = vel[finite]
+    noise = np.atleast_1d(estimate_noise(t[finite], v, order=3)).astype(float)
+    scale = float(np.max(np.abs(v))) if v.size else 0.0
+    noise = np.maximum(noise, 1e-6 * max(scale, 1.0))
+    out = []
+    for q in first_order_kicks(t, vel, noise, ct, modes):
+        if seen & {q.index - 1, q.index, q.index + 1}:
+            continue
+        out.append(
+            Event(
+                "collision",
+                float(t[q.index]),
+                float(t[q.index]),
+                q.size,
+                "m/s",
+                f"sample {idx[q.index]}: velocity kicked by {q.size:.4g} m/s ({q.sigma:.3g} "
+                f"sigma) between two samples, then relaxing as before (factor {q.k:.3g} per "
+                "step): a collision",
+            )
+        )
+    return out
 
 
 def _position_jumps(

@@ -70,6 +70,38 @@ def test_collision_found_with_its_time_and_size(measured):
     assert 0.5 * 176.4 < ev[0].size < 1.5 * 176.4
 
 
+# The benchmark ship the smoother missed (disturbed_coverage --seed 22, incursus-2): a
+# 0.4 VMAX kick 7 ticks after a stop from full speed, while the x axis still relaxes at
+# 23 m/s per tick from 418 m/s. Its commands and module changes, (start, end, command
+# m/s, tau s) per stretch; the kick at the tick boundary 28, right after that sample.
+INCURSUS = [
+    (0, 2, (0.0, 0.0, 0.0), 2.34384),
+    (2, 21, (418.0, 0.0, 0.0), 2.34384),
+    (21, 40, (0.0, 0.0, 0.0), 2.34384),
+    (40, 59, (0.0, 125.4, 167.2), 2.34384),
+    (59, 87, (0.0, 291.5878, 388.7838), 3.48384),  # afterburner on
+    (87, 106, (0.0, 125.4, 167.2), 2.34384),
+    (106, 126, (0.0, 0.0, 0.0), 2.34384),
+]
+INCURSUS_CT = [1.3, 21.0, 39.3, 59.0, 86.6, 105.3]
+INCURSUS_KICK = np.array([-113.409, 103.275, 66.547])  # |kick| 167.2 m/s
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_kick_while_the_dominant_axis_still_relaxes_is_a_collision(seed):
+    n = 126
+    v = np.zeros((n, 3))
+    for i in range(n - 1):
+        _, _, u, tau = next(s for s in INCURSUS if s[0] <= i < s[1])
+        vi = v[i] + (INCURSUS_KICK if i == 28 else 0.0)
+        v[i + 1] = np.asarray(u) - (np.asarray(u) - vi) * np.exp(-1.0 / tau)
+    vn = v + NOISE_V * np.random.default_rng(seed).standard_normal(v.shape)
+    ev = detect_events(np.arange(float(n)), velocity=vn, command_t=INCURSUS_CT)
+    assert kinds(ev) == ["collision"]  # the smoother alone named nothing (all 5 seeds)
+    assert ev[0].t_start_s == 29.0  # the first kicked sample
+    assert ev[0].size == pytest.approx(np.linalg.norm(INCURSUS_KICK), rel=0.03)
+
+
 def test_warp_from_speeds_and_from_the_command():
     rng = np.random.default_rng(2)
     u = commands(rng, N)
@@ -185,6 +217,20 @@ def test_clean_noisy_traces_claim_events_at_most_one_percent(measured):
     assert len(claimed) <= 2, claimed
 
 
+def test_clean_traces_with_their_commands_claim_no_collision():
+    # the first-order kick test runs where the command times are known
+    claimed = []
+    for seed in range(200):
+        rng = np.random.default_rng(1000 + seed)
+        period = int(rng.integers(8, 30))
+        t, v, x = flight(commands(rng, 90, period=period))
+        vn, _ = noisy(rng, v, x)
+        ev = detect_events(t, velocity=vn, command_t=np.arange(0.0, 90.0, period))
+        if ev:
+            claimed.append((seed, kinds(ev)))
+    assert len(claimed) <= 2, claimed
+
+
 # --------------------------------------------------------------------------- records
 
 
@@ -214,3 +260,34 @@ def test_bad_input():
         detect_events(t, velocity=np.zeros(10), command_t=[0.0], command_mode=[])
     with pytest.raises(InsufficientDataError, match="at least 5"):
         detect_events(t[:4], velocity=np.zeros(4))
+
+
+# --------------------------------------------------------------------------- kick test
+
+
+def test_first_order_kicks_a_kick_not_an_outlier_nor_an_unlogged_command():
+    from ident.eventkicks import first_order_kicks
+
+    found, outliers, unlogged = [], 0, 0
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        u = commands(rng, 100, period=20)
+        at = 40 + int(rng.integers(5, 15))
+        d = rng.standard_normal(3)
+        t, v, x = flight(u, {at: 0.4 * VMAX * d / np.linalg.norm(d)})
+        vn, _ = noisy(rng, v, x)
+        ct = np.arange(0.0, 100.0, 20.0)
+        ks = first_order_kicks(t, vn, np.ones(3), ct, [""] * ct.size)
+        found.append([q.index for q in ks] == [at])
+        # without the command at 60 the stretch is not first-order motion: no claim
+        ks = first_order_kicks(t, vn, np.ones(3), ct[ct != 60.0], [""] * 4)
+        unlogged += any(q.index != at for q in ks)
+        # an outlier (one sample off, the next back on the track) is not a kick
+        t, v, x = flight(u)
+        vn, _ = noisy(rng, v, x)
+        vn[at, int(rng.integers(3))] += 100.0
+        outliers += bool(first_order_kicks(t, vn, np.ones(3), ct, [""] * ct.size))
+    assert all(found) and outliers == 0 and unlogged == 0
+    # a moving-target command is not tested; nor a trace without commands
+    assert first_order_kicks(t, vn, np.ones(3), ct, ["orbit"] * ct.size) == []
+    assert first_order_kicks(t, vn, np.ones(3), np.array([]), []) == []

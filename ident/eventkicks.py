@@ -1,0 +1,177 @@
+"""Collisions from the first-order model itself: a one-tick jump no command explains.
+
+Between two command changes a first-order response sampled at a regular step obeys,
+on every axis ``a``, ``v[n+1] = k v[n] + c_a`` with the same ``k`` on all axes (EVE's
+exact tick update: ``k = exp(-dt / tau)``, ``c_a = (1 - k) u_a``; an Euler update is
+the same relation with ``k = 1 - dt / tau``). An unlogged velocity kick right after
+sample ``n`` leaves a single residual ``k * kick`` at the step ``n -> n+1`` and none
+after it; an outlier at ``n+1`` leaves two (``e`` and ``-k e``). :func:`first_order_kicks`
+fits the relation per command stretch and names the single-step residuals far beyond
+the noise. It complements the smoother's innovation test (:mod:`ident.smooth`), whose
+local polynomial models cannot tell a kick from a command change while the dominant
+axis is still relaxing fast at high signal-to-noise: there every shape fits poorly.
+
+Only velocity traces with known command times are tested (an unlogged command is a
+step in ``c_a``, which a kick test cannot tell from a kick); steps across a gap, an
+irregular step, or a command change (with up to a step of dead time) are not used;
+stretches under a moving-target command (approach, orbit, keep_range) are not used;
+a stretch the relation does not describe (its residuals well beyond the noise) is
+not used.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ident.smooth import JUMP_SIGMA
+
+__all__ = ["KICK_SIGMA", "Kick", "first_order_kicks"]
+
+#: A step's residual beyond this many noise standard deviations (norm over the axes)
+#: is a kick candidate.
+KICK_SIGMA = 2.0 * JUMP_SIGMA
+#: Fewest usable steps a command stretch needs for the relation to be fitted.
+MIN_STEPS = 8
+#: Command modes whose target velocity moves between commands: not tested.
+MOVING_TARGET = frozenset({"approach", "orbit", "keep_range"})
+#: A stretch whose robust residual scale exceeds this many times the noise's is not
+#: first-order motion under a constant command: not tested.
+MISFIT = 2.0
+#: Regular steps: within this relative tolerance of the median step.
+STEP_RTOL = 1e-4
+_MAX_TRIM = 5
+
+
+@dataclass(frozen=True, slots=True)
+class Kick:
+    """A velocity kick found by :func:`first_order_kicks`.
+
+    Attributes
+    ----------
+    index : int
+        The first kicked sample (index into the arrays given).
+    size : float
+        Size of the kick, m/s (the velocity change right after the sample before).
+    sigma : float
+        Its residual in noise standard deviations.
+    k : float
+        The stretch's per-step factor (``exp(-dt / tau)``).
+    """
+
+    index: int
+    size: float
+    sigma: float
+    k: float
+
+
+def _usable_steps(
+    t: NDArray, finite: NDArray, command_t: NDArray, modes: Sequence[str], dt0: float
+) -> tuple[NDArray, NDArray]:
+    """Usable steps ``n -> n+1`` and the command stretch each belongs to."""
+    dt = np.diff(t)
+    ok = finite[:-1] & finite[1:] & (np.abs(dt - dt0) <= STEP_RTOL * dt0)
+    # a command at tc takes effect in [tc, tc + dt0): a step with one in
+    # (t_n - dt0, t_{n+1}] may mix two commands
+    lo = np.searchsorted(command_t, t[:-1] - dt0 * (1.0 + 1e-9), side="right")
+    hi = np.searchsorted(command_t, t[1:], side="right")
+    ok &= lo == hi
+    group = hi  # commands in force: those at or before t_n - dt0
+    moving = np.array([False] + [m in MOVING_TARGET for m in modes], dtype=bool)
+    ok &= ~moving[group]
+    return ok, group
+
+
+def _fit(x: NDArray, y: NDArray, use: NDArray) -> tuple[float, NDArray]:
+    """Common ``k`` (clipped to [0, 1]) and per-axis ``c`` of ``y = k x + c`` over ``use``."""
+    xm, ym = x[use].mean(axis=0), y[use].mean(axis=0)
+    xc, yc = x[use] - xm, y[use] - ym
+    den = float(np.sum(xc**2))
+    k = float(np.sum(xc * yc)) / den if den > 0.0 else 0.0
+    k = min(max(k, 0.0), 1.0)
+    return k, ym - k * xm
+
+
+def first_order_kicks(
+    t: NDArray,
+    vel: NDArray,
+    noise: NDArray,
+    command_t: NDArray,
+    command_mode: Sequence[str],
+) -> list[Kick]:
+    """Velocity kicks: single-step jumps the first-order relation cannot make.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Sample times, s, increasing.
+    vel : ndarray, shape (n, k)
+        Measured velocity, m/s (non-finite rows: missing).
+    noise : ndarray, shape (k,)
+        Velocity noise standard deviation per axis, m/s (> 0).
+    command_t : ndarray, shape (c,)
+        Command (and module change) times, s, sorted.
+    command_mode : sequence of str, length c
+        Their modes.
+
+    Returns
+    -------
+    list of Kick
+        In sample order; empty without commands or usable stretches.
+
+    Notes
+    -----
+    Per command stretch of at least :data:`MIN_STEPS` usable steps, the relation is
+    fitted by least squares on the noise-scaled velocities, the worst step dropped
+    and the fit repeated while its residual exceeds :data:`KICK_SIGMA` (at most a
+    few times). A dropped step ``n -> n+1`` is a kick when the steps before and after
+    it are usable and within :data:`ident.smooth.JUMP_SIGMA` of the relation, and
+    the step after is not what an outlier at ``n+1`` leaves (``-k`` times the
+    residual) by more than :data:`ident.smooth.JUMP_SIGMA`.
+    """
+    n = t.size
+    if command_t.size == 0 or n < MIN_STEPS + 1:
+        return []
+    finite = np.all(np.isfinite(vel), axis=1)
+    dt0 = float(np.median(np.diff(t)))
+    usable, group = _usable_steps(t, finite, command_t, command_mode, dt0)
+    z = np.where(finite[:, None], vel, 0.0) / noise[None, :]
+    x, y = z[:-1], z[1:]
+    out = []
+    for g in np.unique(group[usable]).tolist():
+        steps = usable & (group == g)
+        if int(steps.sum()) < MIN_STEPS:
+            continue
+        use = steps.copy()
+        for _ in range(_MAX_TRIM):
+            k, c = _fit(x, y, use)
+            score = np.linalg.norm(y - k * x - c, axis=1) / math.sqrt(1.0 + k * k)
+            worst = int(np.argmax(np.where(use, score, -1.0)))
+            if score[worst] <= KICK_SIGMA or int(use.sum()) <= MIN_STEPS:
+                break
+            use[worst] = False
+        k, c = _fit(x, y, use)
+        r = (y - k * x - c) / math.sqrt(1.0 + k * k)
+        score = np.linalg.norm(r, axis=1)
+        if float(score[use].max()) > KICK_SIGMA:
+            continue  # more jumps than kicks: not first-order motion here
+        dropped = np.flatnonzero(steps & ~use & (score > KICK_SIGMA))
+        mad = float(np.median(np.abs(r[use] - np.median(r[use], axis=0))))
+        if 1.4826 * mad > MISFIT:
+            continue
+        for s in dropped.tolist():
+            if s == 0 or s + 1 >= steps.size or not (steps[s - 1] and steps[s + 1]):
+                continue  # the steps either side decide kick or outlier
+            if score[s - 1] > JUMP_SIGMA or score[s + 1] > JUMP_SIGMA:
+                continue
+            if float(np.linalg.norm(r[s + 1] + k * r[s])) <= JUMP_SIGMA:
+                continue  # what an outlier at s + 1 leaves
+            if k <= 0.0:
+                continue
+            size = float(np.linalg.norm((y[s] - k * x[s] - c) * noise)) / k
+            out.append(Kick(s + 1, size, float(score[s]), k))
+    return sorted(out, key=lambda q: q.index)
