@@ -46,6 +46,9 @@ SLOW = 0.98
 MIN_RUN = 3
 #: running-median window of the sample spacing (intervals)
 WINDOW = 5
+#: a stretch shorter than MIN_RUN needs its intervals this much below real time
+#: (5 %: beyond any plausible drift of a recorder's clock over a few samples)
+SHORT_SLOW = 0.95
 
 
 @dataclass(frozen=True, slots=True)
@@ -240,5 +243,32 @@ def _from_spacing(w: NDArray, tick_s: float | None) -> TimeBase | None:
         if b - a < MIN_RUN:
             dilated[a:b] = False
     n = np.where(dilated, n, np.maximum(np.round(r), 1.0))
+    for a, b in _short_stretches(dw, r, whole, dilated):
+        dilated[a:b] = True
+        n[a:b] = np.maximum(np.round(dw[a:b] / float(np.median(dw[a:b]))), 1.0)
     k = np.r_[0.0, np.cumsum(n)]
-    return _build(w, k, nominal, dilated, "spacing", MIN_RUN)
+    return _build(w, k, nominal, dilated, "spacing", 1)
+
+
+def _short_stretches(
+    dw: NDArray, r: NDArray, whole: NDArray, dilated: NDArray
+) -> list[tuple[int, int]]:
+    """Runs of 2 to ``MIN_RUN - 1`` dilated intervals the running median misses.
+
+    A stretch that short (a ship that leaves, or a log that ends, a tick or two into
+    the dilation) is told from late samples by what follows it: a late sample is
+    followed by a short interval (the recorder catches up to the tick grid), a
+    dilated stretch is not. So a run of intervals off the tick grid and longer than a
+    tick (by :data:`SHORT_SLOW`), of one spacing (within 2 %), with no interval
+    shorter than a tick in the :data:`WINDOW` intervals after it, is dilated (one tick
+    per interval).
+    """
+    off = ~whole & (r * SHORT_SLOW > 1.0) & ~dilated
+    out = []
+    for a, b in _runs(off):
+        if not 2 <= b - a < MIN_RUN or dw[a:b].max() > 1.02 * dw[a:b].min():
+            continue
+        if np.any(r[b : b + WINDOW] < SLOW):
+            continue  # caught up: late samples
+        out.append((a, b))
+    return out

@@ -71,3 +71,29 @@ def test_without_dilation_the_fit_is_unchanged(tmp_path):
     simulate(path, ships=["Rifter"], noise_v=1.0, noise_x=1.0, seed=4)
     (e,) = ident.identify(path).files[0].entities
     assert e.events == () and not any("dilation" in n for n in e.notes)
+
+
+def test_a_log_ending_two_ticks_into_the_dilation_names_it_from_the_spacing():
+    # tidi_coverage's coercer-1: its samples end at simulation 171 s, the dilation
+    # (0.3) starts at 169 s: two dilated intervals, which the running median (3) missed
+    ticks = np.arange(172.0)
+    wall = np.where(ticks <= 169, ticks, 169 + (ticks - 169) / 0.3)
+    base = simulation_time(_states(wall))
+    assert base is not None and base.source == "spacing"
+    (s,) = base.stretches
+    assert (s.t_start_s, s.sim_start_s, s.sim_end_s) == (169.0, 169.0, 171.0)
+    assert s.factor == pytest.approx(0.3)
+    np.testing.assert_allclose(base.to_sim(wall), ticks, atol=1e-9)
+    # the same two ticks in the middle of the log (the samples after them on 1 s again)
+    mid = np.where(ticks <= 80, ticks, 80 + (ticks - 80) / 0.3)
+    mid = np.where(ticks <= 82, mid, mid[82] + (ticks - 82))
+    (s,) = simulation_time(_states(mid)).stretches
+    assert (s.t_start_s, s.sim_end_s, s.factor) == (80.0, 82.0, pytest.approx(0.3))
+
+
+def test_late_samples_are_not_a_short_dilation():
+    wall = np.arange(100.0)
+    wall[[40, 41]] += [0.4, 0.8]  # two late writes, then the recorder catches up
+    wall[60] += 0.3  # one late sample
+    wall[-1] += 0.5  # the last sample late: one interval says nothing
+    assert simulation_time(_states(wall)) is None
