@@ -10,10 +10,16 @@ time, so an entity's tables are mapped to simulation seconds before they are fit
 - exactly, from the ``tick`` column (log format 1.1: the server's tick number) where
   present: simulation time is ``tick * tick_s``;
 - otherwise from the tick spacing: a tick-rate log's samples are whole ticks apart,
-  so a sustained stretch of samples spaced more than the nominal tick (and not by
-  whole ticks: a factor of exactly 1/2, 1/3, ... looks like dropped samples and
-  needs the tick field) is dilated; each interval advances the simulation by
+  so a sustained stretch of samples spaced more than the nominal tick, and not by
+  whole ticks, is dilated; each interval advances the simulation by
   ``round(dt / local spacing)`` ticks, the local spacing being the running median.
+  A stretch of only two such intervals (a log that ends, or a ship that leaves,
+  just into the dilation) counts when no catch-up follows it (a late sample is
+  followed by a short interval). A factor of exactly 1/2, 1/3, ... spaces the
+  samples by whole ticks, as dropped samples do; where positions and velocities
+  are logged, the moves between samples tell the two apart (one tick of motion per
+  interval, or several); a ship at rest tells nothing, and such a stretch is left
+  as dropped samples (the tick field tells).
 
 The map from log to simulation time is piecewise linear through the samples (the
 server's wall clock is linear within a tick), with slope 1 before the first and after
@@ -36,6 +42,8 @@ from numpy.typing import NDArray
 
 from ident.events import Event
 
+#: the state columns the motion check of whole-tick spacing reads
+_KINEMATICS = ("x", "y", "z", "vx", "vy", "vz")
 __all__ = ["DilatedStretch", "TimeBase", "simulation_time"]
 
 #: an interval is dilated when it advances the simulation by less than this fraction
@@ -177,7 +185,10 @@ def simulation_time(states: pd.DataFrame, *, tick_s: float | None = None) -> Tim
     if tick is not None and np.isfinite(tick[ok]).sum() >= 3:
         good = ok & np.isfinite(tick)
         return _from_ticks(t[good], tick[good], tick_s)
-    return _from_spacing(t[ok], tick_s)
+    kin = None
+    if all(c in states for c in _KINEMATICS):
+        kin = states[list(_KINEMATICS)].to_numpy(dtype=float)[ok]
+    return _from_spacing(t[ok], tick_s, kin)
 
 
 def _monotone(w: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
@@ -217,13 +228,16 @@ def _from_ticks(w: NDArray, k: NDArray, tick_s: float | None) -> TimeBase | None
     return _build(w, k, tick_s, dilated, "tick", 1)
 
 
-def _from_spacing(w: NDArray, tick_s: float | None) -> TimeBase | None:
-    w = np.sort(w)
+def _from_spacing(w: NDArray, tick_s: float | None, kin: NDArray | None) -> TimeBase | None:
+    order = np.argsort(w, kind="stable")
+    w = w[order]
     dw = np.diff(w)
     pos = dw > 0
     if pos.sum() < 2 * MIN_RUN:
         return None
-    w = np.r_[w[0], w[1:][pos]]
+    first = np.r_[True, pos]
+    w = w[first]
+    kin = kin[order][first] if kin is not None else None
     dw = dw[pos]
     nominal = tick_s if tick_s is not None else _nice(float(np.quantile(dw, 0.1)))
     r = dw / nominal
@@ -246,6 +260,11 @@ def _from_spacing(w: NDArray, tick_s: float | None) -> TimeBase | None:
     for a, b in _short_stretches(dw, r, whole, dilated):
         dilated[a:b] = True
         n[a:b] = np.maximum(np.round(dw[a:b] / float(np.median(dw[a:b]))), 1.0)
+    if kin is not None:
+        for a, b, m in _whole_runs(r, whole, dilated):
+            if _ticks_moved(kin[a : b + 1], dw[a:b], m) == 1:
+                dilated[a:b] = True  # the ship moved m times less than the log time
+                n[a:b] = np.round(r[a:b]) / m
     k = np.r_[0.0, np.cumsum(n)]
     return _build(w, k, nominal, dilated, "spacing", 1)
 
@@ -272,3 +291,47 @@ def _short_stretches(
             continue  # caught up: late samples
         out.append((a, b))
     return out
+
+
+#: a whole-tick run is told apart when one hypothesis misfits the moves this many
+#: times (in squares) more than the other: 5 times the distance
+DECISIVE = 25.0
+
+
+def _whole_runs(r: NDArray, whole: NDArray, dilated: NDArray) -> list[tuple[int, int, int]]:
+    """Runs of intervals of whole numbers of ticks, at least 2, all multiples of the
+    run's smallest ``m`` (``(a, b, m)``, intervals ``a .. b-1``), with at least
+    :data:`MIN_RUN` intervals of ``m`` ticks; not already dilated."""
+    m = np.where(whole & ~dilated, np.round(r), 0.0)
+    out = []
+    for a, b in _runs(m >= 2):
+        base = float(m[a:b].min())
+        if np.all(m[a:b] % base == 0) and int(np.sum(m[a:b] == base)) >= MIN_RUN:
+            out.append((a, b, int(base)))
+    return out
+
+
+def _ticks_moved(kin: NDArray, ticks: NDArray, m: int) -> int | None:
+    """Ticks per ``m`` the motion shows over a run of intervals of ``ticks`` ticks
+    (multiples of ``m``): 1 (a dilated server, factor ``1/m``), ``m`` (dropped
+    samples) or None (can't tell).
+
+    ``kin``: positions and velocities (``x, y, z, vx, vy, vz``) at the run's samples;
+    ``ticks``: each interval's length in nominal ticks, s per tick folded in. Each
+    interval's move is compared with the trapezoid of its end velocities over
+    ``ticks / m`` and over ``ticks``; one hypothesis must misfit :data:`DECISIVE`
+    times less than the other (a ship at rest tells nothing).
+    """
+    dx = np.diff(kin[:, :3], axis=0)
+    vbar = 0.5 * (kin[1:, 3:] + kin[:-1, 3:])
+    ok = np.all(np.isfinite(dx), axis=1) & np.all(np.isfinite(vbar), axis=1)
+    if int(ok.sum()) < MIN_RUN:
+        return None
+    dx, vbar, span = dx[ok], vbar[ok], ticks[ok][:, None]
+    one = float(np.sum((dx - vbar * (span / m)) ** 2))
+    many = float(np.sum((dx - vbar * span) ** 2))
+    if DECISIVE * one < many:
+        return 1
+    if DECISIVE * many < one:
+        return m
+    return None

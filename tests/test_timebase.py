@@ -97,3 +97,44 @@ def test_late_samples_are_not_a_short_dilation():
     wall[60] += 0.3  # one late sample
     wall[-1] += 0.5  # the last sample late: one interval says nothing
     assert simulation_time(_states(wall)) is None
+
+
+@pytest.mark.parametrize("factor", [0.5, 1 / 3])
+def test_a_factor_of_one_over_whole_ticks_is_told_from_dropped_samples_by_the_motion(
+    tmp_path, factor
+):
+    # 2 s (3 s) between ticks over 20-60 s of simulation: whole ticks, like every other
+    # sample dropped; the moves between samples say one tick each (the spacing alone
+    # called it dropped samples before)
+    from ident.read import read_log
+
+    path = tmp_path / "tidi.mcap"
+    simulate(
+        path, ships=["Rifter", "Rokh"], noise_v=1.0, noise_x=1.0, tidi=f"{factor}:20:60",
+        seed=2, tick_field=False,
+    )  # fmt: skip
+    for e in read_log(path).entities.values():
+        base = simulation_time(e.states)
+        assert base is not None and base.source == "spacing", e.entity
+        (s,) = base.stretches
+        assert (s.t_start_s, s.sim_start_s, s.sim_end_s) == (20.0, 20.0, 60.0)
+        assert s.factor == pytest.approx(factor)
+        sim = base.to_sim(e.states["t_s"].to_numpy())
+        np.testing.assert_allclose(sim, np.arange(sim.size), atol=1e-6)
+    # every other sample dropped over the same stretch: the moves say two ticks each
+    plain = tmp_path / "plain.mcap"
+    simulate(plain, ships=["Rifter", "Rokh"], noise_v=1.0, noise_x=1.0, seed=2, tick_field=False)
+    for e in read_log(plain).entities.values():
+        t = e.states["t_s"].to_numpy()
+        drop = (t > 20) & (t < 60) & (t % 2 == 1)
+        assert simulation_time(e.states[~drop]) is None, e.entity
+
+
+def test_whole_tick_spacing_of_a_ship_at_rest_is_left_as_dropped_samples():
+    # at rest the moves cannot tell one tick from two: no dilation claimed
+    t = np.r_[np.arange(20.0), np.arange(20.0, 60.0, 2.0), np.arange(60.0, 90.0)]
+    rng = np.random.default_rng(0)
+    st = _states(t)
+    for c in ("x", "y", "z", "vx", "vy", "vz"):
+        st[c] = rng.standard_normal(t.size)
+    assert simulation_time(st) is None
