@@ -414,7 +414,12 @@ def smooth(
     _backward(data, q, fw)
     loglik = float(np.sum(_loglik(data, fw, None)))
     kinds = {p.kind for p in fw.pieces}
-    used = "mixed" if len(kinds) == 2 else ("filterpy" if "filterpy" in kinds else "steady_state")
+    if kinds == {"steady"}:
+        used = "steady_state"
+    elif "steady" in kinds:
+        used = "mixed"
+    else:
+        used = kinds.pop()  # "filterpy" or "exact"
 
     xs, sd = fw.xs, np.sqrt(np.maximum(fw.var_s, 0.0))  # (k, d, n)
     xs[:, : (data.m if d == 3 else 1), :] += ref[:, : (data.m if d == 3 else 1), None]

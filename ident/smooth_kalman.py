@@ -352,3 +352,99 @@ def _counted(data: _Data) -> NDArray:
     for i in data.inflate:
         use[i] = False
     return use
+
+
+# --------------------------------------------------------------------------- exact, vectorised
+
+
+def _ex_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> None:
+    """The Kalman filter of :func:`_fp_forward` (filterpy's), all axes at once.
+
+    The same recursion as filterpy's ``batch_filter`` (predict ``F P F' + Q``, then at
+    usable samples the update with the gain ``P H' S^-1`` and the Joseph form), on
+    each axis's own block instead of the block-diagonal whole, vectorised over the
+    axes: equal to :func:`_fp_forward` to rounding, at a small fraction of its cost.
+    It is what method ``"auto"`` runs where the steady-state path does not apply
+    (burn-ins, irregular steps, glitches); filterpy stays the reference.
+    """
+    lo, hi = piece.lo, piece.hi
+    k, d, m = data.k, data.d, data.m
+    L = hi - lo
+    fresh = prev is None
+    F, Q = _step_matrices(data, q, lo, hi, fresh)  # (L, k, d, d); F the same on every axis
+    if fresh:
+        x = data.first_state(lo)
+        P = data.diffuse[:, :, None] * np.eye(d)
+    else:
+        x, P = prev[0].copy(), prev[1].copy()
+    H = data.H  # the first m state components: np.eye(m, d)
+    R = _rdiag(data)  # (k, m, m)
+    usable = data.usable[lo:hi]
+    z = data.z[lo:hi]  # (L, k, m)
+    means = np.empty((L, k, d))
+    covs = np.empty((L, k, d, d))
+    xp = np.empty((L, k, d))
+    covs_p = np.empty((L, k, d, d))
+    eye = np.eye(d)
+    Ft = np.swapaxes(F[:, 0], 1, 2)  # (L, d, d)
+    use_list = usable.tolist()
+    for i in range(L):
+        Fi, FiT = F[i, 0], Ft[i]
+        x = x @ FiT
+        P = Fi @ P @ FiT + Q[i]
+        xp[i] = x
+        covs_p[i] = P
+        if use_list[i]:
+            PHT = P[:, :, :m]  # H picks the first m components
+            S = PHT[:, :m, :] + R
+            K = PHT / S if m == 1 else PHT @ np.linalg.inv(S)
+            nu = z[i] - x[:, :m]
+            x = x + (K @ nu[:, :, None])[:, :, 0]
+            IKH = eye - K @ H
+            P = IKH @ P @ np.swapaxes(IKH, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)
+        means[i] = x
+        covs[i] = P
+    out.xf[:, :, lo:hi] = means.transpose(1, 2, 0)
+    out.P_end[hi - 1] = covs[-1].copy()
+    nu = z - np.einsum("md,nkd->nkm", H, xp)
+    nu[~usable] = np.nan
+    S = np.einsum("md,nkde,le->knml", H, covs_p, H) + R[:, None]
+    _innovation_terms(nu.transpose(1, 2, 0), S, out, lo, hi)
+    piece.store = {"means": means, "covs": covs, "covs_p": covs_p, "F": F[:, 0]}
+
+
+def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
+    """The RTS smoother of :func:`_fp_backward` (filterpy's), all axes at once.
+
+    filterpy's ``rts_smoother`` recursion on each axis's block: the gains
+    ``P F' (F P F' + Q)^-1`` of all steps in one batched inverse, then the means and
+    covariances from the end back. Equal to :func:`_fp_backward` to rounding.
+    """
+    lo, hi = piece.lo, piece.hi
+    st = piece.store
+    xs, Ps = st["means"].copy(), st["covs"].copy()
+    Fs, Pp_fwd = st["F"], st["covs_p"]
+    L = hi - lo
+    if nxt is not None:
+        F1, Q1 = _step_matrices(data, q, hi, hi + 1, False)
+        Fn = np.concatenate([Fs[1:], F1[:, 0]])  # transition into sample i + 1
+        Pp = np.concatenate([Pp_fwd[1:], (F1[0, 0] @ Ps[-1] @ F1[0, 0].T + Q1[0])[None]])
+        x_next, P_next = nxt[0], nxt[1]
+        steps = range(L - 1, -1, -1)
+    else:
+        Fn, Pp = Fs[1:], Pp_fwd[1:]
+        x_next, P_next = xs[-1], Ps[-1]
+        steps = range(L - 2, -1, -1)
+    count = Pp.shape[0]
+    if count:
+        G = Ps[:count] @ np.swapaxes(Fn, 1, 2)[:, None] @ np.linalg.inv(Pp)  # (c, k, d, d)
+        Gt = np.swapaxes(G, 2, 3)
+        for i in steps:
+            Gi = G[i]
+            x_i = xs[i]
+            xs[i] = x_i + (Gi @ (x_next - x_i @ Fn[i].T)[:, :, None])[:, :, 0]
+            Ps[i] = Ps[i] + Gi @ (P_next - Pp[i]) @ Gt[i]
+            x_next, P_next = xs[i], Ps[i]
+    fw.xs[:, :, lo:hi] = xs.transpose(1, 2, 0)
+    fw.var_s[:, :, lo:hi] = np.diagonal(Ps, axis1=-2, axis2=-1).transpose(1, 2, 0)
+    return xs[0].copy(), Ps[0].copy()

@@ -23,7 +23,7 @@ from ident.smooth_kalman import (
     _rdiag,
     _transition,
 )
-from ident.smooth_steady import _STEADY_MIN, _forward
+from ident.smooth_steady import _STEADY_MIN, _allpole, _forward, _unit_steady
 from ident.stats import noise_floor, robust_scale
 
 __all__ = ["estimate_noise"]
@@ -249,15 +249,79 @@ def _batch_loglik(data: _Data, q: NDArray, cap: float) -> NDArray:
     return total
 
 
+def _steady_runs(data: _Data) -> list[NDArray] | None:
+    """The d-th differences of the measurements over runs a steady filter can take.
+
+    A run is a stretch of usable samples joined by regular steps and not re-opened by
+    a jump; each gives ``np.diff(z, d)``, shape (k, length - d). None when these
+    leave out more than half of the samples (an irregular trace), or for more than
+    one measured quantity.
+    """
+    if data.m != 1:
+        return None
+    d, use = data.d, data.usable
+    joined = use & np.r_[False, use[:-1]] & data.regular
+    for i in (*data.inflate, *data.reset):
+        if 0 <= i < data.n:
+            joined[i] = False
+    starts = np.flatnonzero(use & ~joined)
+    ends = np.r_[starts[1:], data.n]
+    runs, counted = [], 0
+    z = data.zt[:, 0, :]  # (k, n)
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        # a run ends at the first sample not joined to its predecessor
+        stop = a + 1 + int(np.argmin(np.r_[joined[a + 1 : b], False]))
+        if stop - a > d:
+            runs.append(np.diff(z[:, a:stop], d, axis=1))
+            counted += stop - a - d
+    if counted == 0 or counted < 0.5 * (int(use.sum()) - d):
+        return None
+    return runs
+
+
+def _steady_scores(data: _Data, runs: list[NDArray], rows: list[NDArray], cap: float) -> list:
+    """Capped log-likelihoods (k,) of the steady filter at each row of bandwidths.
+
+    The steady filter's innovations of a scalar measurement are the all-pole filter
+    ``1 / det(I - A z^-1)`` of the measurements' d-th differences (its innovation
+    transfer function is ``det(zI - F) / det(zI - A)``, and ``det(zI - F) = (z - 1)^d``),
+    started as if the first ``d`` samples of each run had been predicted exactly:
+    one :func:`scipy.signal.lfilter` call per bandwidth over all axes and samples.
+    """
+    k, d = data.k, data.d
+    r = data.r_var[:, 0]
+    flat = np.concatenate(rows)
+    uniq, inverse = np.unique(flat, return_inverse=True)
+    den, s_unit = _unit_steady(d, uniq)
+    out = []
+    pos = 0
+    for _ in rows:
+        total = np.zeros(k)
+        idx = inverse[pos : pos + k]
+        pos += k
+        for u in np.unique(idx).tolist():
+            axes = np.flatnonzero(idx == u)
+            S = r[axes] * s_unit[u]
+            for w in runs:
+                nu = _allpole(den[u], w[axes])
+                mahal = np.minimum(nu * nu / S[:, None], cap)
+                total[axes] -= 0.5 * (np.sum(mahal, axis=1) + w.shape[1] * np.log(2.0 * np.pi * S))
+        out.append(total)
+    return out
+
+
 def _search_q(data: _Data, method: str) -> NDArray:
     """Per-axis process noise maximising the (capped) log-likelihood."""
-    views = _search_views(data)
     k = data.k
+    runs = _steady_runs(data) if method != "filterpy" else None
+    views = _search_views(data) if runs is None else []
     # method auto on a trace too short for a steady stretch: filterpy over all of it,
     # which _batch_loglik runs for many process noises at once
     batched = method == "auto" and all(v.n < v.d + 1 + _STEADY_MIN for v in views)
 
     def scores(rows: list[NDArray]) -> list[NDArray]:
+        if runs is not None:
+            return _steady_scores(data, runs, rows, _SEARCH_CAP)
         qs = np.array([_bandwidth_to_q(data, r) for r in rows])  # (g, k)
         if batched:
             total = sum(_batch_loglik(v, qs, _SEARCH_CAP) for v in views)

@@ -23,6 +23,8 @@ from scipy import linalg, signal
 from ident.errors import InsufficientDataError
 from ident.smooth_kalman import (
     _Data,
+    _ex_backward,
+    _ex_forward,
     _fp_backward,
     _fp_forward,
     _innovation_terms,
@@ -34,7 +36,7 @@ from ident.smooth_kalman import (
 
 # auto: a regular stretch takes the fast path when it holds at least this many samples
 # beyond the covariance burn-in
-_STEADY_MIN = 200
+_STEADY_MIN = 32
 _RICCATI_TOL = 1e-12
 _DOUBLING_STEPS = 60
 _DOUBLING_TOL = 1e-14
@@ -97,6 +99,70 @@ def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
     for a in np.flatnonzero(~done | ~np.all(np.isfinite(X), axis=(1, 2))):
         X[a] = linalg.solve_discrete_are(F.T, H.T, Q[a], R[a])
     return 0.5 * (X + np.swapaxes(X, 1, 2))
+
+
+def _unit_steady(d: int, log10_b: NDArray) -> tuple[NDArray, NDArray]:
+    """Steady filters of one scalar measurement at unit step and unit noise, per bandwidth.
+
+    For the model of ``d`` states with its first component measured, ``dt = 1``,
+    ``R = 1`` and ``q = b^(2d)`` (``b = 10^log10_b``, the dimensionless bandwidth
+    ``(q dt^(2d-1) / R)^(1/(2d))``): returns the characteristic polynomials of the
+    steady closed loop ``A = (I - K H) F``, shape (g, d + 1) (descending powers, as
+    :func:`scipy.signal.lfilter` takes them), and the steady innovation variances,
+    shape (g,), in units of ``R``. Any step and noise scale to these: the filter's
+    gains are invariant to the time and measurement units. Cached per bandwidth.
+    """
+    log10_b = np.asarray(log10_b, dtype=float)
+    out_den = np.empty((log10_b.size, d + 1))
+    out_s = np.empty(log10_b.size)
+    todo = []
+    for j, lb in enumerate(log10_b.tolist()):
+        hit = _UNIT_CACHE.get((d, lb))
+        if hit is None:
+            todo.append(j)
+        else:
+            out_den[j], out_s[j] = hit
+    if todo:
+        lb = log10_b[todo]
+        F, Q1 = _transition(np.ones(1), d)
+        H = np.eye(1, d)
+        Q = (10.0 ** (2 * d * lb))[:, None, None] * Q1[0]
+        P = _riccati(F[0], H, Q, np.ones((lb.size, 1, 1)))
+        S = P[:, 0, 0] + 1.0
+        K = P[:, :, 0] / S[:, None]  # (g, d)
+        A = (np.eye(d) - K[:, :, None] * H[0][None, None, :]) @ F[0]
+        den = _charpoly(A)
+        for i, j in enumerate(todo):
+            out_den[j], out_s[j] = den[i], S[i]
+            if len(_UNIT_CACHE) < 4096:
+                _UNIT_CACHE[(d, float(lb[i]))] = (den[i].copy(), float(S[i]))
+    return out_den, out_s
+
+
+def _allpole(den: NDArray, w: NDArray) -> NDArray:
+    """``w`` (rows, n) through ``1 / den(z^-1)`` from rest, along the last axis."""
+    return signal.lfilter([1.0], den, w, axis=-1)
+
+
+_UNIT_CACHE: dict[tuple[int, float], tuple[NDArray, float]] = {}
+
+
+def _charpoly(A: NDArray) -> NDArray:
+    """``det(zI - A)`` of a stack (g, d, d), d <= 3: (g, d + 1), descending powers."""
+    d = A.shape[-1]
+    tr = np.trace(A, axis1=1, axis2=2)
+    out = np.empty((A.shape[0], d + 1))
+    out[:, 0] = 1.0
+    out[:, 1] = -tr
+    if d == 2:
+        out[:, 2] = np.linalg.det(A)
+    elif d == 3:
+        tr2 = np.trace(A @ A, axis1=1, axis2=2)
+        out[:, 2] = 0.5 * (tr**2 - tr2)
+        out[:, 3] = -np.linalg.det(A)
+    elif d != 1:
+        raise ValueError(f"state dimension {d} not supported")
+    return out
 
 
 def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
@@ -236,8 +302,10 @@ def _plan(
     data: _Data, gains: list[_Gains] | None, method: str, burn_cap: int | None = None
 ) -> list[_Piece]:
     n = data.n
-    if method == "filterpy" or gains is None:
+    if method == "filterpy":
         return [_Piece("filterpy", 0, n, True)]
+    if gains is None:  # auto, too short for a steady stretch
+        return [_Piece("exact", 0, n, True)]
     if method == "steady_state":
         cuts = sorted(i for i in data.inflate if 0 < i < n)
         bounds = [0, *cuts, n]
@@ -269,6 +337,9 @@ def _plan(
             cursor = b
     if cursor < n:
         pieces.append(_Piece("filterpy", cursor, n, cursor == 0))
+    for p in pieces:  # auto: the exact stretches on ident's vectorised filter
+        if p.kind == "filterpy":
+            p.kind = "exact"
     return pieces
 
 
@@ -302,6 +373,8 @@ def _forward(
             prev = (out.xf[:, :, i].copy(), out.P_end[i])
         if piece.kind == "filterpy":
             _fp_forward(data, q, piece, prev, out)
+        elif piece.kind == "exact":
+            _ex_forward(data, q, piece, prev, out)
         else:
             _ss_forward(data, gains, piece, prev, out, method == "steady_state")
     return out
@@ -445,6 +518,8 @@ def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
         piece = fw.pieces[pi]
         if piece.kind == "filterpy":
             first = _fp_backward(data, q, piece, nxt, fw)
+        elif piece.kind == "exact":
+            first = _ex_backward(data, q, piece, nxt, fw)
         else:
             first = _ss_backward(data, q, piece, nxt, fw)
         nxt = None if piece.fresh else first

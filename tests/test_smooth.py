@@ -119,7 +119,7 @@ def test_irregular_time_steps():
     v, x = manoeuvres(t, seed=60)
     z = x + 3.0 * rng.standard_normal(x.shape)
     sm = smooth(t, position=z)
-    assert sm.method == "filterpy"
+    assert sm.method == "exact"  # irregular throughout: no steady-state stretch
     assert sm.glitches == ()
     assert rms(sm.velocity - v) < 0.2 * rms(np.gradient(z, t, axis=0) - v)
 
