@@ -396,21 +396,23 @@ def smooth(
                 f"{data.dt[i]:.6g} s, the median step {data.dt0:.6g} s; use method='auto'"
             )
 
+    fw = None  # the glitch search's last forward pass, when still the filter of the data
     if process_noise is not None:
         q = np.broadcast_to(np.asarray(process_noise, dtype=float), (data.k,)).copy()
         if not np.all(np.isfinite(q) & (q > 0)):
             raise InvalidDataError(f"process_noise must be finite and > 0, got {process_noise!r}")
         if detect_glitches:
-            _detect(data, q, method, glitches)
+            fw = _detect(data, q, method, glitches)
     else:
         q = _search_q(data, method)
         if detect_glitches:
-            _detect(data, q, method, glitches)
+            fw = _detect(data, q, method, glitches)
             if glitches:
                 q = _search_q(data, method)
-                _detect(data, q, method, glitches)
+                fw = _detect(data, q, method, glitches)
 
-    fw = _forward(data, q, method)
+    if fw is None:
+        fw = _forward(data, q, method)
     _backward(data, q, fw)
     loglik = float(np.sum(_loglik(data, fw, None)))
     kinds = {p.kind for p in fw.pieces}

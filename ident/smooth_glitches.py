@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.smooth_kalman import JUMP_SIGMA, _counted, _Data
+from ident.smooth_kalman import JUMP_SIGMA, _counted, _Data, _Pass
 from ident.smooth_steady import _all_gains, _forward, _Gains
 
 __all__ = ["GAP_FACTOR", "JUMP_SIGMA", "Glitch"]
@@ -85,8 +85,13 @@ def _settle(gains: list[_Gains] | None, data: _Data) -> int:
     return int(min(max(math.ceil(math.log(0.01) / math.log(rho)) + data.d, data.d + 2), data.n))
 
 
-def _detect(data: _Data, q: NDArray, method: str, glitches: dict[int, Glitch]) -> None:
-    """Find outliers and jumps from the innovations, pass after pass, marking ``data``."""
+def _detect(data: _Data, q: NDArray, method: str, glitches: dict[int, Glitch]) -> _Pass | None:
+    """Find outliers and jumps from the innovations, pass after pass, marking ``data``.
+
+    Returns the last forward pass when it is the filter of ``data`` as marked (what
+    :func:`ident.smooth_steady._forward` would compute again), else None. A pass that
+    finds only command changes ends the search: they do not change the filter.
+    """
     gains = _all_gains(data, q)
     window = _settle(gains, data)
     for _ in range(_MAX_PASSES):
@@ -99,8 +104,9 @@ def _detect(data: _Data, q: NDArray, method: str, glitches: dict[int, Glitch]) -
             score[i] = 0.0
         cand = np.flatnonzero(score > JUMP_SIGMA)
         if cand.size == 0:
-            return
+            return fw
         allowed = -1
+        found = False
         for i in cand.tolist():
             if i < allowed:
                 continue
@@ -110,7 +116,11 @@ def _detect(data: _Data, q: NDArray, method: str, glitches: dict[int, Glitch]) -
                 data.cleared.add(i)  # a change of command: the model's own business
             else:
                 glitches[i] = g
+                found = True
                 allowed = i + window  # the innovations after it are stale until re-run
+        if not found:  # every candidate cleared: the next pass would find none
+            return fw
+    return None
 
 
 # Local models around a candidate (in units of noise standard deviations): a step in the
@@ -144,13 +154,35 @@ def _responses(tau: NDArray, knots: NDArray, deg: int) -> NDArray:
     return shapes.reshape(-1, tau.size)
 
 
-def _fits(X: NDArray, y: NDArray) -> tuple[NDArray, NDArray]:
-    """Least squares of ``y`` on each design of the stack ``X`` (B, n, p): (rss, coef)."""
-    G = np.einsum("bni,bnj->bij", X, X)
-    G += 1e-12 * np.trace(G, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[2])
-    coef = np.linalg.solve(G, np.einsum("bni,n->bi", X, y)[..., None])[..., 0]
-    r = y - np.einsum("bni,bi->bn", X, coef)
-    return np.sum(r**2, axis=1), coef
+def _fits(base: NDArray, X: NDArray, y: NDArray, spike: NDArray | None = None):
+    """Least squares of ``y`` (n,) on ``base`` (n, p) plus each column of ``X`` (n, B).
+
+    With ``spike`` (n,), that column too. Returns the residual sums of squares (B,)
+    and the coefficients of the last column (``X``'s, or ``spike``'s), (B,). The base
+    is projected out once (QR), so each design leaves one (or a 2 x 2) closed-form
+    solve, all designs at once; a column in the span of the others gets a zero
+    coefficient, as a ``1e-12`` ridge on the normal equations gives it.
+    """
+    Qb = np.linalg.qr(base)[0]
+    tb = float(np.sum(base * base))
+    yp = y - Qb @ (Qb.T @ y)
+    Xp = X - Qb @ (Qb.T @ X)
+    xx = np.einsum("nb,nb->b", Xp, Xp)
+    xy = yp @ Xp
+    ridge = 1e-12 * (tb + np.einsum("nb,nb->b", X, X))
+    if spike is None:
+        c = xy / (xx + ridge)
+        r = yp[:, None] - Xp * c
+        return np.einsum("nb,nb->b", r, r), c
+    sp = spike - Qb @ (Qb.T @ spike)
+    ridge = ridge + 1e-12 * float(spike @ spike)
+    xs, ss, sy = sp @ Xp, float(sp @ sp), float(sp @ yp)
+    a11, a22 = xx + ridge, ss + ridge
+    det = a11 * a22 - xs * xs
+    c1 = (a22 * xy - xs * sy) / det
+    c2 = (a11 * sy - xs * xy) / det
+    r = yp[:, None] - Xp * c1 - sp[:, None] * c2
+    return np.einsum("nb,nb->b", r, r), c2
 
 
 def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
@@ -178,44 +210,44 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     tau = (t[idx] - t[i]) / data.dt0
     y = data.z[idx, a, 0] / sd
     base = np.vander(tau, deg + 1, increasing=True)
-    extra = {"outlier": (idx == i).astype(float), "step": (idx >= i).astype(float)}
+    at = (idx == i).astype(float)
+    later = idx >= i
+    names = ["outlier", "step"]
+    cols = [at, later.astype(float)]
     if data.d == 3:
-        extra["ramp"] = np.maximum(tau, 0.0)
+        names.append("ramp")
+        cols.append(np.maximum(tau, 0.0))
     # a kick: the velocity jumps (half a step before this sample) and relaxes back
-    after = np.where(idx >= i, tau + 0.5, 0.0)
-    for j, tr in enumerate(_LOCAL_TAUS):
-        if tr < _KICK_MIN_TAU:  # faster than a sample: an outlier's business
-            continue
-        decay = np.where(idx >= i, np.exp(-after / tr), 0.0)
-        extra[f"kick{j}"] = decay if data.d == 2 else np.where(idx >= i, tr * (1.0 - decay), 0.0)
-    names = list(extra)
-    X = np.stack([np.column_stack([base, extra[k]]) for k in names])
-    rss, coef = _fits(X, y)
+    # (faster than a sample: an outlier's business)
+    after = np.where(later, tau + 0.5, 0.0)
+    kick_j = np.flatnonzero(_LOCAL_TAUS >= _KICK_MIN_TAU)
+    tr = _LOCAL_TAUS[kick_j]
+    decay = np.where(later[:, None], np.exp(-after[:, None] / tr), 0.0)  # (n, kicks)
+    kicks = decay if data.d == 2 else np.where(later[:, None], tr * (1.0 - decay), 0.0)
+    names += [f"kick{j}" for j in kick_j.tolist()]
+    X = np.concatenate([np.stack(cols, axis=1), kicks], axis=1)
+    rss, coef = _fits(base, X, y)
     # a command change: a first-order response from a knot at or before this sample
     knots = np.unique(np.r_[tau[tau <= 0.0], 0.5 * (tau[1:] + tau[:-1])[tau[1:] <= 0.0]])
-    shapes = _responses(tau, knots, deg)
-    Xk = np.concatenate(
-        [np.broadcast_to(base, (shapes.shape[0], *base.shape)), shapes[:, :, None]], axis=2
-    )
-    rss_kink = float(np.min(_fits(Xk, y)[0]))
+    shapes = _responses(tau, knots, deg).T  # (n, shapes)
+    rss_kink = float(np.min(_fits(base, shapes, y)[0]))
     # one bad sample on a curved track (a response under way): the command change's
     # shapes plus the outlier's column
-    spike = np.broadcast_to((idx == i).astype(float)[:, None], (Xk.shape[0], idx.size, 1))
-    rss_ko, coef_ko = _fits(np.concatenate([Xk, spike], axis=2), y)
+    rss_ko, spike_ko = _fits(base, shapes, y, spike=at)
     ko = int(np.argmin(rss_ko))
     dof = max(idx.size - deg - 3, 1)
     if (
         float(rss_ko[ko]) < 0.25 * rss_kink
         and float(rss_ko[ko]) / dof <= _LOCAL_MISFIT
-        and abs(float(coef_ko[ko, -1])) >= 2.0 * JUMP_SIGMA
+        and abs(float(spike_ko[ko])) >= 2.0 * JUMP_SIGMA
     ):
-        size = abs(float(coef_ko[ko, -1])) * sd
+        size = abs(float(spike_ko[ko])) * sd
         return _outlier(data, t, i, size, sigma, unit)
     b = int(np.argmin(rss))
     if names[b].startswith("kick") and rss[0] <= rss[b] + _LOCAL_MARGIN:
         b = 0  # a kick must explain the samples clearly better than a single bad sample
     best, rss_best = names[b], float(rss[b])
-    size = abs(float(coef[b, -1])) * sd
+    size = abs(float(coef[b])) * sd
     kick_tau_s = math.nan
     if best.startswith("kick"):
         kick_tau_s = float(_LOCAL_TAUS[int(best[4:])]) * data.dt0
