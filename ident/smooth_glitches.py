@@ -154,17 +154,19 @@ def _responses(tau: NDArray, knots: NDArray, deg: int) -> NDArray:
     return shapes.reshape(-1, tau.size)
 
 
-def _fits(base: NDArray, X: NDArray, y: NDArray, spike: NDArray | None = None):
-    """Least squares of ``y`` (n,) on ``base`` (n, p) plus each column of ``X`` (n, B).
+def _fits(
+    proj: tuple[NDArray, float], X: NDArray, y: NDArray, spike: NDArray | None = None
+):
+    """Least squares of ``y`` (n,) on a base plus each column of ``X`` (n, B).
 
-    With ``spike`` (n,), that column too. Returns the residual sums of squares (B,)
-    and the coefficients of the last column (``X``'s, or ``spike``'s), (B,). The base
-    is projected out once (QR), so each design leaves one (or a 2 x 2) closed-form
-    solve, all designs at once; a column in the span of the others gets a zero
-    coefficient, as a ``1e-12`` ridge on the normal equations gives it.
+    ``proj`` is the base's orthonormal basis (n, p) and its squared norm
+    (:func:`_base`). With ``spike`` (n,), that column too. Returns the residual sums
+    of squares (B,) and the coefficients of the last column (``X``'s, or
+    ``spike``'s), (B,). With the base projected out, each design leaves one (or a
+    2 x 2) closed-form solve, all designs at once; a column in the span of the others
+    gets a zero coefficient, as a ``1e-12`` ridge on the normal equations gives it.
     """
-    Qb = np.linalg.qr(base)[0]
-    tb = float(np.sum(base * base))
+    Qb, tb = proj
     yp = y - Qb @ (Qb.T @ y)
     Xp = X - Qb @ (Qb.T @ X)
     xx = np.einsum("nb,nb->b", Xp, Xp)
@@ -183,6 +185,11 @@ def _fits(base: NDArray, X: NDArray, y: NDArray, spike: NDArray | None = None):
     c2 = (a11 * sy - xs * xy) / det
     r = yp[:, None] - Xp * c1 - sp[:, None] * c2
     return np.einsum("nb,nb->b", r, r), c2
+
+
+def _base(base: NDArray) -> tuple[NDArray, float]:
+    """Orthonormal basis of the local polynomial's columns and their squared norm."""
+    return np.linalg.qr(base)[0], float(np.sum(base * base))
 
 
 def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
@@ -226,14 +233,15 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     kicks = decay if data.d == 2 else np.where(later[:, None], tr * (1.0 - decay), 0.0)
     names += [f"kick{j}" for j in kick_j.tolist()]
     X = np.concatenate([np.stack(cols, axis=1), kicks], axis=1)
-    rss, coef = _fits(base, X, y)
+    proj = _base(base)
+    rss, coef = _fits(proj, X, y)
     # a command change: a first-order response from a knot at or before this sample
     knots = np.unique(np.r_[tau[tau <= 0.0], 0.5 * (tau[1:] + tau[:-1])[tau[1:] <= 0.0]])
     shapes = _responses(tau, knots, deg).T  # (n, shapes)
-    rss_kink = float(np.min(_fits(base, shapes, y)[0]))
+    rss_kink = float(np.min(_fits(proj, shapes, y)[0]))
     # one bad sample on a curved track (a response under way): the command change's
     # shapes plus the outlier's column
-    rss_ko, spike_ko = _fits(base, shapes, y, spike=at)
+    rss_ko, spike_ko = _fits(proj, shapes, y, spike=at)
     ko = int(np.argmin(rss_ko))
     dof = max(idx.size - deg - 3, 1)
     if (
