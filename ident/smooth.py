@@ -39,7 +39,10 @@ looks at.
 Noise is estimated, not tuned. The measurement variance ``R`` comes from a robust
 estimate over high-order divided differences (:func:`estimate_noise`); the process
 noise ``q`` maximises the filter's log-likelihood given ``R``, per axis (a log-spaced
-grid over the filter's bandwidth, then parabolic refinement).
+grid over the filter's bandwidth, then parabolic refinement). Methods ``"auto"`` and
+``"steady_state"`` score each bandwidth by the steady-state filter's innovations (an
+all-pole filter of the measurements' d-th differences, one
+:func:`scipy.signal.lfilter` call per bandwidth); ``"filterpy"`` by filterpy runs.
 
 Regularly sampled stretches take a steady-state fast path: the Riccati equation is
 solved once (by structured doubling, which agrees with
@@ -47,8 +50,11 @@ solved once (by structured doubling, which agrees with
 and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
 (:func:`scipy.signal.lfilter`). Stretches of irregular steps, missing samples and
 glitches, and a burn-in at the start of each regular stretch (until the filter's
-covariance has converged), go through filterpy; the pieces are chained state to
-state, so the result is the filterpy result to rounding.
+covariance has converged), go through the exact filter and smoother: filterpy's
+recursions, vectorised over the axes (:func:`ident.smooth_kalman._ex_forward`,
+tested equal to filterpy to rounding); the pieces are chained state to state, so the
+result is the filterpy result to rounding. ``method="filterpy"`` runs filterpy itself
+over the whole trace (the reference).
 """
 
 from __future__ import annotations
@@ -122,8 +128,10 @@ class Smoothed:
     glitches : tuple of Glitch
         In sample order.
     method : str
-        ``"filterpy"``, ``"steady_state"``, or ``"mixed"`` (regular stretches on the
-        steady-state path, the rest through filterpy).
+        ``"filterpy"``, ``"steady_state"``, ``"mixed"`` (regular stretches on the
+        steady-state path, the rest through the exact filter, filterpy's recursions
+        vectorised) or ``"exact"`` (no stretch long and regular enough for the
+        steady-state path: all of it through the exact filter).
     measured : str
         ``"position"``, ``"velocity"`` or ``"position+velocity"``.
     """
@@ -290,9 +298,10 @@ def smooth(
         whole trace, which must be regularly sampled (missing samples are
         interpolated; the first and last few filter time constants are
         approximate). ``"auto"`` (default): the steady-state path for regular
-        stretches (after a burn-in, through filterpy, until the filter's covariance
-        has converged; at least a couple of hundred samples beyond it), chained state
-        to state to filterpy for the rest: equal to ``"filterpy"`` to rounding.
+        stretches (after a burn-in, through the exact filter, until the filter's covariance
+        has converged; a few dozen samples beyond it), chained state to state to the
+        exact filter (filterpy's recursions, vectorised over the axes) for the rest:
+        equal to ``"filterpy"`` to rounding.
     position_noise_std, velocity_noise_std : float or array_like, shape (k,), optional
         Known measurement noise, m and m/s; by default estimated with
         :func:`estimate_noise` (orders 4 and 3).

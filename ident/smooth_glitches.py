@@ -154,9 +154,7 @@ def _responses(tau: NDArray, knots: NDArray, deg: int) -> NDArray:
     return shapes.reshape(-1, tau.size)
 
 
-def _fits(
-    proj: tuple[NDArray, float], X: NDArray, y: NDArray, spike: NDArray | None = None
-):
+def _fits(proj: tuple[NDArray, float], X: NDArray, y: NDArray, spike: NDArray | None = None):
     """Least squares of ``y`` (n,) on a base plus each column of ``X`` (n, B).
 
     ``proj`` is the base's orthonormal basis (n, p) and its squared norm

@@ -1,8 +1,9 @@
 """The smoother's model, its data and the filterpy path (the pipeline's smooth stage, part 1).
 
 :mod:`ident.smooth` chains four parts: this one (the white-noise-jerk model, the
-trace prepared for filtering, and the Kalman filter and RTS smoother run by filterpy
-over any stretch, regular or not), :mod:`ident.smooth_steady` (the steady-state path
+trace prepared for filtering, and the Kalman filter and RTS smoother over any
+stretch, regular or not: run by filterpy, and the same recursions vectorised over the
+axes, which method ``"auto"`` uses), :mod:`ident.smooth_steady` (the steady-state path
 for regular stretches, chained state to state to this one), :mod:`ident.smooth_noise`
 (measurement and process noise from the data) and :mod:`ident.smooth_glitches` (the
 innovation test). filterpy is imported here only.

@@ -3,7 +3,10 @@
 The measurement variance ``R`` comes from a robust estimate over high-order divided
 differences (:func:`estimate_noise`); the process noise ``q`` maximises the filter's
 log-likelihood (innovations form) given ``R``, per axis: a log-spaced grid over the
-filter's bandwidth, then parabolic refinement (:func:`_search_q`).
+filter's bandwidth, then parabolic refinement (:func:`_search_q`). On regularly
+sampled data the likelihood is the steady-state filter's (:func:`_steady_scores`:
+one all-pole filter per bandwidth over the d-th differences); otherwise, and for
+method ``"filterpy"``, the exact filter's.
 """
 
 from __future__ import annotations

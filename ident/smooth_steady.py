@@ -6,7 +6,7 @@ The Riccati equation is solved once (by structured doubling, which agrees with
 :func:`scipy.linalg.solve_discrete_are` and is its fallback) and the forward filter
 and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
 (:func:`scipy.signal.lfilter`), all axes at once. :func:`_plan` cuts a trace into
-pieces: regular stretches, after a burn-in through filterpy until the covariance has
+pieces: regular stretches, after a burn-in through the exact filter until the covariance has
 converged, take this path; the rest goes through :mod:`ident.smooth_kalman`; the
 pieces are chained state to state, so the result is the filterpy result to rounding.
 """
@@ -353,7 +353,7 @@ def _forward(
 ) -> _Pass:
     n, k, d, m = data.n, data.k, data.d, data.m
     # (auto: a trace too short for a steady stretch after the shortest burn-in goes
-    # through filterpy whole, as its plan would say, without the gains)
+    # through the exact filter whole, as its plan would say, without the gains)
     short = method == "auto" and n < d + 1 + _STEADY_MIN
     if gains is None and method != "filterpy" and not short:
         gains = _all_gains(data, q)

@@ -465,3 +465,70 @@ def test_batched_search_likelihood_equals_filterpy_runs(d):
     for row, q in zip(got, qs, strict=True):
         ref = _loglik(data, _forward(data, q, "filterpy"), _SEARCH_CAP)
         np.testing.assert_allclose(row, ref, rtol=1e-12)
+
+
+@pytest.mark.parametrize(("d", "m"), [(2, 1), (3, 1), (3, 2)])
+def test_vectorised_exact_filter_equals_filterpy(d, m):
+    # method auto's exact stretches (burn-ins, irregular steps, glitches) run ident's
+    # own vectorised Kalman filter and RTS smoother: they must be filterpy's to rounding
+    from ident.smooth_kalman import _Data
+    from ident.smooth_noise import _loglik
+    from ident.smooth_steady import _backward, _forward
+
+    rng = np.random.default_rng(30 + d + m)
+    n = 160
+    t = np.cumsum(rng.uniform(0.7, 1.3, n))  # irregular throughout
+    z = np.cumsum(np.cumsum(rng.standard_normal((n, 3)), axis=0), axis=0)
+    z = z[:, :, None] + rng.standard_normal((n, 3, 1))
+    if m == 2:
+        z = np.concatenate([z, np.gradient(z, t, axis=0) + rng.standard_normal(z.shape)], axis=2)
+    z[30] = np.nan  # missing: prediction only
+    r = rng.uniform(0.5, 2.0, (3, m))
+    data = _Data(t, z - z[0], d, np.eye(m, d), r, z[0])
+    data.skip[40] = True  # an outlier: update skipped
+    data.inflate[60] = np.full((3, d), 50.0)  # a jump: process noise inflated
+    q = np.array([0.01, 1.0, 100.0])
+    out = {}
+    for method in ("filterpy", "auto"):
+        fw = _forward(data, q, method)
+        _backward(data, q, fw)
+        out[method] = fw
+    ref, got = out["filterpy"], out["auto"]
+    assert [p.kind for p in got.pieces] == ["exact"]
+    np.testing.assert_allclose(got.xs, ref.xs, rtol=0, atol=1e-12 * np.abs(ref.xs).max())
+    np.testing.assert_allclose(got.zn, ref.zn, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(_loglik(data, got, None), _loglik(data, ref, None), rtol=1e-12)
+    # smoothed variances: to rounding, which the diffuse start amplifies at the first samples
+    np.testing.assert_allclose(got.var_s[:, :, 5:], ref.var_s[:, :, 5:], rtol=1e-8)
+
+
+def test_steady_search_likelihood_approaches_the_exact_filter():
+    # the process-noise search scores each bandwidth by the steady filter's innovations
+    # (the all-pole filter of the d-th differences); on a long regular trace that is the
+    # exact filter's likelihood up to its short start
+    from ident.smooth_kalman import _Data
+    from ident.smooth_noise import (
+        _SEARCH_CAP,
+        _bandwidth_to_q,
+        _loglik,
+        _steady_runs,
+        _steady_scores,
+    )
+    from ident.smooth_steady import _forward
+
+    rng = np.random.default_rng(7)
+    t = np.arange(3000.0)
+    v = np.cumsum(rng.standard_normal((t.size, 3)), axis=0)
+    z = (v + 2.0 * rng.standard_normal(v.shape))[:, :, None]
+    data = _Data(t, z - z[0], 2, np.eye(1, 2), np.full((3, 1), 4.0), z[0])
+    rows = [np.full(3, b) for b in (-0.5, 0.0, 0.5)]
+    got = np.array(_steady_scores(data, _steady_runs(data), rows, _SEARCH_CAP))
+    ref = np.array(
+        [
+            _loglik(data, _forward(data, _bandwidth_to_q(data, row), "filterpy"), _SEARCH_CAP)
+            for row in rows
+        ]
+    )
+    np.testing.assert_allclose(got, ref, rtol=2e-3)
+    # and it ranks the bandwidths as the exact filter does, on every axis
+    np.testing.assert_array_equal(np.argsort(got, axis=0), np.argsort(ref, axis=0))
