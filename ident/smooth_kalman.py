@@ -368,6 +368,9 @@ def _ex_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> Non
     It is what method ``"auto"`` runs where the steady-state path does not apply
     (burn-ins, irregular steps, glitches); filterpy stays the reference.
     """
+    if data.d == 2 and data.m == 1:
+        _ex_forward_2(data, q, piece, prev, out)
+        return
     lo, hi = piece.lo, piece.hi
     k, d, m = data.k, data.d, data.m
     L = hi - lo
@@ -421,6 +424,8 @@ def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     ``P F' (F P F' + Q)^-1`` of all steps in one batched inverse, then the means and
     covariances from the end back. Equal to :func:`_fp_backward` to rounding.
     """
+    if "prior" in piece.store:
+        return _ex_backward_2(data, q, piece, nxt, fw)
     lo, hi = piece.lo, piece.hi
     st = piece.store
     xs, Ps = st["means"].copy(), st["covs"].copy()
@@ -449,3 +454,132 @@ def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     fw.xs[:, :, lo:hi] = xs.transpose(1, 2, 0)
     fw.var_s[:, :, lo:hi] = np.diagonal(Ps, axis1=-2, axis2=-1).transpose(1, 2, 0)
     return xs[0].copy(), Ps[0].copy()
+
+
+def _ex_forward_2(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> None:
+    """:func:`_ex_forward` for a velocity state ``[v, a]`` and one measurement, in floats.
+
+    The same recursion written out per axis on the covariance's three entries, the
+    state's two, in Python floats (a few dozen operations a sample instead of a dozen
+    array operations): the exact stretches are short (a burn-in of a few filter time
+    constants), where per-operation overheads, not arithmetic, set the cost.
+    """
+    lo, hi = piece.lo, piece.hi
+    k, L = data.k, hi - lo
+    fresh = prev is None
+    F, Q = _step_matrices(data, q, lo, hi, fresh)
+    dts = F[:, 0, 0, 1].tolist()
+    if fresh:
+        x = data.first_state(lo)
+        P = data.diffuse[:, :, None] * np.eye(2)
+    else:
+        x, P = prev
+    use = data.usable[lo:hi].tolist()
+    zs = data.zt[:, 0, lo:hi].tolist()
+    r = data.r_var[:, 0].tolist()
+    prior = np.empty((k, L, 5))  # x0, x1, p00, p01, p11 after the prediction
+    post = np.empty((k, L, 5))  # ... after the update
+    for a in range(k):
+        Qa = Q[:, a].reshape(L, 4).tolist()
+        za, ra = zs[a], r[a]
+        x0, x1 = float(x[a, 0]), float(x[a, 1])
+        p00, p01, p11 = float(P[a, 0, 0]), float(P[a, 0, 1]), float(P[a, 1, 1])
+        pr, po = [], []
+        for i in range(L):
+            dt = dts[i]
+            qi = Qa[i]
+            x0 = x0 + dt * x1
+            b = p01 + dt * p11
+            p00 = p00 + dt * p01 + dt * b + qi[0]
+            p01 = b + qi[1]
+            p11 = p11 + qi[3]
+            pr.append((x0, x1, p00, p01, p11))
+            if use[i]:
+                s = p00 + ra
+                k0, k1 = p00 / s, p01 / s
+                nu = za[i] - x0
+                x0 = x0 + k0 * nu
+                x1 = x1 + k1 * nu
+                c = 1.0 - k0
+                n01 = c * (p01 - k1 * p00) + k0 * k1 * ra
+                p11 = p11 - 2.0 * k1 * p01 + k1 * k1 * (p00 + ra)
+                p00 = c * c * p00 + k0 * k0 * ra
+                p01 = n01
+            po.append((x0, x1, p00, p01, p11))
+        prior[a] = pr
+        post[a] = po
+    out.xf[:, :, lo:hi] = post[:, :, :2].transpose(0, 2, 1)
+    out.P_end[hi - 1] = _sym2(post[:, -1, 2:])
+    nu = data.zt[:, 0, lo:hi] - prior[:, :, 0]  # (k, L)
+    nu[:, ~data.usable[lo:hi]] = np.nan
+    S = (prior[:, :, 2] + data.r_var[:, :1])[:, :, None, None]  # (k, L, 1, 1)
+    _innovation_terms(nu[:, None, :], S, out, lo, hi)
+    piece.store = {"prior": prior, "post": post, "dts": dts}
+
+
+def _sym2(p: NDArray) -> NDArray:
+    """(..., 3) entries p00, p01, p11 -> (..., 2, 2) symmetric matrices."""
+    out = np.empty((*p.shape[:-1], 2, 2))
+    out[..., 0, 0] = p[..., 0]
+    out[..., 0, 1] = out[..., 1, 0] = p[..., 1]
+    out[..., 1, 1] = p[..., 2]
+    return out
+
+
+def _ex_backward_2(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
+    """:func:`_ex_backward` for a velocity state ``[v, a]``, in Python floats."""
+    lo, hi = piece.lo, piece.hi
+    k, L = data.k, hi - lo
+    st = piece.store
+    prior, post, dts = st["prior"], st["post"], list(st["dts"])
+    if nxt is not None:
+        F1, Q1 = _step_matrices(data, q, hi, hi + 1, False)
+        dts.append(float(F1[0, 0, 0, 1]))
+    res = np.empty((k, L, 4))  # xs0, xs1, var0, var1
+    first_P = np.empty((k, 2, 2))
+    for a in range(k):
+        pa, fa = prior[a].tolist(), post[a].tolist()
+        if nxt is not None:
+            dt = dts[L]
+            _, _, f00, f01, f11 = fa[L - 1]
+            b = f01 + dt * f11
+            qn = Q1[0, a]
+            pa.append(
+                (0.0, 0.0, f00 + dt * f01 + dt * b + qn[0, 0], b + qn[0, 1], f11 + qn[1, 1])
+            )
+            s0, s1 = float(nxt[0][a, 0]), float(nxt[0][a, 1])
+            s00, s01, s11 = float(nxt[1][a, 0, 0]), float(nxt[1][a, 0, 1]), float(nxt[1][a, 1, 1])
+            top = L - 1
+        else:
+            s0, s1, s00, s01, s11 = fa[L - 1]
+            res[a, L - 1] = (s0, s1, s00, s11)
+            top = L - 2
+        for i in range(top, -1, -1):
+            x0, x1, f00, f01, f11 = fa[i]
+            dt = dts[i + 1]
+            _, _, a00, a01, a11 = pa[i + 1]
+            det = a00 * a11 - a01 * a01
+            i00, i01, i11 = a11 / det, -a01 / det, a00 / det
+            h0 = f00 + dt * f01  # P F' = [[h0, f01], [h1, f11]]
+            h1 = f01 + dt * f11
+            g00 = h0 * i00 + f01 * i01
+            g01 = h0 * i01 + f01 * i11
+            g10 = h1 * i00 + f11 * i01
+            g11 = h1 * i01 + f11 * i11
+            e0 = s0 - (x0 + dt * x1)
+            e1 = s1 - x1
+            s0 = x0 + g00 * e0 + g01 * e1
+            s1 = x1 + g10 * e0 + g11 * e1
+            d00, d01, d11 = s00 - a00, s01 - a01, s11 - a11
+            t00 = g00 * d00 + g01 * d01
+            t01 = g00 * d01 + g01 * d11
+            t10 = g10 * d00 + g11 * d01
+            t11 = g10 * d01 + g11 * d11
+            s00 = f00 + t00 * g00 + t01 * g01
+            s01 = f01 + t00 * g10 + t01 * g11
+            s11 = f11 + t10 * g10 + t11 * g11
+            res[a, i] = (s0, s1, s00, s11)
+        first_P[a] = ((s00, s01), (s01, s11))
+    fw.xs[:, :, lo:hi] = res[:, :, :2].transpose(0, 2, 1)
+    fw.var_s[:, :, lo:hi] = res[:, :, 2:].transpose(0, 2, 1)
+    return fw.xs[:, :, lo].copy(), first_P

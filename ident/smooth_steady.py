@@ -178,8 +178,48 @@ def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     qu = np.array([u[0] for u in uniq])
     R = np.array([u[1:] for u in uniq])[:, :, None] * np.eye(m)
     P = _riccati(F[0], H, qu[:, None, None] * Q1[0], R)
-    made = [_gains(F[0], H, R[j], P[j]) for j in range(len(uniq))]
+    made = _gains_stack(F[0], H, R, P)
     return [made[uniq.index(key)] for key in keys]
+
+
+def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]:
+    """:func:`_gains` for a stack of noise levels, R (g, m, m) and P (g, d, d), at once."""
+    d, m = F.shape[0], H.shape[0]
+    S = H @ P @ H.T + R
+    S_inv = np.linalg.inv(S)
+    K = P @ H.T @ S_inv
+    ikh = np.eye(d) - K @ H
+    Kt = np.swapaxes(K, 1, 2)
+    P_post = ikh @ P @ np.swapaxes(ikh, 1, 2) + K @ R @ Kt
+    A = ikh @ F
+    At = np.swapaxes(A, 1, 2)
+    HF = H @ F
+    Qm = HF.T @ S_inv @ HF
+    g = P.shape[0]
+    kron = np.eye(d * d) - np.einsum("gij,gkl->gikjl", At, At).reshape(g, d * d, d * d)
+    Lam_inf = np.linalg.solve(kron, Qm.reshape(g, d * d, 1)).reshape(g, d, d)
+    Bb = -HF.T @ S_inv
+    fnum, fden = _transfer(A, K, A, K)
+    bnum, bden = _transfer(At, Bb, -P_post, np.zeros((g, d, m)))
+    rho = np.max(np.abs(np.linalg.eigvals(A)), axis=1).tolist()
+    fwd_hf = np.einsum("ri,gjik->gjrk", HF, fnum)
+    return [
+        _Gains(
+            F=F,
+            P_post=P_post[j],
+            S=S[j],
+            S_inv=S_inv[j],
+            A=A[j],
+            HF=HF,
+            rho=float(rho[j]),
+            fwd=(fnum[j], fden[j]),
+            fwd_hf=fwd_hf[j],
+            bwd=(bnum[j], bden[j]),
+            Lam_inf=Lam_inf[j],
+            Qm=Qm[j],
+        )
+        for j in range(g)
+    ]
 
 
 def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
@@ -232,19 +272,20 @@ def _transfer(A: NDArray, B: NDArray, C: NDArray, D: NDArray) -> tuple[NDArray, 
     ``c_k = -tr(A N_(k-1)) / k``, ``N_k = A N_(k-1) + c_k I``; so
     ``C adj(zI - A) B + D det(zI - A)`` is the numerator.
     """
-    d = A.shape[0]
+    d = A.shape[-1]
+    lead = A.shape[:-2]  # a stack of systems: leading dimensions of every argument
     eye = np.eye(d)
-    den = np.empty(d + 1)
-    den[0] = 1.0
-    num = np.empty((B.shape[1], C.shape[0], d + 1))
-    num[:, :, 0] = D.T
+    den = np.empty((*lead, d + 1))
+    den[..., 0] = 1.0
+    num = np.empty((*lead, B.shape[-1], C.shape[-2], d + 1))
+    num[..., 0] = np.swapaxes(D, -1, -2)
     N = eye
     for k in range(1, d + 1):
         AN = A @ N
-        c = -float(np.trace(AN)) / k
-        den[k] = c
-        num[:, :, k] = (C @ N @ B + D * c).T
-        N = AN + c * eye
+        c = -np.trace(AN, axis1=-2, axis2=-1) / k
+        den[..., k] = c
+        num[..., k] = np.swapaxes(C @ N @ B + D * c[..., None, None], -1, -2)
+        N = AN + c[..., None, None] * eye
     return num, den
 
 
