@@ -164,25 +164,89 @@ def _fits(proj: tuple[NDArray, float], X: NDArray, y: NDArray, spike: NDArray | 
     2 x 2) closed-form solve, all designs at once; a column in the span of the others
     gets a zero coefficient, as a ``1e-12`` ridge on the normal equations gives it.
     """
+    return _solve(_prepare(proj, X, spike), y)
+
+
+def _prepare(proj: tuple[NDArray, float], X: NDArray, spike: NDArray | None = None) -> tuple:
+    """The part of :func:`_fits` that does not depend on ``y``."""
     Qb, tb = proj
-    yp = y - Qb @ (Qb.T @ y)
     Xp = X - Qb @ (Qb.T @ X)
     xx = np.einsum("nb,nb->b", Xp, Xp)
-    xy = yp @ Xp
     ridge = 1e-12 * (tb + np.einsum("nb,nb->b", X, X))
     if spike is None:
-        c = xy / (xx + ridge)
-        r = yp[:, None] - Xp * c
-        return np.einsum("nb,nb->b", r, r), c
+        return Qb, Xp, xx + ridge
     sp = spike - Qb @ (Qb.T @ spike)
     ridge = ridge + 1e-12 * float(spike @ spike)
-    xs, ss, sy = sp @ Xp, float(sp @ sp), float(sp @ yp)
-    a11, a22 = xx + ridge, ss + ridge
-    det = a11 * a22 - xs * xs
+    xs = sp @ Xp
+    a11, a22 = xx + ridge, float(sp @ sp) + ridge
+    return Qb, Xp, a11, sp, xs, a22, a11 * a22 - xs * xs
+
+
+def _solve(prep: tuple, y: NDArray) -> tuple[NDArray, NDArray]:
+    """:func:`_fits` from :func:`_prepare`'s designs."""
+    Qb, Xp, a11 = prep[:3]
+    yp = y - Qb @ (Qb.T @ y)
+    xy = yp @ Xp
+    if len(prep) == 3:
+        c = xy / a11
+        r = yp[:, None] - Xp * c
+        return np.einsum("nb,nb->b", r, r), c
+    sp, xs, a22, det = prep[3:]
+    sy = float(sp @ yp)
     c1 = (a22 * xy - xs * sy) / det
     c2 = (a11 * sy - xs * xy) / det
     r = yp[:, None] - Xp * c1 - sp[:, None] * c2
     return np.einsum("nb,nb->b", r, r), c2
+
+
+def _designs(d: int, tau: NDArray) -> tuple:
+    """The local models around a candidate, prepared once per sample pattern.
+
+    ``tau``: the samples' times from the candidate's, in median steps (0 at the
+    candidate). Returns the glitch models' names and the prepared designs of the
+    glitch models, of the command changes and of the command changes plus an outlier.
+    A regular trace has one pattern away from its ends and gaps: cached.
+    """
+    key = (d, tau.tobytes())
+    hit = _DESIGNS.get(key)
+    if hit is not None:
+        return hit
+    deg = d - 1
+    base = np.vander(tau, deg + 1, increasing=True)
+    at = (tau == 0.0).astype(float)
+    later = tau >= 0.0
+    names = ["outlier", "step"]
+    cols = [at, later.astype(float)]
+    if d == 3:
+        names.append("ramp")
+        cols.append(np.maximum(tau, 0.0))
+    # a kick: the velocity jumps (half a step before this sample) and relaxes back
+    # (faster than a sample: an outlier's business)
+    after = np.where(later, tau + 0.5, 0.0)
+    kick_j = np.flatnonzero(_LOCAL_TAUS >= _KICK_MIN_TAU)
+    tr = _LOCAL_TAUS[kick_j]
+    decay = np.where(later[:, None], np.exp(-after[:, None] / tr), 0.0)  # (n, kicks)
+    kicks = decay if d == 2 else np.where(later[:, None], tr * (1.0 - decay), 0.0)
+    names += [f"kick{j}" for j in kick_j.tolist()]
+    X = np.concatenate([np.stack(cols, axis=1), kicks], axis=1)
+    proj = _base(base)
+    # a command change: a first-order response from a knot at or before this sample
+    knots = np.unique(np.r_[tau[tau <= 0.0], 0.5 * (tau[1:] + tau[:-1])[tau[1:] <= 0.0]])
+    shapes = _responses(tau, knots, deg).T  # (n, shapes)
+    out = (
+        names,
+        _prepare(proj, X),
+        _prepare(proj, shapes),
+        # one bad sample on a curved track (a response under way): the command
+        # change's shapes plus the outlier's column
+        _prepare(proj, shapes, at),
+    )
+    if len(_DESIGNS) < 512:
+        _DESIGNS[key] = out
+    return out
+
+
+_DESIGNS: dict[tuple[int, bytes], tuple] = {}
 
 
 def _base(base: NDArray) -> tuple[NDArray, float]:
@@ -214,32 +278,10 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     sd = math.sqrt(data.r_var[a, 0])
     tau = (t[idx] - t[i]) / data.dt0
     y = data.z[idx, a, 0] / sd
-    base = np.vander(tau, deg + 1, increasing=True)
-    at = (idx == i).astype(float)
-    later = idx >= i
-    names = ["outlier", "step"]
-    cols = [at, later.astype(float)]
-    if data.d == 3:
-        names.append("ramp")
-        cols.append(np.maximum(tau, 0.0))
-    # a kick: the velocity jumps (half a step before this sample) and relaxes back
-    # (faster than a sample: an outlier's business)
-    after = np.where(later, tau + 0.5, 0.0)
-    kick_j = np.flatnonzero(_LOCAL_TAUS >= _KICK_MIN_TAU)
-    tr = _LOCAL_TAUS[kick_j]
-    decay = np.where(later[:, None], np.exp(-after[:, None] / tr), 0.0)  # (n, kicks)
-    kicks = decay if data.d == 2 else np.where(later[:, None], tr * (1.0 - decay), 0.0)
-    names += [f"kick{j}" for j in kick_j.tolist()]
-    X = np.concatenate([np.stack(cols, axis=1), kicks], axis=1)
-    proj = _base(base)
-    rss, coef = _fits(proj, X, y)
-    # a command change: a first-order response from a knot at or before this sample
-    knots = np.unique(np.r_[tau[tau <= 0.0], 0.5 * (tau[1:] + tau[:-1])[tau[1:] <= 0.0]])
-    shapes = _responses(tau, knots, deg).T  # (n, shapes)
-    rss_kink = float(np.min(_fits(proj, shapes, y)[0]))
-    # one bad sample on a curved track (a response under way): the command change's
-    # shapes plus the outlier's column
-    rss_ko, spike_ko = _fits(proj, shapes, y, spike=at)
+    names, glitch_models, changes, changes_spike = _designs(data.d, tau)
+    rss, coef = _solve(glitch_models, y)
+    rss_kink = float(np.min(_solve(changes, y)[0]))
+    rss_ko, spike_ko = _solve(changes_spike, y)
     ko = int(np.argmin(rss_ko))
     dof = max(idx.size - deg - 3, 1)
     if (

@@ -544,9 +544,7 @@ def _ex_backward_2(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
             _, _, f00, f01, f11 = fa[L - 1]
             b = f01 + dt * f11
             qn = Q1[0, a]
-            pa.append(
-                (0.0, 0.0, f00 + dt * f01 + dt * b + qn[0, 0], b + qn[0, 1], f11 + qn[1, 1])
-            )
+            pa.append((0.0, 0.0, f00 + dt * f01 + dt * b + qn[0, 0], b + qn[0, 1], f11 + qn[1, 1]))
             s0, s1 = float(nxt[0][a, 0]), float(nxt[0][a, 1])
             s00, s01, s11 = float(nxt[1][a, 0, 0]), float(nxt[1][a, 0, 1]), float(nxt[1][a, 1, 1])
             top = L - 1
