@@ -27,7 +27,7 @@ from ident.smooth_kalman import (
     _transition,
 )
 from ident.smooth_steady import _STEADY_MIN, _allpole, _forward, _unit_steady
-from ident.stats import noise_floor, robust_scale
+from ident.stats import MAD_TO_SIGMA, noise_floor, robust_scale
 
 __all__ = ["estimate_noise"]
 
@@ -83,6 +83,20 @@ def _robust_std(r: NDArray) -> float:
             break
         kept = r[np.abs(r) < _TRIM_C * s]
         s = math.sqrt(float(np.mean(kept**2)) / _TRIM_CORR)
+    return s
+
+
+def _robust_std_columns(r: NDArray) -> NDArray:
+    """:func:`_robust_std` of each column of a finite ``r`` (m, k), all at once."""
+    s = MAD_TO_SIGMA * np.median(np.abs(r), axis=0)
+    r2 = r * r
+    for _ in range(2):
+        live = s > 0.0
+        if not live.any():
+            break
+        kept = np.abs(r) < _TRIM_C * s
+        mean = np.sum(np.where(kept, r2, 0.0), axis=0) / np.maximum(np.sum(kept, axis=0), 1)
+        s = np.where(live, np.sqrt(mean / _TRIM_CORR), s)
     return s
 
 
@@ -143,6 +157,9 @@ def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | f
         )
     _check_time(t)
     out = np.empty(z2.shape[1])
+    if z2.shape[0] >= order + 2 and np.isfinite(z2).all():  # every axis at once
+        out[:] = _robust_std_columns(_difference_residuals(t, z2, order))
+        return float(out[0]) if one_d else out
     for a in range(z2.shape[1]):
         keep = np.isfinite(z2[:, a])
         if keep.sum() < order + 2:
@@ -292,25 +309,19 @@ def _steady_scores(data: _Data, runs: list[NDArray], rows: list[NDArray], cap: f
     one :func:`scipy.signal.lfilter` call per bandwidth over all axes and samples.
     """
     k, d = data.k, data.d
-    r = data.r_var[:, 0]
-    flat = np.concatenate(rows)
+    flat = np.concatenate(rows)  # (rows x axes): row-major
     uniq, inverse = np.unique(flat, return_inverse=True)
     den, s_unit = _unit_steady(d, uniq)
-    out = []
-    pos = 0
-    for _ in rows:
-        total = np.zeros(k)
-        idx = inverse[pos : pos + k]
-        pos += k
-        for u in np.unique(idx).tolist():
-            axes = np.flatnonzero(idx == u)
-            S = r[axes] * s_unit[u]
-            for w in runs:
-                nu = _allpole(den[u], w[axes])
-                mahal = np.minimum(nu * nu / S[:, None], cap)
-                total[axes] -= 0.5 * (np.sum(mahal, axis=1) + w.shape[1] * np.log(2.0 * np.pi * S))
-        out.append(total)
-    return out
+    S = np.tile(data.r_var[:, 0], len(rows)) * s_unit[inverse]
+    total = np.zeros(flat.size)
+    groups = [np.flatnonzero(inverse == u) for u in range(uniq.size)]
+    for w in runs:
+        nu = np.empty((flat.size, w.shape[1]))
+        for u, sel in enumerate(groups):
+            nu[sel] = _allpole(den[u], w[sel % k])
+        mahal = np.minimum(nu * nu / S[:, None], cap)
+        total -= 0.5 * (np.sum(mahal, axis=1) + w.shape[1] * np.log(2.0 * np.pi * S))
+    return list(total.reshape(len(rows), k))
 
 
 def _search_q(data: _Data, method: str) -> NDArray:
@@ -348,22 +359,20 @@ def _search_q(data: _Data, method: str) -> NDArray:
     # then parabolic steps through the best point and its nearest evaluated neighbours
     for _ in range(_PARABOLA_STEPS):
         X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)  # (e, k)
-        new = np.empty(k)
-        for a in range(k):
-            order = np.argsort(X[:, a])
-            x, y = X[order, a], Y[order, a]
-            j = int(np.argmax(y))
-            if j == 0 or j == x.size - 1:  # at a bound of the search: stay there
-                new[a] = x[j]
-                continue
-            x0, x1, x2 = x[j - 1 : j + 2]
-            y0, y1, y2 = y[j - 1 : j + 2]
+        order = np.argsort(X, axis=0, kind="stable")
+        x, y = np.take_along_axis(X, order, 0), np.take_along_axis(Y, order, 0)
+        j = np.argmax(y, axis=0)
+        inner = (j > 0) & (j < x.shape[0] - 1)  # at a bound of the search: stay there
+        jj = np.clip(j, 1, x.shape[0] - 2)
+        cols = np.arange(k)
+        x0, x1, x2 = x[jj - 1, cols], x[jj, cols], x[jj + 1, cols]
+        y0, y1, y2 = y[jj - 1, cols], y[jj, cols], y[jj + 1, cols]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
-            if not np.isfinite(den) or den == 0.0:
-                new[a] = x1
-                continue
             num = (x1 - x0) ** 2 * (y1 - y2) - (x1 - x2) ** 2 * (y1 - y0)
-            new[a] = float(np.clip(x1 - 0.5 * num / den, x0, x2))
+            step = np.clip(x1 - 0.5 * num / den, x0, x2)
+        ok = np.isfinite(den) & (den != 0.0)
+        new = np.where(inner, np.where(ok, step, x1), x[j, cols])
         xs.append(new)
         ll.append(score(new))
     X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)
