@@ -24,6 +24,7 @@ density, m^2/s^5. Everything here is internal to the smoother.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,6 +115,19 @@ def _median(x: NDArray) -> float:
     return float(0.5 * (part[h - 1] + part[h]))
 
 
+def _quantile99(x: NDArray) -> NDArray:
+    """``np.quantile(x, 0.99, axis=0)`` (linear method, no NaN) by one partition."""
+    n = x.shape[0]
+    v = 0.99 * (n - 1)
+    lo = math.floor(v)
+    hi = min(lo + 1, n - 1)
+    g = v - lo
+    part = np.partition(x, (lo, hi) if hi != lo else lo, axis=0)
+    a, b = part[lo], part[hi]
+    diff = b - a  # numpy's lerp, term for term
+    return b - diff * (1.0 - g) if g >= 0.5 else a + diff * g
+
+
 class _Data:
     """One trace prepared for filtering (internal; mutable glitch bookkeeping)."""
 
@@ -171,7 +185,7 @@ class _Data:
         def big(x: NDArray) -> NDArray:  # per-axis robust size of x (rows, k)
             if x.shape[0] == 0:
                 return np.ones(k)
-            return 10.0 * np.quantile(np.abs(x), 0.99, axis=0) + 1e-9
+            return 10.0 * _quantile99(np.abs(x)) + 1e-9
 
         def rows(lag: int) -> tuple[NDArray, NDArray]:  # sample indices, lag ahead
             j = np.arange(0, max(o.size - lag, 0), step)

@@ -532,3 +532,12 @@ def test_steady_search_likelihood_approaches_the_exact_filter():
     np.testing.assert_allclose(got, ref, rtol=2e-3)
     # and it ranks the bandwidths as the exact filter does, on every axis
     np.testing.assert_array_equal(np.argsort(got, axis=0), np.argsort(ref, axis=0))
+
+
+def test_quantile_by_partition_equals_numpy():
+    from ident.smooth_kalman import _quantile99
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 3, 7, 100, 101, 2001):
+        x = np.abs(rng.standard_normal((n, 3)))
+        np.testing.assert_array_equal(_quantile99(x), np.quantile(x, 0.99, axis=0))
