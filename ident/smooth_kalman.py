@@ -155,6 +155,8 @@ class _Data:
         self.reset: set[int] = set()  # jumps that re-open the whole state
         self.cleared: set[int] = set()  # large innovations explained by a command change
         self._diffuse: NDArray | None = None
+        # (q, r) of an axis -> its steady predicted covariance, where already known
+        self.steady_hint: dict[tuple[float, ...], NDArray] = {}
 
     @property
     def usable(self) -> NDArray:

@@ -26,7 +26,13 @@ from ident.smooth_kalman import (
     _rdiag,
     _transition,
 )
-from ident.smooth_steady import _STEADY_MIN, _allpole, _forward, _unit_steady
+from ident.smooth_steady import (
+    _STEADY_MIN,
+    _allpole,
+    _forward,
+    _steady_covariance,
+    _unit_steady,
+)
 from ident.stats import MAD_TO_SIGMA, noise_floor, robust_scale
 
 __all__ = ["estimate_noise"]
@@ -217,6 +223,7 @@ def _window(data: _Data, lo: int, hi: int) -> _Data:
     w.inflate = {i - lo: v for i, v in data.inflate.items() if lo < i < hi}
     w.reset = {i - lo for i in data.reset if lo < i < hi}
     w.cleared = set()
+    w.steady_hint = {}
     w.diffuse = data.diffuse
     return w
 
@@ -376,7 +383,14 @@ def _search_q(data: _Data, method: str) -> NDArray:
         xs.append(new)
         ll.append(score(new))
     X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)
-    return _bandwidth_to_q(data, X[np.argmax(Y, axis=0), np.arange(k)])
+    best = X[np.argmax(Y, axis=0), np.arange(k)]
+    q = _bandwidth_to_q(data, best)
+    if runs is not None:  # the unit filters are cached: their covariances, scaled
+        for a in range(k):
+            r = float(data.r_var[a, 0])
+            key = (float(q[a]), r)
+            data.steady_hint[key] = _steady_covariance(data.d, float(best[a]), data.dt0, r)
+    return q
 
 
 def _noise_std(name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order: int) -> NDArray:

@@ -121,7 +121,7 @@ def _unit_steady(d: int, log10_b: NDArray) -> tuple[NDArray, NDArray]:
         if hit is None:
             todo.append(j)
         else:
-            out_den[j], out_s[j] = hit
+            out_den[j], out_s[j] = hit[0], hit[1]
     if todo:
         lb = log10_b[todo]
         F, Q1 = _transition(np.ones(1), d)
@@ -135,8 +135,21 @@ def _unit_steady(d: int, log10_b: NDArray) -> tuple[NDArray, NDArray]:
         for i, j in enumerate(todo):
             out_den[j], out_s[j] = den[i], S[i]
             if len(_UNIT_CACHE) < 4096:
-                _UNIT_CACHE[(d, float(lb[i]))] = (den[i].copy(), float(S[i]))
+                _UNIT_CACHE[(d, float(lb[i]))] = (den[i].copy(), float(S[i]), P[i].copy())
     return out_den, out_s
+
+
+def _steady_covariance(d: int, log10_b: float, dt: float, r: float) -> NDArray:
+    """Steady predicted covariance at step ``dt`` and noise ``r`` from the unit filter.
+
+    ``P = r D P_unit D`` with ``D = diag(dt^-j)`` (the state in units of the noise
+    and the step): the solution of :func:`_riccati` at
+    ``q = b^(2d) r / dt^(2d - 1)``, from the cache :func:`_unit_steady` fills.
+    """
+    _unit_steady(d, np.array([log10_b]))
+    P = _UNIT_CACHE[(d, float(log10_b))][2]
+    scale = dt ** -np.arange(d)
+    return r * (scale[:, None] * P * scale[None, :])
 
 
 def _allpole(den: NDArray, w: NDArray) -> NDArray:
@@ -144,7 +157,7 @@ def _allpole(den: NDArray, w: NDArray) -> NDArray:
     return signal.lfilter([1.0], den, w, axis=-1)
 
 
-_UNIT_CACHE: dict[tuple[int, float], tuple[NDArray, float]] = {}
+_UNIT_CACHE: dict[tuple[int, float], tuple[NDArray, float, NDArray]] = {}
 
 
 def _charpoly(A: NDArray) -> NDArray:
@@ -177,7 +190,15 @@ def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     F, Q1 = _transition(np.array([data.dt0]), d)
     qu = np.array([u[0] for u in uniq])
     R = np.array([u[1:] for u in uniq])[:, :, None] * np.eye(m)
-    P = _riccati(F[0], H, qu[:, None, None] * Q1[0], R)
+    # the process-noise search leaves the covariances of what it chose (by scaling)
+    hinted = [data.steady_hint.get(u) for u in uniq]
+    todo = [j for j, h in enumerate(hinted) if h is None]
+    P = np.empty((len(uniq), d, d))
+    for j, h in enumerate(hinted):
+        if h is not None:
+            P[j] = h
+    if todo:
+        P[todo] = _riccati(F[0], H, qu[todo, None, None] * Q1[0], R[todo])
     made = _gains_stack(F[0], H, R, P)
     return [made[uniq.index(key)] for key in keys]
 
