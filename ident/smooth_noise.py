@@ -27,7 +27,6 @@ from ident.smooth_kalman import (
     _transition,
 )
 from ident.smooth_steady import (
-    _STEADY_MIN,
     _allpole,
     _forward,
     _steady_covariance,
@@ -53,6 +52,9 @@ _SEARCH_LONG_WINDOW = 10_000
 # ... and the search's steady-state stretches start after at most this burn-in (the
 # likelihood of slow filters is then a close approximation)
 _SEARCH_BURN = 100
+# ... and a trace shorter than this (plus the state's size) is searched in one batched
+# pass over the samples (_batch_loglik), all process noises at once
+_BATCH_BELOW = 200
 
 
 # E[r^2 | |r| < c] / sigma^2 for a standard normal r: undoes the trimming's shrinkage
@@ -336,9 +338,9 @@ def _search_q(data: _Data, method: str) -> NDArray:
     k = data.k
     runs = _steady_runs(data) if method != "filterpy" else None
     views = _search_views(data) if runs is None else []
-    # method auto on a trace too short for a steady stretch: filterpy over all of it,
-    # which _batch_loglik runs for many process noises at once
-    batched = method == "auto" and all(v.n < v.d + 1 + _STEADY_MIN for v in views)
+    # method auto on a short trace the steady-state search cannot take (irregular): the
+    # exact filter over all of it, which _batch_loglik runs for many process noises at once
+    batched = method == "auto" and all(v.n < v.d + 1 + _BATCH_BELOW for v in views)
 
     def scores(rows: list[NDArray]) -> list[NDArray]:
         if runs is not None:
