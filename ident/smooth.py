@@ -50,8 +50,10 @@ solved once (by structured doubling, which agrees with
 and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
 (:func:`scipy.signal.lfilter`). Stretches of irregular steps, missing samples and
 glitches, and a burn-in at the start of each regular stretch (until the filter's
-covariance has converged), go through the exact filter and smoother: filterpy's
-recursions, vectorised over the axes (:func:`ident.smooth_kalman._ex_forward`,
+covariance has converged), go through the exact filter and smoother: filterpy
+computes their gains and covariances (which depend on the steps, the samples used and
+the noises, not on the measurements; cached), and the measurements of all axes pass
+through the resulting linear recursion (:func:`ident.smooth_kalman._ex_forward`,
 tested equal to filterpy to rounding); the pieces are chained state to state, so the
 result is the filterpy result to rounding. ``method="filterpy"`` runs filterpy itself
 over the whole trace (the reference).
@@ -129,8 +131,8 @@ class Smoothed:
         In sample order.
     method : str
         ``"filterpy"``, ``"steady_state"``, ``"mixed"`` (regular stretches on the
-        steady-state path, the rest through the exact filter, filterpy's recursions
-        vectorised) or ``"exact"`` (no stretch long and regular enough for the
+        steady-state path, the rest through the exact filter, with filterpy's gains)
+        or ``"exact"`` (no stretch long and regular enough for the
         steady-state path: all of it through the exact filter).
     measured : str
         ``"position"``, ``"velocity"`` or ``"position+velocity"``.
@@ -300,7 +302,7 @@ def smooth(
         approximate). ``"auto"`` (default): the steady-state path for regular
         stretches (after a burn-in, through the exact filter, until the filter's covariance
         has converged; a few dozen samples beyond it), chained state to state to the
-        exact filter (filterpy's recursions, vectorised over the axes) for the rest:
+        exact filter (filterpy's gains applied to the data) for the rest:
         equal to ``"filterpy"`` to rounding.
     position_noise_std, velocity_noise_std : float or array_like, shape (k,), optional
         Known measurement noise, m and m/s; by default estimated with

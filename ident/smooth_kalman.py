@@ -2,8 +2,8 @@
 
 :mod:`ident.smooth` chains four parts: this one (the white-noise-jerk model, the
 trace prepared for filtering, and the Kalman filter and RTS smoother over any
-stretch, regular or not: run by filterpy, and the same recursions vectorised over the
-axes, which method ``"auto"`` uses), :mod:`ident.smooth_steady` (the steady-state path
+stretch, regular or not: filterpy's run on the data, and, which method ``"auto"``
+uses, filterpy's gains applied to the data), :mod:`ident.smooth_steady` (the steady-state path
 for regular stretches, chained state to state to this one), :mod:`ident.smooth_noise`
 (measurement and process noise from the data) and :mod:`ident.smooth_glitches` (the
 innovation test). filterpy is imported here only.
@@ -371,229 +371,169 @@ def _counted(data: _Data) -> NDArray:
     return use
 
 
-# --------------------------------------------------------------------------- exact, vectorised
+# --------------------------------------------------------------------------- exact, gains reused
+
+
+@dataclass(frozen=True, slots=True)
+class _Recursion:
+    """filterpy's covariance recursion over one piece, all axes (block-diagonal state).
+
+    What a Kalman filter computes without looking at the measurements: it depends on
+    the steps, which samples are used, the noises and the prior covariance only.
+    Shapes with ``L`` samples, ``D = k d`` states and ``M = k m`` measurements.
+    """
+
+    key: tuple[bytes, ...] | None  # what it was computed from (None: too long to keep)
+    F: NDArray  # (L, D, D) transitions into each sample
+    Q: NDArray  # (L, D, D) their process noise
+    gain: NDArray  # (L, D, M) Kalman gains (zero where the update is skipped)
+    P_post: NDArray  # (L, D, D) filtered covariances
+    S: NDArray  # (k, L, m, m) innovation covariances per axis, ``H P_prior H' + R``
+    P_end: NDArray  # (k, d, d) filtered covariance at the last sample, per axis
+
+
+#: Recursions by their inputs (the filter's, and the smoother's with the next piece's
+#: covariance): a pattern of steps and noises seen again costs no filterpy run.
+_RECURSIONS: dict[tuple[bytes, ...], object] = {}
+_RECURSIONS_MAX = 256
+#: pieces longer than this are not kept (their covariances take memory, k d squared a sample)
+_RECURSION_KEEP = 4096
+
+
+def _remember(key: tuple[bytes, ...] | None, value):
+    if key is not None:
+        if len(_RECURSIONS) >= _RECURSIONS_MAX:
+            del _RECURSIONS[next(iter(_RECURSIONS))]  # the oldest
+        _RECURSIONS[key] = value
+    return value
+
+
+def _key(*parts) -> tuple[bytes, ...]:
+    return tuple(np.ascontiguousarray(p).tobytes() for p in parts)
+
+
+def _filter_recursion(
+    data: _Data, q: NDArray, lo: int, hi: int, P0: NDArray, fresh: bool
+) -> _Recursion:
+    """filterpy's ``KalmanFilter`` over samples ``lo..hi-1``: its gains and covariances.
+
+    ``P0`` (k, d, d) is the prior covariance (``fresh``: the diffuse prior, and the
+    first step only updates it). filterpy's ``predict`` and ``update`` run on zero
+    measurements (the covariances and gains do not depend on their values); cached by
+    the steps, the samples used, the noises and ``P0``.
+    """
+    k, d, m = data.k, data.d, data.m
+    usable = data.usable[lo:hi]
+    F, Q = _step_matrices(data, q, lo, hi, fresh)
+    key = None
+    if hi - lo <= _RECURSION_KEEP:
+        key = _key(np.array([d, m, k, fresh]), F[:, 0], Q, usable, data.r_var, P0)
+        hit = _RECURSIONS.get(key)
+        if hit is not None:
+            return hit
+    Fbig, Qbig = _blockdiag(F), _blockdiag(Q)
+    L, D, M = hi - lo, k * d, k * m
+    kf = KalmanFilter(dim_x=D, dim_z=M)
+    kf.x = np.zeros(D)
+    kf.P = _blockdiag(P0)
+    kf.H = _blockdiag(np.broadcast_to(data.H, (k, m, d)))
+    kf.R = np.diag(data.r_var.reshape(-1))
+    gain = np.zeros((L, D, M))
+    P_prior = np.empty((L, D, D))
+    P_post = np.empty((L, D, D))
+    zero = np.zeros(M)
+    for i, use in enumerate(usable.tolist()):
+        kf.predict(F=Fbig[i], Q=Qbig[i])
+        P_prior[i] = kf.P
+        kf.update(zero if use else None)
+        if use:
+            gain[i] = kf.K
+        P_post[i] = kf.P
+    # H picks each axis's first m state components
+    Pp = P_prior.reshape(L, k, d, k, d)[:, np.arange(k), :m, np.arange(k), :m]  # (k, L, m, m)
+    rec = _Recursion(
+        key=key,
+        F=Fbig,
+        Q=Qbig,
+        gain=gain,
+        P_post=P_post,
+        S=Pp + _rdiag(data)[:, None],
+        P_end=_diagblocks(P_post[-1], k),
+    )
+    return _remember(key, rec)
 
 
 def _ex_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> None:
-    """The Kalman filter of :func:`_fp_forward` (filterpy's), all axes at once.
+    """The Kalman filter of :func:`_fp_forward` with filterpy's gains applied to the data.
 
-    The same recursion as filterpy's ``batch_filter`` (predict ``F P F' + Q``, then at
-    usable samples the update with the gain ``P H' S^-1`` and the Joseph form), on
-    each axis's own block instead of the block-diagonal whole, vectorised over the
-    axes: equal to :func:`_fp_forward` to rounding, at a small fraction of its cost.
-    It is what method ``"auto"`` runs where the steady-state path does not apply
-    (burn-ins, irregular steps, glitches); filterpy stays the reference.
+    filterpy computes the gains and covariances (:func:`_filter_recursion`, cached);
+    the measurements then pass through the same update, ``x_n = F_n x_(n-1) +
+    K_n (z_n - H F_n x_(n-1))``, one small matrix product a sample for all axes at
+    once. Equal to :func:`_fp_forward` to rounding. It is what method ``"auto"`` runs
+    where the steady-state path does not apply (burn-ins, irregular steps, glitches).
     """
-    if data.d == 2 and data.m == 1:
-        _ex_forward_2(data, q, piece, prev, out)
-        return
     lo, hi = piece.lo, piece.hi
     k, d, m = data.k, data.d, data.m
     L = hi - lo
-    fresh = prev is None
-    F, Q = _step_matrices(data, q, lo, hi, fresh)  # (L, k, d, d); F the same on every axis
-    if fresh:
-        x = data.first_state(lo)
-        P = data.diffuse[:, :, None] * np.eye(d)
+    if prev is None:
+        x = data.first_state(lo).reshape(-1)
+        P0 = data.diffuse[:, :, None] * np.eye(d)
+        rec = _filter_recursion(data, q, lo, hi, P0, True)
     else:
-        x, P = prev[0].copy(), prev[1].copy()
-    H = data.H  # the first m state components: np.eye(m, d)
-    R = _rdiag(data)  # (k, m, m)
+        x = prev[0].reshape(-1)
+        rec = _filter_recursion(data, q, lo, hi, prev[1], False)
     usable = data.usable[lo:hi]
     z = data.z[lo:hi]  # (L, k, m)
-    means = np.empty((L, k, d))
-    covs = np.empty((L, k, d, d))
     xp = np.empty((L, k, d))
-    covs_p = np.empty((L, k, d, d))
-    eye = np.eye(d)
-    Ft = np.swapaxes(F[:, 0], 1, 2)  # (L, d, d)
-    use_list = usable.tolist()
-    for i in range(L):
-        Fi, FiT = F[i, 0], Ft[i]
-        x = x @ FiT
-        P = Fi @ P @ FiT + Q[i]
-        xp[i] = x
-        covs_p[i] = P
-        if use_list[i]:
-            PHT = P[:, :, :m]  # H picks the first m components
-            S = PHT[:, :m, :] + R
-            K = PHT / S if m == 1 else PHT @ np.linalg.inv(S)
-            nu = z[i] - x[:, :m]
-            x = x + (K @ nu[:, :, None])[:, :, 0]
-            IKH = eye - K @ H
-            P = IKH @ P @ np.swapaxes(IKH, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)
-        means[i] = x
-        covs[i] = P
-    out.xf[:, :, lo:hi] = means.transpose(1, 2, 0)
-    out.P_end[hi - 1] = covs[-1].copy()
-    nu = z - np.einsum("md,nkd->nkm", H, xp)
+    xf = np.empty((L, k * d))
+    F, gain = rec.F, rec.gain
+    for i, use in enumerate(usable.tolist()):
+        x = F[i] @ x
+        xp[i] = x.reshape(k, d)
+        if use:
+            x = x + gain[i] @ (z[i] - xp[i, :, :m]).reshape(-1)
+        xf[i] = x
+    out.xf[:, :, lo:hi] = xf.reshape(L, k, d).transpose(1, 2, 0)
+    out.P_end[hi - 1] = rec.P_end
+    nu = z - xp[:, :, :m]
     nu[~usable] = np.nan
-    S = np.einsum("md,nkde,le->knml", H, covs_p, H) + R[:, None]
-    _innovation_terms(nu.transpose(1, 2, 0), S, out, lo, hi)
-    piece.store = {"means": means, "covs": covs, "covs_p": covs_p, "F": F[:, 0]}
+    _innovation_terms(nu.transpose(1, 2, 0), rec.S, out, lo, hi)
+    piece.store = {"rec": rec, "xf": xf}
 
 
 def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
-    """The RTS smoother of :func:`_fp_backward` (filterpy's), all axes at once.
+    """The RTS smoother of :func:`_fp_backward` with filterpy's smoother gains.
 
-    filterpy's ``rts_smoother`` recursion on each axis's block: the gains
-    ``P F' (F P F' + Q)^-1`` of all steps in one batched inverse, then the means and
-    covariances from the end back. Equal to :func:`_fp_backward` to rounding.
+    filterpy's ``rts_smoother`` on the filter's covariances (and zero means) gives the
+    smoother gains and smoothed covariances (cached with the next piece's covariance);
+    the filtered means then pass through the same recursion, ``x_s[i] = x[i] +
+    G_i (x_s[i+1] - F_(i+1) x[i])``. Equal to :func:`_fp_backward` to rounding.
     """
-    if "prior" in piece.store:
-        return _ex_backward_2(data, q, piece, nxt, fw)
     lo, hi = piece.lo, piece.hi
-    st = piece.store
-    xs, Ps = st["means"].copy(), st["covs"].copy()
-    Fs, Pp_fwd = st["F"], st["covs_p"]
+    k, d = data.k, data.d
     L = hi - lo
+    rec: _Recursion = piece.store["rec"]
+    xs = piece.store["xf"].copy()  # (L, D)
+    Fs, Qs, Ps = rec.F, rec.Q, rec.P_post
     if nxt is not None:
         F1, Q1 = _step_matrices(data, q, hi, hi + 1, False)
-        Fn = np.concatenate([Fs[1:], F1[:, 0]])  # transition into sample i + 1
-        Pp = np.concatenate([Pp_fwd[1:], (F1[0, 0] @ Ps[-1] @ F1[0, 0].T + Q1[0])[None]])
-        x_next, P_next = nxt[0], nxt[1]
-        steps = range(L - 1, -1, -1)
-    else:
-        Fn, Pp = Fs[1:], Pp_fwd[1:]
-        x_next, P_next = xs[-1], Ps[-1]
-        steps = range(L - 2, -1, -1)
-    count = Pp.shape[0]
-    if count:
-        G = Ps[:count] @ np.swapaxes(Fn, 1, 2)[:, None] @ np.linalg.inv(Pp)  # (c, k, d, d)
-        Gt = np.swapaxes(G, 2, 3)
-        for i in steps:
-            Gi = G[i]
-            x_i = xs[i]
-            xs[i] = x_i + (Gi @ (x_next - x_i @ Fn[i].T)[:, :, None])[:, :, 0]
-            Ps[i] = Ps[i] + Gi @ (P_next - Pp[i]) @ Gt[i]
-            x_next, P_next = xs[i], Ps[i]
-    fw.xs[:, :, lo:hi] = xs.transpose(1, 2, 0)
-    fw.var_s[:, :, lo:hi] = np.diagonal(Ps, axis1=-2, axis2=-1).transpose(1, 2, 0)
-    return xs[0].copy(), Ps[0].copy()
-
-
-def _ex_forward_2(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> None:
-    """:func:`_ex_forward` for a velocity state ``[v, a]`` and one measurement, in floats.
-
-    The same recursion written out per axis on the covariance's three entries, the
-    state's two, in Python floats (a few dozen operations a sample instead of a dozen
-    array operations): the exact stretches are short (a burn-in of a few filter time
-    constants), where per-operation overheads, not arithmetic, set the cost.
-    """
-    lo, hi = piece.lo, piece.hi
-    k, L = data.k, hi - lo
-    fresh = prev is None
-    F, Q = _step_matrices(data, q, lo, hi, fresh)
-    dts = F[:, 0, 0, 1].tolist()
-    if fresh:
-        x = data.first_state(lo)
-        P = data.diffuse[:, :, None] * np.eye(2)
-    else:
-        x, P = prev
-    use = data.usable[lo:hi].tolist()
-    zs = data.zt[:, 0, lo:hi].tolist()
-    r = data.r_var[:, 0].tolist()
-    prior = np.empty((k, L, 5))  # x0, x1, p00, p01, p11 after the prediction
-    post = np.empty((k, L, 5))  # ... after the update
-    for a in range(k):
-        Qa = Q[:, a].reshape(L, 4).tolist()
-        za, ra = zs[a], r[a]
-        x0, x1 = float(x[a, 0]), float(x[a, 1])
-        p00, p01, p11 = float(P[a, 0, 0]), float(P[a, 0, 1]), float(P[a, 1, 1])
-        pr, po = [], []
-        for i in range(L):
-            dt = dts[i]
-            qi = Qa[i]
-            x0 = x0 + dt * x1
-            b = p01 + dt * p11
-            p00 = p00 + dt * p01 + dt * b + qi[0]
-            p01 = b + qi[1]
-            p11 = p11 + qi[3]
-            pr.append((x0, x1, p00, p01, p11))
-            if use[i]:
-                s = p00 + ra
-                k0, k1 = p00 / s, p01 / s
-                nu = za[i] - x0
-                x0 = x0 + k0 * nu
-                x1 = x1 + k1 * nu
-                c = 1.0 - k0
-                n01 = c * (p01 - k1 * p00) + k0 * k1 * ra
-                p11 = p11 - 2.0 * k1 * p01 + k1 * k1 * (p00 + ra)
-                p00 = c * c * p00 + k0 * k0 * ra
-                p01 = n01
-            po.append((x0, x1, p00, p01, p11))
-        prior[a] = pr
-        post[a] = po
-    out.xf[:, :, lo:hi] = post[:, :, :2].transpose(0, 2, 1)
-    out.P_end[hi - 1] = _sym2(post[:, -1, 2:])
-    nu = data.zt[:, 0, lo:hi] - prior[:, :, 0]  # (k, L)
-    nu[:, ~data.usable[lo:hi]] = np.nan
-    S = (prior[:, :, 2] + data.r_var[:, :1])[:, :, None, None]  # (k, L, 1, 1)
-    _innovation_terms(nu[:, None, :], S, out, lo, hi)
-    piece.store = {"prior": prior, "post": post, "dts": dts}
-
-
-def _sym2(p: NDArray) -> NDArray:
-    """(..., 3) entries p00, p01, p11 -> (..., 2, 2) symmetric matrices."""
-    out = np.empty((*p.shape[:-1], 2, 2))
-    out[..., 0, 0] = p[..., 0]
-    out[..., 0, 1] = out[..., 1, 0] = p[..., 1]
-    out[..., 1, 1] = p[..., 2]
-    return out
-
-
-def _ex_backward_2(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
-    """:func:`_ex_backward` for a velocity state ``[v, a]``, in Python floats."""
-    lo, hi = piece.lo, piece.hi
-    k, L = data.k, hi - lo
-    st = piece.store
-    prior, post, dts = st["prior"], st["post"], list(st["dts"])
-    if nxt is not None:
-        F1, Q1 = _step_matrices(data, q, hi, hi + 1, False)
-        dts.append(float(F1[0, 0, 0, 1]))
-    res = np.empty((k, L, 4))  # xs0, xs1, var0, var1
-    first_P = np.empty((k, 2, 2))
-    for a in range(k):
-        pa, fa = prior[a].tolist(), post[a].tolist()
-        if nxt is not None:
-            dt = dts[L]
-            _, _, f00, f01, f11 = fa[L - 1]
-            b = f01 + dt * f11
-            qn = Q1[0, a]
-            pa.append((0.0, 0.0, f00 + dt * f01 + dt * b + qn[0, 0], b + qn[0, 1], f11 + qn[1, 1]))
-            s0, s1 = float(nxt[0][a, 0]), float(nxt[0][a, 1])
-            s00, s01, s11 = float(nxt[1][a, 0, 0]), float(nxt[1][a, 0, 1]), float(nxt[1][a, 1, 1])
-            top = L - 1
-        else:
-            s0, s1, s00, s01, s11 = fa[L - 1]
-            res[a, L - 1] = (s0, s1, s00, s11)
-            top = L - 2
-        for i in range(top, -1, -1):
-            x0, x1, f00, f01, f11 = fa[i]
-            dt = dts[i + 1]
-            _, _, a00, a01, a11 = pa[i + 1]
-            det = a00 * a11 - a01 * a01
-            i00, i01, i11 = a11 / det, -a01 / det, a00 / det
-            h0 = f00 + dt * f01  # P F' = [[h0, f01], [h1, f11]]
-            h1 = f01 + dt * f11
-            g00 = h0 * i00 + f01 * i01
-            g01 = h0 * i01 + f01 * i11
-            g10 = h1 * i00 + f11 * i01
-            g11 = h1 * i01 + f11 * i11
-            e0 = s0 - (x0 + dt * x1)
-            e1 = s1 - x1
-            s0 = x0 + g00 * e0 + g01 * e1
-            s1 = x1 + g10 * e0 + g11 * e1
-            d00, d01, d11 = s00 - a00, s01 - a01, s11 - a11
-            t00 = g00 * d00 + g01 * d01
-            t01 = g00 * d01 + g01 * d11
-            t10 = g10 * d00 + g11 * d01
-            t11 = g10 * d01 + g11 * d11
-            s00 = f00 + t00 * g00 + t01 * g01
-            s01 = f01 + t00 * g10 + t01 * g11
-            s11 = f11 + t10 * g10 + t11 * g11
-            res[a, i] = (s0, s1, s00, s11)
-        first_P[a] = ((s00, s01), (s01, s11))
-    fw.xs[:, :, lo:hi] = res[:, :, :2].transpose(0, 2, 1)
-    fw.var_s[:, :, lo:hi] = res[:, :, 2:].transpose(0, 2, 1)
-    return fw.xs[:, :, lo].copy(), first_P
+        F1, Q1 = _blockdiag(F1)[0], _blockdiag(Q1)[0]
+        Fs = np.concatenate([Fs, F1[None]])
+        Qs = np.concatenate([Qs, Q1[None]])
+        Ps = np.concatenate([Ps, _blockdiag(nxt[1])[None]])
+        xs = np.vstack([xs, nxt[0].reshape(1, -1)])
+    key = None
+    if rec.key is not None:
+        key = (b"rts", *rec.key, *(() if nxt is None else _key(F1, Q1, nxt[1])))
+    hit = None if key is None else _RECURSIONS.get(key)
+    if hit is None:
+        kf = KalmanFilter(dim_x=k * d, dim_z=k * data.m)
+        _, Pss, G, _ = kf.rts_smoother(np.zeros((Ps.shape[0], k * d)), Ps, Fs=Fs, Qs=Qs)
+        var = np.diagonal(Pss[:L], axis1=1, axis2=2).reshape(L, k, d)
+        hit = _remember(key, (G, var, _diagblocks(Pss[0], k)))
+    G, var, first_P = hit
+    for i in range(xs.shape[0] - 2, -1, -1):
+        xs[i] += G[i] @ (xs[i + 1] - Fs[i + 1] @ xs[i])
+    fw.xs[:, :, lo:hi] = xs[:L].reshape(L, k, d).transpose(1, 2, 0)
+    fw.var_s[:, :, lo:hi] = var.transpose(1, 2, 0)
+    return fw.xs[:, :, lo].copy(), first_P.copy()

@@ -399,7 +399,7 @@ def _plan(
             cursor = b
     if cursor < n:
         pieces.append(_Piece("filterpy", cursor, n, cursor == 0))
-    for p in pieces:  # auto: the exact stretches on ident's vectorised filter
+    for p in pieces:  # auto: the exact stretches apply filterpy's gains to the data
         if p.kind == "filterpy":
             p.kind = "exact"
     return pieces

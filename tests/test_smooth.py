@@ -467,17 +467,25 @@ def test_batched_search_likelihood_equals_filterpy_runs(d):
         np.testing.assert_allclose(row, ref, rtol=1e-12)
 
 
+@pytest.mark.parametrize("chained", [False, True])
 @pytest.mark.parametrize(("d", "m"), [(2, 1), (3, 1), (3, 2)])
-def test_vectorised_exact_filter_equals_filterpy(d, m):
-    # method auto's exact stretches (burn-ins, irregular steps, glitches) run ident's
-    # own vectorised Kalman filter and RTS smoother: they must be filterpy's to rounding
+def test_exact_path_equals_filterpy(d, m, chained):
+    # method auto's exact stretches (burn-ins, irregular steps, glitches) apply the gains
+    # filterpy computes (its filter and RTS smoother on the covariances alone) to the
+    # data: means and covariances must be filterpy's batch_filter + rts_smoother
+    from ident import smooth_kalman
     from ident.smooth_kalman import _Data
     from ident.smooth_noise import _loglik
     from ident.smooth_steady import _backward, _forward
 
     rng = np.random.default_rng(30 + d + m)
-    n = 160
-    t = np.cumsum(rng.uniform(0.7, 1.3, n))  # irregular throughout
+    if chained:  # regular, with an irregular stretch: exact, steady, exact, steady
+        n = 500
+        t = np.arange(n) * 1.0
+        t[250:300] += rng.uniform(0.0, 0.3, 50)
+    else:  # irregular throughout: one exact piece
+        n = 160
+        t = np.cumsum(rng.uniform(0.7, 1.3, n))
     z = np.cumsum(np.cumsum(rng.standard_normal((n, 3)), axis=0), axis=0)
     z = z[:, :, None] + rng.standard_normal((n, 3, 1))
     if m == 2:
@@ -489,17 +497,22 @@ def test_vectorised_exact_filter_equals_filterpy(d, m):
     data.inflate[60] = np.full((3, d), 50.0)  # a jump: process noise inflated
     q = np.array([0.01, 1.0, 100.0])
     out = {}
-    for method in ("filterpy", "auto"):
-        fw = _forward(data, q, method)
+    for method in ("filterpy", "auto", "again"):  # again: the gains from the cache
+        if method == "auto":
+            smooth_kalman._RECURSIONS.clear()
+        fw = _forward(data, q, "auto" if method == "again" else method)
         _backward(data, q, fw)
         out[method] = fw
     ref, got = out["filterpy"], out["auto"]
-    assert [p.kind for p in got.pieces] == ["exact"]
-    np.testing.assert_allclose(got.xs, ref.xs, rtol=0, atol=1e-12 * np.abs(ref.xs).max())
-    np.testing.assert_allclose(got.zn, ref.zn, rtol=1e-9, atol=1e-12)
+    kinds = [p.kind for p in got.pieces]
+    assert kinds == (["exact", "steady", "exact", "steady"] if chained else ["exact"])
+    scale = np.abs(ref.xs).max()
+    np.testing.assert_allclose(got.xs, ref.xs, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(got.var_s, ref.var_s, rtol=1e-10)
+    np.testing.assert_allclose(got.zn, ref.zn, rtol=1e-9, atol=1e-10)
     np.testing.assert_allclose(_loglik(data, got, None), _loglik(data, ref, None), rtol=1e-12)
-    # smoothed variances: to rounding, which the diffuse start amplifies at the first samples
-    np.testing.assert_allclose(got.var_s[:, :, 5:], ref.var_s[:, :, 5:], rtol=1e-8)
+    for name in ("xs", "var_s", "zn"):  # the cached gains give the same numbers
+        np.testing.assert_array_equal(getattr(out["again"], name), getattr(got, name))
 
 
 def test_steady_search_likelihood_approaches_the_exact_filter():
