@@ -387,6 +387,7 @@ class _Recursion:
     F: NDArray  # (L, D, D) transitions into each sample
     Q: NDArray  # (L, D, D) their process noise
     gain: NDArray  # (L, D, M) Kalman gains (zero where the update is skipped)
+    A: NDArray  # (L, D, D) ``(I - K H) F``: the filtered mean is ``A x + K z``
     P_post: NDArray  # (L, D, D) filtered covariances
     S: NDArray  # (k, L, m, m) innovation covariances per axis, ``H P_prior H' + R``
     P_end: NDArray  # (k, d, d) filtered covariance at the last sample, per axis
@@ -406,6 +407,17 @@ def _remember(key: tuple[bytes, ...] | None, value):
             del _RECURSIONS[next(iter(_RECURSIONS))]  # the oldest
         _RECURSIONS[key] = value
     return value
+
+
+def _kalman_filter(D: int, M: int) -> KalmanFilter:
+    """A filterpy ``KalmanFilter`` of these sizes (one made per size, then reused)."""
+    kf = _FILTERS.get((D, M))
+    if kf is None:
+        kf = _FILTERS[(D, M)] = KalmanFilter(dim_x=D, dim_z=M)
+    return kf
+
+
+_FILTERS: dict[tuple[int, int], KalmanFilter] = {}
 
 
 def _key(*parts) -> tuple[bytes, ...]:
@@ -433,7 +445,7 @@ def _filter_recursion(
             return hit
     Fbig, Qbig = _blockdiag(F), _blockdiag(Q)
     L, D, M = hi - lo, k * d, k * m
-    kf = KalmanFilter(dim_x=D, dim_z=M)
+    kf = _kalman_filter(D, M)
     kf.x = np.zeros(D)
     kf.P = _blockdiag(P0)
     kf.H = _blockdiag(np.broadcast_to(data.H, (k, m, d)))
@@ -451,11 +463,13 @@ def _filter_recursion(
         P_post[i] = kf.P
     # H picks each axis's first m state components
     Pp = P_prior.reshape(L, k, d, k, d)[:, np.arange(k), :m, np.arange(k), :m]  # (k, L, m, m)
+    hidx = (np.arange(k)[:, None] * d + np.arange(m)).reshape(-1)  # H F: these rows of F
     rec = _Recursion(
         key=key,
         F=Fbig,
         Q=Qbig,
         gain=gain,
+        A=Fbig - gain @ Fbig[:, hidx, :],
         P_post=P_post,
         S=Pp + _rdiag(data)[:, None],
         P_end=_diagblocks(P_post[-1], k),
@@ -468,8 +482,8 @@ def _ex_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> Non
 
     filterpy computes the gains and covariances (:func:`_filter_recursion`, cached);
     the measurements then pass through the same update, ``x_n = F_n x_(n-1) +
-    K_n (z_n - H F_n x_(n-1))``, one small matrix product a sample for all axes at
-    once. Equal to :func:`_fp_forward` to rounding. It is what method ``"auto"`` runs
+    K_n (z_n - H F_n x_(n-1)) = A_n x_(n-1) + K_n z_n``, one small matrix product a
+    sample for all axes at once. Equal to :func:`_fp_forward` to rounding. It is what method ``"auto"`` runs
     where the steady-state path does not apply (burn-ins, irregular steps, glitches).
     """
     lo, hi = piece.lo, piece.hi
@@ -484,15 +498,16 @@ def _ex_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> Non
         rec = _filter_recursion(data, q, lo, hi, prev[1], False)
     usable = data.usable[lo:hi]
     z = data.z[lo:hi]  # (L, k, m)
-    xp = np.empty((L, k, d))
-    xf = np.empty((L, k * d))
-    F, gain = rec.F, rec.gain
-    for i, use in enumerate(usable.tolist()):
-        x = F[i] @ x
-        xp[i] = x.reshape(k, d)
-        if use:
-            x = x + gain[i] @ (z[i] - xp[i, :, :m]).reshape(-1)
-        xf[i] = x
+    # x_n = A_n x_(n-1) + K_n z_n (K_n = 0 where the update is skipped)
+    Kz = np.einsum("lij,lj->li", rec.gain, np.where(usable[:, None, None], z, 0.0).reshape(L, -1))
+    xf = np.empty((L + 1, k * d))  # row 0: the prior mean
+    xf[0] = x
+    A = rec.A
+    for i in range(L):
+        x = A[i] @ x + Kz[i]
+        xf[i + 1] = x
+    xp = np.einsum("lij,lj->li", rec.F, xf[:-1]).reshape(L, k, d)  # predictions
+    xf = xf[1:]
     out.xf[:, :, lo:hi] = xf.reshape(L, k, d).transpose(1, 2, 0)
     out.P_end[hi - 1] = rec.P_end
     nu = z - xp[:, :, :m]
@@ -507,7 +522,7 @@ def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     filterpy's ``rts_smoother`` on the filter's covariances (and zero means) gives the
     smoother gains and smoothed covariances (cached with the next piece's covariance);
     the filtered means then pass through the same recursion, ``x_s[i] = x[i] +
-    G_i (x_s[i+1] - F_(i+1) x[i])``. Equal to :func:`_fp_backward` to rounding.
+    G_i (x_s[i+1] - F_(i+1) x[i])``, one small matrix product a sample. Equal to :func:`_fp_backward` to rounding.
     """
     lo, hi = piece.lo, piece.hi
     k, d = data.k, data.d
@@ -527,13 +542,17 @@ def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         key = (b"rts", *rec.key, *(() if nxt is None else _key(F1, Q1, nxt[1])))
     hit = None if key is None else _RECURSIONS.get(key)
     if hit is None:
-        kf = KalmanFilter(dim_x=k * d, dim_z=k * data.m)
+        kf = _kalman_filter(k * d, k * data.m)
         _, Pss, G, _ = kf.rts_smoother(np.zeros((Ps.shape[0], k * d)), Ps, Fs=Fs, Qs=Qs)
         var = np.diagonal(Pss[:L], axis1=1, axis2=2).reshape(L, k, d)
-        hit = _remember(key, (G, var, _diagblocks(Pss[0], k)))
-    G, var, first_P = hit
+        GF = G[:-1] @ Fs[1:]  # x_s[i] = x[i] - G_i F_(i+1) x[i] + G_i x_s[i+1]
+        hit = _remember(key, (G[:-1], GF, var, _diagblocks(Pss[0], k)))
+    G, GF, var, first_P = hit
+    e = xs[:-1] - np.einsum("lij,lj->li", GF, xs[:-1])
+    x = xs[-1]
     for i in range(xs.shape[0] - 2, -1, -1):
-        xs[i] += G[i] @ (xs[i + 1] - Fs[i + 1] @ xs[i])
+        x = G[i] @ x + e[i]
+        xs[i] = x
     fw.xs[:, :, lo:hi] = xs[:L].reshape(L, k, d).transpose(1, 2, 0)
     fw.var_s[:, :, lo:hi] = var.transpose(1, 2, 0)
     return fw.xs[:, :, lo].copy(), first_P.copy()
