@@ -75,7 +75,8 @@ def trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 def core(t: np.ndarray, z: np.ndarray, method: str):
     """Trace preparation, filter and smoother, as :func:`smooth` runs them (noise given)."""
-    zc = (z - z[0])[:, :, None]
+    zt = (z - z[0]).T[:, None, :].copy()  # (k, m, n), centred: the layout smooth() builds
+    zc = zt.transpose(2, 0, 1)
     data = _Data(t, zc, 3, np.eye(1, 3), np.full((3, 1), NOISE_M**2), zc[0, :, :])
     q = np.full(3, Q)
     fw = _forward(data, q, method)

@@ -390,12 +390,15 @@ def smooth(
         _noise_std("velocity_noise_std", velocity_noise_std, t, vel, 3) if vel is not None else None
     )
     r_std = np.stack([s for s in (sp, sv) if s is not None], axis=1)  # (k, m)
-    z = np.stack(cols, axis=2)  # (n, k, m)
     first = int(np.flatnonzero(ok)[0])
-    ref = np.zeros((z.shape[1], z.shape[2]))
-    ref[:, 0] = z[first, :, 0]
-    zc = z - ref
-    data = _Data(t, zc, d, H, r_std**2, ref)
+    ref = np.zeros((cols[0].shape[1], len(cols)))
+    ref[:, 0] = cols[0][first]
+    # the centred measurements, stored axis-major and time-last (the layout the filters
+    # read; one array, no copy in _Data), seen as (n, k, m)
+    zt = np.empty((ref.shape[0], len(cols), n))
+    for c, col in enumerate(cols):
+        np.subtract(col.T, ref[:, c, None], out=zt[:, c])
+    data = _Data(t, zt.transpose(2, 0, 1), d, H, r_std**2, ref)
     glitches: dict[int, Glitch] = {}
 
     if method == "steady_state":

@@ -138,7 +138,8 @@ class _Data:
         self.dt[:1] = np.nan
         np.subtract(t[1:], t[:-1], out=self.dt[1:])
         self.z = z  # (n, k, m), centred
-        self.zt = np.ascontiguousarray(z.transpose(1, 2, 0))  # (k, m, n)
+        # (k, m, n): z's own memory when z is a view of that layout (as smooth() makes it)
+        self.zt = np.ascontiguousarray(z.transpose(1, 2, 0))
         self.k = z.shape[1]
         self.m = z.shape[2]
         self.d = d
@@ -251,8 +252,11 @@ class _Pass:
     # arrays are axis-major and time-last, so that each axis's signals are contiguous
     xf: NDArray  # (k, d, n) filtered mean
     zn: NDArray  # (k, m, n) innovations over their standard deviations (NaN: no update)
-    mahal: NDArray  # (k, n) normalised squared innovation per axis
-    logdet: NDArray  # (k, n) log det(2 pi S) per axis
+    # (k, n) normalised squared innovation per axis; None with one measured quantity,
+    # where it is zn squared (not stored: a trace-long array less to fill)
+    mahal: NDArray | None
+    # log det(2 pi S) per axis, piece by piece: (lo, hi, (k, 1) constant or (k, hi - lo))
+    logdet: list = field(default_factory=list)
     P_end: dict = field(default_factory=dict)  # last index of a piece -> (k, d, d) covariance
     pieces: list = field(default_factory=list)
     xs: NDArray | None = None  # (k, d, n) smoothed mean
@@ -323,16 +327,15 @@ def _innovation_terms(nu: NDArray, S: NDArray, out: _Pass, lo: int, hi: int) -> 
     sd = np.sqrt(np.diagonal(S, axis1=-2, axis2=-1))  # (k, m) or (k, n, m)
     zn = out.zn[:, :, lo:hi]
     np.divide(nu, sd[:, :, None] if const else sd.transpose(0, 2, 1), out=zn)
-    if nu.shape[1] == 1:
+    if nu.shape[1] == 1:  # the squared zn are the Mahalanobis terms
         s00 = S[:, 0, 0, None] if const else S[:, :, 0, 0]
-        np.square(zn[:, 0], out=out.mahal[:, lo:hi])
-        out.logdet[:, lo:hi] = np.log(2.0 * np.pi * s00)
+        out.logdet.append((lo, hi, np.log(2.0 * np.pi * s00)))
     else:
         Sinv = np.linalg.inv(S)
         sub = "kin,kij,kjn->kn" if const else "kin,knij,kjn->kn"
         out.mahal[:, lo:hi] = np.einsum(sub, nu, Sinv, nu)
         logdet = np.linalg.slogdet(2.0 * np.pi * S)[1]
-        out.logdet[:, lo:hi] = logdet[:, None] if const else logdet
+        out.logdet.append((lo, hi, logdet[:, None] if const else logdet))
 
 
 def _rdiag(data: _Data) -> NDArray:

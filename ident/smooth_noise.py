@@ -181,11 +181,21 @@ def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | f
 
 
 def _loglik(data: _Data, fw: _Pass, cap: float | None) -> NDArray:
-    mahal, logdet = fw.mahal, fw.logdet
-    if cap is not None:
-        mahal = np.minimum(mahal, cap)
+    """Log-likelihood of each axis: its counted samples' innovations, (k,)."""
     use = _counted(data)
-    return -0.5 * np.sum((mahal + logdet)[:, use], axis=1)
+    if fw.mahal is None:  # one measured quantity: the squared normalised innovations
+        mahal = np.square(fw.zn[:, 0, use])
+    else:
+        mahal = fw.mahal[:, use]
+    if cap is not None:
+        np.minimum(mahal, cap, out=mahal)
+    total = np.sum(mahal, axis=1)
+    for lo, hi, logdet in fw.logdet:
+        u = use[lo:hi]
+        total += (
+            logdet[:, 0] * np.count_nonzero(u) if logdet.shape[1] == 1 else logdet[:, u].sum(axis=1)
+        )
+    return -0.5 * total
 
 
 def _bandwidth_to_q(data: _Data, log10_b: NDArray) -> NDArray:

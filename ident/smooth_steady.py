@@ -424,8 +424,7 @@ def _forward(
         xf=np.empty((k, d, n)),
         # every sample belongs to one piece, which writes these
         zn=np.empty((k, m, n)),
-        mahal=np.empty((k, n)),
-        logdet=np.empty((k, n)),
+        mahal=np.empty((k, n)) if m > 1 else None,
         pieces=pieces,
     )
     for piece in pieces:
