@@ -25,7 +25,7 @@ density, m^2/s^5. Everything here is internal to the smoother.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -398,17 +398,29 @@ class _Recursion:
 
 #: Recursions by their inputs (the filter's, and the smoother's with the next piece's
 #: covariance): a pattern of steps and noises seen again costs no filterpy run.
-_RECURSIONS: dict[tuple[bytes, ...], object] = {}
-_RECURSIONS_MAX = 256
+_RECURSIONS: dict[tuple[bytes, ...], tuple[object, int]] = {}
+#: bytes the cache may hold (the oldest entries go first)
+_RECURSIONS_BYTES = 16 * 2**20
 #: pieces longer than this are not kept (their covariances take memory, k d squared a sample)
 _RECURSION_KEEP = 4096
 
 
+def _recalled(key: tuple[bytes, ...] | None):
+    hit = None if key is None else _RECURSIONS.get(key)
+    return None if hit is None else hit[0]
+
+
 def _remember(key: tuple[bytes, ...] | None, value):
     if key is not None:
-        if len(_RECURSIONS) >= _RECURSIONS_MAX:
-            del _RECURSIONS[next(iter(_RECURSIONS))]  # the oldest
-        _RECURSIONS[key] = value
+        if isinstance(value, _Recursion):
+            arrays = [getattr(value, f.name) for f in fields(value)]
+        else:
+            arrays = value
+        size = sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+        held = sum(s for _, s in _RECURSIONS.values())
+        while _RECURSIONS and held + size > _RECURSIONS_BYTES:
+            held -= _RECURSIONS.pop(next(iter(_RECURSIONS)))[1]  # the oldest
+        _RECURSIONS[key] = (value, size)
     return value
 
 
@@ -443,7 +455,7 @@ def _filter_recursion(
     key = None
     if hi - lo <= _RECURSION_KEEP:
         key = _key(np.array([d, m, k, fresh]), F[:, 0], Q, usable, data.r_var, P0)
-        hit = _RECURSIONS.get(key)
+        hit = _recalled(key)
         if hit is not None:
             return hit
     Fbig, Qbig = _blockdiag(F), _blockdiag(Q)
@@ -543,7 +555,7 @@ def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     key = None
     if rec.key is not None:
         key = (b"rts", *rec.key, *(() if nxt is None else _key(F1, Q1, nxt[1])))
-    hit = None if key is None else _RECURSIONS.get(key)
+    hit = _recalled(key)
     if hit is None:
         kf = _kalman_filter(k * d, k * data.m)
         _, Pss, G, _ = kf.rts_smoother(np.zeros((Ps.shape[0], k * d)), Ps, Fs=Fs, Qs=Qs)
