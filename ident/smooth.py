@@ -39,7 +39,10 @@ looks at.
 Noise is estimated, not tuned. The measurement variance ``R`` comes from a robust
 estimate over high-order divided differences (:func:`estimate_noise`); the process
 noise ``q`` maximises the filter's log-likelihood given ``R``, per axis (a log-spaced
-grid over the filter's bandwidth, then parabolic refinement).
+grid over the filter's bandwidth, then parabolic refinement). Methods ``"auto"`` and
+``"steady_state"`` score each bandwidth by the steady-state filter's innovations (an
+all-pole filter of the measurements' d-th differences, one
+:func:`scipy.signal.lfilter` call per bandwidth); ``"filterpy"`` by filterpy runs.
 
 Regularly sampled stretches take a steady-state fast path: the Riccati equation is
 solved once (by structured doubling, which agrees with
@@ -47,8 +50,13 @@ solved once (by structured doubling, which agrees with
 and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
 (:func:`scipy.signal.lfilter`). Stretches of irregular steps, missing samples and
 glitches, and a burn-in at the start of each regular stretch (until the filter's
-covariance has converged), go through filterpy; the pieces are chained state to
-state, so the result is the filterpy result to rounding.
+covariance has converged), go through the exact filter and smoother: filterpy
+computes their gains and covariances (which depend on the steps, the samples used and
+the noises, not on the measurements; cached), and the measurements of all axes pass
+through the resulting linear recursion (:func:`ident.smooth_kalman._ex_forward`,
+tested equal to filterpy to rounding); the pieces are chained state to state, so the
+result is the filterpy result to rounding. ``method="filterpy"`` runs filterpy itself
+over the whole trace (the reference).
 """
 
 from __future__ import annotations
@@ -122,8 +130,10 @@ class Smoothed:
     glitches : tuple of Glitch
         In sample order.
     method : str
-        ``"filterpy"``, ``"steady_state"``, or ``"mixed"`` (regular stretches on the
-        steady-state path, the rest through filterpy).
+        ``"filterpy"``, ``"steady_state"``, ``"mixed"`` (regular stretches on the
+        steady-state path, the rest through the exact filter, with filterpy's gains)
+        or ``"exact"`` (no stretch long and regular enough for the
+        steady-state path: all of it through the exact filter).
     measured : str
         ``"position"``, ``"velocity"`` or ``"position+velocity"``.
     """
@@ -290,9 +300,10 @@ def smooth(
         whole trace, which must be regularly sampled (missing samples are
         interpolated; the first and last few filter time constants are
         approximate). ``"auto"`` (default): the steady-state path for regular
-        stretches (after a burn-in, through filterpy, until the filter's covariance
-        has converged; at least a couple of hundred samples beyond it), chained state
-        to state to filterpy for the rest: equal to ``"filterpy"`` to rounding.
+        stretches (after a burn-in, through the exact filter, until the filter's covariance
+        has converged; a few dozen samples beyond it), chained state to state to the
+        exact filter (filterpy's gains applied to the data) for the rest:
+        equal to ``"filterpy"`` to rounding.
     position_noise_std, velocity_noise_std : float or array_like, shape (k,), optional
         Known measurement noise, m and m/s; by default estimated with
         :func:`estimate_noise` (orders 4 and 3).
@@ -379,12 +390,15 @@ def smooth(
         _noise_std("velocity_noise_std", velocity_noise_std, t, vel, 3) if vel is not None else None
     )
     r_std = np.stack([s for s in (sp, sv) if s is not None], axis=1)  # (k, m)
-    z = np.stack(cols, axis=2)  # (n, k, m)
     first = int(np.flatnonzero(ok)[0])
-    ref = np.zeros((z.shape[1], z.shape[2]))
-    ref[:, 0] = z[first, :, 0]
-    zc = z - ref
-    data = _Data(t, zc, d, H, r_std**2, ref)
+    ref = np.zeros((cols[0].shape[1], len(cols)))
+    ref[:, 0] = cols[0][first]
+    # the centred measurements, stored axis-major and time-last (the layout the filters
+    # read; one array, no copy in _Data), seen as (n, k, m)
+    zt = np.empty((ref.shape[0], len(cols), n))
+    for c, col in enumerate(cols):
+        np.subtract(col.T, ref[:, c, None], out=zt[:, c])
+    data = _Data(t, zt.transpose(2, 0, 1), d, H, r_std**2, ref)
     glitches: dict[int, Glitch] = {}
 
     if method == "steady_state":
@@ -396,25 +410,32 @@ def smooth(
                 f"{data.dt[i]:.6g} s, the median step {data.dt0:.6g} s; use method='auto'"
             )
 
+    fw = None  # the glitch search's last forward pass, when still the filter of the data
     if process_noise is not None:
         q = np.broadcast_to(np.asarray(process_noise, dtype=float), (data.k,)).copy()
         if not np.all(np.isfinite(q) & (q > 0)):
             raise InvalidDataError(f"process_noise must be finite and > 0, got {process_noise!r}")
         if detect_glitches:
-            _detect(data, q, method, glitches)
+            fw = _detect(data, q, method, glitches)
     else:
         q = _search_q(data, method)
         if detect_glitches:
-            _detect(data, q, method, glitches)
+            fw = _detect(data, q, method, glitches)
             if glitches:
                 q = _search_q(data, method)
-                _detect(data, q, method, glitches)
+                fw = _detect(data, q, method, glitches)
 
-    fw = _forward(data, q, method)
+    if fw is None:
+        fw = _forward(data, q, method)
     _backward(data, q, fw)
     loglik = float(np.sum(_loglik(data, fw, None)))
     kinds = {p.kind for p in fw.pieces}
-    used = "mixed" if len(kinds) == 2 else ("filterpy" if "filterpy" in kinds else "steady_state")
+    if kinds == {"steady"}:
+        used = "steady_state"
+    elif "steady" in kinds:
+        used = "mixed"
+    else:
+        used = kinds.pop()  # "filterpy" or "exact"
 
     xs, sd = fw.xs, np.sqrt(np.maximum(fw.var_s, 0.0))  # (k, d, n)
     xs[:, : (data.m if d == 3 else 1), :] += ref[:, : (data.m if d == 3 else 1), None]

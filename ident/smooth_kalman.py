@@ -1,8 +1,9 @@
 """The smoother's model, its data and the filterpy path (the pipeline's smooth stage, part 1).
 
 :mod:`ident.smooth` chains four parts: this one (the white-noise-jerk model, the
-trace prepared for filtering, and the Kalman filter and RTS smoother run by filterpy
-over any stretch, regular or not), :mod:`ident.smooth_steady` (the steady-state path
+trace prepared for filtering, and the Kalman filter and RTS smoother over any
+stretch, regular or not: filterpy's run on the data, and, which method ``"auto"``
+uses, filterpy's gains applied to the data), :mod:`ident.smooth_steady` (the steady-state path
 for regular stretches, chained state to state to this one), :mod:`ident.smooth_noise`
 (measurement and process noise from the data) and :mod:`ident.smooth_glitches` (the
 innovation test). filterpy is imported here only.
@@ -23,7 +24,8 @@ density, m^2/s^5. Everything here is internal to the smoother.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -113,6 +115,19 @@ def _median(x: NDArray) -> float:
     return float(0.5 * (part[h - 1] + part[h]))
 
 
+def _quantile99(x: NDArray) -> NDArray:
+    """``np.quantile(x, 0.99, axis=0)`` (linear method, no NaN) by one partition."""
+    n = x.shape[0]
+    v = 0.99 * (n - 1)
+    lo = math.floor(v)
+    hi = min(lo + 1, n - 1)
+    g = v - lo
+    part = np.partition(x, (lo, hi) if hi != lo else lo, axis=0)
+    a, b = part[lo], part[hi]
+    diff = b - a  # numpy's lerp, term for term
+    return b - diff * (1.0 - g) if g >= 0.5 else a + diff * g
+
+
 class _Data:
     """One trace prepared for filtering (internal; mutable glitch bookkeeping)."""
 
@@ -123,7 +138,8 @@ class _Data:
         self.dt[:1] = np.nan
         np.subtract(t[1:], t[:-1], out=self.dt[1:])
         self.z = z  # (n, k, m), centred
-        self.zt = np.ascontiguousarray(z.transpose(1, 2, 0))  # (k, m, n)
+        # (k, m, n): z's own memory when z is a view of that layout (as smooth() makes it)
+        self.zt = np.ascontiguousarray(z.transpose(1, 2, 0))
         self.k = z.shape[1]
         self.m = z.shape[2]
         self.d = d
@@ -140,6 +156,8 @@ class _Data:
         self.reset: set[int] = set()  # jumps that re-open the whole state
         self.cleared: set[int] = set()  # large innovations explained by a command change
         self._diffuse: NDArray | None = None
+        # (q, r) of an axis -> its steady predicted covariance, where already known
+        self.steady_hint: dict[tuple[float, ...], NDArray] = {}
 
     @property
     def usable(self) -> NDArray:
@@ -170,7 +188,7 @@ class _Data:
         def big(x: NDArray) -> NDArray:  # per-axis robust size of x (rows, k)
             if x.shape[0] == 0:
                 return np.ones(k)
-            return 10.0 * np.quantile(np.abs(x), 0.99, axis=0) + 1e-9
+            return 10.0 * _quantile99(np.abs(x)) + 1e-9
 
         def rows(lag: int) -> tuple[NDArray, NDArray]:  # sample indices, lag ahead
             j = np.arange(0, max(o.size - lag, 0), step)
@@ -234,8 +252,11 @@ class _Pass:
     # arrays are axis-major and time-last, so that each axis's signals are contiguous
     xf: NDArray  # (k, d, n) filtered mean
     zn: NDArray  # (k, m, n) innovations over their standard deviations (NaN: no update)
-    mahal: NDArray  # (k, n) normalised squared innovation per axis
-    logdet: NDArray  # (k, n) log det(2 pi S) per axis
+    # (k, n) normalised squared innovation per axis; None with one measured quantity,
+    # where it is zn squared (not stored: a trace-long array less to fill)
+    mahal: NDArray | None
+    # log det(2 pi S) per axis, piece by piece: (lo, hi, (k, 1) constant or (k, hi - lo))
+    logdet: list = field(default_factory=list)
     P_end: dict = field(default_factory=dict)  # last index of a piece -> (k, d, d) covariance
     pieces: list = field(default_factory=list)
     xs: NDArray | None = None  # (k, d, n) smoothed mean
@@ -306,16 +327,15 @@ def _innovation_terms(nu: NDArray, S: NDArray, out: _Pass, lo: int, hi: int) -> 
     sd = np.sqrt(np.diagonal(S, axis1=-2, axis2=-1))  # (k, m) or (k, n, m)
     zn = out.zn[:, :, lo:hi]
     np.divide(nu, sd[:, :, None] if const else sd.transpose(0, 2, 1), out=zn)
-    if nu.shape[1] == 1:
+    if nu.shape[1] == 1:  # the squared zn are the Mahalanobis terms
         s00 = S[:, 0, 0, None] if const else S[:, :, 0, 0]
-        np.square(zn[:, 0], out=out.mahal[:, lo:hi])
-        out.logdet[:, lo:hi] = np.log(2.0 * np.pi * s00)
+        out.logdet.append((lo, hi, np.log(2.0 * np.pi * s00)))
     else:
         Sinv = np.linalg.inv(S)
         sub = "kin,kij,kjn->kn" if const else "kin,knij,kjn->kn"
         out.mahal[:, lo:hi] = np.einsum(sub, nu, Sinv, nu)
         logdet = np.linalg.slogdet(2.0 * np.pi * S)[1]
-        out.logdet[:, lo:hi] = logdet[:, None] if const else logdet
+        out.logdet.append((lo, hi, logdet[:, None] if const else logdet))
 
 
 def _rdiag(data: _Data) -> NDArray:
@@ -352,3 +372,202 @@ def _counted(data: _Data) -> NDArray:
     for i in data.inflate:
         use[i] = False
     return use
+
+
+# --------------------------------------------------------------------------- exact, gains reused
+
+
+@dataclass(frozen=True, slots=True)
+class _Recursion:
+    """filterpy's covariance recursion over one piece, all axes (block-diagonal state).
+
+    What a Kalman filter computes without looking at the measurements: it depends on
+    the steps, which samples are used, the noises and the prior covariance only.
+    Shapes with ``L`` samples, ``D = k d`` states and ``M = k m`` measurements.
+    """
+
+    key: tuple[bytes, ...] | None  # what it was computed from (None: too long to keep)
+    F: NDArray  # (L, D, D) transitions into each sample
+    Q: NDArray  # (L, D, D) their process noise
+    gain: NDArray  # (L, D, M) Kalman gains (zero where the update is skipped)
+    A: NDArray  # (L, D, D) ``(I - K H) F``: the filtered mean is ``A x + K z``
+    P_post: NDArray  # (L, D, D) filtered covariances
+    S: NDArray  # (k, L, m, m) innovation covariances per axis, ``H P_prior H' + R``
+    P_end: NDArray  # (k, d, d) filtered covariance at the last sample, per axis
+
+
+#: Recursions by their inputs (the filter's, and the smoother's with the next piece's
+#: covariance): a pattern of steps and noises seen again costs no filterpy run.
+_RECURSIONS: dict[tuple[bytes, ...], tuple[object, int]] = {}
+#: bytes the cache may hold (the oldest entries go first)
+_RECURSIONS_BYTES = 16 * 2**20
+#: pieces longer than this are not kept (their covariances take memory, k d squared a sample)
+_RECURSION_KEEP = 4096
+
+
+def _recalled(key: tuple[bytes, ...] | None):
+    hit = None if key is None else _RECURSIONS.get(key)
+    return None if hit is None else hit[0]
+
+
+def _remember(key: tuple[bytes, ...] | None, value):
+    if key is not None:
+        if isinstance(value, _Recursion):
+            arrays = [getattr(value, f.name) for f in fields(value)]
+        else:
+            arrays = value
+        size = sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+        held = sum(s for _, s in _RECURSIONS.values())
+        while _RECURSIONS and held + size > _RECURSIONS_BYTES:
+            held -= _RECURSIONS.pop(next(iter(_RECURSIONS)))[1]  # the oldest
+        _RECURSIONS[key] = (value, size)
+    return value
+
+
+def _kalman_filter(D: int, M: int) -> KalmanFilter:
+    """A filterpy ``KalmanFilter`` of these sizes (one made per size, then reused)."""
+    kf = _FILTERS.get((D, M))
+    if kf is None:
+        kf = _FILTERS[(D, M)] = KalmanFilter(dim_x=D, dim_z=M)
+    return kf
+
+
+_FILTERS: dict[tuple[int, int], KalmanFilter] = {}
+
+
+def _key(*parts) -> tuple[bytes, ...]:
+    return tuple(np.ascontiguousarray(p).tobytes() for p in parts)
+
+
+def _filter_recursion(
+    data: _Data, q: NDArray, lo: int, hi: int, P0: NDArray, fresh: bool
+) -> _Recursion:
+    """filterpy's ``KalmanFilter`` over samples ``lo..hi-1``: its gains and covariances.
+
+    ``P0`` (k, d, d) is the prior covariance (``fresh``: the diffuse prior, and the
+    first step only updates it). filterpy's ``predict`` and ``update`` run on zero
+    measurements (the covariances and gains do not depend on their values); cached by
+    the steps, the samples used, the noises and ``P0``.
+    """
+    k, d, m = data.k, data.d, data.m
+    usable = data.usable[lo:hi]
+    F, Q = _step_matrices(data, q, lo, hi, fresh)
+    key = None
+    if hi - lo <= _RECURSION_KEEP:
+        key = _key(np.array([d, m, k, fresh]), F[:, 0], Q, usable, data.r_var, P0)
+        hit = _recalled(key)
+        if hit is not None:
+            return hit
+    Fbig, Qbig = _blockdiag(F), _blockdiag(Q)
+    L, D, M = hi - lo, k * d, k * m
+    kf = _kalman_filter(D, M)
+    kf.x = np.zeros(D)
+    kf.P = _blockdiag(P0)
+    kf.H = _blockdiag(np.broadcast_to(data.H, (k, m, d)))
+    kf.R = np.diag(data.r_var.reshape(-1))
+    gain = np.zeros((L, D, M))
+    P_prior = np.empty((L, D, D))
+    P_post = np.empty((L, D, D))
+    zero = np.zeros(M)
+    for i, use in enumerate(usable.tolist()):
+        kf.predict(F=Fbig[i], Q=Qbig[i])
+        P_prior[i] = kf.P
+        kf.update(zero if use else None)
+        if use:
+            gain[i] = kf.K
+        P_post[i] = kf.P
+    # H picks each axis's first m state components
+    Pp = P_prior.reshape(L, k, d, k, d)[:, np.arange(k), :m, np.arange(k), :m]  # (k, L, m, m)
+    hidx = (np.arange(k)[:, None] * d + np.arange(m)).reshape(-1)  # H F: these rows of F
+    rec = _Recursion(
+        key=key,
+        F=Fbig,
+        Q=Qbig,
+        gain=gain,
+        A=Fbig - gain @ Fbig[:, hidx, :],
+        P_post=P_post,
+        S=Pp + _rdiag(data)[:, None],
+        P_end=_diagblocks(P_post[-1], k),
+    )
+    return _remember(key, rec)
+
+
+def _ex_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> None:
+    """The Kalman filter of :func:`_fp_forward` with filterpy's gains applied to the data.
+
+    filterpy computes the gains and covariances (:func:`_filter_recursion`, cached);
+    the measurements then pass through the same update, ``x_n = F_n x_(n-1) +
+    K_n (z_n - H F_n x_(n-1)) = A_n x_(n-1) + K_n z_n``, one small matrix product a
+    sample for all axes at once. Equal to :func:`_fp_forward` to rounding. It is what method ``"auto"`` runs
+    where the steady-state path does not apply (burn-ins, irregular steps, glitches).
+    """
+    lo, hi = piece.lo, piece.hi
+    k, d, m = data.k, data.d, data.m
+    L = hi - lo
+    if prev is None:
+        x = data.first_state(lo).reshape(-1)
+        P0 = data.diffuse[:, :, None] * np.eye(d)
+        rec = _filter_recursion(data, q, lo, hi, P0, True)
+    else:
+        x = prev[0].reshape(-1)
+        rec = _filter_recursion(data, q, lo, hi, prev[1], False)
+    usable = data.usable[lo:hi]
+    z = data.z[lo:hi]  # (L, k, m)
+    # x_n = A_n x_(n-1) + K_n z_n (K_n = 0 where the update is skipped)
+    Kz = np.einsum("lij,lj->li", rec.gain, np.where(usable[:, None, None], z, 0.0).reshape(L, -1))
+    xf = np.empty((L + 1, k * d))  # row 0: the prior mean
+    xf[0] = x
+    A = rec.A
+    for i in range(L):
+        x = A[i] @ x + Kz[i]
+        xf[i + 1] = x
+    xp = np.einsum("lij,lj->li", rec.F, xf[:-1]).reshape(L, k, d)  # predictions
+    xf = xf[1:]
+    out.xf[:, :, lo:hi] = xf.reshape(L, k, d).transpose(1, 2, 0)
+    out.P_end[hi - 1] = rec.P_end
+    nu = z - xp[:, :, :m]
+    nu[~usable] = np.nan
+    _innovation_terms(nu.transpose(1, 2, 0), rec.S, out, lo, hi)
+    piece.store = {"rec": rec, "xf": xf}
+
+
+def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
+    """The RTS smoother of :func:`_fp_backward` with filterpy's smoother gains.
+
+    filterpy's ``rts_smoother`` on the filter's covariances (and zero means) gives the
+    smoother gains and smoothed covariances (cached with the next piece's covariance);
+    the filtered means then pass through the same recursion, ``x_s[i] = x[i] +
+    G_i (x_s[i+1] - F_(i+1) x[i])``, one small matrix product a sample. Equal to :func:`_fp_backward` to rounding.
+    """
+    lo, hi = piece.lo, piece.hi
+    k, d = data.k, data.d
+    L = hi - lo
+    rec: _Recursion = piece.store["rec"]
+    xs = piece.store["xf"].copy()  # (L, D)
+    Fs, Qs, Ps = rec.F, rec.Q, rec.P_post
+    if nxt is not None:
+        F1, Q1 = _step_matrices(data, q, hi, hi + 1, False)
+        F1, Q1 = _blockdiag(F1)[0], _blockdiag(Q1)[0]
+        Fs = np.concatenate([Fs, F1[None]])
+        Qs = np.concatenate([Qs, Q1[None]])
+        Ps = np.concatenate([Ps, _blockdiag(nxt[1])[None]])
+        xs = np.vstack([xs, nxt[0].reshape(1, -1)])
+    key = None
+    if rec.key is not None:
+        key = (b"rts", *rec.key, *(() if nxt is None else _key(F1, Q1, nxt[1])))
+    hit = _recalled(key)
+    if hit is None:
+        kf = _kalman_filter(k * d, k * data.m)
+        _, Pss, G, _ = kf.rts_smoother(np.zeros((Ps.shape[0], k * d)), Ps, Fs=Fs, Qs=Qs)
+        var = np.diagonal(Pss[:L], axis1=1, axis2=2).reshape(L, k, d)
+        GF = G[:-1] @ Fs[1:]  # x_s[i] = x[i] - G_i F_(i+1) x[i] + G_i x_s[i+1]
+        hit = _remember(key, (G[:-1], GF, var, _diagblocks(Pss[0], k)))
+    G, GF, var, first_P = hit
+    e = xs[:-1] - np.einsum("lij,lj->li", GF, xs[:-1])
+    x = xs[-1]
+    for i in range(xs.shape[0] - 2, -1, -1):
+        x = G[i] @ x + e[i]
+        xs[i] = x
+    fw.xs[:, :, lo:hi] = xs[:L].reshape(L, k, d).transpose(1, 2, 0)
+    fw.var_s[:, :, lo:hi] = var.transpose(1, 2, 0)
+    return fw.xs[:, :, lo].copy(), first_P.copy()

@@ -3,7 +3,10 @@
 The measurement variance ``R`` comes from a robust estimate over high-order divided
 differences (:func:`estimate_noise`); the process noise ``q`` maximises the filter's
 log-likelihood (innovations form) given ``R``, per axis: a log-spaced grid over the
-filter's bandwidth, then parabolic refinement (:func:`_search_q`).
+filter's bandwidth, then parabolic refinement (:func:`_search_q`). On regularly
+sampled data the likelihood is the steady-state filter's (:func:`_steady_scores`:
+one all-pole filter per bandwidth over the d-th differences); otherwise, and for
+method ``"filterpy"``, the exact filter's.
 """
 
 from __future__ import annotations
@@ -23,8 +26,13 @@ from ident.smooth_kalman import (
     _rdiag,
     _transition,
 )
-from ident.smooth_steady import _STEADY_MIN, _forward
-from ident.stats import noise_floor, robust_scale
+from ident.smooth_steady import (
+    _allpole,
+    _forward,
+    _steady_covariance,
+    _unit_steady,
+)
+from ident.stats import MAD_TO_SIGMA, noise_floor, robust_scale
 
 __all__ = ["estimate_noise"]
 
@@ -44,6 +52,9 @@ _SEARCH_LONG_WINDOW = 10_000
 # ... and the search's steady-state stretches start after at most this burn-in (the
 # likelihood of slow filters is then a close approximation)
 _SEARCH_BURN = 100
+# ... and a trace shorter than this (plus the state's size) is searched in one batched
+# pass over the samples (_batch_loglik), all process noises at once
+_BATCH_BELOW = 200
 
 
 # E[r^2 | |r| < c] / sigma^2 for a standard normal r: undoes the trimming's shrinkage
@@ -80,6 +91,20 @@ def _robust_std(r: NDArray) -> float:
             break
         kept = r[np.abs(r) < _TRIM_C * s]
         s = math.sqrt(float(np.mean(kept**2)) / _TRIM_CORR)
+    return s
+
+
+def _robust_std_columns(r: NDArray) -> NDArray:
+    """:func:`_robust_std` of each column of a finite ``r`` (m, k), all at once."""
+    s = MAD_TO_SIGMA * np.median(np.abs(r), axis=0)
+    r2 = r * r
+    for _ in range(2):
+        live = s > 0.0
+        if not live.any():
+            break
+        kept = np.abs(r) < _TRIM_C * s
+        mean = np.sum(np.where(kept, r2, 0.0), axis=0) / np.maximum(np.sum(kept, axis=0), 1)
+        s = np.where(live, np.sqrt(mean / _TRIM_CORR), s)
     return s
 
 
@@ -140,6 +165,9 @@ def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | f
         )
     _check_time(t)
     out = np.empty(z2.shape[1])
+    if z2.shape[0] >= order + 2 and np.isfinite(z2).all():  # every axis at once
+        out[:] = _robust_std_columns(_difference_residuals(t, z2, order))
+        return float(out[0]) if one_d else out
     for a in range(z2.shape[1]):
         keep = np.isfinite(z2[:, a])
         if keep.sum() < order + 2:
@@ -153,11 +181,21 @@ def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | f
 
 
 def _loglik(data: _Data, fw: _Pass, cap: float | None) -> NDArray:
-    mahal, logdet = fw.mahal, fw.logdet
-    if cap is not None:
-        mahal = np.minimum(mahal, cap)
+    """Log-likelihood of each axis: its counted samples' innovations, (k,)."""
     use = _counted(data)
-    return -0.5 * np.sum((mahal + logdet)[:, use], axis=1)
+    if fw.mahal is None:  # one measured quantity: the squared normalised innovations
+        mahal = np.square(fw.zn[:, 0, use])
+    else:
+        mahal = fw.mahal[:, use]
+    if cap is not None:
+        np.minimum(mahal, cap, out=mahal)
+    total = np.sum(mahal, axis=1)
+    for lo, hi, logdet in fw.logdet:
+        u = use[lo:hi]
+        total += (
+            logdet[:, 0] * np.count_nonzero(u) if logdet.shape[1] == 1 else logdet[:, u].sum(axis=1)
+        )
+    return -0.5 * total
 
 
 def _bandwidth_to_q(data: _Data, log10_b: NDArray) -> NDArray:
@@ -197,6 +235,7 @@ def _window(data: _Data, lo: int, hi: int) -> _Data:
     w.inflate = {i - lo: v for i, v in data.inflate.items() if lo < i < hi}
     w.reset = {i - lo for i in data.reset if lo < i < hi}
     w.cleared = set()
+    w.steady_hint = {}
     w.diffuse = data.diffuse
     return w
 
@@ -249,15 +288,73 @@ def _batch_loglik(data: _Data, q: NDArray, cap: float) -> NDArray:
     return total
 
 
+def _steady_runs(data: _Data) -> list[NDArray] | None:
+    """The d-th differences of the measurements over runs a steady filter can take.
+
+    A run is a stretch of usable samples joined by regular steps and not re-opened by
+    a jump; each gives ``np.diff(z, d)``, shape (k, length - d). None when these
+    leave out more than half of the samples (an irregular trace), or for more than
+    one measured quantity.
+    """
+    if data.m != 1:
+        return None
+    d, use = data.d, data.usable
+    joined = use & np.r_[False, use[:-1]] & data.regular
+    for i in (*data.inflate, *data.reset):
+        if 0 <= i < data.n:
+            joined[i] = False
+    starts = np.flatnonzero(use & ~joined)
+    ends = np.r_[starts[1:], data.n]
+    runs, counted = [], 0
+    z = data.zt[:, 0, :]  # (k, n)
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        # a run ends at the first sample not joined to its predecessor
+        stop = a + 1 + int(np.argmin(np.r_[joined[a + 1 : b], False]))
+        if stop - a > d:
+            runs.append(np.diff(z[:, a:stop], d, axis=1))
+            counted += stop - a - d
+    if counted == 0 or counted < 0.5 * (int(use.sum()) - d):
+        return None
+    return runs
+
+
+def _steady_scores(data: _Data, runs: list[NDArray], rows: list[NDArray], cap: float) -> list:
+    """Capped log-likelihoods (k,) of the steady filter at each row of bandwidths.
+
+    The steady filter's innovations of a scalar measurement are the all-pole filter
+    ``1 / det(I - A z^-1)`` of the measurements' d-th differences (its innovation
+    transfer function is ``det(zI - F) / det(zI - A)``, and ``det(zI - F) = (z - 1)^d``),
+    started as if the first ``d`` samples of each run had been predicted exactly:
+    one :func:`scipy.signal.lfilter` call per bandwidth over all axes and samples.
+    """
+    k, d = data.k, data.d
+    flat = np.concatenate(rows)  # (rows x axes): row-major
+    uniq, inverse = np.unique(flat, return_inverse=True)
+    den, s_unit = _unit_steady(d, uniq)
+    S = np.tile(data.r_var[:, 0], len(rows)) * s_unit[inverse]
+    total = np.zeros(flat.size)
+    groups = [np.flatnonzero(inverse == u) for u in range(uniq.size)]
+    for w in runs:
+        nu = np.empty((flat.size, w.shape[1]))
+        for u, sel in enumerate(groups):
+            nu[sel] = _allpole(den[u], w[sel % k])
+        mahal = np.minimum(nu * nu / S[:, None], cap)
+        total -= 0.5 * (np.sum(mahal, axis=1) + w.shape[1] * np.log(2.0 * np.pi * S))
+    return list(total.reshape(len(rows), k))
+
+
 def _search_q(data: _Data, method: str) -> NDArray:
     """Per-axis process noise maximising the (capped) log-likelihood."""
-    views = _search_views(data)
     k = data.k
-    # method auto on a trace too short for a steady stretch: filterpy over all of it,
-    # which _batch_loglik runs for many process noises at once
-    batched = method == "auto" and all(v.n < v.d + 1 + _STEADY_MIN for v in views)
+    runs = _steady_runs(data) if method != "filterpy" else None
+    views = _search_views(data) if runs is None else []
+    # method auto on a short trace the steady-state search cannot take (irregular): the
+    # exact filter over all of it, which _batch_loglik runs for many process noises at once
+    batched = method == "auto" and all(v.n < v.d + 1 + _BATCH_BELOW for v in views)
 
     def scores(rows: list[NDArray]) -> list[NDArray]:
+        if runs is not None:
+            return _steady_scores(data, runs, rows, _SEARCH_CAP)
         qs = np.array([_bandwidth_to_q(data, r) for r in rows])  # (g, k)
         if batched:
             total = sum(_batch_loglik(v, qs, _SEARCH_CAP) for v in views)
@@ -281,26 +378,31 @@ def _search_q(data: _Data, method: str) -> NDArray:
     # then parabolic steps through the best point and its nearest evaluated neighbours
     for _ in range(_PARABOLA_STEPS):
         X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)  # (e, k)
-        new = np.empty(k)
-        for a in range(k):
-            order = np.argsort(X[:, a])
-            x, y = X[order, a], Y[order, a]
-            j = int(np.argmax(y))
-            if j == 0 or j == x.size - 1:  # at a bound of the search: stay there
-                new[a] = x[j]
-                continue
-            x0, x1, x2 = x[j - 1 : j + 2]
-            y0, y1, y2 = y[j - 1 : j + 2]
+        order = np.argsort(X, axis=0, kind="stable")
+        x, y = np.take_along_axis(X, order, 0), np.take_along_axis(Y, order, 0)
+        j = np.argmax(y, axis=0)
+        inner = (j > 0) & (j < x.shape[0] - 1)  # at a bound of the search: stay there
+        jj = np.clip(j, 1, x.shape[0] - 2)
+        cols = np.arange(k)
+        x0, x1, x2 = x[jj - 1, cols], x[jj, cols], x[jj + 1, cols]
+        y0, y1, y2 = y[jj - 1, cols], y[jj, cols], y[jj + 1, cols]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
-            if not np.isfinite(den) or den == 0.0:
-                new[a] = x1
-                continue
             num = (x1 - x0) ** 2 * (y1 - y2) - (x1 - x2) ** 2 * (y1 - y0)
-            new[a] = float(np.clip(x1 - 0.5 * num / den, x0, x2))
+            step = np.clip(x1 - 0.5 * num / den, x0, x2)
+        ok = np.isfinite(den) & (den != 0.0)
+        new = np.where(inner, np.where(ok, step, x1), x[j, cols])
         xs.append(new)
         ll.append(score(new))
     X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)
-    return _bandwidth_to_q(data, X[np.argmax(Y, axis=0), np.arange(k)])
+    best = X[np.argmax(Y, axis=0), np.arange(k)]
+    q = _bandwidth_to_q(data, best)
+    if runs is not None:  # the unit filters are cached: their covariances, scaled
+        for a in range(k):
+            r = float(data.r_var[a, 0])
+            key = (float(q[a]), r)
+            data.steady_hint[key] = _steady_covariance(data.d, float(best[a]), data.dt0, r)
+    return q
 
 
 def _noise_std(name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order: int) -> NDArray:

@@ -6,7 +6,7 @@ The Riccati equation is solved once (by structured doubling, which agrees with
 :func:`scipy.linalg.solve_discrete_are` and is its fallback) and the forward filter
 and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
 (:func:`scipy.signal.lfilter`), all axes at once. :func:`_plan` cuts a trace into
-pieces: regular stretches, after a burn-in through filterpy until the covariance has
+pieces: regular stretches, after a burn-in through the exact filter until the covariance has
 converged, take this path; the rest goes through :mod:`ident.smooth_kalman`; the
 pieces are chained state to state, so the result is the filterpy result to rounding.
 """
@@ -23,6 +23,8 @@ from scipy import linalg, signal
 from ident.errors import InsufficientDataError
 from ident.smooth_kalman import (
     _Data,
+    _ex_backward,
+    _ex_forward,
     _fp_backward,
     _fp_forward,
     _innovation_terms,
@@ -34,7 +36,7 @@ from ident.smooth_kalman import (
 
 # auto: a regular stretch takes the fast path when it holds at least this many samples
 # beyond the covariance burn-in
-_STEADY_MIN = 200
+_STEADY_MIN = 32
 _RICCATI_TOL = 1e-12
 _DOUBLING_STEPS = 60
 _DOUBLING_TOL = 1e-14
@@ -99,6 +101,83 @@ def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
     return 0.5 * (X + np.swapaxes(X, 1, 2))
 
 
+def _unit_steady(d: int, log10_b: NDArray) -> tuple[NDArray, NDArray]:
+    """Steady filters of one scalar measurement at unit step and unit noise, per bandwidth.
+
+    For the model of ``d`` states with its first component measured, ``dt = 1``,
+    ``R = 1`` and ``q = b^(2d)`` (``b = 10^log10_b``, the dimensionless bandwidth
+    ``(q dt^(2d-1) / R)^(1/(2d))``): returns the characteristic polynomials of the
+    steady closed loop ``A = (I - K H) F``, shape (g, d + 1) (descending powers, as
+    :func:`scipy.signal.lfilter` takes them), and the steady innovation variances,
+    shape (g,), in units of ``R``. Any step and noise scale to these: the filter's
+    gains are invariant to the time and measurement units. Cached per bandwidth.
+    """
+    log10_b = np.asarray(log10_b, dtype=float)
+    out_den = np.empty((log10_b.size, d + 1))
+    out_s = np.empty(log10_b.size)
+    todo = []
+    for j, lb in enumerate(log10_b.tolist()):
+        hit = _UNIT_CACHE.get((d, lb))
+        if hit is None:
+            todo.append(j)
+        else:
+            out_den[j], out_s[j] = hit[0], hit[1]
+    if todo:
+        lb = log10_b[todo]
+        F, Q1 = _transition(np.ones(1), d)
+        H = np.eye(1, d)
+        Q = (10.0 ** (2 * d * lb))[:, None, None] * Q1[0]
+        P = _riccati(F[0], H, Q, np.ones((lb.size, 1, 1)))
+        S = P[:, 0, 0] + 1.0
+        K = P[:, :, 0] / S[:, None]  # (g, d)
+        A = (np.eye(d) - K[:, :, None] * H[0][None, None, :]) @ F[0]
+        den = _charpoly(A)
+        for i, j in enumerate(todo):
+            out_den[j], out_s[j] = den[i], S[i]
+            if len(_UNIT_CACHE) < 4096:
+                _UNIT_CACHE[(d, float(lb[i]))] = (den[i].copy(), float(S[i]), P[i].copy())
+    return out_den, out_s
+
+
+def _steady_covariance(d: int, log10_b: float, dt: float, r: float) -> NDArray:
+    """Steady predicted covariance at step ``dt`` and noise ``r`` from the unit filter.
+
+    ``P = r D P_unit D`` with ``D = diag(dt^-j)`` (the state in units of the noise
+    and the step): the solution of :func:`_riccati` at
+    ``q = b^(2d) r / dt^(2d - 1)``, from the cache :func:`_unit_steady` fills.
+    """
+    _unit_steady(d, np.array([log10_b]))
+    P = _UNIT_CACHE[(d, float(log10_b))][2]
+    scale = dt ** -np.arange(d)
+    return r * (scale[:, None] * P * scale[None, :])
+
+
+def _allpole(den: NDArray, w: NDArray) -> NDArray:
+    """``w`` (rows, n) through ``1 / den(z^-1)`` from rest, along the last axis."""
+    return signal.lfilter([1.0], den, w, axis=-1)
+
+
+_UNIT_CACHE: dict[tuple[int, float], tuple[NDArray, float, NDArray]] = {}
+
+
+def _charpoly(A: NDArray) -> NDArray:
+    """``det(zI - A)`` of a stack (g, d, d), d <= 3: (g, d + 1), descending powers."""
+    d = A.shape[-1]
+    tr = np.trace(A, axis1=1, axis2=2)
+    out = np.empty((A.shape[0], d + 1))
+    out[:, 0] = 1.0
+    out[:, 1] = -tr
+    if d == 2:
+        out[:, 2] = np.linalg.det(A)
+    elif d == 3:
+        tr2 = np.trace(A @ A, axis1=1, axis2=2)
+        out[:, 2] = 0.5 * (tr**2 - tr2)
+        out[:, 3] = -np.linalg.det(A)
+    elif d != 1:
+        raise ValueError(f"state dimension {d} not supported")
+    return out
+
+
 def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     """Steady-state gains of every axis at the median step.
 
@@ -111,9 +190,57 @@ def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     F, Q1 = _transition(np.array([data.dt0]), d)
     qu = np.array([u[0] for u in uniq])
     R = np.array([u[1:] for u in uniq])[:, :, None] * np.eye(m)
-    P = _riccati(F[0], H, qu[:, None, None] * Q1[0], R)
-    made = [_gains(F[0], H, R[j], P[j]) for j in range(len(uniq))]
+    # the process-noise search leaves the covariances of what it chose (by scaling)
+    hinted = [data.steady_hint.get(u) for u in uniq]
+    todo = [j for j, h in enumerate(hinted) if h is None]
+    P = np.empty((len(uniq), d, d))
+    for j, h in enumerate(hinted):
+        if h is not None:
+            P[j] = h
+    if todo:
+        P[todo] = _riccati(F[0], H, qu[todo, None, None] * Q1[0], R[todo])
+    made = _gains_stack(F[0], H, R, P)
     return [made[uniq.index(key)] for key in keys]
+
+
+def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]:
+    """:func:`_gains` for a stack of noise levels, R (g, m, m) and P (g, d, d), at once."""
+    d, m = F.shape[0], H.shape[0]
+    S = H @ P @ H.T + R
+    S_inv = np.linalg.inv(S)
+    K = P @ H.T @ S_inv
+    ikh = np.eye(d) - K @ H
+    Kt = np.swapaxes(K, 1, 2)
+    P_post = ikh @ P @ np.swapaxes(ikh, 1, 2) + K @ R @ Kt
+    A = ikh @ F
+    At = np.swapaxes(A, 1, 2)
+    HF = H @ F
+    Qm = HF.T @ S_inv @ HF
+    g = P.shape[0]
+    kron = np.eye(d * d) - np.einsum("gij,gkl->gikjl", At, At).reshape(g, d * d, d * d)
+    Lam_inf = np.linalg.solve(kron, Qm.reshape(g, d * d, 1)).reshape(g, d, d)
+    Bb = -HF.T @ S_inv
+    fnum, fden = _transfer(A, K, A, K)
+    bnum, bden = _transfer(At, Bb, -P_post, np.zeros((g, d, m)))
+    rho = np.max(np.abs(np.linalg.eigvals(A)), axis=1).tolist()
+    fwd_hf = np.einsum("ri,gjik->gjrk", HF, fnum)
+    return [
+        _Gains(
+            F=F,
+            P_post=P_post[j],
+            S=S[j],
+            S_inv=S_inv[j],
+            A=A[j],
+            HF=HF,
+            rho=float(rho[j]),
+            fwd=(fnum[j], fden[j]),
+            fwd_hf=fwd_hf[j],
+            bwd=(bnum[j], bden[j]),
+            Lam_inf=Lam_inf[j],
+            Qm=Qm[j],
+        )
+        for j in range(g)
+    ]
 
 
 def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
@@ -166,19 +293,20 @@ def _transfer(A: NDArray, B: NDArray, C: NDArray, D: NDArray) -> tuple[NDArray, 
     ``c_k = -tr(A N_(k-1)) / k``, ``N_k = A N_(k-1) + c_k I``; so
     ``C adj(zI - A) B + D det(zI - A)`` is the numerator.
     """
-    d = A.shape[0]
+    d = A.shape[-1]
+    lead = A.shape[:-2]  # a stack of systems: leading dimensions of every argument
     eye = np.eye(d)
-    den = np.empty(d + 1)
-    den[0] = 1.0
-    num = np.empty((B.shape[1], C.shape[0], d + 1))
-    num[:, :, 0] = D.T
+    den = np.empty((*lead, d + 1))
+    den[..., 0] = 1.0
+    num = np.empty((*lead, B.shape[-1], C.shape[-2], d + 1))
+    num[..., 0] = np.swapaxes(D, -1, -2)
     N = eye
     for k in range(1, d + 1):
         AN = A @ N
-        c = -float(np.trace(AN)) / k
-        den[k] = c
-        num[:, :, k] = (C @ N @ B + D * c).T
-        N = AN + c * eye
+        c = -np.trace(AN, axis1=-2, axis2=-1) / k
+        den[..., k] = c
+        num[..., k] = np.swapaxes(C @ N @ B + D * c[..., None, None], -1, -2)
+        N = AN + c[..., None, None] * eye
     return num, den
 
 
@@ -236,8 +364,10 @@ def _plan(
     data: _Data, gains: list[_Gains] | None, method: str, burn_cap: int | None = None
 ) -> list[_Piece]:
     n = data.n
-    if method == "filterpy" or gains is None:
+    if method == "filterpy":
         return [_Piece("filterpy", 0, n, True)]
+    if gains is None:  # auto, too short for a steady stretch
+        return [_Piece("exact", 0, n, True)]
     if method == "steady_state":
         cuts = sorted(i for i in data.inflate if 0 < i < n)
         bounds = [0, *cuts, n]
@@ -269,6 +399,9 @@ def _plan(
             cursor = b
     if cursor < n:
         pieces.append(_Piece("filterpy", cursor, n, cursor == 0))
+    for p in pieces:  # auto: the exact stretches apply filterpy's gains to the data
+        if p.kind == "filterpy":
+            p.kind = "exact"
     return pieces
 
 
@@ -282,7 +415,7 @@ def _forward(
 ) -> _Pass:
     n, k, d, m = data.n, data.k, data.d, data.m
     # (auto: a trace too short for a steady stretch after the shortest burn-in goes
-    # through filterpy whole, as its plan would say, without the gains)
+    # through the exact filter whole, as its plan would say, without the gains)
     short = method == "auto" and n < d + 1 + _STEADY_MIN
     if gains is None and method != "filterpy" and not short:
         gains = _all_gains(data, q)
@@ -291,8 +424,7 @@ def _forward(
         xf=np.empty((k, d, n)),
         # every sample belongs to one piece, which writes these
         zn=np.empty((k, m, n)),
-        mahal=np.empty((k, n)),
-        logdet=np.empty((k, n)),
+        mahal=np.empty((k, n)) if m > 1 else None,
         pieces=pieces,
     )
     for piece in pieces:
@@ -302,6 +434,8 @@ def _forward(
             prev = (out.xf[:, :, i].copy(), out.P_end[i])
         if piece.kind == "filterpy":
             _fp_forward(data, q, piece, prev, out)
+        elif piece.kind == "exact":
+            _ex_forward(data, q, piece, prev, out)
         else:
             _ss_forward(data, gains, piece, prev, out, method == "steady_state")
     return out
@@ -445,6 +579,8 @@ def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
         piece = fw.pieces[pi]
         if piece.kind == "filterpy":
             first = _fp_backward(data, q, piece, nxt, fw)
+        elif piece.kind == "exact":
+            first = _ex_backward(data, q, piece, nxt, fw)
         else:
             first = _ss_backward(data, q, piece, nxt, fw)
         nxt = None if piece.fresh else first
