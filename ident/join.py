@@ -23,7 +23,7 @@ import pandas as pd
 
 from ident.logdata import EntityLog, Log
 
-__all__ = ["JoinedGroup", "join_logs"]
+__all__ = ["JoinedGroup", "join_logs", "plan_groups"]
 
 #: largest gap between an entity's pieces in two files that still joins them, s
 MAX_GAP_S = 5.0
@@ -87,7 +87,38 @@ def join_logs(logs: list[Log]) -> list[JoinedGroup]:
     list of JoinedGroup
         In order of each group's first log in ``logs``.
     """
-    n = len(logs)
+    pieces: dict[str, list[tuple[tuple, int]]] = {}
+    for i, log in enumerate(logs):
+        for name, e in log.entities.items():
+            span = _span_ns(log, e)
+            if span is not None:
+                pieces.setdefault(name, []).append((span, i))
+    groups, links = plan_groups([log.t0_ns for log in logs], pieces)
+    return [_join(logs, index, links) for index in groups]
+
+
+def plan_groups(
+    t0_ns: list[int], pieces: dict[str, list[tuple[tuple, int]]]
+) -> tuple[list[list[int]], dict[str, list[tuple[int, int]]]]:
+    """Which logs form one recording, from the entities' time spans alone.
+
+    Parameters
+    ----------
+    t0_ns : list of int
+        Each log's first message time, ns.
+    pieces : dict of str to list of ((float, float, float), int)
+        Per entity: (first and last state time in absolute s, median spacing s) and
+        the log's position, for each log it has states in.
+
+    Returns
+    -------
+    groups : list of list of int
+        The logs' positions of each recording, in time order; recordings in order
+        of their first position.
+    links : dict of str to list of (int, int)
+        Per entity: the pairs of logs its samples continue across.
+    """
+    n = len(t0_ns)
     parent = list(range(n))
 
     def find(i: int) -> int:
@@ -96,15 +127,9 @@ def join_logs(logs: list[Log]) -> list[JoinedGroup]:
             i = parent[i]
         return i
 
-    pieces: dict[str, list[tuple[tuple, int]]] = {}
-    for i, log in enumerate(logs):
-        for name, e in log.entities.items():
-            span = _span_ns(log, e)
-            if span is not None:
-                pieces.setdefault(name, []).append((span, i))
     links: dict[str, list[tuple[int, int]]] = {}
     for name, ps in pieces.items():
-        ps.sort(key=lambda p: p[0][0])
+        ps = sorted(ps, key=lambda p: p[0][0])
         for (a, i), (b, j) in zip(ps, ps[1:], strict=False):
             if i != j and _abut(a, b):
                 parent[find(j)] = find(i)
@@ -114,9 +139,8 @@ def join_logs(logs: list[Log]) -> list[JoinedGroup]:
         members.setdefault(find(i), []).append(i)
     groups = []
     for root in sorted(members, key=lambda r: min(members[r])):
-        index = sorted(members[root], key=lambda i: (logs[i].t0_ns, i))
-        groups.append(_join(logs, index, links))
-    return groups
+        groups.append(sorted(members[root], key=lambda i: (t0_ns[i], i)))
+    return groups, links
 
 
 def _join(logs: list[Log], index: list[int], links: dict) -> JoinedGroup:
