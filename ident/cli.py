@@ -195,6 +195,14 @@ def _add_fit_flags(p: argparse.ArgumentParser) -> None:
         help="worker processes over the entities (default: the machine's cores, "
         f"{os.cpu_count() or 1}; 1: in this process); the results are the same",
     )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run on a Dask cluster: the scheduler's address, e.g. tcp://10.0.0.5:8786 "
+        "(default: $DASK_SCHEDULER_ADDRESS; unset: this machine); files are read on the "
+        "workers, and may be URLs (s3://bucket/day/*.mcap)",
+    )
     _add_read_flags(p)
 
 

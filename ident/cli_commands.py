@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 
@@ -43,6 +44,7 @@ def _dumps(obj: object) -> str:
 def cmd_info(args: argparse.Namespace) -> int:
     from ident.read import inspect
 
+    args.files = _expand(args.files)
     infos = [inspect(p, strict=args.strict, skip_corrupt=args.skip_corrupt) for p in args.files]
     maps = [_mappable(i) for i in infos]
     if args.format == "json":
@@ -157,6 +159,66 @@ def _progress_wanted(args: argparse.Namespace) -> bool:
     return not getattr(args, "quiet", False) and sys.stderr.isatty()
 
 
+def _expand(files: Sequence[str]) -> list[str]:
+    """The files with each URL glob (``s3://bucket/day/*.mcap``) expanded (:mod:`ident.storage`)."""
+    if not any("://" in str(f) for f in files):
+        return list(files)
+    from ident.storage import expand
+
+    return expand([str(f) for f in files])
+
+
+def _client(args: argparse.Namespace):
+    """The Dask client of ``--scheduler`` (or ``$DASK_SCHEDULER_ADDRESS``), connected once
+    per command (the dashboard's link on stderr unless -q); None without a scheduler."""
+    client = getattr(args, "dask_client", None)
+    if client is not None:
+        return client
+    address = getattr(args, "scheduler", None) or os.environ.get("DASK_SCHEDULER_ADDRESS")
+    if not address:
+        return None
+    from ident.distributed import connect, dashboard_link
+
+    client = args.dask_client = connect(address)
+    link = dashboard_link(client)
+    if link and not getattr(args, "quiet", False):
+        print(f"ident: Dask dashboard: {link}", file=sys.stderr)
+    return client
+
+
+def _close_client(args: argparse.Namespace) -> None:
+    client = getattr(args, "dask_client", None)
+    if client is not None:
+        args.dask_client = None
+        client.close()
+
+
+def _identify_on(args: argparse.Namespace, client) -> tuple[object, list]:
+    """:func:`_identify_each` on a Dask cluster (logs only)."""
+    from ident.distributed import identify_logs_on
+    from ident.results import Identification
+
+    if args.time_col or args.input_col or args.output_col:
+        raise ConfigError("--scheduler runs logs (MCAP), not tables (--time-col/--input-col)")
+    good, bad = identify_logs_on(
+        client,
+        args.files,
+        separate=getattr(args, "separate", False),
+        entity=getattr(args, "entity", None),
+        timing=args.timing,
+        tick_s=args.tick,
+        robust=args.robust,
+        strict=args.strict,
+        skip_corrupt=args.skip_corrupt,
+        progress=_progress_wanted(args),
+    )
+    if not good:
+        for _n, _path, exc in bad[1:]:
+            print(f"ident: error: {exc}", file=sys.stderr)
+        raise bad[0][2]
+    return Identification(files=tuple(good)), bad
+
+
 def _identify_each(args: argparse.Namespace) -> tuple[object, list[tuple[int, str, IdentError]]]:
     """Identify each file on its own: the results of the good ones and the bad ones' errors.
 
@@ -260,6 +322,12 @@ def _mapped(args: argparse.Namespace):
 
 def _identify_or_map(args: argparse.Namespace):
     """A mapped recording's identification, else :func:`_identify_each`."""
+    args.files = _expand(args.files)
+    client = _client(args)
+    if client is not None:
+        if _is_mapped(args):
+            raise ConfigError("--scheduler runs ident logs, not mapped recordings (--command)")
+        return _identify_on(args, client)
     mapped = _mapped(args)
     return (mapped, []) if mapped is not None else _identify_each(args)
 
@@ -269,7 +337,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
         len(args.files) != 1 or args.time_col or args.input_col or args.output_col
     ):
         raise ConfigError("--annotate takes one MCAP recording (not several files, not a table)")
-    result, bad = _identify_or_map(args)
+    try:
+        result, bad = _identify_or_map(args)
+    finally:
+        _close_client(args)
     validation = None
     if getattr(args, "validate", None):  # --validate: the trained model on other data
         from ident.crossval import cross_validate
@@ -328,10 +399,17 @@ def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
         from ident import ships
 
         expect = ships.load_catalogue(args.expect)
-    result, bad = _identify_or_map(args)
-    report = validate_identification(
-        result, thresholds=thresholds, expect=expect, jobs=getattr(args, "jobs", 1)
-    )
+    try:
+        result, bad = _identify_or_map(args)
+        report = validate_identification(
+            result,
+            thresholds=thresholds,
+            expect=expect,
+            jobs=getattr(args, "jobs", 1),
+            client=_client(args),
+        )
+    finally:
+        _close_client(args)
     return result, report, bad
 
 

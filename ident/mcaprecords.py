@@ -511,7 +511,13 @@ def _parse_summary(buf: bytes, footer: tuple[int, int, int, int] | None) -> tupl
 
 def _load(path: str | os.PathLike) -> bytes | mmap.mmap:
     """The file's bytes: memory-mapped (the OS pages it in and out), or read for an
-    empty file or one that cannot be mapped (a pipe)."""
+    empty file or one that cannot be mapped (a pipe). A URL (``s3://...``) is read
+    through fsspec (:func:`ident.storage.load_url`)."""
+    if isinstance(path, str) and "://" in path:
+        from ident.storage import is_url, load_url
+
+        if is_url(path):
+            return load_url(path)
     try:
         with open(path, "rb") as f:
             try:

@@ -641,6 +641,7 @@ def identify(
     decimal: str | None = None,
     separate: bool = False,
     jobs: int | None = 1,
+    client=None,
 ) -> Identification:
     """Identify first-order models from logs (MCAP) or tables (CSV and the like).
 
@@ -670,6 +671,10 @@ def identify(
         Worker processes over a log's entities (:mod:`ident.parallel`); ``None``: the
         machine's cores; ``1`` (the default): in this process. The result is the same.
         From a script, call it under ``if __name__ == "__main__":`` when ``jobs > 1``.
+    client : distributed.Client or str, optional
+        Run on a Dask cluster (a Client, or the scheduler's address): the files are
+        read on the workers and each entity is a task (:mod:`ident.distributed`);
+        ``jobs`` is then unused. The result is the same. Logs (MCAP) only.
 
     Returns
     -------
@@ -698,6 +703,31 @@ def identify(
 
     resolve_jobs(jobs)  # a bad value fails before any reading
     files = []
+    if client is not None:
+        if time is not None or input is not None or output is not None:
+            raise ConfigError("client= (--scheduler) runs logs (MCAP), not tables")
+        from ident.distributed import identify_logs_on, resolve_client
+
+        client, owned = resolve_client(client)
+        try:
+            files, bad = identify_logs_on(
+                client,
+                paths,
+                separate=separate,
+                entity=entity,
+                timing=timing,
+                tick_s=tick_s,
+                robust=robust,
+                strict=strict,
+                skip_corrupt=skip_corrupt,
+                progress=progress,
+            )
+        finally:
+            if owned:
+                client.close()
+        if bad:
+            raise bad[0][2]
+        return Identification(files=tuple(files))
     if time is None and input is None and output is None:
         files, bad = identify_logs(
             paths,

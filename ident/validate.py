@@ -473,7 +473,12 @@ def validate_entity(
 
 
 def validate_identification(
-    identification, thresholds: Thresholds | None = None, expect=None, *, jobs: int | None = 1
+    identification,
+    thresholds: Thresholds | None = None,
+    expect=None,
+    *,
+    jobs: int | None = 1,
+    client=None,
 ) -> ValidationReport:
     """Validate every entity of every file of an identification.
 
@@ -491,6 +496,9 @@ def validate_identification(
     jobs : int or None
         Worker processes over the entities (:mod:`ident.parallel`); ``None``: the
         machine's cores; ``1``: in this process. The report is the same.
+    client : distributed.Client, optional
+        Run the checks as tasks on a Dask cluster (:mod:`ident.distributed`)
+        instead; ``jobs`` is then unused. The report is the same.
 
     Returns
     -------
@@ -516,7 +524,12 @@ def validate_identification(
                     if ship is None:
                         miss = f"type_name {type_name!r} is not in the expected catalogue"
             items.append((er, th, ship, None, miss))
-    done = iter(run_each(_validate_job, items, jobs=jobs))
+    if client is not None:
+        from ident.distributed import run_each_on
+
+        done = iter(run_each_on(client, _validate_job, items))
+    else:
+        done = iter(run_each(_validate_job, items, jobs=jobs))
     files = [
         FileValidation(f.path, tuple(next(done) for _ in f.entities)) for f in identification.files
     ]
@@ -558,6 +571,7 @@ def check(
     *,
     expect=None,
     config: str | os.PathLike | None = None,
+    client=None,
     **identify_kwargs: Any,
 ) -> ValidationReport:
     """Validate logs or an identification against the first-order model (``ident check``).
@@ -576,6 +590,9 @@ def check(
     config : path, optional
         A TOML file with the thresholds (``pyproject.toml`` with
         ``[tool.ident.check]``, or plain ``name = value`` lines).
+    client : distributed.Client or str, optional
+        Fit (when ``source`` is paths) and check on a Dask cluster, as
+        :func:`ident.identify`'s ``client``. The report is the same.
     **identify_kwargs
         Passed to :func:`ident.pipeline.identify` when ``source`` is a path
         (``entity``, ``timing``, ``time``/``input``/``output`` for tables, ...).
@@ -603,9 +620,22 @@ def check(
     >>> result.passed, result.to_frame().loc[(slice(None), "rifter-1", "whiteness"), "value"]
     ... # doctest: +SKIP
     """
+    th = _thresholds_from(thresholds, config)
+    if client is None:
+        return _check(source, th, expect, None, identify_kwargs)
+    from ident.distributed import resolve_client
+
+    client, owned = resolve_client(client)
+    try:
+        return _check(source, th, expect, client, identify_kwargs)
+    finally:
+        if owned:
+            client.close()
+
+
+def _check(source, th, expect, client, identify_kwargs) -> ValidationReport:
     from ident.results import EntityResult, FileResult, Identification
 
-    th = _thresholds_from(thresholds, config)
     if identify_kwargs and isinstance(source, (Identification, FileResult, EntityResult)):
         raise TypeError(f"unexpected arguments for a result: {', '.join(identify_kwargs)}")
     if isinstance(source, Identification):
@@ -621,7 +651,7 @@ def check(
     ):
         from ident.pipeline import identify
 
-        ident_result = identify(source, **identify_kwargs)
+        ident_result = identify(source, client=client, **identify_kwargs)
     else:
         raise TypeError(
             "check() takes a path, a sequence of paths, an Identification or an "
@@ -631,7 +661,7 @@ def check(
         from ident import ships
 
         expect = ships.load_catalogue(expect)
-    return validate_identification(ident_result, th, expect=expect)
+    return validate_identification(ident_result, th, expect=expect, client=client)
 
 
 def _thresholds_from(thresholds, config) -> Thresholds:

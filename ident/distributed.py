@@ -1,0 +1,475 @@
+"""The same fits on a Dask cluster: ``--scheduler ADDRESS`` / ``client=``.
+
+The unit of work is the one of a local run (:mod:`ident.parallel`): one entity of
+one recording, after reading and joining. Only the executor changes: the tasks run
+on the workers of a ``dask.distributed`` cluster, and the files are read there, not
+in this process. Nothing here is imported (and nothing of Dask) without a scheduler.
+
+The task graph
+--------------
+1. **read** (one task per file, on a worker): :func:`ident.read.read_log` of the
+   file (a URL is read through fsspec, :mod:`ident.storage`), kept in the worker's
+   memory. A file that cannot be read is its error, as a value (an ``error`` entry
+   of the output, as locally), not a failed task.
+2. **meta** (one per file): what the planner needs and no table -- the path, the
+   first message time, the warnings, and each entity's first and last state time
+   and sample spacing. Only this comes back to the client.
+3. **pick** (one per entity and file): that entity's tables, copied out of the
+   file's, so the file's tables are freed as soon as its picks ran. At most one
+   read per worker thread is in flight before its picks (flow control here), so a
+   worker holds one file's decoded tables at a time, plus partials.
+4. The client groups the files into recordings from the metadata alone
+   (:func:`ident.join.plan_groups`, the rule of a local run). This is the shuffle:
+   each entity's partials, wherever they were read, become the inputs of one
+   **fit** task, which Dask moves to the worker that runs it (worker to worker,
+   never through the client). The fit joins the pieces (:mod:`ident.join`) and runs
+   the local per-entity job (:func:`ident.pipeline._entity_job`).
+5. The results are gathered as they complete (progress over entities) and
+   assembled into the same :class:`~ident.results.FileResult` objects as locally.
+
+Faults
+------
+A worker that dies loses its tasks and the data it held; the scheduler reruns
+them elsewhere from the graph (re-reading a file if a lost partial needs it). A
+task that kills its worker three times (Dask's ``allowed-failures``) is an
+:class:`~ident.errors.InternalError`. Warnings raised on a worker are re-issued
+here, in file and then entity order.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from ident._dist import install_hint
+from ident.errors import (
+    ConfigError,
+    EntityNotFoundError,
+    IdentError,
+    InsufficientDataError,
+    InternalError,
+)
+
+__all__ = [
+    "CONNECT_TIMEOUT_S",
+    "ENV_ADDRESS",
+    "connect",
+    "identify_logs_on",
+    "resolve_client",
+    "run_each_on",
+    "scheduler_address",
+]
+
+#: The environment variable naming the scheduler when ``--scheduler`` is not given.
+ENV_ADDRESS = "DASK_SCHEDULER_ADDRESS"
+#: How long to try to reach a scheduler before giving up, s.
+CONNECT_TIMEOUT_S = 5.0
+
+_DASK_HINT = install_hint("dask")
+
+
+def _distributed():
+    try:
+        import distributed
+    except ImportError as exc:
+        raise ConfigError(f"a Dask scheduler needs dask.distributed: {_DASK_HINT}") from exc
+    return distributed
+
+
+def scheduler_address(value: str | None) -> str | None:
+    """``--scheduler``'s value, else :data:`ENV_ADDRESS` from the environment, else None."""
+    if value:
+        return value
+    return os.environ.get(ENV_ADDRESS) or None
+
+
+def connect(address: str, timeout_s: float = CONNECT_TIMEOUT_S):
+    """A :class:`distributed.Client` of the scheduler at ``address``.
+
+    Raises
+    ------
+    ConfigError
+        dask.distributed is not installed (the message names the install command),
+        or the scheduler cannot be reached within ``timeout_s``.
+    """
+    distributed = _distributed()
+    try:
+        return distributed.Client(address, timeout=timeout_s, set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(
+            f"cannot reach the Dask scheduler at {address} within {timeout_s:g} s ({why})"
+        ) from exc
+
+
+def resolve_client(client) -> tuple[Any, bool]:
+    """``client=`` as a Client: an address string is connected to (and owned: the
+    caller closes it); a Client is used as it is."""
+    if isinstance(client, str):
+        return connect(client), True
+    distributed = _distributed()
+    if not isinstance(client, distributed.Client):
+        raise TypeError(
+            f"client must be a distributed.Client or a scheduler address, not {type(client).__name__}"
+        )
+    return client, False
+
+
+def dashboard_link(client) -> str | None:
+    """The cluster's dashboard URL, or None when it has none."""
+    try:
+        info = client.scheduler_info()
+        if "dashboard" not in info.get("services", {}):
+            return None
+        return client.dashboard_link
+    except Exception:  # no dashboard service: nothing to show
+        return None
+
+
+# --------------------------------------------------------------------------- worker side
+def _caught(caught) -> list[tuple[type, str]]:
+    return [(w.category, str(w.message)) for w in caught]
+
+
+def _reissue(caught: Sequence[tuple[type, str]]) -> None:
+    for category, message in caught:
+        warnings.warn(message, category, stacklevel=3)
+
+
+def _read(path: str, strict: bool, skip_corrupt: bool):
+    """Worker: one file read, ``(Log or the IdentError that stopped it, warnings)``."""
+    from ident.logformat import STATE_TOPIC
+    from ident.read import read_log, require_topic
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            log = read_log(path, strict=strict, skip_corrupt=skip_corrupt)
+            require_topic(log, STATE_TOPIC)
+        except InternalError:
+            raise
+        except IdentError as exc:
+            log = exc
+    return log, _caught(caught)
+
+
+@dataclass(frozen=True, slots=True)
+class _Meta:
+    """What the client learns of one file: no table."""
+
+    path: str
+    error: IdentError | None = None
+    t0_ns: int = 0
+    names: tuple[str, ...] = ()
+    spans: dict = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    caught: tuple = ()
+
+
+def _meta(read) -> _Meta:
+    """Worker: the metadata of a read file."""
+    from ident.join import _span_ns
+
+    log, caught = read
+    if isinstance(log, Exception):
+        return _Meta(path="", error=log, caught=tuple(caught))
+    spans = {name: _span_ns(log, e) for name, e in log.entities.items()}
+    return _Meta(
+        path=log.path,
+        t0_ns=int(log.t0_ns),
+        names=tuple(log.entities),
+        spans=spans,
+        warnings=tuple(log.warnings),
+        caught=tuple(caught),
+    )
+
+
+def _pick(read, name: str):
+    """Worker: one entity's tables of a read file, copied (the file's can go)."""
+    from ident.logdata import EntityLog
+
+    e = read[0].entities[name]
+    return EntityLog(
+        e.entity,
+        states=e.states.copy(),
+        commands=e.commands.copy(),
+        modules=e.modules.copy(),
+        attributes=dict(e.attributes),
+    )
+
+
+def _fit(e, timing: str, tick_s: float | None, robust: bool):
+    """Worker: the local per-entity job of an entity of one file."""
+    from ident.pipeline import _entity_job
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = _entity_job(e, timing, tick_s, robust, ())
+    return out, _caught(caught)
+
+
+def _fit_joined(
+    name: str,
+    files: tuple,
+    links: list,
+    pieces: dict,
+    timing: str,
+    tick_s: float | None,
+    robust: bool,
+):
+    """Worker: join an entity's pieces across the files of its recording
+    (:mod:`ident.join`, as locally), then the local per-entity job.
+
+    ``files`` is ``(position, path, t0_ns)`` of each file of the recording in time
+    order; ``pieces`` maps a position to the entity's tables in that file."""
+    from ident.join import _join
+    from ident.logdata import Log
+    from ident.pipeline import _entity_job
+
+    logs = {
+        i: Log(path=path, t0_ns=t0, topics=(), entities={name: pieces[i]} if i in pieces else {})
+        for i, path, t0 in files
+    }
+    group = _join(logs, [i for i, _, _ in files], {name: links})  # type: ignore[arg-type]
+    (e,) = group.entities
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = _entity_job(e, timing, tick_s, robust, tuple(group.notes.get(name, ())))
+    return out, _caught(caught)
+
+
+def _call(func: Callable, args: tuple):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = func(*args)
+    return out, _caught(caught)
+
+
+# --------------------------------------------------------------------------- client side
+def _threads(client) -> int:
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:
+        return 1
+
+
+def _result(future):
+    """A finished future's value; a worker that kept dying is an InternalError."""
+    try:
+        return future.result()
+    except (InternalError, IdentError):
+        raise
+    except Exception as exc:
+        if type(exc).__name__ == "KilledWorker":
+            raise InternalError(f"a task kept killing its Dask worker ({exc})") from exc
+        raise
+
+
+def _read_all(client, paths, strict, skip_corrupt) -> tuple[list[_Meta], dict]:
+    """Read every file on the workers; their metadata and the pick futures per
+    (file position, entity). At most one read per worker thread waits for its picks."""
+    distributed = _distributed()
+    metas: list[_Meta | None] = [None] * len(paths)
+    picks: dict[tuple[int, str], Any] = {}
+    pending = list(enumerate(paths))[::-1]
+    flight = distributed.as_completed(loop=client.loop)
+    where: dict[Any, tuple[int, Any]] = {}
+
+    def submit_next() -> None:
+        n, p = pending.pop()
+        read = client.submit(_read, str(p), strict, skip_corrupt, pure=False, priority=0)
+        meta = client.submit(_meta, read, pure=False, priority=20)
+        where[meta] = (n, read)
+        flight.add(meta)
+
+    for _ in range(min(_threads(client), len(pending))):
+        submit_next()
+    for meta_future in flight:
+        n, read = where.pop(meta_future)
+        meta = _result(meta_future)
+        if meta.error is None:
+            for name in meta.names:
+                picks[(n, name)] = client.submit(_pick, read, name, pure=False, priority=10)
+        metas[n] = meta
+        del read, meta_future
+        if pending:
+            submit_next()
+    return metas, picks  # type: ignore[return-value]
+
+
+def identify_logs_on(
+    client,
+    paths: Sequence[str | os.PathLike],
+    *,
+    separate: bool = False,
+    entity: str | None = None,
+    timing: str = "auto",
+    tick_s: float | None = None,
+    robust: bool = False,
+    strict: bool = False,
+    skip_corrupt: bool = False,
+    progress: bool = False,
+) -> tuple[list, list[tuple[int, str, IdentError]]]:
+    """:func:`ident.pipeline.identify_logs` on a Dask cluster: the same results.
+
+    Parameters
+    ----------
+    client : distributed.Client
+    paths, separate, entity, timing, tick_s, robust, strict, skip_corrupt
+        As :func:`ident.pipeline.identify_logs`.
+    progress : bool
+        A progress bar over the entities (tqdm, on stderr).
+
+    Returns
+    -------
+    results : list of FileResult
+    bad : list of (int, str, IdentError)
+        As :func:`ident.pipeline.identify_logs`.
+    """
+    from ident.join import plan_groups
+    from ident.results import FileResult
+
+    paths = [os.fspath(p) for p in paths]
+    metas, picks = _read_all(client, paths, strict, skip_corrupt)
+    bad: list[tuple[int, str, IdentError]] = []
+    good: list[int] = []
+    for n, meta in enumerate(metas):
+        _reissue(meta.caught)
+        if meta.error is not None:
+            bad.append((n, paths[n], meta.error))
+        else:
+            good.append(n)
+    if separate or len(paths) == 1:
+        groups, links = [[n] for n in good], {}
+    else:
+        pieces: dict[str, list] = {}
+        for k, n in enumerate(good):
+            for name in metas[n].names:
+                span = metas[n].spans[name]
+                if span is not None:
+                    pieces.setdefault(name, []).append((span, k))
+        local, links_k = plan_groups([metas[n].t0_ns for n in good], pieces)
+        groups = [[good[k] for k in g] for g in local]
+        links = {name: [(good[i], good[j]) for i, j in ij] for name, ij in links_k.items()}
+
+    # the plan of each recording: its label, entities and one fit task each
+    plans = []
+    kw = dict(timing=timing, tick_s=tick_s, robust=robust)
+    for index in groups:
+        ms = [metas[n] for n in index]
+        label = "+".join(m.path for m in ms)
+        names: list[str] = []
+        for m in ms:
+            names += [x for x in m.names if x not in names]
+        chosen = names
+        error = None
+        if entity is not None:
+            chosen = [x for x in names if x == entity]
+            if not chosen:
+                shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
+                error = EntityNotFoundError(f"{label}: no entity {entity!r} (entities: {shown})")
+        tasks = []
+        for name in chosen if error is None else ():
+            if len(index) == 1:
+                tasks.append(
+                    client.submit(_fit, picks[(index[0], name)], **kw, pure=False, priority=5)
+                )
+            else:
+                files = tuple((n, metas[n].path, metas[n].t0_ns) for n in index)
+                have = {n: picks[(n, name)] for n in index if (n, name) in picks}
+                tasks.append(
+                    client.submit(
+                        _fit_joined,
+                        name,
+                        files,
+                        links.get(name, []),
+                        have,
+                        **kw,
+                        pure=False,
+                        priority=5,
+                    )
+                )
+        plans.append((index, label, ms, tasks, error))
+    del picks  # the fit tasks hold what they need; the rest is released
+
+    bar = None
+    total = sum(len(p[3]) for p in plans)
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc="entities", unit="entity", leave=False)
+    done: dict[Any, Any] = {}
+    try:
+        distributed = _distributed()
+        for f in distributed.as_completed([t for p in plans for t in p[3]], loop=client.loop):
+            done[f.key] = _result(f)
+            f.release()
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    results = []
+    for index, label, ms, tasks, error in plans:
+        n = index[0]
+        if error is not None:
+            bad.append((n, label, error))
+            continue
+        outs = [done[t.key] for t in tasks]
+        for _, caught in outs:
+            _reissue(caught)
+        entities = [r for (r, _), _ in outs]
+        failures = [why for (_, why), _ in outs if why is not None]
+        if entities and len(failures) == len(entities):
+            more = f" (and {len(failures) - 1} more entities)" if len(failures) > 1 else ""
+            bad.append((n, label, InsufficientDataError(f"{label}: {failures[0]}{more}")))
+            continue
+        results.append(
+            (
+                n,
+                FileResult(
+                    path=label,
+                    entities=tuple(entities),
+                    warnings=tuple(w for m in ms for w in m.warnings),
+                    files=tuple(m.path for m in ms) if len(ms) > 1 else (),
+                ),
+            )
+        )
+    results.sort(key=lambda r: r[0])
+    bad.sort(key=lambda b: b[0])
+    return [r for _, r in results], bad
+
+
+def run_each_on(client, func: Callable[..., Any], items: Sequence[tuple], progress=None) -> list:
+    """:func:`ident.parallel.run_each` on a Dask cluster: ``[func(*item) ...]`` in order.
+
+    The first item's (in order) exception is re-raised as it was raised; warnings
+    raised on the workers are re-issued here, in item order.
+    """
+    if not items:
+        return []
+    distributed = _distributed()
+    scattered = client.scatter([tuple(item) for item in items])
+    futures = [client.submit(_call, func, item, pure=False) for item in scattered]
+    index = {f.key: n for n, f in enumerate(futures)}
+    outs: list[Any] = [None] * len(futures)
+    errors: dict[int, BaseException] = {}
+    for f in distributed.as_completed(futures, loop=client.loop):
+        n = index[f.key]
+        try:
+            outs[n] = _result(f)
+        except BaseException as exc:  # re-raised below, the first in order
+            errors[n] = exc
+        if progress is not None:
+            progress.update(1)
+    if errors:
+        raise errors[min(errors)]
+    results = []
+    for out, caught in outs:
+        _reissue(caught)
+        results.append(out)
+    return results
