@@ -86,16 +86,18 @@ def scheduler_address(value: str | None) -> str | None:
     return os.environ.get(ENV_ADDRESS) or None
 
 
-def connect(address: str, timeout_s: float = CONNECT_TIMEOUT_S):
+def connect(address: str, timeout_s: float | None = None):
     """A :class:`distributed.Client` of the scheduler at ``address``.
 
     Raises
     ------
     ConfigError
         dask.distributed is not installed (the message names the install command),
-        or the scheduler cannot be reached within ``timeout_s``.
+        or the scheduler cannot be reached within ``timeout_s`` (default
+        :data:`CONNECT_TIMEOUT_S`).
     """
     distributed = _distributed()
+    timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
     try:
         return distributed.Client(address, timeout=timeout_s, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
