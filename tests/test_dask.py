@@ -182,7 +182,9 @@ def test_memory_urls_read_as_local_files(fleet, local):
     for name in names:
         fs.pipe(f"/ident-test/{name}", (d / name).read_bytes())
     try:
-        code, out, err = run(["fit", "memory://ident-test/*.mcap", "--format", "json", "-q"])
+        code, out, err = run(
+            ["fit", "memory://ident-test/*.mcap", "--format", "json", "-q", "--jobs", "1"]
+        )
     finally:
         fs.rm("/ident-test", recursive=True)
     assert code == 2, err
@@ -236,26 +238,23 @@ def test_an_unreachable_scheduler_is_one_line_exit_2(fleet, monkeypatch):
     assert address in err
 
 
-_NO_DASK = """
-import json, sys
+#: In one interpreter: a fit without a scheduler imports nothing of Dask or fsspec;
+#: then, with dask.distributed and s3fs made unimportable, asking for either is one
+#: line naming the install command.
+_SUBPROCESS = """
+import contextlib, io, json, sys
 from ident.cli import main
 code = main(["fit", "logs/rifter_ab.mcap", "--format", "json", "-q", "-o", sys.argv[1]])
 loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("dask", "distributed", "fsspec", "s3fs"))
-print(json.dumps([code, loaded]))
-"""
-
-_MISSING = """
-import contextlib, io, json, sys
-for name in sys.argv[1:]:
+for name in ("distributed", "s3fs"):
     sys.modules[name] = None  # as if not installed
-from ident.cli import main
 out = []
 for argv in (["fit", "logs/rifter_ab.mcap", "--scheduler", "tcp://127.0.0.1:1"],
              ["fit", "s3://bucket/day/a.mcap"]):
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         out.append([main(argv), err.getvalue()])
-print(json.dumps(out))
+print(json.dumps([code, loaded, out]))
 """
 
 
@@ -274,16 +273,13 @@ def _python(code: str, *args: str) -> list:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_without_a_scheduler_nothing_of_dask_is_imported(tmp_path):
-    code, loaded = _python(_NO_DASK, str(tmp_path / "fit.json"))
-    assert code == 0 and loaded == []
-    assert json.loads((tmp_path / "fit.json").read_text())["files"][0]["entities"]
-
-
-def test_a_missing_extra_is_one_line_naming_the_install_command():
+def test_no_dask_without_a_scheduler_and_a_missing_extra_is_one_line(tmp_path):
     from ident._dist import install_hint
 
-    (dask_code, dask_err), (s3_code, s3_err) = _python(_MISSING, "distributed", "s3fs")
+    code, loaded, missing = _python(_SUBPROCESS, str(tmp_path / "fit.json"))
+    assert code == 0 and loaded == []
+    assert json.loads((tmp_path / "fit.json").read_text())["files"][0]["entities"]
+    (dask_code, dask_err), (s3_code, s3_err) = missing
     assert dask_code == 2 and dask_err.count("\n") == 1
     assert install_hint("dask") in dask_err
     assert s3_code == 2 and s3_err.count("\n") == 1
