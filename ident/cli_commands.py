@@ -193,16 +193,21 @@ def _close_client(args: argparse.Namespace) -> None:
         client.close()
 
 
-def _identify_on(args: argparse.Namespace, client) -> tuple[object, list]:
-    """:func:`_identify_each` on a Dask cluster (logs only)."""
-    from ident.distributed import identify_logs_on
+def _identify_on(args: argparse.Namespace, client, check=None) -> tuple:
+    """:func:`_identify_each` on a Dask cluster (logs only); with ``check``
+    (thresholds, expected catalogue), each entity's checks run in its fit's task:
+    ``(identification, bad, report)``."""
+    from ident.distributed import check_logs_on
     from ident.results import Identification
 
     if args.time_col or args.input_col or args.output_col:
         raise ConfigError("--scheduler runs logs (MCAP), not tables (--time-col/--input-col)")
-    good, bad = identify_logs_on(
+    thresholds, expect = check if check is not None else (None, None)
+    good, bad, report = check_logs_on(
         client,
         args.files,
+        thresholds,
+        expect,
         separate=getattr(args, "separate", False),
         entity=getattr(args, "entity", None),
         timing=args.timing,
@@ -216,7 +221,7 @@ def _identify_on(args: argparse.Namespace, client) -> tuple[object, list]:
         for _n, _path, exc in bad[1:]:
             print(f"ident: error: {exc}", file=sys.stderr)
         raise bad[0][2]
-    return Identification(files=tuple(good)), bad
+    return Identification(files=tuple(good)), bad, report
 
 
 def _identify_each(args: argparse.Namespace) -> tuple[object, list[tuple[int, str, IdentError]]]:
@@ -320,14 +325,16 @@ def _mapped(args: argparse.Namespace):
     )
 
 
-def _identify_or_map(args: argparse.Namespace):
-    """A mapped recording's identification, else :func:`_identify_each`."""
+def _identify_or_map(args: argparse.Namespace, check=None):
+    """A mapped recording's identification, else :func:`_identify_each` (on a Dask
+    cluster with --scheduler: with ``check``, also the validation report)."""
     args.files = _expand(args.files)
     client = _client(args)
     if client is not None:
         if _is_mapped(args):
             raise ConfigError("--scheduler runs ident logs, not mapped recordings (--command)")
-        return _identify_on(args, client)
+        result, bad, report = _identify_on(args, client, check)
+        return (result, bad, report) if check is not None else (result, bad)
     mapped = _mapped(args)
     return (mapped, []) if mapped is not None else _identify_each(args)
 
@@ -400,16 +407,15 @@ def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
 
         expect = ships.load_catalogue(args.expect)
     try:
+        if _client(args) is not None:  # each entity checked in its fit's task
+            result, bad, report = _identify_or_map(args, check=(thresholds, expect))
+            return result, report, bad
         result, bad = _identify_or_map(args)
-        report = validate_identification(
-            result,
-            thresholds=thresholds,
-            expect=expect,
-            jobs=getattr(args, "jobs", 1),
-            client=_client(args),
-        )
     finally:
         _close_client(args)
+    report = validate_identification(
+        result, thresholds=thresholds, expect=expect, jobs=getattr(args, "jobs", 1)
+    )
     return result, report, bad
 
 

@@ -56,6 +56,8 @@ from ident.errors import (
 __all__ = [
     "CONNECT_TIMEOUT_S",
     "ENV_ADDRESS",
+    "check_logs_on",
+    "check_paths_on",
     "connect",
     "identify_logs_on",
     "resolve_client",
@@ -203,14 +205,30 @@ def _pick(read, name: str):
     )
 
 
-def _fit(e, timing: str, tick_s: float | None, robust: bool):
-    """Worker: the local per-entity job of an entity of one file."""
+def _then_check(out, check):
+    """Worker: the entity's checks right after its fit (``check``: thresholds and the
+    expected catalogue, or None), and the warnings they raised."""
+    if check is None:
+        return None, []
+    from ident.validate import _validate_job, expected_ship
+
+    th, catalogue = check
+    er = out[0]
+    ship, miss = expected_ship(er, catalogue)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        v = _validate_job(er, th, ship, None, miss)
+    return v, _caught(caught)
+
+
+def _fit(e, timing: str, tick_s: float | None, robust: bool, check=None):
+    """Worker: the local per-entity job of an entity of one file (and its checks)."""
     from ident.pipeline import _entity_job
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         out = _entity_job(e, timing, tick_s, robust, ())
-    return out, _caught(caught)
+    return (out, _caught(caught), *_then_check(out, check))
 
 
 def _fit_joined(
@@ -221,9 +239,10 @@ def _fit_joined(
     timing: str,
     tick_s: float | None,
     robust: bool,
+    check=None,
 ):
     """Worker: join an entity's pieces across the files of its recording
-    (:mod:`ident.join`, as locally), then the local per-entity job.
+    (:mod:`ident.join`, as locally), then the local per-entity job (and its checks).
 
     ``files`` is ``(position, path, t0_ns)`` of each file of the recording in time
     order; ``pieces`` maps a position to the entity's tables in that file."""
@@ -240,7 +259,7 @@ def _fit_joined(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         out = _entity_job(e, timing, tick_s, robust, tuple(group.notes.get(name, ())))
-    return out, _caught(caught)
+    return (out, _caught(caught), *_then_check(out, check))
 
 
 def _call(func: Callable, args: tuple):
@@ -331,6 +350,27 @@ def identify_logs_on(
     bad : list of (int, str, IdentError)
         As :func:`ident.pipeline.identify_logs`.
     """
+    kw = dict(timing=timing, tick_s=tick_s, robust=robust, strict=strict)
+    kw.update(skip_corrupt=skip_corrupt, progress=progress, separate=separate, entity=entity)
+    results, bad, _ = _run_logs(client, paths, check=None, **kw)
+    return results, bad
+
+
+def _run_logs(
+    client,
+    paths,
+    *,
+    separate: bool,
+    entity: str | None,
+    timing: str,
+    tick_s: float | None,
+    robust: bool,
+    strict: bool,
+    skip_corrupt: bool,
+    progress: bool,
+    check,
+):
+    """The fits (and with ``check``, the checks) of logs: results, bad, validations."""
     from ident.join import plan_groups
     from ident.results import FileResult
 
@@ -359,7 +399,7 @@ def identify_logs_on(
 
     # the plan of each recording: its label, entities and one fit task each
     plans = []
-    kw = dict(timing=timing, tick_s=tick_s, robust=robust)
+    kw = dict(timing=timing, tick_s=tick_s, robust=robust, check=check)
     for index in groups:
         ms = [metas[n] for n in index]
         label = "+".join(m.path for m in ms)
@@ -416,34 +456,99 @@ def identify_logs_on(
             bar.close()
 
     results = []
-    for index, label, ms, tasks, error in plans:
+    outs_of = [[done[t.key] for t in p[3]] for p in plans]
+    for outs in outs_of:  # as locally: the fits' warnings, then the checks'
+        for _, caught, _, _ in outs:
+            _reissue(caught)
+    for outs in outs_of:
+        for _, _, _, caught in outs:
+            _reissue(caught)
+    for (index, label, ms, _tasks, error), outs in zip(plans, outs_of, strict=True):
         n = index[0]
         if error is not None:
             bad.append((n, label, error))
             continue
-        outs = [done[t.key] for t in tasks]
-        for _, caught in outs:
-            _reissue(caught)
-        entities = [r for (r, _), _ in outs]
-        failures = [why for (_, why), _ in outs if why is not None]
+        entities = [r for (r, _), _, _, _ in outs]
+        failures = [why for (_, why), _, _, _ in outs if why is not None]
         if entities and len(failures) == len(entities):
             more = f" (and {len(failures) - 1} more entities)" if len(failures) > 1 else ""
             bad.append((n, label, InsufficientDataError(f"{label}: {failures[0]}{more}")))
             continue
-        results.append(
-            (
-                n,
-                FileResult(
-                    path=label,
-                    entities=tuple(entities),
-                    warnings=tuple(w for m in ms for w in m.warnings),
-                    files=tuple(m.path for m in ms) if len(ms) > 1 else (),
-                ),
-            )
+        result = FileResult(
+            path=label,
+            entities=tuple(entities),
+            warnings=tuple(w for m in ms for w in m.warnings),
+            files=tuple(m.path for m in ms) if len(ms) > 1 else (),
         )
+        results.append((n, result, tuple(v for _, _, v, _ in outs)))
     results.sort(key=lambda r: r[0])
     bad.sort(key=lambda b: b[0])
-    return [r for _, r in results], bad
+    return [r for _, r, _ in results], bad, [v for _, _, v in results]
+
+
+def check_logs_on(
+    client,
+    paths: Sequence[str | os.PathLike],
+    thresholds=None,
+    expect=None,
+    **kwargs: Any,
+):
+    """Fit and check logs on a Dask cluster, each entity's checks in its fit's task.
+
+    Parameters
+    ----------
+    client : distributed.Client
+    paths : sequence of path
+    thresholds : Thresholds, optional
+    expect : sequence of Ship, optional
+        As :func:`ident.validate.validate_identification`.
+    **kwargs
+        ``separate``, ``entity``, ``timing``, ``tick_s``, ``robust``, ``strict``,
+        ``skip_corrupt``, ``progress``, as :func:`identify_logs_on`.
+
+    Returns
+    -------
+    results : list of FileResult
+    bad : list of (int, str, IdentError)
+    report : ValidationReport
+        The checks of ``results``, as :func:`ident.validate.validate_identification`
+        gives them.
+    """
+    from ident.checkreport import FileValidation, ValidationReport
+    from ident.validate import Thresholds, catalogue_index
+
+    th = thresholds or Thresholds()
+    opts = dict(separate=False, entity=None, timing="auto", tick_s=None, robust=False)
+    opts.update(strict=False, skip_corrupt=False, progress=False)
+    unknown = set(kwargs) - set(opts)
+    if unknown:
+        raise TypeError(f"unexpected arguments: {', '.join(sorted(unknown))}")
+    opts.update(kwargs)
+    results, bad, checks = _run_logs(
+        client, [os.fspath(p) for p in paths], check=(th, catalogue_index(expect)), **opts
+    )
+    files = tuple(FileValidation(f.path, v) for f, v in zip(results, checks, strict=True))
+    return results, bad, ValidationReport(files, th)
+
+
+def check_paths_on(client, paths, thresholds, expect, **identify_kwargs):
+    """:func:`ident.check` of paths on a cluster: ``(Identification, ValidationReport)``;
+    the first bad file raises, as :func:`ident.identify` does."""
+    from ident.pipeline import _check_options
+    from ident.results import Identification
+
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    for key in ("time", "input", "output"):
+        if identify_kwargs.pop(key, None) is not None:
+            raise ConfigError("client= (--scheduler) runs logs (MCAP), not tables")
+    for key in ("jobs", "sep", "decimal"):
+        identify_kwargs.pop(key, None)
+    _check_options(identify_kwargs.get("timing", "auto"), identify_kwargs.get("tick_s"))
+    results, bad, report = check_logs_on(client, paths, thresholds, expect, **identify_kwargs)
+    if bad:
+        raise bad[0][2]
+    return Identification(files=tuple(results)), report
 
 
 def run_each_on(client, func: Callable[..., Any], items: Sequence[tuple], progress=None) -> list:

@@ -506,23 +506,13 @@ def validate_identification(
         ``passed`` when no check of any entity failed.
     """
     th = thresholds or Thresholds()
-    catalogue = None
-    if expect is not None:
-        catalogue = {str(s.name).strip().casefold(): s for s in expect}
+    catalogue = catalogue_index(expect)
     from ident.parallel import run_each
 
     items = []
     for f in identification.files:
         for er in f.entities:
-            ship, miss = None, None
-            if catalogue is not None and getattr(er, "kind", "ship") == "ship":
-                type_name = (getattr(er, "attributes", {}) or {}).get("type_name")
-                if not type_name:
-                    miss = "no type_name declared: cannot match the expected catalogue"
-                else:
-                    ship = catalogue.get(str(type_name).strip().casefold())
-                    if ship is None:
-                        miss = f"type_name {type_name!r} is not in the expected catalogue"
+            ship, miss = expected_ship(er, catalogue)
             items.append((er, th, ship, None, miss))
     if client is not None:
         from ident.distributed import run_each_on
@@ -534,6 +524,28 @@ def validate_identification(
         FileValidation(f.path, tuple(next(done) for _ in f.entities)) for f in identification.files
     ]
     return ValidationReport(tuple(files), th)
+
+
+def catalogue_index(expect) -> dict | None:
+    """An expected catalogue (``--expect``) by case-folded ship name; None without one."""
+    if expect is None:
+        return None
+    return {str(s.name).strip().casefold(): s for s in expect}
+
+
+def expected_ship(er, catalogue: dict | None):
+    """``(ship, miss)``: the catalogue entry matching the entity's declared type name,
+    or None and why none matches (None, None without a catalogue)."""
+    ship, miss = None, None
+    if catalogue is not None and getattr(er, "kind", "ship") == "ship":
+        type_name = (getattr(er, "attributes", {}) or {}).get("type_name")
+        if not type_name:
+            miss = "no type_name declared: cannot match the expected catalogue"
+        else:
+            ship = catalogue.get(str(type_name).strip().casefold())
+            if ship is None:
+                miss = f"type_name {type_name!r} is not in the expected catalogue"
+    return ship, miss
 
 
 def _validate_job(er, th, ship, states, miss) -> EntityValidation:
@@ -649,9 +661,17 @@ def _check(source, th, expect, client, identify_kwargs) -> ValidationReport:
         and source
         and all(isinstance(p, (str, os.PathLike)) for p in source)
     ):
+        if client is not None:  # fit and check in one task per entity
+            from ident.distributed import check_paths_on
+
+            if isinstance(expect, (str, os.PathLike)):
+                from ident import ships
+
+                expect = ships.load_catalogue(expect)
+            return check_paths_on(client, source, th, expect, **identify_kwargs)[1]
         from ident.pipeline import identify
 
-        ident_result = identify(source, client=client, **identify_kwargs)
+        ident_result = identify(source, **identify_kwargs)
     else:
         raise TypeError(
             "check() takes a path, a sequence of paths, an Identification or an "
