@@ -85,8 +85,9 @@ def _peak_rss_kb() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
-def run_cluster(paths: list[str], workers: int) -> tuple[float, list[float], str]:
-    """``ident check --scheduler`` on a fresh LocalCluster: (wall s, peak RSS MB per worker, JSON)."""
+def run_cluster(paths: list[str], workers: int) -> tuple[float, list[float], str, dict]:
+    """``ident check --scheduler`` on a fresh LocalCluster: (wall s, peak RSS MB per
+    worker, JSON, CPU s of each worker, the scheduler and this client during the run)."""
     from distributed import Client, LocalCluster
 
     from ident.cli import main
@@ -98,6 +99,9 @@ def run_cluster(paths: list[str], workers: int) -> tuple[float, list[float], str
             client.wait_for_workers(workers)
             client.run(lambda: __import__("ident.pipeline"))  # imports are not the run
             out = io.StringIO()
+            w0 = client.run(time.process_time)
+            s0 = client.run_on_scheduler(time.process_time)
+            c0 = time.process_time()
             t0 = time.perf_counter()
             with contextlib.redirect_stdout(out):
                 main(
@@ -112,8 +116,13 @@ def run_cluster(paths: list[str], workers: int) -> tuple[float, list[float], str
                     ]
                 )
             seconds = time.perf_counter() - t0
+            cpu = {
+                "client": time.process_time() - c0,
+                "scheduler": client.run_on_scheduler(time.process_time) - s0,
+                "workers": [v - w0[k] for k, v in client.run(time.process_time).items()],
+            }
             rss = [kb / 1024 for kb in client.run(_peak_rss_kb).values()]
-    return seconds, rss, out.getvalue()
+    return seconds, rss, out.getvalue(), cpu
 
 
 def read_cost(path: str, n_messages: int) -> float:
@@ -156,13 +165,15 @@ def main(argv: list[str] | None = None) -> int:
         times: dict[str, list[float]] = {"local": [], "1 worker": [], "2 workers": []}
         rss: dict[str, list[float]] = {k: [] for k in times}
         same = True
+        cpus: dict[int, list[dict]] = {1: [], 2: []}
         local_json = d / "local.json"
         for r in range(args.rounds):
             t, m = run_local(paths, local_json)
             times["local"].append(t)
             rss["local"].append(m)
             for w in (1, 2):
-                t, ms, text = run_cluster(paths, w)
+                t, ms, text, cpu = run_cluster(paths, w)
+                cpus[w].append(cpu)
                 key = f"{w} worker" + ("s" if w > 1 else "")
                 times[key].append(t)
                 rss[key].extend(ms)
@@ -191,6 +202,23 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"per entity (fit + check, one worker): {med['1 worker'] / n_ent:.3f} s; "
             f"per message (read): {per_msg * 1e6:.2f} us"
+        )
+        # CPU accounting, which the machine's load does not distort: on C free cores a
+        # run takes at least max(busiest worker, all its processes' CPU / C)
+        cores = os.cpu_count() or 1
+        bound = {}
+        for w in (1, 2):
+            c = cpus[w][-1]
+            total = sum(c["workers"]) + c["client"] + c["scheduler"]
+            bound[w] = max(max(c["workers"]), total / cores)
+            print(
+                f"{w} worker(s) CPU s: workers {', '.join(f'{x:.1f}' for x in c['workers'])}, "
+                f"scheduler {c['scheduler']:.1f}, client {c['client']:.1f}; "
+                f"on {cores} free cores at least {bound[w]:.1f} s"
+            )
+        print(
+            f"CPU-bound speed-up 2 workers / 1 worker on {cores} free cores: "
+            f"{bound[1] / bound[2]:.2f}x"
         )
         print(f"JSON identical to the local run: {same}; {_load()}")
     return 0
