@@ -81,6 +81,13 @@ def run_local(paths: list[str], out: Path) -> tuple[float, float]:
     return float(seconds), int(kb) / 1024
 
 
+def _warm() -> None:
+    """On a worker: fit and check a sample log once (every lazy import done)."""
+    import ident
+
+    ident.check(str(ROOT / "logs" / "rifter_ab.mcap"))
+
+
 def _peak_rss_kb() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
@@ -97,7 +104,7 @@ def run_cluster(paths: list[str], workers: int) -> tuple[float, list[float], str
     ) as cluster:
         with Client(cluster) as client:
             client.wait_for_workers(workers)
-            client.run(lambda: __import__("ident.pipeline"))  # imports are not the run
+            client.run(_warm)  # imports and first-call costs are not the run
             out = io.StringIO()
             w0 = client.run(time.process_time)
             s0 = client.run_on_scheduler(time.process_time)
@@ -126,12 +133,13 @@ def run_cluster(paths: list[str], workers: int) -> tuple[float, list[float], str
 
 
 def read_cost(path: str, n_messages: int) -> float:
-    """Seconds per message of ``read_log`` on one file (in this process)."""
+    """CPU seconds per message of ``read_log`` on one file (in this process, warm)."""
     from ident.read import read_log
 
-    t0 = time.perf_counter()
     read_log(path)
-    return (time.perf_counter() - t0) / n_messages
+    t0 = time.process_time()
+    read_log(path)
+    return (time.process_time() - t0) / n_messages
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -219,6 +227,12 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"CPU-bound speed-up 2 workers / 1 worker on {cores} free cores: "
             f"{bound[1] / bound[2]:.2f}x"
+        )
+        per_entity_cpu = sum(cpus[1][-1]["workers"]) / n_ent
+        samples = sum(i.n_states for i in infos) / n_ent
+        print(
+            f"worker CPU per entity (read, fit, check; {samples:.0f} samples each): "
+            f"{per_entity_cpu:.3f} s, {per_entity_cpu / samples * 1e3:.3f} ms per sample"
         )
         print(f"JSON identical to the local run: {same}; {_load()}")
     return 0
