@@ -123,9 +123,11 @@ def run_cluster(paths: list[str], workers: int) -> tuple[float, list[float], str
                     ]
                 )
             seconds = time.perf_counter() - t0
+            # a LocalCluster's scheduler runs in this process: its CPU is the client's
+            here = client.run_on_scheduler(os.getpid) == os.getpid()
             cpu = {
                 "client": time.process_time() - c0,
-                "scheduler": client.run_on_scheduler(time.process_time) - s0,
+                "scheduler": 0.0 if here else client.run_on_scheduler(time.process_time) - s0,
                 "workers": [v - w0[k] for k, v in client.run(time.process_time).items()],
             }
             rss = [kb / 1024 for kb in client.run(_peak_rss_kb).values()]
@@ -167,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         per_msg = read_cost(paths[0], infos[0].n_messages)
         print(
-            f"read_log: {per_msg * 1e6:.2f} us/message ({1 / per_msg / 1e3:.0f} k msg/s); {_load()}"
+            f"read_log: {per_msg * 1e6:.2f} CPU us/message ({1 / per_msg / 1e3:.0f} k msg/s); {_load()}"
         )
 
         times: dict[str, list[float]] = {"local": [], "1 worker": [], "2 workers": []}
@@ -209,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(
             f"per entity (fit + check, one worker): {med['1 worker'] / n_ent:.3f} s; "
-            f"per message (read): {per_msg * 1e6:.2f} us"
+            f"per message (read): {per_msg * 1e6:.2f} CPU us"
         )
         # CPU accounting, which the machine's load does not distort: on C free cores a
         # run takes at least max(busiest worker, all its processes' CPU / C)
@@ -221,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
             bound[w] = max(max(c["workers"]), total / cores)
             print(
                 f"{w} worker(s) CPU s: workers {', '.join(f'{x:.1f}' for x in c['workers'])}, "
-                f"scheduler {c['scheduler']:.1f}, client {c['client']:.1f}; "
+                f"scheduler and client {c['scheduler'] + c['client']:.1f}; "
                 f"on {cores} free cores at least {bound[w]:.1f} s"
             )
         print(
