@@ -473,7 +473,12 @@ def validate_entity(
 
 
 def validate_identification(
-    identification, thresholds: Thresholds | None = None, expect=None, *, jobs: int | None = 1
+    identification,
+    thresholds: Thresholds | None = None,
+    expect=None,
+    *,
+    jobs: int | None = 1,
+    client=None,
 ) -> ValidationReport:
     """Validate every entity of every file of an identification.
 
@@ -491,6 +496,9 @@ def validate_identification(
     jobs : int or None
         Worker processes over the entities (:mod:`ident.parallel`); ``None``: the
         machine's cores; ``1``: in this process. The report is the same.
+    client : distributed.Client, optional
+        Run the checks as tasks on a Dask cluster (:mod:`ident.distributed`)
+        instead; ``jobs`` is then unused. The report is the same.
 
     Returns
     -------
@@ -498,29 +506,46 @@ def validate_identification(
         ``passed`` when no check of any entity failed.
     """
     th = thresholds or Thresholds()
-    catalogue = None
-    if expect is not None:
-        catalogue = {str(s.name).strip().casefold(): s for s in expect}
+    catalogue = catalogue_index(expect)
     from ident.parallel import run_each
 
     items = []
     for f in identification.files:
         for er in f.entities:
-            ship, miss = None, None
-            if catalogue is not None and getattr(er, "kind", "ship") == "ship":
-                type_name = (getattr(er, "attributes", {}) or {}).get("type_name")
-                if not type_name:
-                    miss = "no type_name declared: cannot match the expected catalogue"
-                else:
-                    ship = catalogue.get(str(type_name).strip().casefold())
-                    if ship is None:
-                        miss = f"type_name {type_name!r} is not in the expected catalogue"
+            ship, miss = expected_ship(er, catalogue)
             items.append((er, th, ship, None, miss))
-    done = iter(run_each(_validate_job, items, jobs=jobs))
+    if client is not None:
+        from ident.distributed import run_each_on
+
+        done = iter(run_each_on(client, _validate_job, items))
+    else:
+        done = iter(run_each(_validate_job, items, jobs=jobs))
     files = [
         FileValidation(f.path, tuple(next(done) for _ in f.entities)) for f in identification.files
     ]
     return ValidationReport(tuple(files), th)
+
+
+def catalogue_index(expect) -> dict | None:
+    """An expected catalogue (``--expect``) by case-folded ship name; None without one."""
+    if expect is None:
+        return None
+    return {str(s.name).strip().casefold(): s for s in expect}
+
+
+def expected_ship(er, catalogue: dict | None):
+    """``(ship, miss)``: the catalogue entry matching the entity's declared type name,
+    or None and why none matches (None, None without a catalogue)."""
+    ship, miss = None, None
+    if catalogue is not None and getattr(er, "kind", "ship") == "ship":
+        type_name = (getattr(er, "attributes", {}) or {}).get("type_name")
+        if not type_name:
+            miss = "no type_name declared: cannot match the expected catalogue"
+        else:
+            ship = catalogue.get(str(type_name).strip().casefold())
+            if ship is None:
+                miss = f"type_name {type_name!r} is not in the expected catalogue"
+    return ship, miss
 
 
 def _validate_job(er, th, ship, states, miss) -> EntityValidation:
@@ -558,6 +583,7 @@ def check(
     *,
     expect=None,
     config: str | os.PathLike | None = None,
+    client=None,
     **identify_kwargs: Any,
 ) -> ValidationReport:
     """Validate logs or an identification against the first-order model (``ident check``).
@@ -576,6 +602,9 @@ def check(
     config : path, optional
         A TOML file with the thresholds (``pyproject.toml`` with
         ``[tool.ident.check]``, or plain ``name = value`` lines).
+    client : distributed.Client or str, optional
+        Fit (when ``source`` is paths) and check on a Dask cluster, as
+        :func:`ident.identify`'s ``client``. The report is the same.
     **identify_kwargs
         Passed to :func:`ident.pipeline.identify` when ``source`` is a path
         (``entity``, ``timing``, ``time``/``input``/``output`` for tables, ...).
@@ -603,9 +632,22 @@ def check(
     >>> result.passed, result.to_frame().loc[(slice(None), "rifter-1", "whiteness"), "value"]
     ... # doctest: +SKIP
     """
+    th = _thresholds_from(thresholds, config)
+    if client is None:
+        return _check(source, th, expect, None, identify_kwargs)
+    from ident.distributed import resolve_client
+
+    client, owned = resolve_client(client)
+    try:
+        return _check(source, th, expect, client, identify_kwargs)
+    finally:
+        if owned:
+            client.close()
+
+
+def _check(source, th, expect, client, identify_kwargs) -> ValidationReport:
     from ident.results import EntityResult, FileResult, Identification
 
-    th = _thresholds_from(thresholds, config)
     if identify_kwargs and isinstance(source, (Identification, FileResult, EntityResult)):
         raise TypeError(f"unexpected arguments for a result: {', '.join(identify_kwargs)}")
     if isinstance(source, Identification):
@@ -619,6 +661,14 @@ def check(
         and source
         and all(isinstance(p, (str, os.PathLike)) for p in source)
     ):
+        if client is not None:  # fit and check in one task per entity
+            from ident.distributed import check_paths_on
+
+            if isinstance(expect, (str, os.PathLike)):
+                from ident import ships
+
+                expect = ships.load_catalogue(expect)
+            return check_paths_on(client, source, th, expect, **identify_kwargs)[1]
         from ident.pipeline import identify
 
         ident_result = identify(source, **identify_kwargs)
@@ -631,7 +681,7 @@ def check(
         from ident import ships
 
         expect = ships.load_catalogue(expect)
-    return validate_identification(ident_result, th, expect=expect)
+    return validate_identification(ident_result, th, expect=expect, client=client)
 
 
 def _thresholds_from(thresholds, config) -> Thresholds:
