@@ -14,8 +14,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident import stats as st
-from ident.fit import Experiment, FitResult
+from ident.fit import Experiment, FitResult, _choose_covariance
+from ident.fitresult import _idx, _ro
 from ident.model import piecewise_response
+from ident.response import Layout, simulate_experiment
 from ident.thresholds import Thresholds
 
 #: A time constant is compared only where the data pin it to this relative precision
@@ -217,3 +219,153 @@ def _config_labels(er, ex: Experiment) -> dict[int, str]:
 def _config_group(er, ex: Experiment, c) -> int | None:
     """The fit's parameter group of a ConfigurationResult (None: not in the fit)."""
     return config_groups(er, ex).get(tuple(sorted(c.modules)))
+
+
+# --------------------------------------------------------------------------- refits
+
+#: Levenberg--Marquardt iterations of a check's refit (it starts at the fit's optimum
+#: of a nested model, so a handful suffice; the cap only guards hostile data).
+_REFIT_MAX_ITER = 60
+#: A refit stops once an accepted step lowers the sum of squares by less than this
+#: fraction (the optimiser's fixed point to float precision in practice).
+_REFIT_RTOL = 1e-13
+#: ... or once no parameter moved by more than this fraction of its standard error.
+_REFIT_SE_STEP = 1e-7
+
+
+def refit_from(ex: Experiment, theta0: NDArray) -> tuple[FitResult, NDArray]:
+    """Least squares of the first-order model on ``ex``, started at ``theta0``.
+
+    The symmetry check's refits (accelerating against decelerating, one axis alone)
+    are the fit's model with more time constants or fewer axes; their optimum is a
+    short way from the first-order fit's, which ``theta0`` carries over. A
+    Levenberg--Marquardt iteration from there (column-scaled, bounds as
+    :func:`ident.fit.fit_experiment`'s, the Jacobian only at accepted points)
+    reaches the same optimum as a fresh :func:`~ident.fit.fit_experiment` without
+    its starting-point search; the covariance is the fit's own choice
+    (:func:`ident.fit._choose_covariance`, ``stderr="auto"``).
+
+    Parameters
+    ----------
+    ex : Experiment
+    theta0 : ndarray, shape (p,)
+        Start, laid out as :class:`ident.response.Layout` says.
+
+    Returns
+    -------
+    fit : FitResult
+    tau_info : ndarray, shape (n_tau,)
+        ``||dyhat/dtau||^2`` of each time constant at the solution (the information
+        :func:`_tau_information_se` would recompute), in the output's units squared
+        per s^2.
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        return _refit_from(ex, np.asarray(theta0, dtype=float))
+
+
+def _refit_from(ex: Experiment, theta: NDArray) -> tuple[FitResult, NDArray]:
+    lay = Layout(ex)
+    mask = np.isfinite(ex.y)
+    n_obs = int(mask.sum())
+    duration = float(np.ptp(ex.t)) if ex.t.size else 1.0
+    lower = np.full(lay.p, -np.inf)
+    upper = np.full(lay.p, np.inf)
+    lower[lay.tau], upper[lay.tau] = 1e-6, max(1e3 * duration, 1.0)
+    if lay.n_shift:
+        lower[lay.shift] = ex.shift_bounds[:, 0]
+        upper[lay.shift] = ex.shift_bounds[:, 1]
+    theta = np.clip(theta, lower, upper)
+    yobs = ex.y[mask]
+
+    last: list = []
+
+    def residual(th: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
+        yhat, J = simulate_experiment(ex, lay, th, want_jac=jac)
+        if jac:
+            last[:] = [yhat, J]
+        return (yhat[mask] - yobs), (J[mask] if jac else None)
+
+    r, J = residual(theta, True)
+    sse = float(r @ r)
+    lam, nfev, success, message = 1e-6, 1, True, "converged"
+    for _ in range(_REFIT_MAX_ITER):
+        if not (math.isfinite(sse) and np.all(np.isfinite(J))) or sse == 0.0:
+            break
+        d = np.sqrt(np.einsum("np,np->p", J, J))
+        d[d == 0] = 1.0
+        try:
+            U, s, Vt = np.linalg.svd(J / d, full_matrices=False)
+        except np.linalg.LinAlgError:
+            success, message = False, "SVD did not converge"
+            break
+        g = U.T @ r
+        # standard error of each parameter (scaled), for the convergence test below
+        keep = s > s[0] * 1e-12
+        se = np.sqrt((Vt[keep] ** 2).T @ (1.0 / s[keep] ** 2)) * math.sqrt(sse / max(n_obs, 1))
+        se[np.abs(Vt[~keep]).max(axis=0, initial=0.0) > 1e-6] = np.inf
+        # a parameter the data barely inform (a tau whose configuration hardly moves
+        # this axis: no check uses it, see _TAU_IDENTIFIED) does not hold it up
+        loose = se / d > _TAU_IDENTIFIED * np.abs(theta)
+        accepted = False
+        while lam < 1e12:
+            mu = lam * s[0] ** 2
+            z = -(Vt.T @ (s * g / (s**2 + mu)))
+            cand = np.clip(theta + z / d, lower, upper)
+            rc, _ = residual(cand, False)
+            nfev += 1
+            sse_c = float(rc @ rc)
+            if math.isfinite(sse_c) and sse_c < sse:
+                accepted = True
+                break
+            lam *= 10.0
+        if not accepted:
+            break  # no step lowers the sum of squares: at the optimum to float precision
+        gain = sse - sse_c
+        moved = np.abs((cand - theta) * d)
+        theta = cand
+        lam = max(lam / 10.0, 1e-12)
+        r, J = residual(theta, True)
+        nfev += 1
+        sse = float(r @ r)
+        if gain <= _REFIT_RTOL * (sse + gain) or np.all((moved <= _REFIT_SE_STEP * se) | loose):
+            break
+    else:
+        success, message = False, f"no convergence in {_REFIT_MAX_ITER} iterations"
+    yhat, Jfull = last  # at theta: every accepted step re-evaluates the Jacobian
+    resid = ex.y - yhat
+    rr = resid[mask]
+    sse = float(rr @ rr)
+    sigma = math.sqrt(sse / max(n_obs - lay.p, 1))
+    Jm = Jfull[mask]
+    cov, method, bandwidth = _choose_covariance(ex, Jm, rr, mask, sigma, "auto")
+    if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
+        success, message = False, "non-finite parameters or residuals"
+    fit = FitResult(
+        experiment=ex,
+        x=_ro(theta),
+        names=ex.parameter_names(),
+        cov_array=_ro(cov),
+        yhat=_ro(yhat),
+        residuals=_ro(resid),
+        sigma=sigma,
+        sse=sse,
+        n_obs=n_obs,
+        n_params=lay.p,
+        success=success,
+        message=message,
+        tau_index=_idx(lay.tau),
+        gain_index=_idx(lay.gain),
+        shift_index=_idx(lay.shift),
+        initial_index=_idx(lay.init),
+        nfev=nfev,
+        stderr_method=method,
+        hac_bandwidth=bandwidth,
+    )
+    Jt = Jm[:, lay.tau]
+    return fit, np.einsum("np,np->p", Jt, Jt)
+
+
+def info_se(info: NDArray, sigma: float) -> NDArray:
+    """``sigma / sqrt(info)`` (inf where the data give no information), s."""
+    with np.errstate(divide="ignore"):
+        return np.where(info > 0, sigma / np.sqrt(np.where(info > 0, info, 1.0)), np.inf)

@@ -24,13 +24,13 @@ from ident.checkmodel import (
     _relabel,
     _sigma_eff,
     _stretch_response,
-    _tau_information_se,
     _zstat,
-    seed_taus,
+    info_se,
+    refit_from,
 )
 from ident.checkreport import Check
 from ident.derive import propagate
-from ident.fit import Experiment, FitResult, fit_experiment
+from ident.fit import Experiment, FitResult
 from ident.thresholds import Thresholds
 
 
@@ -45,9 +45,10 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
     new, keys = _relabel(np.column_stack([ex.tau_group, direction]))
     if len(keys) > ex.n_tau:
         ex2 = dataclasses.replace(ex, tau_group=new)
-        f2 = fit_experiment(ex2, tau_grid=seed_taus(fit))
-        sig = _sigma_eff(f2, ex2, th)
-        se_info = _tau_information_se(ex2, f2, sig)
+        # from the first-order fit: each direction starts at its configuration's tau
+        start = np.r_[fit.tau_s[[g for g, _ in keys]], fit.gain, fit.shift_s, fit.initial]
+        f2, info = refit_from(ex2, start)
+        se_info = info_se(info, _sigma_eff(f2, ex2, th))
         se_cov = np.sqrt(np.clip(np.diag(f2.cov_array)[: ex2.n_tau], 0, None))
         by_cfg: dict[int, dict[int, int]] = {}
         for i, (g, d) in enumerate(keys):
@@ -76,9 +77,10 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
         per_axis: dict[int, list[tuple[int, float, float]]] = {}
         for a in axes:
             exa = dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]])
-            fa = fit_experiment(exa, tau_grid=seed_taus(fit))
-            sig = _sigma_eff(fa, exa, th)
-            se_info = _tau_information_se(exa, fa, sig)
+            # the joint fit's parameters, with this axis's initial states only
+            init_a = np.asarray(fit.initial).reshape(-1, ex.k)[:, a]
+            fa, info = refit_from(exa, np.r_[fit.tau_s, fit.gain, fit.shift_s, init_a])
+            se_info = info_se(info, _sigma_eff(fa, exa, th))
             se_cov = np.sqrt(np.clip(np.diag(fa.cov_array)[: exa.n_tau], 0, None))
             for g in range(exa.n_tau):
                 if not np.any(exa.tau_group == g):
