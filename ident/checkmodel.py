@@ -369,3 +369,169 @@ def info_se(info: NDArray, sigma: float) -> NDArray:
     """``sigma / sqrt(info)`` (inf where the data give no information), s."""
     with np.errstate(divide="ignore"):
         return np.where(info > 0, sigma / np.sqrt(np.where(info > 0, info, 1.0)), np.inf)
+
+
+# --------------------------------------------------------------------------- model order
+
+
+class SecondOrderScreen:
+    """Where the model-order screen stopped (:func:`second_order_screen`).
+
+    Attributes
+    ----------
+    sse : float
+        Sum of squares of the second-order model at the last accepted point (an upper
+        bound on its optimum), in the output's units squared.
+    sse_gn : float
+        What one undamped Gauss--Newton step from there would leave by the linear
+        model, ``sse - ||P_J r||^2`` (clipped at 0).
+    tau_s : ndarray
+        ``[tau1..., tau2...]`` at that point, s.
+    n_params : int
+        Parameters of the second-order model (as :func:`ident.fit.fit_second_order`).
+    nfev : int
+        Model evaluations (each one simulates both modes).
+    success : bool
+    message : str
+    """
+
+    __slots__ = ("message", "n_params", "nfev", "sse", "sse_gn", "success", "tau_s")
+
+    def __init__(self, sse, sse_gn, tau_s, n_params, nfev, success, message) -> None:
+        self.sse, self.sse_gn, self.tau_s = sse, sse_gn, tau_s
+        self.n_params, self.nfev, self.success, self.message = n_params, nfev, success, message
+
+
+def second_order_screen(
+    ex: Experiment,
+    first: FitResult,
+    stop,
+    *,
+    start: tuple[float, float] = (0.2, 1.2),
+    max_nfev: int = 30,
+) -> SecondOrderScreen:
+    """Levenberg--Marquardt on the second-order model from the first-order fit.
+
+    The model and its parameters are :func:`ident.fit.fit_second_order`'s
+    (``c m1 + (1 - c) m2``, one ``tau2`` and one ``c`` per time-constant group, a
+    second set of initial states); the start is the first-order fit with
+    ``tau2 = start[0] tau1`` and ``c = start[1]``. Trial points are simulated
+    without sensitivities; after each accepted step ``stop(screen)`` decides whether
+    to go on (the model-order check stops as soon as the BIC difference is decided).
+
+    Parameters
+    ----------
+    ex : Experiment
+        Velocity-like output.
+    first : FitResult
+        Its first-order fit.
+    stop : callable
+        ``stop(SecondOrderScreen) -> bool``, called at the start and after every
+        accepted step.
+    start : (float, float)
+        ``(tau2 / tau1, c)`` of the start.
+    max_nfev : int
+        Most model evaluations.
+
+    Returns
+    -------
+    SecondOrderScreen
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        return _second_order_screen(ex, first, stop, start, max_nfev)
+
+
+def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
+    from ident.fit import _sample_group
+
+    lay = Layout(ex)
+    nt, k, p1 = ex.n_tau, ex.k, lay.p
+    n_init2 = 0 if (ex.offset and not ex.free_initial) else lay.n_init - (k if ex.offset else 0)
+    p = p1 + 2 * nt + n_init2
+    mask = np.isfinite(ex.y)
+    yobs = ex.y[mask]
+    groups = _sample_group(ex)
+    init2_cols = np.arange(n_init2) + lay.init.start + (k if ex.offset else 0)
+    own2 = np.zeros(p1, dtype=bool)  # columns of mode 1 that mode 2 replaces
+    own2[lay.tau] = True
+    own2[init2_cols] = True
+    onehot = (groups[:, None] == np.arange(nt)[None, :]).astype(float)
+
+    def evaluate(theta: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
+        th1 = theta[:p1]
+        th2 = th1.copy()
+        th2[lay.tau] = theta[p1 : p1 + nt]
+        th2[init2_cols] = theta[p1 + 2 * nt :]
+        c = theta[p1 + nt : p1 + 2 * nt][groups][:, None]
+        y1, J1 = simulate_experiment(ex, lay, th1, want_jac=jac)
+        y2, J2 = simulate_experiment(ex, lay, th2, want_jac=jac)
+        r = (c * y1 + (1.0 - c) * y2)[mask] - yobs
+        if not jac:
+            return r, None
+        J = np.zeros(y1.shape + (p,))
+        cc = c[..., None]
+        J[..., :p1] = cc * J1 + (1.0 - cc) * J2 * ~own2
+        J[..., p1 : p1 + nt] = (1.0 - cc) * J2[..., lay.tau]
+        J[..., p1 + nt : p1 + 2 * nt] = (y1 - y2)[..., None] * onehot[:, None, :]
+        J[..., p1 + 2 * nt :] = (1.0 - cc) * J2[..., init2_cols]
+        return r, J[mask]
+
+    duration = float(np.ptp(ex.t)) or 1.0
+    lower = np.full(p, -np.inf)
+    upper = np.full(p, np.inf)
+    for sl in (lay.tau, slice(p1, p1 + nt)):
+        lower[sl], upper[sl] = 1e-6, 1e3 * duration
+    if lay.n_shift:
+        lower[lay.shift] = ex.shift_bounds[:, 0]
+        upper[lay.shift] = ex.shift_bounds[:, 1]
+    theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
+    init2 = theta1[lay.init.start + (k if ex.offset else 0) :][:n_init2]
+    ratio, c0 = start
+    theta = np.r_[theta1, first.tau_s * ratio, np.full(nt, c0), init2]
+    theta = np.clip(theta, lower + 1e-9, upper - 1e-9)
+
+    def taus(th: NDArray) -> NDArray:
+        return np.r_[th[lay.tau], th[p1 : p1 + nt]]
+
+    r, J = evaluate(theta, True)
+    nfev = 1
+    sse = float(r @ r)
+    lam, success, message = 1e-3, False, "stopped"
+    while nfev < max_nfev:
+        if not (math.isfinite(sse) and np.all(np.isfinite(J))):
+            message = "non-finite model"
+            break
+        d = np.sqrt(np.einsum("np,np->p", J, J))
+        d[d == 0] = 1.0
+        try:
+            U, s, Vt = np.linalg.svd(J / d, full_matrices=False)
+        except np.linalg.LinAlgError:
+            message = "SVD did not converge"
+            break
+        g = U.T @ r
+        screen = SecondOrderScreen(
+            sse, max(sse - float(g @ g), 0.0), taus(theta), p, nfev, True, "screened"
+        )
+        if stop(screen):
+            return screen
+        accepted = False
+        while nfev < max_nfev and lam < 1e12:
+            mu = lam * s[0] ** 2
+            step = -(Vt.T @ (s * g / (s**2 + mu))) / d
+            cand = np.clip(theta + step, lower, upper)
+            rc, _ = evaluate(cand, False)
+            nfev += 1
+            sse_c = float(rc @ rc)
+            if math.isfinite(sse_c) and sse_c < sse:
+                accepted = True
+                break
+            lam *= 10.0
+        if not accepted:
+            success, message = lam >= 1e12, "no step lowers the sum of squares"
+            break
+        theta = cand
+        lam = max(lam / 10.0, 1e-12)
+        r, J = evaluate(theta, True)
+        nfev += 1
+        sse = float(r @ r)
+    return SecondOrderScreen(sse, math.nan, taus(theta), p, nfev, success, message)

@@ -90,6 +90,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ident import checkmodel as cm
 from ident import stats as st
 from ident.checkmodel import (  # noqa: F401  (re-exported for tests and reports)
     _column_mean,
@@ -306,12 +307,16 @@ def _check_whiteness(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Chec
 
 #: The model-order screen: one start from the first-order fit, shaped like a second lag
 #: in series (``tau2 = 0.2 tau1``, ``c = 1.2``), stopped after this many evaluations.
-_SCREEN_START = ((0.2, 1.2),)
+_SCREEN_START = (0.2, 1.2)
 _SCREEN_NFEV = 30
+#: The screen's Gauss--Newton prediction is trusted to pass an entity when it holds
+#: at this many points (the start and the first accepted steps).
+_SCREEN_GN_POINTS = 2
 #: A screened BIC difference this far below the threshold decides "first order
-#: suffices" without the full four-start search (which moved it by at most ~10 on the
-#: simulated fleets); a screened difference above the threshold decides "rejected"
-#: outright (the optimum can only be better).
+#: suffices" without the full four-start search (which moved it by at most ~18 on the
+#: simulated fleets, ``benchmarks/check_speed.py --model-order``); a screened
+#: difference above the threshold decides "rejected" outright (the optimum can only
+#: be better).
 _SCREEN_MARGIN = 20.0
 
 
@@ -330,14 +335,25 @@ def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
     """First order against second order by BIC, screened from the first-order fit.
 
     The decision is ``BIC_1 - BIC_2 > model_order_bic``, i.e. the likelihood-ratio
-    statistic ``N ln(SSE_1 / SSE_2)`` above ``model_order_bic + q ln N``. Any
-    second-order parameter set bounds the optimal ``SSE_2`` from above, so a short
-    fit from one start seeded by the first-order fit already decides a rejection;
-    and it decides a pass when it falls :data:`_SCREEN_MARGIN` short of the
-    threshold. Only between the two does the full multi-start fit run. (A score test
-    at the first-order fit is not usable here: under the null the second time
-    constant is not identified -- Davies' problem -- and its direction coincides with
-    the dead time's.)
+    statistic ``N ln(SSE_1 / SSE_2)`` above ``model_order_bic + q ln N``. The screen
+    (:func:`ident.checkmodel.second_order_screen`) is Levenberg--Marquardt on the
+    second-order model from one start seeded by the first-order fit, and stops as
+    soon as the answer is decided:
+
+    - rejected, once the BIC difference at a point it reached is above the
+      threshold (any second-order parameter set bounds the optimal ``SSE_2`` from
+      above);
+    - passed, when even the undamped Gauss--Newton step's predicted sum of squares
+      (the linearised model's optimum) leaves the difference :data:`_SCREEN_MARGIN`
+      below the threshold, at the start and after the first accepted step
+      (:data:`_SCREEN_GN_POINTS`) -- a one-step likelihood-ratio approximation;
+    - otherwise after :data:`_SCREEN_NFEV` evaluations: passed when the reached
+      difference is :data:`_SCREEN_MARGIN` below the threshold, and the full
+      multi-start fit (:func:`ident.fit.fit_second_order`) decides in between.
+
+    (A score test at the first-order fit is not usable here: under the null the
+    second time constant is not identified -- Davies' problem -- and its direction
+    coincides with the dead time's.)
     """
     name = "model_order"
     floor = st.noise_floor(ex.y, th.rel_floor)
@@ -349,43 +365,81 @@ def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
             True,
             "noise-free: the first-order model fits to within float precision",
         )
+    if ex.measured != "velocity":
+        msg = f"second-order fit needs a velocity-like output ({ex.measured} measured)"
+        return Check(name, None, th.model_order_bic, None, msg)
     n = fit.n_obs
     sse_floor = n * floor**2
+    aic1, bic1 = st.information_criteria(fit.sse, n, fit.n_params, sse_floor=sse_floor)
 
-    def d_criteria(second: FitResult) -> tuple[float, float]:
-        aic1, bic1 = st.information_criteria(fit.sse, n, fit.n_params, sse_floor=sse_floor)
-        aic2, bic2 = st.information_criteria(second.sse, n, second.n_params, sse_floor=sse_floor)
+    def d_criteria(sse2: float, p2: int) -> tuple[float, float]:
+        aic2, bic2 = st.information_criteria(sse2, n, p2, sse_floor=sse_floor)
         return bic1 - bic2, aic1 - aic2
 
-    second = _second_order_fit(ex, fit, starts=_SCREEN_START, max_nfev=_SCREEN_NFEV)
-    if isinstance(second, str):
-        return Check(name, None, th.model_order_bic, None, second)
-    screened = np.isfinite(second.sse)
-    d_bic, d_aic = d_criteria(second) if screened else (math.nan, math.nan)
+    gn_worst = [-math.inf, math.nan]  # the largest Gauss--Newton prediction (BIC, AIC)
+    seen: list[int] = []  # points the screen reached
+    verdict: list[str] = []
+
+    def decided(screen) -> bool:
+        seen.append(screen.nfev)
+        if d_criteria(screen.sse, screen.n_params)[0] > th.model_order_bic:
+            verdict.append("rejected")
+            return True
+        if len(seen) <= _SCREEN_GN_POINTS:
+            gn = d_criteria(screen.sse_gn, screen.n_params)
+            if gn[0] > gn_worst[0]:
+                gn_worst[:] = gn
+            if len(seen) == _SCREEN_GN_POINTS and (
+                gn_worst[0] <= th.model_order_bic - _SCREEN_MARGIN
+            ):
+                verdict.append("passed")
+                return True
+        return False
+
+    second = cm.second_order_screen(ex, fit, decided, start=_SCREEN_START, max_nfev=_SCREEN_NFEV)
+    screened = math.isfinite(second.sse)
+    d_bic, d_aic = d_criteria(second.sse, second.n_params) if screened else (math.nan, math.nan)
     how = f"screened from the first-order fit ({second.nfev} evaluations)"
-    if not screened or th.model_order_bic - _SCREEN_MARGIN < d_bic <= th.model_order_bic:
+    if verdict and verdict[-1] == "passed":
+        how += (
+            f"; the Gauss-Newton prediction leaves at most {gn_worst[0]:.2f}, "
+            f"{_SCREEN_MARGIN:g} or more below the threshold"
+        )
+        d_bic_shown, d_aic = gn_worst
+    elif verdict:
+        how += "; at least this much: the optimum can only be better"
+        d_bic_shown = d_bic
+    else:
+        d_bic_shown = d_bic
+    taus, p2 = np.asarray(second.tau_s), second.n_params
+    if not (verdict and verdict[-1] in ("passed", "rejected")) and (
+        not screened or th.model_order_bic - _SCREEN_MARGIN < d_bic <= th.model_order_bic
+    ):
         full = _second_order_fit(ex, fit)
+        if isinstance(full, str):
+            return Check(name, None, th.model_order_bic, None, full)
         if np.isfinite(full.sse) and (not screened or full.sse < second.sse):
-            second = full
-            d_bic, d_aic = d_criteria(second)
+            d_bic, d_aic = d_criteria(full.sse, full.n_params)
+            taus, p2 = np.asarray(full.tau_s), full.n_params
+            screened = True
+        d_bic_shown = d_bic
         how = "full multi-start fit"
-        if not second.success:
-            how += f", which did not converge ({second.message})"
-    if not np.isfinite(second.sse):
+        if not full.success:
+            how += f", which did not converge ({full.message})"
+    if not screened:
         return Check(name, None, th.model_order_bic, None, "second-order fit failed")
-    passed = d_bic <= th.model_order_bic
-    taus = ", ".join(f"{t:.4g}" for t in np.asarray(second.tau_s))
+    passed = d_bic_shown <= th.model_order_bic
+    tau_txt = ", ".join(f"{t:.4g}" for t in taus)
     detail = (
-        f"BIC(1st) - BIC(2nd) = {d_bic:.2f}, AIC difference {d_aic:.2f} "
-        f"(second order, {how}: tau {taus} s, {second.n_params} vs {fit.n_params} "
-        "parameters)"
+        f"BIC(1st) - BIC(2nd) = {d_bic_shown:.2f}, AIC difference {d_aic:.2f} "
+        f"(second order, {how}: tau {tau_txt} s, {p2} vs {fit.n_params} parameters)"
     )
     detail += (
         ": second order is decisively better, first order rejected"
         if not passed
         else ": first order suffices"
     )
-    return Check(name, d_bic, th.model_order_bic, passed, detail, {"delta_aic": d_aic})
+    return Check(name, d_bic_shown, th.model_order_bic, passed, detail, {"delta_aic": d_aic})
 
 
 # --------------------------------------------------------------------------- entry points
