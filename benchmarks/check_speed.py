@@ -10,6 +10,7 @@ Usage::
 
     python benchmarks/check_speed.py                 # seed fleet + 20 noisy ships
     python benchmarks/check_speed.py -n 40 --log other.mcap
+    python benchmarks/check_speed.py --model-order   # the screen against the full fit
 
 Not a timed test. BLAS is pinned to one thread (as a ``--jobs`` worker would be).
 """
@@ -22,6 +23,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import re  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -93,6 +95,41 @@ def noisy_fleet(n: int, seed: int, workdir: Path):
     return out
 
 
+def model_order_gap(entities) -> None:
+    """The model-order screen's BIC difference against the full multi-start fit's.
+
+    For every noisy velocity entity: the value the check reports (the screen's) and
+    ``BIC_1 - BIC_2`` of :func:`ident.fit.fit_second_order` with its four starts, and
+    the screen's evaluations. The screen passes an entity only 20 below the
+    threshold, so the largest gap on good ships must stay under 20.
+    """
+    from ident import stats as st
+    from ident.fit import fit_second_order
+
+    th = validate.Thresholds()
+    gaps, evals = [], []
+    for _name, e in entities:
+        r = identify_entity(_name, e.states, e.commands, e.modules, e.attributes)
+        ex, fit = r.experiment, r.fit
+        if ex is None or ex.measured != "velocity" or st.is_noise_free(fit.sigma, ex.y):
+            continue
+        c = validate._check_model_order(r, ex, fit, th)
+        full = fit_second_order(ex, fit)
+        n, floor = fit.n_obs, st.noise_floor(ex.y, th.rel_floor)
+        b1 = st.information_criteria(fit.sse, n, fit.n_params, sse_floor=n * floor**2)[1]
+        b2 = st.information_criteria(full.sse, n, full.n_params, sse_floor=n * floor**2)[1]
+        gaps.append((b1 - b2) - c.value)
+        m = re.search(r"\((\d+) evaluations\)", c.detail)
+        evals.append(int(m.group(1)) if m else 0)
+        )
+    g = np.array(gaps)
+    print(
+        f"model order on {g.size} noisy ships: full-fit BIC difference minus the "
+        f"screen's: median {np.median(g):+.1f}, largest {g.max():+.1f}, smallest "
+        f"{g.min():+.1f}; screen evaluations median {np.median(evals):.0f}, max {max(evals)}"
+    )
+
+
 def _print(label: str, m: dict, per: dict) -> None:
     print(
         f"{label}: {m['n']} ships; fit {m['fit_mean'] * 1e3:.1f} ms/ship "
@@ -109,7 +146,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log", default=str(ROOT / "logs" / "seed_fleet.mcap"))
     parser.add_argument("-n", type=int, default=20, help="noisy simulated ships (0: none)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--model-order", action="store_true", help="the screen against the full fit instead"
+    )
     args = parser.parse_args(argv)
+    if args.model_order:
+        with tempfile.TemporaryDirectory() as tmp:
+            model_order_gap(noisy_fleet(args.n or 20, args.seed, Path(tmp)))
+        return 0
     per: dict[str, float] = {}
     _timed_checks(per)
     log = read_log(args.log)
