@@ -121,7 +121,6 @@ def model_order_gap(entities) -> None:
         gaps.append((b1 - b2) - c.value)
         m = re.search(r"\((\d+) evaluations\)", c.detail)
         evals.append(int(m.group(1)) if m else 0)
-        )
     g = np.array(gaps)
     print(
         f"model order on {g.size} noisy ships: full-fit BIC difference minus the "
