@@ -17,7 +17,7 @@ apply, with the reason in ``detail``):
     in the detail; a decisively better second order (``BIC_1 - BIC_2 > 10``) rejects
     the first-order model. The second-order fit is screened: one start seeded from
     the first-order fit, a few evaluations; the full multi-start fit runs only when
-    the screen lands within 20 of the threshold (``_check_model_order``).
+    the screen lands within 20 of the threshold (``_check_model_order``; docs/checks.md, "How the refits are made").
 ``symmetry``
     tau from accelerating intervals against tau from decelerating ones (a refit with
     separate time constants, z-test with their covariance), and tau from each moving
