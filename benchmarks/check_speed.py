@@ -11,6 +11,7 @@ Usage::
     python benchmarks/check_speed.py                 # seed fleet + 20 noisy ships
     python benchmarks/check_speed.py -n 40 --log other.mcap
     python benchmarks/check_speed.py --model-order   # the screen against the full fit
+    python benchmarks/check_speed.py --refits        # symmetry refits against fresh fits
 
 Not a timed test. BLAS is pinned to one thread (as a ``--jobs`` worker would be).
 """
@@ -129,6 +130,49 @@ def model_order_gap(entities) -> None:
     )
 
 
+def refit_gap(entities) -> None:
+    """The symmetry check's one-axis refits against a fresh multi-start fit.
+
+    For every moving axis of every entity: :func:`ident.checkmodel.refit_from`
+    (started at the joint fit) and :func:`ident.fit.fit_experiment` on the axis
+    alone; for each time constant either calls identified, the difference in units
+    of the fresh fit's standard error, and the refit's model evaluations.
+    """
+    import dataclasses
+
+    from ident import checkmodel as cm
+    from ident.fit import fit_experiment
+
+    th = validate.Thresholds()
+    gaps, evals, mismatch = [], [], 0
+    for _name, e in entities:
+        r = identify_entity(_name, e.states, e.commands, e.modules, e.attributes)
+        ex, fit = r.experiment, r.fit
+        if ex is None or fit is None:
+            continue
+        for a in cm._moving_axes(ex, fit, th):
+            exa = dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]])
+            fresh = fit_experiment(exa, tau_grid=cm.seed_taus(fit))
+            init_a = np.asarray(fit.initial).reshape(-1, ex.k)[:, a]
+            fa, info = cm.refit_from(exa, np.r_[fit.tau_s, fit.gain, fit.shift_s, init_a])
+            evals.append(fa.nfev)
+            se_fresh = cm._tau_information_se(exa, fresh, cm._sigma_eff(fresh, exa, th))
+            se_refit = cm.info_se(info, cm._sigma_eff(fa, exa, th))
+            for g in range(exa.n_tau):
+                ok_f, se = cm._identified(fresh.tau_s[g], fresh.tau_stderr[g], se_fresh[g])
+                ok_r, _ = cm._identified(fa.tau_s[g], fa.tau_stderr[g], se_refit[g])
+                mismatch += ok_f != ok_r
+                if ok_f and ok_r:
+                    gaps.append(abs(fa.tau_s[g] - fresh.tau_s[g]) / se)
+    g = np.array(gaps)
+    print(
+        f"symmetry refits on {len(evals)} axes, {g.size} identified taus: |refit - fresh| "
+        f"/ se median {np.median(g):.1e}, largest {g.max():.1e}; identified differently: "
+        f"{mismatch}; refit evaluations median {np.median(evals):.0f}, mean "
+        f"{np.mean(evals):.1f}, max {max(evals)}"
+    )
+
+
 def _print(label: str, m: dict, per: dict) -> None:
     print(
         f"{label}: {m['n']} ships; fit {m['fit_mean'] * 1e3:.1f} ms/ship "
@@ -148,7 +192,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--model-order", action="store_true", help="the screen against the full fit instead"
     )
+    parser.add_argument(
+        "--refits", action="store_true", help="the symmetry refits against fresh fits instead"
+    )
     args = parser.parse_args(argv)
+    if args.refits:
+        with tempfile.TemporaryDirectory() as tmp:
+            ships = list(read_log(args.log).entities.items())
+            refit_gap(ships + (noisy_fleet(args.n, args.seed, Path(tmp)) if args.n else []))
+        return 0
     if args.model_order:
         with tempfile.TemporaryDirectory() as tmp:
             model_order_gap(noisy_fleet(args.n or 20, args.seed, Path(tmp)))

@@ -13,7 +13,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ident import fit as fit_mod
 from ident import stats as st
+from ident.covariance import jacobian_covariance
 from ident.fit import Experiment, FitResult, _choose_covariance
 from ident.fitresult import _idx, _ro
 from ident.model import piecewise_response
@@ -223,14 +225,49 @@ def _config_group(er, ex: Experiment, c) -> int | None:
 
 # --------------------------------------------------------------------------- refits
 
-#: Levenberg--Marquardt iterations of a check's refit (it starts at the fit's optimum
-#: of a nested model, so a handful suffice; the cap only guards hostile data).
-_REFIT_MAX_ITER = 60
-#: A refit stops once an accepted step lowers the sum of squares by less than this
-#: fraction (the optimiser's fixed point to float precision in practice).
-_REFIT_RTOL = 1e-13
-#: ... or once no parameter moved by more than this fraction of its standard error.
-_REFIT_SE_STEP = 1e-7
+#: Residual evaluations of a check's refit (it starts at the fit's optimum of a nested
+#: model, so a handful suffice; the cap only guards hostile data).
+_REFIT_MAX_NFEV = 30
+#: The refit stops once a step lowers the sum of squares by less than this fraction,
+#: or moves the parameters, each counted in its standard error at the start, by less
+#: than ``_REFIT_XTOL`` of their norm in those units (:func:`_se_units`): a time
+#: constant the data barely inform, which no comparison uses, has a huge unit and
+#: does not keep the refit drifting. On the simulated fleets the taus compared land
+#: within 1e-3 of their standard error of a fresh fit's.
+_REFIT_FTOL = 1e-13
+_REFIT_XTOL = 1e-10
+
+
+class _Model:
+    """Residuals and Jacobian of a model on ``ex``'s finite samples, memoised.
+
+    ``evaluate(theta, jac)`` returns the full model output (and its Jacobian); the
+    last few points are kept, so ``least_squares`` restarted at a point it reached
+    (and the caller, at the solution) pay nothing again. ``count`` is the number of
+    model evaluations actually made.
+    """
+
+    def __init__(self, evaluate, y: NDArray, mask: NDArray) -> None:
+        self._evaluate, self.mask, self.yobs = evaluate, mask, y[mask]
+        self._memo: dict[bytes, tuple[NDArray, NDArray | None]] = {}
+        self.count = 0
+
+    def output(self, theta: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
+        key = np.asarray(theta, dtype=float).tobytes()
+        hit = self._memo.get(key)
+        if hit is None or (jac and hit[1] is None):
+            hit = self._evaluate(theta, jac)
+            self.count += 1
+            if len(self._memo) >= 4:
+                self._memo.pop(next(iter(self._memo)))
+            self._memo[key] = hit
+        return hit
+
+    def fun(self, theta: NDArray) -> NDArray:
+        return self.output(theta, False)[0][self.mask] - self.yobs
+
+    def jac(self, theta: NDArray) -> NDArray:
+        return self.output(theta, True)[1][self.mask]
 
 
 def refit_from(ex: Experiment, theta0: NDArray) -> tuple[FitResult, NDArray]:
@@ -238,11 +275,11 @@ def refit_from(ex: Experiment, theta0: NDArray) -> tuple[FitResult, NDArray]:
 
     The symmetry check's refits (accelerating against decelerating, one axis alone)
     are the fit's model with more time constants or fewer axes; their optimum is a
-    short way from the first-order fit's, which ``theta0`` carries over. A
-    Levenberg--Marquardt iteration from there (column-scaled, bounds as
-    :func:`ident.fit.fit_experiment`'s, the Jacobian only at accepted points)
-    reaches the same optimum as a fresh :func:`~ident.fit.fit_experiment` without
-    its starting-point search; the covariance is the fit's own choice
+    short way from the first-order fit's, which ``theta0`` carries over.
+    :func:`ident.fit.least_squares_from` from there (bounds as
+    :func:`ident.fit.fit_experiment`'s, the model's analytic Jacobian) reaches the
+    same optimum as a fresh :func:`~ident.fit.fit_experiment` without its
+    starting-point search; the covariance is the fit's own choice
     (:func:`ident.fit._choose_covariance`, ``stderr="auto"``).
 
     Parameters
@@ -274,64 +311,24 @@ def _refit_from(ex: Experiment, theta: NDArray) -> tuple[FitResult, NDArray]:
     if lay.n_shift:
         lower[lay.shift] = ex.shift_bounds[:, 0]
         upper[lay.shift] = ex.shift_bounds[:, 1]
+    model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask)
     theta = np.clip(theta, lower, upper)
-    yobs = ex.y[mask]
-
-    last: list = []
-
-    def residual(th: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
-        yhat, J = simulate_experiment(ex, lay, th, want_jac=jac)
-        if jac:
-            last[:] = [yhat, J]
-        return (yhat[mask] - yobs), (J[mask] if jac else None)
-
-    r, J = residual(theta, True)
-    sse = float(r @ r)
-    lam, nfev, success, message = 1e-6, 1, True, "converged"
-    for _ in range(_REFIT_MAX_ITER):
-        if not (math.isfinite(sse) and np.all(np.isfinite(J))) or sse == 0.0:
-            break
-        d = np.sqrt(np.einsum("np,np->p", J, J))
-        d[d == 0] = 1.0
-        try:
-            U, s, Vt = np.linalg.svd(J / d, full_matrices=False)
-        except np.linalg.LinAlgError:
-            success, message = False, "SVD did not converge"
-            break
-        g = U.T @ r
-        # standard error of each parameter (scaled), for the convergence test below
-        keep = s > s[0] * 1e-12
-        se = np.sqrt((Vt[keep] ** 2).T @ (1.0 / s[keep] ** 2)) * math.sqrt(sse / max(n_obs, 1))
-        se[np.abs(Vt[~keep]).max(axis=0, initial=0.0) > 1e-6] = np.inf
-        # a parameter the data barely inform (a tau whose configuration hardly moves
-        # this axis: no check uses it, see _TAU_IDENTIFIED) does not hold it up
-        loose = se / d > _TAU_IDENTIFIED * np.abs(theta)
-        accepted = False
-        while lam < 1e12:
-            mu = lam * s[0] ** 2
-            z = -(Vt.T @ (s * g / (s**2 + mu)))
-            cand = np.clip(theta + z / d, lower, upper)
-            rc, _ = residual(cand, False)
-            nfev += 1
-            sse_c = float(rc @ rc)
-            if math.isfinite(sse_c) and sse_c < sse:
-                accepted = True
-                break
-            lam *= 10.0
-        if not accepted:
-            break  # no step lowers the sum of squares: at the optimum to float precision
-        gain = sse - sse_c
-        moved = np.abs((cand - theta) * d)
-        theta = cand
-        lam = max(lam / 10.0, 1e-12)
-        r, J = residual(theta, True)
-        nfev += 1
-        sse = float(r @ r)
-        if gain <= _REFIT_RTOL * (sse + gain) or np.all((moved <= _REFIT_SE_STEP * se) | loose):
-            break
-    else:
-        success, message = False, f"no convergence in {_REFIT_MAX_ITER} iterations"
-    yhat, Jfull = last  # at theta: every accepted step re-evaluates the Jacobian
+    sol = fit_mod.least_squares_from(
+        model.fun,
+        model.jac,
+        theta,
+        lower,
+        upper,
+        max_nfev=_REFIT_MAX_NFEV,
+        xtol=_REFIT_XTOL,
+        ftol=_REFIT_FTOL,
+        unit=_se_units(model.jac(theta), theta),
+    )
+    theta = sol.x
+    success, message = bool(sol.success), str(sol.message)
+    if sol.status == 0:
+        success, message = False, f"no convergence in {_REFIT_MAX_NFEV} evaluations"
+    yhat, Jfull = model.output(theta, True)  # memoised: the last accepted point
     resid = ex.y - yhat
     rr = resid[mask]
     sse = float(rr @ rr)
@@ -357,12 +354,21 @@ def _refit_from(ex: Experiment, theta: NDArray) -> tuple[FitResult, NDArray]:
         gain_index=_idx(lay.gain),
         shift_index=_idx(lay.shift),
         initial_index=_idx(lay.init),
-        nfev=nfev,
+        nfev=model.count,
         stderr_method=method,
         hac_bandwidth=bandwidth,
     )
     Jt = Jm[:, lay.tau]
     return fit, np.einsum("np,np->p", Jt, Jt)
+
+
+def _se_units(J: NDArray, theta: NDArray) -> NDArray:
+    """Each parameter's standard error per unit residual sigma by ``J`` (a refit's
+    step unit); at most ``1e14 max(|theta|, 1)`` where the data barely inform it."""
+    cap = 1e14 * np.maximum(np.abs(theta), 1.0)
+    with np.errstate(invalid="ignore"):
+        se = np.sqrt(np.diag(jacobian_covariance(J, 1.0)))
+    return np.where(np.isfinite(se) & (se > 0), np.minimum(se, cap), cap)
 
 
 def info_se(info: NDArray, sigma: float) -> NDArray:
@@ -402,6 +408,11 @@ class SecondOrderScreen:
         self.n_params, self.nfev, self.success, self.message = n_params, nfev, success, message
 
 
+#: Residual evaluations of each stage of the screen (None: the rest of its budget); the
+#: model-order check decides after each stage.
+_SCREEN_STAGES = (2, None)
+
+
 def second_order_screen(
     ex: Experiment,
     first: FitResult,
@@ -410,14 +421,18 @@ def second_order_screen(
     start: tuple[float, float] = (0.2, 1.2),
     max_nfev: int = 30,
 ) -> SecondOrderScreen:
-    """Levenberg--Marquardt on the second-order model from the first-order fit.
+    """Least squares of the second-order model from the first-order fit, in stages.
 
     The model and its parameters are :func:`ident.fit.fit_second_order`'s
     (``c m1 + (1 - c) m2``, one ``tau2`` and one ``c`` per time-constant group, a
     second set of initial states); the start is the first-order fit with
-    ``tau2 = start[0] tau1`` and ``c = start[1]``. Trial points are simulated
-    without sensitivities; after each accepted step ``stop(screen)`` decides whether
-    to go on (the model-order check stops as soon as the BIC difference is decided).
+    ``tau2 = start[0] tau1`` and ``c = start[1]``. The optimiser is
+    :func:`ident.fit.least_squares_from` (trial points simulated without
+    sensitivities), run in stages of :data:`_SCREEN_STAGES` residual evaluations,
+    each restarted where the last stopped; at the start and after each stage
+    ``stop(screen)`` decides whether to go on (the model-order check stops as soon as
+    the BIC difference is decided). The Gauss--Newton prediction ``sse_gn`` is the
+    linear algebra of the Jacobian there.
 
     Parameters
     ----------
@@ -427,11 +442,12 @@ def second_order_screen(
         Its first-order fit.
     stop : callable
         ``stop(SecondOrderScreen) -> bool``, called at the start and after every
-        accepted step.
+        stage.
     start : (float, float)
         ``(tau2 / tau1, c)`` of the start.
     max_nfev : int
-        Most model evaluations.
+        No stage starts once this many model evaluations were made (the last stage
+        stops at it, plus the Jacobians of its accepted steps).
 
     Returns
     -------
@@ -449,7 +465,6 @@ def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
     n_init2 = 0 if (ex.offset and not ex.free_initial) else lay.n_init - (k if ex.offset else 0)
     p = p1 + 2 * nt + n_init2
     mask = np.isfinite(ex.y)
-    yobs = ex.y[mask]
     groups = _sample_group(ex)
     init2_cols = np.arange(n_init2) + lay.init.start + (k if ex.offset else 0)
     own2 = np.zeros(p1, dtype=bool)  # columns of mode 1 that mode 2 replaces
@@ -465,16 +480,16 @@ def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
         c = theta[p1 + nt : p1 + 2 * nt][groups][:, None]
         y1, J1 = simulate_experiment(ex, lay, th1, want_jac=jac)
         y2, J2 = simulate_experiment(ex, lay, th2, want_jac=jac)
-        r = (c * y1 + (1.0 - c) * y2)[mask] - yobs
+        out = c * y1 + (1.0 - c) * y2
         if not jac:
-            return r, None
+            return out, None
         J = np.zeros(y1.shape + (p,))
         cc = c[..., None]
         J[..., :p1] = cc * J1 + (1.0 - cc) * J2 * ~own2
         J[..., p1 : p1 + nt] = (1.0 - cc) * J2[..., lay.tau]
         J[..., p1 + nt : p1 + 2 * nt] = (y1 - y2)[..., None] * onehot[:, None, :]
         J[..., p1 + 2 * nt :] = (1.0 - cc) * J2[..., init2_cols]
-        return r, J[mask]
+        return out, J
 
     duration = float(np.ptp(ex.t)) or 1.0
     lower = np.full(p, -np.inf)
@@ -493,45 +508,53 @@ def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
     def taus(th: NDArray) -> NDArray:
         return np.r_[th[lay.tau], th[p1 : p1 + nt]]
 
-    r, J = evaluate(theta, True)
-    nfev = 1
-    sse = float(r @ r)
-    lam, success, message = 1e-3, False, "stopped"
-    while nfev < max_nfev:
+    model = _Model(evaluate, ex.y, mask)
+
+    def screen_at(th: NDArray, success: bool, message: str) -> SecondOrderScreen:
+        r, J = model.fun(th), model.jac(th)
+        sse = float(r @ r)
         if not (math.isfinite(sse) and np.all(np.isfinite(J))):
-            message = "non-finite model"
-            break
+            return SecondOrderScreen(
+                sse, math.nan, taus(th), p, model.count, False, "non-finite model"
+            )
+        # the undamped Gauss--Newton step's sum of squares: sse - ||P_J r||^2
         d = np.sqrt(np.einsum("np,np->p", J, J))
         d[d == 0] = 1.0
         try:
-            U, s, Vt = np.linalg.svd(J / d, full_matrices=False)
+            g = np.linalg.svd(J / d, full_matrices=False)[0].T @ r
         except np.linalg.LinAlgError:
-            message = "SVD did not converge"
-            break
-        g = U.T @ r
-        screen = SecondOrderScreen(
-            sse, max(sse - float(g @ g), 0.0), taus(theta), p, nfev, True, "screened"
+            return SecondOrderScreen(
+                sse, math.nan, taus(th), p, model.count, False, "SVD did not converge"
+            )
+        return SecondOrderScreen(
+            sse, max(sse - float(g @ g), 0.0), taus(th), p, model.count, success, message
         )
-        if stop(screen):
-            return screen
-        accepted = False
-        while nfev < max_nfev and lam < 1e12:
-            mu = lam * s[0] ** 2
-            step = -(Vt.T @ (s * g / (s**2 + mu))) / d
-            cand = np.clip(theta + step, lower, upper)
-            rc, _ = evaluate(cand, False)
-            nfev += 1
-            sse_c = float(rc @ rc)
-            if math.isfinite(sse_c) and sse_c < sse:
-                accepted = True
-                break
-            lam *= 10.0
-        if not accepted:
-            success, message = lam >= 1e12, "no step lowers the sum of squares"
+
+    screen = screen_at(theta, True, "screened")
+    if not screen.success or stop(screen):
+        return screen
+    success, message = False, "stopped"
+    for trials in _SCREEN_STAGES:
+        remaining = max_nfev - model.count
+        if remaining <= 0:
             break
-        theta = cand
-        lam = max(lam / 10.0, 1e-12)
-        r, J = evaluate(theta, True)
-        nfev += 1
-        sse = float(r @ r)
-    return SecondOrderScreen(sse, math.nan, taus(theta), p, nfev, success, message)
+        # restarted where the last stage stopped (memoised: no evaluation repeated)
+        sol = fit_mod.least_squares_from(
+            model.fun,
+            model.jac,
+            theta,
+            lower,
+            upper,
+            max_nfev=1 + (remaining if trials is None else min(trials, remaining)),
+        )
+        if sol.status == -1:
+            success, message = False, str(sol.message)
+            break
+        theta = sol.x
+        screen = screen_at(theta, True, "screened")
+        if not screen.success or stop(screen):
+            return screen
+        if sol.status != 0:  # converged before its budget ran out
+            success, message = True, str(sol.message)
+            break
+    return SecondOrderScreen(screen.sse, math.nan, taus(theta), p, model.count, success, message)

@@ -680,3 +680,94 @@ def _failed(ex: Experiment, p: int, n_obs: int, message: str) -> FitResult:
         initial_index=(),
         order=2,
     )
+
+
+# --------------------------------------------------------------------------- refits
+
+
+def least_squares_from(
+    fun,
+    jac,
+    theta0: NDArray,
+    lower: NDArray,
+    upper: NDArray,
+    *,
+    max_nfev: int,
+    xtol: float = 1e-10,
+    ftol: float = 1e-12,
+    unit: NDArray | None = None,
+) -> optimize.OptimizeResult:
+    """Bounded least squares started close to its optimum (a check's refit).
+
+    ``scipy.optimize.least_squares`` (trust-region reflective, ``x_scale="jac"``, the
+    analytic Jacobian) from ``theta0``, e.g. a nested model's fit carried over. It
+    stops when a step lowers the cost by less than ``ftol`` of it or moves ``theta``
+    by less than ``xtol`` of its norm, so a parameter the data barely inform does not
+    keep it drifting; ``max_nfev`` caps the residual evaluations (the Jacobian
+    evaluations, one per accepted step, come on top). With ``unit`` (e.g. each
+    parameter's standard error at the start) the problem is solved in
+    ``theta / unit``, so the step test counts a parameter in its own units: one the
+    data barely inform (a huge unit) can move without holding the stop up, and a
+    large, well-determined one (a position of kilometres) does not make the test
+    coarse for the rest. The path is the same (``x_scale="jac"`` is invariant to it).
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(theta) -> residuals``, shape (m,).
+    jac : callable
+        ``jac(theta) -> J``, shape (m, p).
+    theta0 : ndarray, shape (p,)
+        Start (moved strictly inside the bounds).
+    lower, upper : ndarray, shape (p,)
+        Bounds (``-inf``/``inf``: none).
+    max_nfev : int
+        Most residual evaluations, the one at ``theta0`` included.
+    xtol, ftol : float
+        Relative step and cost-reduction tolerances.
+    unit : ndarray, shape (p,), optional
+        Positive, finite unit of each parameter for the step test (default: 1).
+
+    Returns
+    -------
+    scipy.optimize.OptimizeResult
+        As ``least_squares`` returns it (``x``, ``cost``, ``fun``, ``jac`` at ``x``,
+        ``nfev``, ``njev``, ``status``: 0 when ``max_nfev`` stopped it), in
+        ``theta``'s own units; on a
+        numerical failure ``success=False``, ``x=theta0``, ``status=-1`` and the
+        reason in ``message``.
+    """
+    theta0 = np.asarray(theta0, dtype=float)
+    u = np.ones(theta0.size) if unit is None else np.asarray(unit, dtype=float)
+    z0 = theta0 / u
+
+    def theta_of(z: NDArray) -> NDArray:
+        return theta0 if np.array_equal(z, z0) else z * u
+
+    try:
+        sol = optimize.least_squares(
+            lambda z: fun(theta_of(z)),
+            z0,
+            jac=lambda z: jac(theta_of(z)) * u,
+            bounds=(lower / u, upper / u),
+            x_scale="jac",
+            xtol=xtol,
+            ftol=ftol,
+            gtol=1e-15,
+            max_nfev=max_nfev,
+            method="trf",
+        )
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
+        return optimize.OptimizeResult(
+            x=theta0,
+            cost=math.inf,
+            fun=None,
+            jac=None,
+            nfev=0,
+            njev=0,
+            status=-1,
+            success=False,
+            message=f"optimiser failed: {exc}",
+        )
+    sol.x, sol.jac = theta_of(sol.x), sol.jac / u
+    return sol

@@ -310,7 +310,7 @@ def _check_whiteness(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Chec
 _SCREEN_START = (0.2, 1.2)
 _SCREEN_NFEV = 30
 #: The screen's Gauss--Newton prediction is trusted to pass an entity when it holds
-#: at this many points (the start and the first accepted steps).
+#: at this many points (the start and the end of the first stage).
 _SCREEN_GN_POINTS = 2
 #: A screened BIC difference this far below the threshold decides "first order
 #: suffices" without the full four-start search (which moved it by at most ~18 on the
@@ -336,7 +336,7 @@ def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
 
     The decision is ``BIC_1 - BIC_2 > model_order_bic``, i.e. the likelihood-ratio
     statistic ``N ln(SSE_1 / SSE_2)`` above ``model_order_bic + q ln N``. The screen
-    (:func:`ident.checkmodel.second_order_screen`) is Levenberg--Marquardt on the
+    (:func:`ident.checkmodel.second_order_screen`) is least squares on the
     second-order model from one start seeded by the first-order fit, and stops as
     soon as the answer is decided:
 
@@ -345,7 +345,7 @@ def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
       above);
     - passed, when even the undamped Gauss--Newton step's predicted sum of squares
       (the linearised model's optimum) leaves the difference :data:`_SCREEN_MARGIN`
-      below the threshold, at the start and after the first accepted step
+      below the threshold, at the start and after the first stage
       (:data:`_SCREEN_GN_POINTS`) -- a one-step likelihood-ratio approximation;
     - otherwise after :data:`_SCREEN_NFEV` evaluations: passed when the reached
       difference is :data:`_SCREEN_MARGIN` below the threshold, and the full
