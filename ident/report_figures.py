@@ -98,7 +98,7 @@ def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
     PNG encoder (what ``savefig`` uses) picks an adaptive filter for every row, which
     is most of its time on these mostly white images whatever the zlib level; unfiltered
     rows at level 1 take less than half of it for about 10 % fewer bytes
-    (``benchmarks/report_speed.py``).
+    (``benchmarks/check_speed.py --figures``).
     """
     dpi = dpi or DPI * PIXEL_RATIO
     buf = io.BytesIO()
@@ -142,8 +142,9 @@ def _fixed_layout(fig: Figure) -> None:
         box = ax.get_position()
         ax.yaxis.set_label_coords(-0.62 / (box.width * w_in), 0.5)
         ax.xaxis.set_label_coords(0.5, -0.3 / (box.height * h_in))
-        ax.xaxis.set_major_locator(MaxNLocator(nbins=8, steps=[1, 2, 2.5, 5, 10]))
-        ax.yaxis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+        # few tick labels: each is a text drawn glyph by glyph, most of a figure's time
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=4, steps=[1, 2, 2.5, 5, 10]))
 
 
 def _title(ax, text: str, fontsize: float) -> None:
@@ -291,7 +292,7 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
         return _table_figure(entity, t, y[:, 0], yhat[:, 0], resid[:, 0], reuse)
 
     def make() -> Figure:
-        fig = _new_figure(9.0, 5.0, right=1.9, top=0.55, hspace=0.3)
+        fig = _new_figure(9.0, 5.0, right=1.9, hspace=0.3)
         fig.subplots(2, 1, sharex=True, height_ratios=(2.3, 1.0))
         return fig
 
@@ -300,12 +301,11 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
     if position:
         shown = _smoothed_velocity(t, y)
         model_v = _model_velocity(t, yhat, np.asarray(ex.sample_stretch))
-        names = ("vx", "vy", "vz")
-        how = "points: velocity smoothed from the measured positions"
+        # the legend says what the points are (no second title line to draw)
+        names = ("vx smoothed", "vy smoothed", "vz smoothed")
     else:
         shown, model_v = y, yhat
         names = ("vx", "vy", "vz") if y.shape[1] == 3 else ("speed",) * y.shape[1]
-        how = "points: measured"
     moving = _moving(model_v)
     marker = 2.5 if t.size > 400 else 3.5
     handles = []
@@ -317,7 +317,7 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
         k = _draw_index(model_v[:, j])
         ax.plot(t[k], model_v[k, j], "-", lw=0.9, color="k", zorder=3)
         handles.append(Line2D([], [], color=c, marker="o", ms=4, lw=0, label=names[j]))
-    handles.append(Line2D([], [], color="k", lw=0.9, label="model"))
+    handles.append(Line2D([], [], color="k", lw=0.9, label="fitted model"))
     ax.set_ylabel("velocity [m/s]")
     _mark_segments([ax, axr], entity)
     for j in range(resid.shape[1]):
@@ -335,7 +335,7 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
         title += f"; tau {hull.tau_s.value:.4g} s"
         if hull.vmax_mps is not None and hull.vmax_mps.value is not None:
             title += f", VMAX {hull.vmax_mps.value:.4g} m/s"
-    _title(ax, f"{title}\n({how}; black: fitted model)", 10)
+    _title(ax, title, 10)
     _title(
         axr,
         f"residuals: rms {res.sigma:.3g} {runit}"
