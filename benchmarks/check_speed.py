@@ -12,6 +12,7 @@ Usage::
     python benchmarks/check_speed.py -n 40 --log other.mcap
     python benchmarks/check_speed.py --model-order   # the screen against the full fit
     python benchmarks/check_speed.py --refits        # symmetry refits against fresh fits
+    python benchmarks/check_speed.py --figures       # the report's figures per ship
 
 Not a timed test. BLAS is pinned to one thread (as a ``--jobs`` worker would be).
 """
@@ -173,6 +174,61 @@ def refit_gap(entities) -> None:
     )
 
 
+def figure_speed(entities, repeats: int = 4) -> None:
+    """The report's figures per ship (``ident.report._render_all``), and the PNG encoder.
+
+    Best of ``repeats`` renderings of every entity's figures (figures reused as the
+    report does), CPU and wall time per ship; then the same figures encoded by
+    :func:`ident.report_figures.figure_png` and by matplotlib's ``savefig`` PNG
+    (Pillow, zlib level 3), interleaved.
+    """
+    import io
+
+    from ident import report, report_figures
+    from ident.results import FileResult, Identification
+
+    results = [
+        identify_entity(n, e.states, e.commands, e.modules, e.attributes) for n, e in entities
+    ]
+    ident_ = Identification((FileResult("fleet.mcap", tuple(results)),))
+    report._render_all(ident_, report.DPI)  # warm-up: fonts, caches
+    cpu, wall = [], []
+    for _ in range(repeats):
+        c0, w0 = time.process_time(), time.perf_counter()
+        report._render_all(ident_, report.DPI)
+        cpu.append((time.process_time() - c0) / len(results))
+        wall.append((time.perf_counter() - w0) / len(results))
+    print(
+        f"report figures on {len(results)} ships: {min(cpu) * 1e3:.0f} ms/ship CPU, "
+        f"{min(wall) * 1e3:.0f} ms/ship wall (best of {repeats}); load {os.getloadavg()[0]:.1f}"
+    )
+    figs = [f for r in results[:10] for f in report_figures.entity_figures(r).values()]
+
+    def savefig_png(fig) -> bytes:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=fig.dpi, pil_kwargs={"compress_level": 3})
+        return buf.getvalue()
+
+    encoders = {"figure_png": report_figures.figure_png, "savefig png": savefig_png}
+    enc = {name: [0.0, 0] for name in encoders}
+    for fig in figs:
+        fig.canvas.draw()  # text layouts cached before either is timed
+    for i in range(repeats):
+        for fig in figs:
+            for name in sorted(encoders, reverse=bool(i % 2)):  # alternate the order
+                t0 = time.process_time()
+                n = len(encoders[name](fig))
+                enc[name][0] += time.process_time() - t0
+                enc[name][1] += n
+    k = repeats * len(figs)
+    print(
+        "draw + encode per figure: "
+        + "; ".join(
+            f"{name} {t / k * 1e3:.1f} ms, {b / k / 1e3:.0f} kB" for name, (t, b) in enc.items()
+        )
+    )
+
+
 def _print(label: str, m: dict, per: dict) -> None:
     print(
         f"{label}: {m['n']} ships; fit {m['fit_mean'] * 1e3:.1f} ms/ship "
@@ -195,7 +251,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--refits", action="store_true", help="the symmetry refits against fresh fits instead"
     )
+    parser.add_argument(
+        "--figures", action="store_true", help="the report's figures per ship instead"
+    )
     args = parser.parse_args(argv)
+    if args.figures:
+        figure_speed(list(read_log(args.log).entities.items()))
+        return 0
     if args.refits:
         with tempfile.TemporaryDirectory() as tmp:
             ships = list(read_log(args.log).entities.items())

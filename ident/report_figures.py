@@ -104,7 +104,7 @@ def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="raw", dpi=dpi)
     w_in, h_in = fig.get_size_inches()
-    w, h = round(w_in * dpi), round(h_in * dpi)
+    w, h = int(w_in * dpi), int(h_in * dpi)  # as the Agg renderer sizes its buffer
     rgba = np.frombuffer(buf.getvalue(), dtype=np.uint8).reshape(h, w, 4)
     return _png_rgb(rgba[:, :, :3])
 
