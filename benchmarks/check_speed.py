@@ -10,6 +10,9 @@ Usage::
 
     python benchmarks/check_speed.py                 # seed fleet + 20 noisy ships
     python benchmarks/check_speed.py -n 40 --log other.mcap
+    python benchmarks/check_speed.py --model-order   # the screen against the full fit
+    python benchmarks/check_speed.py --refits        # symmetry refits against fresh fits
+    python benchmarks/check_speed.py --figures       # the report's figures per ship
 
 Not a timed test. BLAS is pinned to one thread (as a ``--jobs`` worker would be).
 """
@@ -22,6 +25,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import re  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -93,6 +97,138 @@ def noisy_fleet(n: int, seed: int, workdir: Path):
     return out
 
 
+def model_order_gap(entities) -> None:
+    """The model-order screen's BIC difference against the full multi-start fit's.
+
+    For every noisy velocity entity: the value the check reports (the screen's) and
+    ``BIC_1 - BIC_2`` of :func:`ident.fit.fit_second_order` with its four starts, and
+    the screen's evaluations. The screen passes an entity only 20 below the
+    threshold, so the largest gap on good ships must stay under 20.
+    """
+    from ident import stats as st
+    from ident.fit import fit_second_order
+
+    th = validate.Thresholds()
+    gaps, evals = [], []
+    for _name, e in entities:
+        r = identify_entity(_name, e.states, e.commands, e.modules, e.attributes)
+        ex, fit = r.experiment, r.fit
+        if ex is None or ex.measured != "velocity" or st.is_noise_free(fit.sigma, ex.y):
+            continue
+        c = validate._check_model_order(r, ex, fit, th)
+        full = fit_second_order(ex, fit)
+        n, floor = fit.n_obs, st.noise_floor(ex.y, th.rel_floor)
+        b1 = st.information_criteria(fit.sse, n, fit.n_params, sse_floor=n * floor**2)[1]
+        b2 = st.information_criteria(full.sse, n, full.n_params, sse_floor=n * floor**2)[1]
+        gaps.append((b1 - b2) - c.value)
+        m = re.search(r"\((\d+) evaluations\)", c.detail)
+        evals.append(int(m.group(1)) if m else 0)
+    g = np.array(gaps)
+    print(
+        f"model order on {g.size} noisy ships: full-fit BIC difference minus the "
+        f"screen's: median {np.median(g):+.1f}, largest {g.max():+.1f}, smallest "
+        f"{g.min():+.1f}; screen evaluations median {np.median(evals):.0f}, max {max(evals)}"
+    )
+
+
+def refit_gap(entities) -> None:
+    """The symmetry check's one-axis refits against a fresh multi-start fit.
+
+    For every moving axis of every entity: :func:`ident.checkmodel.refit_from`
+    (started at the joint fit) and :func:`ident.fit.fit_experiment` on the axis
+    alone; for each time constant either calls identified, the difference in units
+    of the fresh fit's standard error, and the refit's model evaluations.
+    """
+    import dataclasses
+
+    from ident import checkmodel as cm
+    from ident.fit import fit_experiment
+
+    th = validate.Thresholds()
+    gaps, evals, mismatch = [], [], 0
+    for _name, e in entities:
+        r = identify_entity(_name, e.states, e.commands, e.modules, e.attributes)
+        ex, fit = r.experiment, r.fit
+        if ex is None or fit is None:
+            continue
+        for a in cm._moving_axes(ex, fit, th):
+            exa = dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]])
+            fresh = fit_experiment(exa, tau_grid=cm.seed_taus(fit))
+            init_a = np.asarray(fit.initial).reshape(-1, ex.k)[:, a]
+            fa, info = cm.refit_from(exa, np.r_[fit.tau_s, fit.gain, fit.shift_s, init_a])
+            evals.append(fa.nfev)
+            se_fresh = cm._tau_information_se(exa, fresh, cm._sigma_eff(fresh, exa, th))
+            se_refit = cm.info_se(info, cm._sigma_eff(fa, exa, th))
+            for g in range(exa.n_tau):
+                ok_f, se = cm._identified(fresh.tau_s[g], fresh.tau_stderr[g], se_fresh[g])
+                ok_r, _ = cm._identified(fa.tau_s[g], fa.tau_stderr[g], se_refit[g])
+                mismatch += ok_f != ok_r
+                if ok_f and ok_r:
+                    gaps.append(abs(fa.tau_s[g] - fresh.tau_s[g]) / se)
+    g = np.array(gaps)
+    print(
+        f"symmetry refits on {len(evals)} axes, {g.size} identified taus: |refit - fresh| "
+        f"/ se median {np.median(g):.1e}, largest {g.max():.1e}; identified differently: "
+        f"{mismatch}; refit evaluations median {np.median(evals):.0f}, mean "
+        f"{np.mean(evals):.1f}, max {max(evals)}"
+    )
+
+
+def figure_speed(entities, repeats: int = 4) -> None:
+    """The report's figures per ship (``ident.report._render_all``), and the PNG encoder.
+
+    Best of ``repeats`` renderings of every entity's figures (figures reused as the
+    report does), CPU and wall time per ship; then the same figures encoded by
+    :func:`ident.report_figures.figure_png` and by matplotlib's ``savefig`` PNG
+    (Pillow, zlib level 3), interleaved.
+    """
+    import io
+
+    from ident import report, report_figures
+    from ident.results import FileResult, Identification
+
+    results = [
+        identify_entity(n, e.states, e.commands, e.modules, e.attributes) for n, e in entities
+    ]
+    ident_ = Identification((FileResult("fleet.mcap", tuple(results)),))
+    report._render_all(ident_, report.DPI)  # warm-up: fonts, caches
+    cpu, wall = [], []
+    for _ in range(repeats):
+        c0, w0 = time.process_time(), time.perf_counter()
+        report._render_all(ident_, report.DPI)
+        cpu.append((time.process_time() - c0) / len(results))
+        wall.append((time.perf_counter() - w0) / len(results))
+    print(
+        f"report figures on {len(results)} ships: {min(cpu) * 1e3:.0f} ms/ship CPU, "
+        f"{min(wall) * 1e3:.0f} ms/ship wall (best of {repeats}); load {os.getloadavg()[0]:.1f}"
+    )
+    figs = [f for r in results[:10] for f in report_figures.entity_figures(r).values()]
+
+    def savefig_png(fig) -> bytes:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=fig.dpi, pil_kwargs={"compress_level": 3})
+        return buf.getvalue()
+
+    encoders = {"figure_png": report_figures.figure_png, "savefig png": savefig_png}
+    enc = {name: [0.0, 0] for name in encoders}
+    for fig in figs:
+        fig.canvas.draw()  # text layouts cached before either is timed
+    for i in range(repeats):
+        for fig in figs:
+            for name in sorted(encoders, reverse=bool(i % 2)):  # alternate the order
+                t0 = time.process_time()
+                n = len(encoders[name](fig))
+                enc[name][0] += time.process_time() - t0
+                enc[name][1] += n
+    k = repeats * len(figs)
+    print(
+        "draw + encode per figure: "
+        + "; ".join(
+            f"{name} {t / k * 1e3:.1f} ms, {b / k / 1e3:.0f} kB" for name, (t, b) in enc.items()
+        )
+    )
+
+
 def _print(label: str, m: dict, per: dict) -> None:
     print(
         f"{label}: {m['n']} ships; fit {m['fit_mean'] * 1e3:.1f} ms/ship "
@@ -109,7 +245,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log", default=str(ROOT / "logs" / "seed_fleet.mcap"))
     parser.add_argument("-n", type=int, default=20, help="noisy simulated ships (0: none)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--model-order", action="store_true", help="the screen against the full fit instead"
+    )
+    parser.add_argument(
+        "--refits", action="store_true", help="the symmetry refits against fresh fits instead"
+    )
+    parser.add_argument(
+        "--figures", action="store_true", help="the report's figures per ship instead"
+    )
     args = parser.parse_args(argv)
+    if args.figures:
+        figure_speed(list(read_log(args.log).entities.items()))
+        return 0
+    if args.refits:
+        with tempfile.TemporaryDirectory() as tmp:
+            ships = list(read_log(args.log).entities.items())
+            refit_gap(ships + (noisy_fleet(args.n, args.seed, Path(tmp)) if args.n else []))
+        return 0
+    if args.model_order:
+        with tempfile.TemporaryDirectory() as tmp:
+            model_order_gap(noisy_fleet(args.n or 20, args.seed, Path(tmp)))
+        return 0
     per: dict[str, float] = {}
     _timed_checks(per)
     log = read_log(args.log)

@@ -13,9 +13,13 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ident import fit as fit_mod
 from ident import stats as st
-from ident.fit import Experiment, FitResult
+from ident.covariance import jacobian_covariance
+from ident.fit import Experiment, FitResult, _choose_covariance
+from ident.fitresult import _idx, _ro
 from ident.model import piecewise_response
+from ident.response import Layout, simulate_experiment
 from ident.thresholds import Thresholds
 
 #: A time constant is compared only where the data pin it to this relative precision
@@ -217,3 +221,340 @@ def _config_labels(er, ex: Experiment) -> dict[int, str]:
 def _config_group(er, ex: Experiment, c) -> int | None:
     """The fit's parameter group of a ConfigurationResult (None: not in the fit)."""
     return config_groups(er, ex).get(tuple(sorted(c.modules)))
+
+
+# --------------------------------------------------------------------------- refits
+
+#: Residual evaluations of a check's refit (it starts at the fit's optimum of a nested
+#: model, so a handful suffice; the cap only guards hostile data).
+_REFIT_MAX_NFEV = 30
+#: The refit stops once a step lowers the sum of squares by less than this fraction,
+#: or moves the parameters, each counted in its standard error at the start, by less
+#: than ``_REFIT_XTOL`` of their norm in those units (:func:`_se_units`): a time
+#: constant the data barely inform, which no comparison uses, has a huge unit and
+#: does not keep the refit drifting. On the simulated fleets the taus compared land
+#: within 1e-3 of their standard error of a fresh fit's.
+_REFIT_FTOL = 1e-13
+_REFIT_XTOL = 1e-10
+
+
+class _Model:
+    """Residuals and Jacobian of a model on ``ex``'s finite samples, memoised.
+
+    ``evaluate(theta, jac)`` returns the full model output (and its Jacobian); the
+    last few points are kept, so ``least_squares`` restarted at a point it reached
+    (and the caller, at the solution) pay nothing again. ``count`` is the number of
+    model evaluations actually made.
+    """
+
+    def __init__(self, evaluate, y: NDArray, mask: NDArray) -> None:
+        self._evaluate, self.mask, self.yobs = evaluate, mask, y[mask]
+        self._memo: dict[bytes, tuple[NDArray, NDArray | None]] = {}
+        self.count = 0
+
+    def output(self, theta: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
+        key = np.asarray(theta, dtype=float).tobytes()
+        hit = self._memo.get(key)
+        if hit is None or (jac and hit[1] is None):
+            hit = self._evaluate(theta, jac)
+            self.count += 1
+            if len(self._memo) >= 4:
+                self._memo.pop(next(iter(self._memo)))
+            self._memo[key] = hit
+        return hit
+
+    def fun(self, theta: NDArray) -> NDArray:
+        return self.output(theta, False)[0][self.mask] - self.yobs
+
+    def jac(self, theta: NDArray) -> NDArray:
+        return self.output(theta, True)[1][self.mask]
+
+
+def refit_from(ex: Experiment, theta0: NDArray) -> tuple[FitResult, NDArray]:
+    """Least squares of the first-order model on ``ex``, started at ``theta0``.
+
+    The symmetry check's refits (accelerating against decelerating, one axis alone)
+    are the fit's model with more time constants or fewer axes; their optimum is a
+    short way from the first-order fit's, which ``theta0`` carries over.
+    :func:`ident.fit.least_squares_from` from there (bounds as
+    :func:`ident.fit.fit_experiment`'s, the model's analytic Jacobian) reaches the
+    same optimum as a fresh :func:`~ident.fit.fit_experiment` without its
+    starting-point search; the covariance is the fit's own choice
+    (:func:`ident.fit._choose_covariance`, ``stderr="auto"``).
+
+    Parameters
+    ----------
+    ex : Experiment
+    theta0 : ndarray, shape (p,)
+        Start, laid out as :class:`ident.response.Layout` says.
+
+    Returns
+    -------
+    fit : FitResult
+    tau_info : ndarray, shape (n_tau,)
+        ``||dyhat/dtau||^2`` of each time constant at the solution (the information
+        :func:`_tau_information_se` would recompute), in the output's units squared
+        per s^2.
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        return _refit_from(ex, np.asarray(theta0, dtype=float))
+
+
+def _refit_from(ex: Experiment, theta: NDArray) -> tuple[FitResult, NDArray]:
+    lay = Layout(ex)
+    mask = np.isfinite(ex.y)
+    n_obs = int(mask.sum())
+    duration = float(np.ptp(ex.t)) if ex.t.size else 1.0
+    lower = np.full(lay.p, -np.inf)
+    upper = np.full(lay.p, np.inf)
+    lower[lay.tau], upper[lay.tau] = 1e-6, max(1e3 * duration, 1.0)
+    if lay.n_shift:
+        lower[lay.shift] = ex.shift_bounds[:, 0]
+        upper[lay.shift] = ex.shift_bounds[:, 1]
+    model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask)
+    theta = np.clip(theta, lower, upper)
+    sol = fit_mod.least_squares_from(
+        model.fun,
+        model.jac,
+        theta,
+        lower,
+        upper,
+        max_nfev=_REFIT_MAX_NFEV,
+        xtol=_REFIT_XTOL,
+        ftol=_REFIT_FTOL,
+        unit=_se_units(model.jac(theta), theta),
+    )
+    theta = sol.x
+    success, message = bool(sol.success), str(sol.message)
+    if sol.status == 0:
+        success, message = False, f"no convergence in {_REFIT_MAX_NFEV} evaluations"
+    yhat, Jfull = model.output(theta, True)  # memoised: the last accepted point
+    resid = ex.y - yhat
+    rr = resid[mask]
+    sse = float(rr @ rr)
+    sigma = math.sqrt(sse / max(n_obs - lay.p, 1))
+    Jm = Jfull[mask]
+    cov, method, bandwidth = _choose_covariance(ex, Jm, rr, mask, sigma, "auto")
+    if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
+        success, message = False, "non-finite parameters or residuals"
+    fit = FitResult(
+        experiment=ex,
+        x=_ro(theta),
+        names=ex.parameter_names(),
+        cov_array=_ro(cov),
+        yhat=_ro(yhat),
+        residuals=_ro(resid),
+        sigma=sigma,
+        sse=sse,
+        n_obs=n_obs,
+        n_params=lay.p,
+        success=success,
+        message=message,
+        tau_index=_idx(lay.tau),
+        gain_index=_idx(lay.gain),
+        shift_index=_idx(lay.shift),
+        initial_index=_idx(lay.init),
+        nfev=model.count,
+        stderr_method=method,
+        hac_bandwidth=bandwidth,
+    )
+    Jt = Jm[:, lay.tau]
+    return fit, np.einsum("np,np->p", Jt, Jt)
+
+
+def _se_units(J: NDArray, theta: NDArray) -> NDArray:
+    """Each parameter's standard error per unit residual sigma by ``J`` (a refit's
+    step unit); at most ``1e14 max(|theta|, 1)`` where the data barely inform it."""
+    cap = 1e14 * np.maximum(np.abs(theta), 1.0)
+    with np.errstate(invalid="ignore"):
+        se = np.sqrt(np.diag(jacobian_covariance(J, 1.0)))
+    return np.where(np.isfinite(se) & (se > 0), np.minimum(se, cap), cap)
+
+
+def info_se(info: NDArray, sigma: float) -> NDArray:
+    """``sigma / sqrt(info)`` (inf where the data give no information), s."""
+    with np.errstate(divide="ignore"):
+        return np.where(info > 0, sigma / np.sqrt(np.where(info > 0, info, 1.0)), np.inf)
+
+
+# --------------------------------------------------------------------------- model order
+
+
+class SecondOrderScreen:
+    """Where the model-order screen stopped (:func:`second_order_screen`).
+
+    Attributes
+    ----------
+    sse : float
+        Sum of squares of the second-order model at the last accepted point (an upper
+        bound on its optimum), in the output's units squared.
+    sse_gn : float
+        What one undamped Gauss--Newton step from there would leave by the linear
+        model, ``sse - ||P_J r||^2`` (clipped at 0).
+    tau_s : ndarray
+        ``[tau1..., tau2...]`` at that point, s.
+    n_params : int
+        Parameters of the second-order model (as :func:`ident.fit.fit_second_order`).
+    nfev : int
+        Model evaluations (each one simulates both modes).
+    success : bool
+    message : str
+    """
+
+    __slots__ = ("message", "n_params", "nfev", "sse", "sse_gn", "success", "tau_s")
+
+    def __init__(self, sse, sse_gn, tau_s, n_params, nfev, success, message) -> None:
+        self.sse, self.sse_gn, self.tau_s = sse, sse_gn, tau_s
+        self.n_params, self.nfev, self.success, self.message = n_params, nfev, success, message
+
+
+#: Residual evaluations of each stage of the screen (None: the rest of its budget); the
+#: model-order check decides after each stage.
+_SCREEN_STAGES = (2, None)
+
+
+def second_order_screen(
+    ex: Experiment,
+    first: FitResult,
+    stop,
+    *,
+    start: tuple[float, float] = (0.2, 1.2),
+    max_nfev: int = 30,
+) -> SecondOrderScreen:
+    """Least squares of the second-order model from the first-order fit, in stages.
+
+    The model and its parameters are :func:`ident.fit.fit_second_order`'s
+    (``c m1 + (1 - c) m2``, one ``tau2`` and one ``c`` per time-constant group, a
+    second set of initial states); the start is the first-order fit with
+    ``tau2 = start[0] tau1`` and ``c = start[1]``. The optimiser is
+    :func:`ident.fit.least_squares_from` (trial points simulated without
+    sensitivities), run in stages of :data:`_SCREEN_STAGES` residual evaluations,
+    each restarted where the last stopped; at the start and after each stage
+    ``stop(screen)`` decides whether to go on (the model-order check stops as soon as
+    the BIC difference is decided). The Gauss--Newton prediction ``sse_gn`` is the
+    linear algebra of the Jacobian there.
+
+    Parameters
+    ----------
+    ex : Experiment
+        Velocity-like output.
+    first : FitResult
+        Its first-order fit.
+    stop : callable
+        ``stop(SecondOrderScreen) -> bool``, called at the start and after every
+        stage.
+    start : (float, float)
+        ``(tau2 / tau1, c)`` of the start.
+    max_nfev : int
+        No stage starts once this many model evaluations were made (the last stage
+        stops at it, plus the Jacobians of its accepted steps).
+
+    Returns
+    -------
+    SecondOrderScreen
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        return _second_order_screen(ex, first, stop, start, max_nfev)
+
+
+def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
+    from ident.fit import _sample_group
+
+    lay = Layout(ex)
+    nt, k, p1 = ex.n_tau, ex.k, lay.p
+    n_init2 = 0 if (ex.offset and not ex.free_initial) else lay.n_init - (k if ex.offset else 0)
+    p = p1 + 2 * nt + n_init2
+    mask = np.isfinite(ex.y)
+    groups = _sample_group(ex)
+    init2_cols = np.arange(n_init2) + lay.init.start + (k if ex.offset else 0)
+    own2 = np.zeros(p1, dtype=bool)  # columns of mode 1 that mode 2 replaces
+    own2[lay.tau] = True
+    own2[init2_cols] = True
+    onehot = (groups[:, None] == np.arange(nt)[None, :]).astype(float)
+
+    def evaluate(theta: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
+        th1 = theta[:p1]
+        th2 = th1.copy()
+        th2[lay.tau] = theta[p1 : p1 + nt]
+        th2[init2_cols] = theta[p1 + 2 * nt :]
+        c = theta[p1 + nt : p1 + 2 * nt][groups][:, None]
+        y1, J1 = simulate_experiment(ex, lay, th1, want_jac=jac)
+        y2, J2 = simulate_experiment(ex, lay, th2, want_jac=jac)
+        out = c * y1 + (1.0 - c) * y2
+        if not jac:
+            return out, None
+        J = np.zeros(y1.shape + (p,))
+        cc = c[..., None]
+        J[..., :p1] = cc * J1 + (1.0 - cc) * J2 * ~own2
+        J[..., p1 : p1 + nt] = (1.0 - cc) * J2[..., lay.tau]
+        J[..., p1 + nt : p1 + 2 * nt] = (y1 - y2)[..., None] * onehot[:, None, :]
+        J[..., p1 + 2 * nt :] = (1.0 - cc) * J2[..., init2_cols]
+        return out, J
+
+    duration = float(np.ptp(ex.t)) or 1.0
+    lower = np.full(p, -np.inf)
+    upper = np.full(p, np.inf)
+    for sl in (lay.tau, slice(p1, p1 + nt)):
+        lower[sl], upper[sl] = 1e-6, 1e3 * duration
+    if lay.n_shift:
+        lower[lay.shift] = ex.shift_bounds[:, 0]
+        upper[lay.shift] = ex.shift_bounds[:, 1]
+    theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
+    init2 = theta1[lay.init.start + (k if ex.offset else 0) :][:n_init2]
+    ratio, c0 = start
+    theta = np.r_[theta1, first.tau_s * ratio, np.full(nt, c0), init2]
+    theta = np.clip(theta, lower + 1e-9, upper - 1e-9)
+
+    def taus(th: NDArray) -> NDArray:
+        return np.r_[th[lay.tau], th[p1 : p1 + nt]]
+
+    model = _Model(evaluate, ex.y, mask)
+
+    def screen_at(th: NDArray, success: bool, message: str) -> SecondOrderScreen:
+        r, J = model.fun(th), model.jac(th)
+        sse = float(r @ r)
+        if not (math.isfinite(sse) and np.all(np.isfinite(J))):
+            return SecondOrderScreen(
+                sse, math.nan, taus(th), p, model.count, False, "non-finite model"
+            )
+        # the undamped Gauss--Newton step's sum of squares: sse - ||P_J r||^2
+        d = np.sqrt(np.einsum("np,np->p", J, J))
+        d[d == 0] = 1.0
+        try:
+            g = np.linalg.svd(J / d, full_matrices=False)[0].T @ r
+        except np.linalg.LinAlgError:
+            return SecondOrderScreen(
+                sse, math.nan, taus(th), p, model.count, False, "SVD did not converge"
+            )
+        return SecondOrderScreen(
+            sse, max(sse - float(g @ g), 0.0), taus(th), p, model.count, success, message
+        )
+
+    screen = screen_at(theta, True, "screened")
+    if not screen.success or stop(screen):
+        return screen
+    success, message = False, "stopped"
+    for trials in _SCREEN_STAGES:
+        remaining = max_nfev - model.count
+        if remaining <= 0:
+            break
+        # restarted where the last stage stopped (memoised: no evaluation repeated)
+        sol = fit_mod.least_squares_from(
+            model.fun,
+            model.jac,
+            theta,
+            lower,
+            upper,
+            max_nfev=1 + (remaining if trials is None else min(trials, remaining)),
+        )
+        if sol.status == -1:
+            success, message = False, str(sol.message)
+            break
+        theta = sol.x
+        screen = screen_at(theta, True, "screened")
+        if not screen.success or stop(screen):
+            return screen
+        if sol.status != 0:  # converged before its budget ran out
+            success, message = True, str(sol.message)
+            break
+    return SecondOrderScreen(screen.sse, math.nan, taus(theta), p, model.count, success, message)
