@@ -175,16 +175,12 @@ def refit_gap(entities) -> None:
 
 
 def figure_speed(entities, repeats: int = 4) -> None:
-    """The report's figures per ship (``ident.report._render_all``), and the PNG encoder.
+    """The report's figures per ship (``ident.report._render_all``).
 
     Best of ``repeats`` renderings of every entity's figures (figures reused as the
-    report does), CPU and wall time per ship; then the same figures encoded by
-    :func:`ident.report_figures.figure_png` and by matplotlib's ``savefig`` PNG
-    (Pillow, zlib level 3), interleaved.
+    report does), CPU and wall time per ship.
     """
-    import io
-
-    from ident import report, report_figures
+    from ident import report
     from ident.results import FileResult, Identification
 
     results = [
@@ -201,31 +197,6 @@ def figure_speed(entities, repeats: int = 4) -> None:
     print(
         f"report figures on {len(results)} ships: {min(cpu) * 1e3:.0f} ms/ship CPU, "
         f"{min(wall) * 1e3:.0f} ms/ship wall (best of {repeats}); load {os.getloadavg()[0]:.1f}"
-    )
-    figs = [f for r in results[:10] for f in report_figures.entity_figures(r).values()]
-
-    def savefig_png(fig) -> bytes:
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=fig.dpi, pil_kwargs={"compress_level": 3})
-        return buf.getvalue()
-
-    encoders = {"figure_png": report_figures.figure_png, "savefig png": savefig_png}
-    enc = {name: [0.0, 0] for name in encoders}
-    for fig in figs:
-        fig.canvas.draw()  # text layouts cached before either is timed
-    for i in range(repeats):
-        for fig in figs:
-            for name in sorted(encoders, reverse=bool(i % 2)):  # alternate the order
-                t0 = time.process_time()
-                n = len(encoders[name](fig))
-                enc[name][0] += time.process_time() - t0
-                enc[name][1] += n
-    k = repeats * len(figs)
-    print(
-        "draw + encode per figure: "
-        + "; ".join(
-            f"{name} {t / k * 1e3:.1f} ms, {b / k / 1e3:.0f} kB" for name, (t, b) in enc.items()
-        )
     )
 
 

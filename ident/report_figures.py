@@ -21,8 +21,6 @@ import contextlib
 import io
 import math
 import re
-import struct
-import zlib
 from collections.abc import Sequence
 
 import numpy as np
@@ -94,39 +92,12 @@ def _new_figure(
 def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
     """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``).
 
-    8-bit RGB (the figures are opaque), each row unfiltered, zlib level 1. Pillow's
-    PNG encoder (what ``savefig`` uses) picks an adaptive filter for every row, which
-    is most of its time on these mostly white images whatever the zlib level; unfiltered
-    rows at level 1 take less than half of it for about 10 % fewer bytes
-    (``benchmarks/check_speed.py --figures``).
+    zlib level 3: about two thirds of the default level's encoding time for ~10 %
+    more bytes.
     """
-    dpi = dpi or DPI * PIXEL_RATIO
     buf = io.BytesIO()
-    fig.savefig(buf, format="raw", dpi=dpi)
-    w_in, h_in = fig.get_size_inches()
-    w, h = int(w_in * dpi), int(h_in * dpi)  # as the Agg renderer sizes its buffer
-    rgba = np.frombuffer(buf.getvalue(), dtype=np.uint8).reshape(h, w, 4)
-    return _png_rgb(rgba[:, :, :3])
-
-
-def _png_rgb(rgb: NDArray) -> bytes:
-    """A PNG of an ``(h, w, 3)`` uint8 image: filter type 0 on every row, zlib level 1."""
-    h, w, _ = rgb.shape
-    rows = np.zeros((h, 1 + 3 * w), dtype=np.uint8)  # a leading 0: "no filter"
-    rows[:, 1:] = rgb.reshape(h, 3 * w)
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (
-            struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-        )
-
-    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8-bit RGB, not interlaced
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(rows.tobytes(), 1))
-        + chunk(b"IEND", b"")
-    )
+    fig.savefig(buf, format="png", dpi=dpi or DPI * PIXEL_RATIO, pil_kwargs={"compress_level": 3})
+    return buf.getvalue()
 
 
 def _fixed_layout(fig: Figure) -> None:
