@@ -134,8 +134,9 @@ def _unit_steady(d: int, log10_b: NDArray) -> tuple[NDArray, NDArray]:
         den = _charpoly(A)
         for i, j in enumerate(todo):
             out_den[j], out_s[j] = den[i], S[i]
-            if len(_UNIT_CACHE) < 4096:
-                _UNIT_CACHE[(d, float(lb[i]))] = (den[i].copy(), float(S[i]), P[i].copy())
+            while len(_UNIT_CACHE) >= _UNIT_CACHE_SIZE:  # the oldest entry out
+                del _UNIT_CACHE[next(iter(_UNIT_CACHE))]
+            _UNIT_CACHE[(d, float(lb[i]))] = (den[i].copy(), float(S[i]), P[i].copy())
     return out_den, out_s
 
 
@@ -158,6 +159,8 @@ def _allpole(den: NDArray, w: NDArray) -> NDArray:
 
 
 _UNIT_CACHE: dict[tuple[int, float], tuple[NDArray, float, NDArray]] = {}
+#: entries of :data:`_UNIT_CACHE` (each a few hundred bytes); beyond it the oldest go
+_UNIT_CACHE_SIZE = 4096
 
 
 def _charpoly(A: NDArray) -> NDArray:

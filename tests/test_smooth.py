@@ -388,6 +388,25 @@ def test_steady_state_with_missing_samples_and_a_short_trace():
     assert short.velocity.shape == (5, 3)
 
 
+def test_a_full_unit_filter_cache_keeps_working(monkeypatch):
+    """The cache of unit steady filters is bounded: once full, the oldest entries
+    go and every trace is still smoothed as with an empty cache (the run of a whole
+    test suite or a long fleet fills it)."""
+    from ident import smooth_steady
+
+    rng = np.random.default_rng(18)
+    v, x = rifter_step(T10)
+    z = x + 3.0 * rng.standard_normal(x.shape)
+    monkeypatch.setattr(smooth_steady, "_UNIT_CACHE", {})
+    fresh = smooth(T10, position=z, method="steady_state")
+    monkeypatch.setattr(smooth_steady, "_UNIT_CACHE_SIZE", 3)
+    junk = {(2 + k % 2, -5.0 - k): smooth_steady._UNIT_CACHE.get((2, 0.0)) for k in range(3)}
+    monkeypatch.setattr(smooth_steady, "_UNIT_CACHE", junk)  # full of other entries
+    full = smooth(T10, position=z, method="steady_state")
+    assert len(smooth_steady._UNIT_CACHE) <= 3
+    np.testing.assert_allclose(full.velocity, fresh.velocity, rtol=0, atol=1e-9)
+
+
 def test_closed_form_transfer_functions_match_scipy():
     from scipy.signal import ss2tf
 
