@@ -97,7 +97,8 @@ def _robust_std(r: NDArray) -> float:
 def _robust_std_columns(r: NDArray) -> NDArray:
     """:func:`_robust_std` of each column of a finite ``r`` (m, k), all at once."""
     s = MAD_TO_SIGMA * np.median(np.abs(r), axis=0)
-    r2 = r * r
+    with np.errstate(over="ignore"):  # an absurd sample (1e308) squares to inf: trimmed below
+        r2 = r * r
     for _ in range(2):
         live = s > 0.0
         if not live.any():
