@@ -532,11 +532,17 @@ def _targets(res: Results, size: dict, read_info, n_fleet: int, e2e: list, jobs:
     sps = size["smooth"] / ts if ts else None
     target("smoother >= 5 M samples/s", sps, f"{sps or 0:,.0f} samples/s", lambda v: v >= 5e6)
     one = next(((p, i) for f, p, i in e2e if f == 1.0), None)
+    full = one is not None and one[1].n_ships == size["e2e"][0]
     if one is not None:
         wi = res.median("e2e1.0/ident")
-        target("end to end 1x <= 60 s", wi, f"{wi or 0:.1f} s", lambda v: v <= 60)
         r1 = res.rss("e2e1.0/ident")
-        target("end to end 1x <= 1.5 GB", r1, f"{r1 or 0:,.0f} MB", lambda v: v <= 1536)
+        if not full:  # a 60 s target for 1000 ships says nothing about fewer
+            scaled = f"not judged: end to end ran {one[1].n_ships} ships, not {size['e2e'][0]}"
+            rows.append(f"| end to end 1x <= 60 s | {wi or 0:.1f} s | {scaled} |")
+            rows.append(f"| end to end 1x <= 1.5 GB | {r1 or 0:,.0f} MB | {scaled} |")
+        else:
+            target("end to end 1x <= 60 s", wi, f"{wi or 0:.1f} s", lambda v: v <= 60)
+            target("end to end 1x <= 1.5 GB", r1, f"{r1 or 0:,.0f} MB", lambda v: v <= 1536)
     per = [
         (f, res.median(f"e2e{f}/ident") / i.n_messages)
         for f, _p, i in e2e
