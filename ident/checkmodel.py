@@ -16,8 +16,7 @@ from numpy.typing import NDArray
 from ident import fit as fit_mod
 from ident import stats as st
 from ident.covariance import jacobian_covariance
-from ident.fit import Experiment, FitResult, _choose_covariance
-from ident.fitresult import _idx, _ro
+from ident.fit import Experiment, FitResult
 from ident.model import piecewise_response
 from ident.response import Layout, simulate_experiment
 from ident.thresholds import Thresholds
@@ -329,35 +328,10 @@ def _refit_from(ex: Experiment, theta: NDArray) -> tuple[FitResult, NDArray]:
     if sol.status == 0:
         success, message = False, f"no convergence in {_REFIT_MAX_NFEV} evaluations"
     yhat, Jfull = model.output(theta, True)  # memoised: the last accepted point
-    resid = ex.y - yhat
-    rr = resid[mask]
-    sse = float(rr @ rr)
-    sigma = math.sqrt(sse / max(n_obs - lay.p, 1))
-    Jm = Jfull[mask]
-    cov, method, bandwidth = _choose_covariance(ex, Jm, rr, mask, sigma, "auto")
-    if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
-        success, message = False, "non-finite parameters or residuals"
-    fit = FitResult(
-        experiment=ex,
-        x=_ro(theta),
-        names=ex.parameter_names(),
-        cov_array=_ro(cov),
-        yhat=_ro(yhat),
-        residuals=_ro(resid),
-        sigma=sigma,
-        sse=sse,
-        n_obs=n_obs,
-        n_params=lay.p,
-        success=success,
-        message=message,
-        tau_index=_idx(lay.tau),
-        gain_index=_idx(lay.gain),
-        shift_index=_idx(lay.shift),
-        initial_index=_idx(lay.init),
-        nfev=model.count,
-        stderr_method=method,
-        hac_bandwidth=bandwidth,
+    fit = fit_mod.fit_result(
+        ex, lay, theta, yhat, Jfull, mask, n_obs, success, message, model.count, "auto"
     )
+    Jm = Jfull[mask]
     Jt = Jm[:, lay.tau]
     return fit, np.einsum("np,np->p", Jt, Jt)
 

@@ -262,6 +262,23 @@ def _fit_experiment(
         yhat, J = last[1], last[2]
     else:
         yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+    return fit_result(ex, lay, theta, yhat, J, mask, n_obs, success, message, nfev, stderr)
+
+
+def fit_result(
+    ex: Experiment,
+    lay,
+    theta: NDArray,
+    yhat: NDArray,
+    J: NDArray,
+    mask: NDArray,
+    n_obs: int,
+    success: bool,
+    message: str,
+    nfev: int,
+    stderr: str,
+) -> FitResult:
+    """The FitResult at ``theta``: residuals, sigma and the chosen covariance."""
     resid = ex.y - yhat
     r = resid[mask]
     sse = float(r @ r)
