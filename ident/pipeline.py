@@ -709,34 +709,10 @@ def identify(
 
     resolve_jobs(jobs)  # a bad value fails before any reading
     files = []
-    if client is not None:
-        if time is not None or input is not None or output is not None:
-            raise ConfigError("client= (--scheduler) runs logs (MCAP), not tables")
-        from ident.distributed import identify_logs_on, resolve_client
-
-        client, owned = resolve_client(client)
-        try:
-            files, bad = identify_logs_on(
-                client,
-                paths,
-                separate=separate,
-                entity=entity,
-                timing=timing,
-                tick_s=tick_s,
-                robust=robust,
-                strict=strict,
-                skip_corrupt=skip_corrupt,
-                progress=progress,
-            )
-        finally:
-            if owned:
-                client.close()
-        if bad:
-            raise bad[0][2]
-        return Identification(files=tuple(files))
+    if client is not None and (time is not None or input is not None or output is not None):
+        raise ConfigError("client= (--scheduler) runs logs (MCAP), not tables")
     if time is None and input is None and output is None:
-        files, bad = identify_logs(
-            paths,
+        logs = dict(
             separate=separate,
             entity=entity,
             timing=timing,
@@ -745,8 +721,18 @@ def identify(
             strict=strict,
             skip_corrupt=skip_corrupt,
             progress=progress,
-            jobs=jobs,
         )
+        if client is None:
+            files, bad = identify_logs(paths, jobs=jobs, **logs)
+        else:
+            from ident.distributed import identify_logs_on, resolve_client
+
+            client, owned = resolve_client(client)
+            try:
+                files, bad = identify_logs_on(client, paths, **logs)
+            finally:
+                if owned:
+                    client.close()
         if bad:
             raise bad[0][2]
         return Identification(files=tuple(files))
