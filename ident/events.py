@@ -41,6 +41,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
@@ -539,31 +540,34 @@ def _position_jumps(
     by more than 1.5 times the distance the fastest speed around it covers (plus the
     position noise) is a jump.
     """
-    out = []
     ok = np.all(np.isfinite(vel), axis=1) & np.all(np.isfinite(pos), axis=1)
+    if t.size < 2:
+        return []
     steps = np.diff(t)
-    speed = np.linalg.norm(vel, axis=1)
-    for i in range(1, t.size):
-        dt = float(steps[i - 1])
-        if not (ok[i] and ok[i - 1]) or dt > GAP_FACTOR * dt0:
-            continue
-        off = float(np.linalg.norm(pos[i] - pos[i - 1] - 0.5 * (vel[i] + vel[i - 1]) * dt))
-        lo, hi = max(i - 4, 0), min(i + 2, t.size)
-        near = speed[lo:hi][ok[lo:hi]]
-        reach = 1.5 * float(np.max(near)) * dt + JUMP_SIGMA * math.sqrt(2.0) * noise
-        if off > reach:
-            jump = float(np.linalg.norm(pos[i] - pos[i - 1]))
-            out.append(
-                Event(
-                    "teleport",
-                    float(t[i]),
-                    float(t[i]),
-                    jump,
-                    "m",
-                    f"sample {idx[i]}: the position jumped {jump:.4g} m, {off:.4g} m more "
-                    "than the measured velocities move it",
-                )
+    dpos = np.diff(pos, axis=0)
+    off = np.linalg.norm(dpos - 0.5 * (vel[1:] + vel[:-1]) * steps[:, None], axis=1)
+    # the fastest usable speed over samples i-4 .. i+1 of each step's end sample i
+    speed = np.where(ok, np.linalg.norm(vel, axis=1), -np.inf)
+    padded = np.r_[np.full(4, -np.inf), speed, -np.inf]
+    fastest = sliding_window_view(padded, 6).max(axis=1)[1:]
+    usable = ok[1:] & ok[:-1] & (steps <= GAP_FACTOR * dt0)
+    reach = 1.5 * fastest * steps + JUMP_SIGMA * math.sqrt(2.0) * noise
+    with np.errstate(invalid="ignore"):
+        jumps = np.flatnonzero(usable & (off > reach)) + 1
+    out = []
+    for i in jumps:
+        jump = float(np.linalg.norm(dpos[i - 1]))
+        out.append(
+            Event(
+                "teleport",
+                float(t[i]),
+                float(t[i]),
+                jump,
+                "m",
+                f"sample {idx[i]}: the position jumped {jump:.4g} m, {off[i - 1]:.4g} m more "
+                "than the measured velocities move it",
             )
+        )
     return out
 
 
