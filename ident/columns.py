@@ -119,6 +119,10 @@ class StreamedLog:
     topics: dict[str, TopicColumns]  # all but /ship/state
     states: StateRows
     warnings: tuple[str, ...]
+    #: a chunk range's walk (``span``): its earliest log time (``t0_ns`` is then the
+    #: file's) and the offsets of the chunks it found
+    first_ns: int | None = None
+    chunks_seen: frozenset[int] = frozenset()
 
 
 class _Pending:
@@ -159,6 +163,8 @@ class _Sink:
 
     def _resolve(self, cid: int) -> str | None:
         value = self.walker.channels.get(cid)
+        if value is None and self.walker.span:  # a chunk range: the summary's channels
+            value = self.walker.summary_channels.get(cid)
         if value is None:
             raise Fallback(f"channel {cid} is not defined before its first message")
         topic, encoding, _ = value
@@ -371,6 +377,9 @@ def stream_columns(
     skip_corrupt: bool,
     pool=None,
     stacklevel: int = 4,
+    span: tuple[int, int] | None = None,
+    t0_ns: int | None = None,
+    buf=None,
 ) -> StreamedLog:
     """Walk ``path`` once and decode its ident topics into columns.
 
@@ -386,6 +395,11 @@ def stream_columns(
         checks the file; the result is the same.
     stacklevel : int
         Of the DataLossWarnings: 4 points at the caller of this function's caller.
+    span : (int, int), optional
+        Walk only the records in ``[start, end)`` (a chunk range of a closed file,
+        :func:`ident.chunkranges.read_range`), with times counted from ``t0_ns``.
+    buf : bytes or mmap, optional
+        The file's bytes, if already loaded (a chunk range's, :mod:`ident.storage`).
 
     Returns
     -------
@@ -399,7 +413,8 @@ def stream_columns(
         Exactly as :func:`ident.read.read_messages` raises them.
     """
     path = os.fspath(path)
-    buf = _load(path)
+    if buf is None:
+        buf = _load(path)
     if len(buf) < 8 or buf[:8] != MAGIC:
         raise Fallback("not an MCAP file: the general path words the error")
     walker = _Walker(path, buf, skip_corrupt)
@@ -408,7 +423,10 @@ def stream_columns(
     walker.ahead = _Ahead()
     try:
         with gc_paused():
-            walker.run()
+            if span is None:
+                walker.run()
+            else:
+                walker.run_span(*span)
             walker.flush()
             topics = sink.finish()
     finally:
@@ -422,15 +440,18 @@ def stream_columns(
     if any(cid not in known for cid in sink.counts):
         raise Fallback("messages on undefined channels")
     lost = walker._report(strict, stacklevel=stacklevel)
+    first = sink.t0 if sink.t0 is not None else 0
     return StreamedLog(
         path=path,
         channels=channels,
         counts=sink.counts,
-        t0_ns=sink.t0 if sink.t0 is not None else 0,
+        t0_ns=first if t0_ns is None else t0_ns,
         entities=list(sink.codes),
         topics=topics,
         states=sink.states,
         warnings=tuple(lost),
+        first_ns=sink.t0,
+        chunks_seen=frozenset(walker.chunks_seen),
     )
 
 

@@ -7,17 +7,19 @@ in this process. Nothing here is imported (and nothing of Dask) without a schedu
 
 The task graph
 --------------
-1. **read** (one task per file, on a worker): :func:`ident.read.read_log` of the
-   file (a URL is read through fsspec, :mod:`ident.storage`), kept in the worker's
-   memory. A file that cannot be read is its error, as a value (an ``error`` entry
-   of the output, as locally), not a failed task.
-2. **meta** (one per file): what the planner needs and no table -- the path, the
-   first message time, the warnings, and each entity's first and last state time
-   and sample spacing. Only this comes back to the client.
-3. **pick** (one per entity and file): that entity's tables, copied out of the
-   file's, so the file's tables are freed as soon as its picks ran. At most one
-   read per worker thread is in flight before its picks (flow control here), so a
-   worker holds one file's decoded tables at a time, plus partials.
+1. **read** (:mod:`ident.distread`), on the workers: one task per file
+   (:func:`ident.read.read_log`; a URL is read through fsspec, :mod:`ident.storage`),
+   or for a large file one task per chunk range (:mod:`ident.chunkranges`, from the
+   chunk index), each kept in its worker's memory. A file that cannot be read is its
+   error, as a value (an ``error`` entry of the output, as locally), not a failed task.
+2. **meta**: what the planner needs and no table -- the path, the first message
+   time, the warnings, and each entity's first and last state time and sample
+   spacing. Only this comes back to the client.
+3. **pick** (one per entity and file, or per entity and range, then one **join** per
+   entity of a file read in ranges): that entity's tables, copied out, so the file's
+   tables are freed as soon as its picks ran. At most one read per worker thread is
+   in flight before its picks (flow control), so a worker holds one file's (or
+   range's) decoded tables at a time, plus partials.
 4. The client groups the files into recordings from the metadata alone
    (:func:`ident.join.plan_groups`, the rule of a local run). This is the shuffle:
    each entity's partials, wherever they were read, become the inputs of one
@@ -41,7 +43,6 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 from ident._dist import install_hint
@@ -143,68 +144,6 @@ def _reissue(caught: Sequence[tuple[type, str]]) -> None:
         warnings.warn(message, category, stacklevel=3)
 
 
-def _read(path: str, strict: bool, skip_corrupt: bool):
-    """Worker: one file read, ``(Log or the IdentError that stopped it, warnings)``."""
-    from ident.logformat import STATE_TOPIC
-    from ident.read import read_log, require_topic
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            log = read_log(path, strict=strict, skip_corrupt=skip_corrupt)
-            require_topic(log, STATE_TOPIC)
-        except InternalError:
-            raise
-        except IdentError as exc:
-            log = exc
-    return log, _caught(caught)
-
-
-@dataclass(frozen=True, slots=True)
-class _Meta:
-    """What the client learns of one file: no table."""
-
-    path: str
-    error: IdentError | None = None
-    t0_ns: int = 0
-    names: tuple[str, ...] = ()
-    spans: dict = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    caught: tuple = ()
-
-
-def _meta(read) -> _Meta:
-    """Worker: the metadata of a read file."""
-    from ident.join import _span_ns
-
-    log, caught = read
-    if isinstance(log, Exception):
-        return _Meta(path="", error=log, caught=tuple(caught))
-    spans = {name: _span_ns(log, e) for name, e in log.entities.items()}
-    return _Meta(
-        path=log.path,
-        t0_ns=int(log.t0_ns),
-        names=tuple(log.entities),
-        spans=spans,
-        warnings=tuple(log.warnings),
-        caught=tuple(caught),
-    )
-
-
-def _pick(read, name: str):
-    """Worker: one entity's tables of a read file, copied (the file's can go)."""
-    from ident.logdata import EntityLog
-
-    e = read[0].entities[name]
-    return EntityLog(
-        e.entity,
-        states=e.states.copy(),
-        commands=e.commands.copy(),
-        modules=e.modules.copy(),
-        attributes=dict(e.attributes),
-    )
-
-
 def _then_check(out, check):
     """Worker: the entity's checks right after its fit (``check``: thresholds and the
     expected catalogue, or None), and the warnings they raised."""
@@ -289,38 +228,6 @@ def _result(future):
         raise
 
 
-def _read_all(client, paths, strict, skip_corrupt) -> tuple[list[_Meta], dict]:
-    """Read every file on the workers; their metadata and the pick futures per
-    (file position, entity). At most one read per worker thread waits for its picks."""
-    distributed = _distributed()
-    metas: list[_Meta | None] = [None] * len(paths)
-    picks: dict[tuple[int, str], Any] = {}
-    pending = list(enumerate(paths))[::-1]
-    flight = distributed.as_completed(loop=client.loop)
-    where: dict[Any, tuple[int, Any]] = {}
-
-    def submit_next() -> None:
-        n, p = pending.pop()
-        read = client.submit(_read, str(p), strict, skip_corrupt, pure=False, priority=0)
-        meta = client.submit(_meta, read, pure=False, priority=20)
-        where[meta] = (n, read)
-        flight.add(meta)
-
-    for _ in range(min(_threads(client), len(pending))):
-        submit_next()
-    for meta_future in flight:
-        n, read = where.pop(meta_future)
-        meta = _result(meta_future)
-        if meta.error is None:
-            for name in meta.names:
-                picks[(n, name)] = client.submit(_pick, read, name, pure=False, priority=10)
-        metas[n] = meta
-        del read, meta_future
-        if pending:
-            submit_next()
-    return metas, picks  # type: ignore[return-value]
-
-
 def identify_logs_on(
     client,
     paths: Sequence[str | os.PathLike],
@@ -333,6 +240,7 @@ def identify_logs_on(
     strict: bool = False,
     skip_corrupt: bool = False,
     progress: bool = False,
+    range_bytes: int | None = None,
 ) -> tuple[list, list[tuple[int, str, IdentError]]]:
     """:func:`ident.pipeline.identify_logs` on a Dask cluster: the same results.
 
@@ -343,6 +251,10 @@ def identify_logs_on(
         As :func:`ident.pipeline.identify_logs`.
     progress : bool
         A progress bar over the entities (tqdm, on stderr).
+    range_bytes : int, optional
+        Read a file of twice this size or more in chunk ranges of about this many
+        bytes, one task each (:mod:`ident.distread`); None:
+        :data:`ident.chunkranges.RANGE_BYTES` (64 MiB); 0: every file by one task.
 
     Returns
     -------
@@ -350,7 +262,7 @@ def identify_logs_on(
     bad : list of (int, str, IdentError)
         As :func:`ident.pipeline.identify_logs`.
     """
-    kw = dict(timing=timing, tick_s=tick_s, robust=robust, strict=strict)
+    kw = dict(timing=timing, tick_s=tick_s, robust=robust, strict=strict, range_bytes=range_bytes)
     kw.update(skip_corrupt=skip_corrupt, progress=progress, separate=separate, entity=entity)
     results, bad, _ = _run_logs(client, paths, check=None, **kw)
     return results, bad
@@ -369,13 +281,19 @@ def _run_logs(
     skip_corrupt: bool,
     progress: bool,
     check,
+    range_bytes: int | None = None,
 ):
     """The fits (and with ``check``, the checks) of logs: results, bad, validations."""
     from ident.join import plan_groups
     from ident.results import FileResult
 
     paths = [os.fspath(p) for p in paths]
-    metas, picks = _read_all(client, paths, strict, skip_corrupt)
+    from ident.distread import read_all
+
+    need_spans = not separate and len(paths) > 1
+    metas, picks = read_all(
+        client, paths, strict, skip_corrupt, range_bytes=range_bytes, spans=need_spans
+    )
     bad: list[tuple[int, str, IdentError]] = []
     good: list[int] = []
     for n, meta in enumerate(metas):
@@ -504,7 +422,7 @@ def check_logs_on(
         As :func:`ident.validate.validate_identification`.
     **kwargs
         ``separate``, ``entity``, ``timing``, ``tick_s``, ``robust``, ``strict``,
-        ``skip_corrupt``, ``progress``, as :func:`identify_logs_on`.
+        ``skip_corrupt``, ``progress``, ``range_bytes``, as :func:`identify_logs_on`.
 
     Returns
     -------
@@ -519,7 +437,7 @@ def check_logs_on(
 
     th = thresholds or Thresholds()
     opts = dict(separate=False, entity=None, timing="auto", tick_s=None, robust=False)
-    opts.update(strict=False, skip_corrupt=False, progress=False)
+    opts.update(strict=False, skip_corrupt=False, progress=False, range_bytes=None)
     unknown = set(kwargs) - set(opts)
     if unknown:
         raise TypeError(f"unexpected arguments: {', '.join(sorted(unknown))}")

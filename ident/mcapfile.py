@@ -118,6 +118,9 @@ class _Walker:
         self.released = 0  # file pages before this offset were dropped (sink mode)
         self.buf = buf
         self.size = len(buf)
+        #: where the walk stops (the file's end, or a chunk range's: :meth:`run_span`)
+        self.limit = self.size
+        self.span = False  # walking a chunk range (:meth:`run_span`)
         self.skip_corrupt = skip_corrupt
         self.schemas: dict[int, tuple[str, str]] = {}
         self.channels: dict[int, tuple[str, str, int]] = {}
@@ -219,6 +222,19 @@ class _Walker:
             pos = nxt
         self._check_sections(footer)
 
+    def run_span(self, start: int, end: int) -> None:
+        """Walk only the records in ``[start, end)`` of a closed file: a chunk range
+        (:mod:`ident.chunkranges`), which starts at a record and ends where the next
+        range (or the data end record) starts. The summary's channels are known first;
+        the file-wide checks (data section CRC, statistics, the chunk index against the
+        chunks found) are the caller's, over all the ranges."""
+        self.closed = self.span = True
+        self.limit = end
+        self._read_summary()
+        pos, _ = self._walk(start, end)
+        if pos < end:
+            self.problems.append(_Problem(pos, "malformed record in a chunk range", kind="framing"))
+
     def _walk(self, pos: int, limit: int) -> tuple[int, bool]:
         buf = self.buf
         head = _RECORD_HEADER.unpack_from
@@ -312,7 +328,7 @@ class _Walker:
                 raise _Bad(f"records length {rlen} runs past the end of the chunk")
             ahead = self.ahead.take(pos) if self.ahead is not None else None
             if self.ahead is not None:  # the next chunk is decompressed while this one is used
-                self.ahead.submit(self.buf, self.size, _after_indexes(self.buf, self.size, end))
+                self.ahead.submit(self.buf, self.limit, _after_indexes(self.buf, self.limit, end))
             if ahead is not None:
                 data, actual = ahead.result()
             else:

@@ -511,15 +511,17 @@ def _parse_summary(buf: bytes, footer: tuple[int, int, int, int] | None) -> tupl
     return indexes, channels, schemas
 
 
-def _load(path: str | os.PathLike) -> bytes | mmap.mmap:
+def _load(path: str | os.PathLike, spans=None) -> bytes | mmap.mmap:
     """The file's bytes: memory-mapped (the OS pages it in and out), or read for an
     empty file or one that cannot be mapped (a pipe). A URL (``s3://...``) is read
-    through fsspec (:func:`ident.storage.load_url`)."""
+    through fsspec (:func:`ident.storage.load_url`); ``spans``: only those byte
+    ranges of a URL are needed (a local file is mapped whole: only what is read is
+    paged in)."""
     if isinstance(path, str) and "://" in path:
         from ident.storage import is_url, load_url
 
         if is_url(path):
-            return load_url(path)
+            return load_url(path, spans)
     try:
         with open(path, "rb") as f:
             try:

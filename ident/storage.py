@@ -114,11 +114,14 @@ def expand(paths: Sequence[str]) -> list[str]:
     return out
 
 
-def load_url(url: str) -> mmap.mmap | bytes:
+def load_url(url: str, spans: Sequence[tuple[int, int | None]] | None = None) -> mmap.mmap | bytes:
     """The bytes of the file at ``url``, for :mod:`ident.mcapfile`'s walker.
 
     Streamed into an unlinked temporary file and memory-mapped (see the module's
-    notes); an empty file is ``b""``.
+    notes); an empty file is ``b""``. With ``spans`` (``(start, end)`` byte ranges; a
+    negative start counts from the end of the file, an end of None is the end), only
+    those bytes are fetched, into a sparse temporary file of the file's size (the
+    rest reads as zeros): a chunk range of a large file (:mod:`ident.chunkranges`).
 
     Raises
     ------
@@ -134,11 +137,19 @@ def load_url(url: str) -> mmap.mmap | bytes:
         with fs.open(path, "rb") as src:
             tmp = tempfile.TemporaryFile(prefix="ident-")
             with tmp:
-                while True:
-                    block = src.read(_BLOCK)
-                    if not block:
-                        break
-                    tmp.write(block)
+                if spans is None:
+                    _copy(src, tmp, None)
+                else:
+                    size = src.seek(0, 2)
+                    tmp.truncate(size)
+                    for start, end in spans:
+                        start = max(0, size + start if start < 0 else start)
+                        end = size if end is None else min(end, size)
+                        if end > start:
+                            src.seek(start)
+                            tmp.seek(start)
+                            _copy(src, tmp, end - start)
+                    tmp.seek(0, 2)
                 tmp.flush()
                 if tmp.tell() == 0:
                     return b""
@@ -153,3 +164,14 @@ def load_url(url: str) -> mmap.mmap | bytes:
         raise LogReadError(f"{url}: is a directory, not a file") from exc
     except Exception as exc:  # the backend's own errors (network, credentials): named
         raise LogReadError(f"{url}: cannot read ({type(exc).__name__}: {exc})") from exc
+
+
+def _copy(src, dst, n: int | None) -> None:
+    """Copy ``n`` bytes (None: to the end) from ``src`` to ``dst`` in bounded blocks."""
+    while n is None or n > 0:
+        block = src.read(_BLOCK if n is None else min(_BLOCK, n))
+        if not block:
+            break
+        dst.write(block)
+        if n is not None:
+            n -= len(block)

@@ -14,6 +14,7 @@ them the tests skip saying so (fail under ``IDENT_REQUIRE_ALL=1``).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import importlib.util
 import io
@@ -30,6 +31,7 @@ import pytest
 from conftest import ROOT, require
 
 from ident.cli import main
+from ident.read import read_log
 
 ENABLE = "pip install -e '.[test,dask,s3]'"
 
@@ -158,6 +160,36 @@ def test_fit_and_check_on_the_cluster_from_s3_give_the_local_json(s3_cluster, fl
     assert code == 2, err
     assert json.loads(out) == _as_remote(local["check"][1], d, prefix)
     assert "dashboard" not in err
+
+
+def test_large_files_are_read_in_chunk_ranges_on_the_workers(s3_cluster, fleet, local, monkeypatch):
+    """Split into chunk ranges (one task each, only their bytes fetched from S3), the
+    rotated files give the local run's JSON: the first file is read in ranges (one
+    per chunk), the second (a single chunk) and the bad file whole."""
+    from distributed import get_task_stream
+
+    import ident.chunkranges
+    from ident.chunkranges import plan_ranges
+
+    prefix, (c, client) = s3_cluster
+    d, names = fleet
+    good = [d / n for n in names if n != "bad.mcap"]
+    monkeypatch.setattr(ident.chunkranges, "RANGE_BYTES", 1)  # a range per chunk
+    plans = [plan_ranges(p, 1) for p in good]
+    assert plans[0] is not None and plans[1] is None
+    n_ranges = len(plans[0].spans)
+    assert n_ranges >= 2
+    address = c.scheduler_address
+    with get_task_stream(client) as stream:
+        code, out, err = run(
+            ["fit", f"{prefix}/*.mcap", "--format", "json", "-q", "--scheduler", address]
+        )
+    assert code == 2, err
+    assert json.loads(out) == _as_remote(local["fit"][1], d, prefix)
+    ran = collections.Counter(str(t["key"]).split("-")[0] for t in stream.data)
+    assert ran["_read_range"] == n_ranges, (len(stream.data), ran)
+    assert ran["_read"] == 2, ran  # the small file and bad.mcap
+    assert ran["_join"] == len(read_log(good[0]).entities)
 
 
 def test_api_client_gives_the_local_result(cluster, fleet):
