@@ -150,7 +150,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ships", type=int, default=50, help="ships per file")
     ap.add_argument("--duration", type=int, default=600, help="s of recording per file")
     ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument(
+        "--range-mib",
+        type=float,
+        default=None,
+        help="read files of twice this size or more in chunk ranges of about it "
+        "(ident.chunkranges.RANGE_BYTES; default 64 MiB)",
+    )
     args = ap.parse_args(argv)
+    if args.range_mib is not None:
+        import ident.chunkranges
+
+        ident.chunkranges.RANGE_BYTES = max(1, int(args.range_mib * MB))
 
     with tempfile.TemporaryDirectory(prefix="bench-dask-") as tmp:
         d = Path(tmp)
@@ -166,6 +177,14 @@ def main(argv: list[str] | None = None) -> int:
             f"fleet: {args.files} files x {args.ships} ships x {args.duration} s, "
             f"{n_msg} messages, {sum(i.size_bytes for i in infos) / MB:.1f} MiB on disk, "
             f"largest decoded {max(sizes) / MB:.1f} MiB; cores {os.cpu_count()}; {_load()}"
+        )
+        from ident.chunkranges import RANGE_BYTES, plan_ranges
+
+        ranges = [plan_ranges(p, RANGE_BYTES) for p in paths]
+        print(
+            f"chunk ranges of {RANGE_BYTES / MB:g} MiB: "
+            + ", ".join(str(len(r.spans)) if r else "whole" for r in ranges)
+            + " (per file)"
         )
         per_msg = read_cost(paths[0], infos[0].n_messages)
         print(
