@@ -87,6 +87,7 @@ def main(argv: list[str]) -> int:
     elif step == "fit":
         if side == "ident":
             import ident
+            import ident.pipeline  # noqa: F401  (its stages: imported before the clock, as naive's are)
             from ident.read import read_log
 
             t0 = time.perf_counter()

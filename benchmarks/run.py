@@ -23,8 +23,9 @@ Stages
 ------
 - ``read_log``: :func:`ident.read.read_log` against ``naive.read_tables``
   (``iter_messages`` + ``json.loads`` + pandas), messages per second.
-- fit per ship: :func:`ident.identify` minus ``read_log`` (same process), against
-  ``curve_fit`` per segment and axis (``naive.fit_all``), seconds per ship.
+- fit per ship: :func:`ident.identify` minus ``read_log`` (same process, its modules
+  imported before the clock starts, as the baseline's are), against ``curve_fit`` per
+  segment and axis (``naive.fit_all``), seconds per ship.
 - check per ship: wall time of ``ident check`` minus ``ident fit`` on the same log,
   per ship (no baseline; shown as a multiple of the fit).
 - report figures per ship: ``ident report`` minus ``ident check``, per ship.
