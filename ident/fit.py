@@ -27,7 +27,7 @@ identifiability decision for each time constant (a value, only a bound, or
 nothing) is :func:`tau_estimate`. ``Experiment`` and ``FitResult`` are importable
 from here as before.
 
-scipy.optimize is imported here and nowhere else.
+scipy.optimize is imported here and in :mod:`ident.fitbounds` (its root finder).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 from ident.estimate import Estimate
 from ident.experiment import Experiment
@@ -19,11 +19,16 @@ from ident.fitresult import FitResult
 from ident.fitstart import _linear_solve
 from ident.response import Layout
 
-__all__ = ["TAU_MIN", "tau_estimate", "tau_profile_bounds"]
+__all__ = ["PROFILE_RTOL", "TAU_MIN", "tau_estimate", "tau_profile_bounds"]
 
 #: Smallest time constant the fitter considers, s.
 TAU_MIN = 1e-6
 _TAU_MIN = TAU_MIN
+
+
+#: Relative precision of the ends of :func:`tau_profile_bounds` (``brentq``'s ``xtol``
+#: on ``ln tau``): each end is within this fraction of where the profile crosses.
+PROFILE_RTOL = 1e-12
 
 
 def tau_profile_bounds(
@@ -40,6 +45,9 @@ def tau_profile_bounds(
     states are re-solved (dead times and other time constants held), until the sum of
     squares rises by ``chi2(level, 1) * s^2``. The lower end is 0 when even a vanishing
     time constant fits the data as well: the data then only bound tau from above.
+    The upper end is bracketed by doubling tau from the estimate; each crossing is
+    then found by Brent's method (``scipy.optimize.brentq``) on ``ln tau``, to
+    :data:`PROFILE_RTOL` relative (about 10 profile evaluations per end).
 
     Returns
     -------
@@ -53,36 +61,61 @@ def tau_profile_bounds(
     taus = result.tau_s.copy()
     shifts = result.shift_s
 
+    root_rise = math.sqrt(max(limit - result.sse, 0.0))
+    seen: dict[float, float] = {}
+
     def sse_at(tau: float) -> float:
-        tt = taus.copy()
-        tt[group] = tau
-        return _linear_solve(ex, lay, tt, shifts, mask)[1]
+        if tau not in seen:
+            tt = taus.copy()
+            tt[group] = tau
+            seen[tau] = _linear_solve(ex, lay, tt, shifts, mask)[1]
+        return seen[tau]
+
+    def crossing(a: float, b: float, above_at_b: bool) -> float:
+        """Where the profile crosses ``limit`` between ``a`` and ``b`` (s).
+
+        ``above_at_b``: the sum of squares exceeds the limit at ``b`` (the upper end),
+        else at ``a`` (the lower end). When it does not cross (exceeds at both ends,
+        e.g. an estimate that is not a minimum of the profile), the geometric
+        bisection of before, which ends at the inside end.
+        """
+        fa, fb = sse_at(a) - limit, sse_at(b) - limit
+        if (fa > 0) == (fb > 0):
+            for _ in range(60):
+                mid = math.sqrt(a * b)
+                if (sse_at(mid) > limit) == above_at_b:
+                    b = mid
+                else:
+                    a = mid
+            return b
+
+        def excess(log_tau: float) -> float:
+            # the rise of the profile, square-rooted: near the minimum nearly linear
+            # in tau (Brent's secant steps converge in a few), same sign and zero
+            rise = max(sse_at(math.exp(log_tau)) - result.sse, 0.0)
+            return math.sqrt(rise) - root_rise
+
+        root = optimize.brentq(
+            excess, math.log(a), math.log(b), xtol=PROFILE_RTOL, rtol=4 * np.finfo(float).eps
+        )
+        return math.exp(root)
 
     tau_hat = taus[group]
     # lower end
     lower = 0.0
     if sse_at(_TAU_MIN) > limit:
-        a, b = _TAU_MIN, tau_hat
-        for _ in range(60):
-            mid = math.sqrt(a * b)
-            if sse_at(mid) > limit:
-                a = mid
-            else:
-                b = mid
-        lower = b
+        # bracketed by halving tau from the estimate, as the upper end by doubling
+        a, b = max(0.5 * tau_hat, _TAU_MIN), tau_hat
+        while a > _TAU_MIN and not sse_at(a) > limit:
+            a, b = max(0.5 * a, _TAU_MIN), a
+        lower = crossing(a, b, above_at_b=False)
     # upper end
     duration = float(np.ptp(ex.t)) or 1.0
     a, b = tau_hat, max(2.0 * tau_hat, 1e-3)
     upper = math.inf
     while b < 1e4 * duration:
         if sse_at(b) > limit:
-            for _ in range(60):
-                mid = math.sqrt(a * b)
-                if sse_at(mid) > limit:
-                    b = mid
-                else:
-                    a = mid
-            upper = b
+            upper = crossing(a, b, above_at_b=True)
             break
         a, b = b, b * 2.0
     return lower, upper
