@@ -99,10 +99,11 @@ def _fit_candidates(
         candidates.append(("immediate", None, 0.0))
     many = len(candidates) > 1
     best = None
+    points = seg.change_points(commands, modules)  # the same for every timing model
     for kind, tk, phase in candidates:
         if best is not None and best[0] == -math.inf:
             break  # an exact fit: no other model can beat it
-        tl = seg.command_timeline(commands, modules, timing=kind, tick_s=tk, tick_phase_s=phase)
+        tl = points.timeline(timing=kind, tick_s=tk, tick_phase_s=phase)
         ex, used, segments = seg.build_experiment(t, y, measured, tl, breaks=breaks)
         if ex is None:
             continue

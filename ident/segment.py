@@ -54,7 +54,9 @@ __all__ = [
     "Timeline",
     "blind_experiment",
     "blind_segments",
+    "ChangePoints",
     "build_experiment",
+    "change_points",
     "clean_samples",
     "command_timeline",
     "detect_tick",
@@ -202,32 +204,83 @@ def command_timeline(
         ``tick``: a change acts from the next tick boundary; otherwise from when it
         was issued (a fitted dead time may then shift it).
     """
-    events = []  # (t_issued, order, kind, payload)
-    for i, row in enumerate(commands.itertuples(index=False)):
-        d = (float(row.dx), float(row.dy), float(row.dz))
-        f = float(row.speed_fraction)
-        mode = getattr(row, "mode", "") or ""
-        events.append((float(row.t_s), 0, i, "command", (d, f, str(mode))))
-    for i, row in enumerate(modules.itertuples(index=False)):
-        events.append(
-            (
-                float(row.t_s),
-                1,
-                i,
-                "module",
-                (
-                    str(row.module),
-                    bool(row.active),
-                    float(row.mass_addition_kg),
-                    float(row.thrust_n),
-                    float(row.speed_factor),
-                ),
-            )
+    return change_points(commands, modules).timeline(
+        timing=timing, tick_s=tick_s, tick_phase_s=tick_phase_s
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class ChangePoints:
+    """The command and module changes as issued, before any timing model.
+
+    What :func:`command_timeline` computes once for every timing model it is asked
+    for (:meth:`timeline`).
+    """
+
+    t_issued_s: NDArray
+    w: NDArray
+    configuration: NDArray
+    configurations: tuple[Configuration, ...]
+    modes: tuple[str, ...]
+
+    def timeline(
+        self, *, timing: str, tick_s: float | None = None, tick_phase_s: float = 0.0
+    ) -> Timeline:
+        """The :class:`Timeline` under a timing model (see :func:`command_timeline`)."""
+        t_issued = self.t_issued_s
+        if timing == "tick":
+            if tick_s is None:
+                raise ValueError("tick timing needs tick_s")
+            t_eff = quantise_to_tick(t_issued, tick_s, tick_phase_s)
+        else:
+            t_eff = t_issued.copy()
+        # several changes acting at the same instant: the last one wins
+        if t_eff.size:
+            last = np.r_[t_eff[1:] != t_eff[:-1], True]
+        else:
+            last = np.zeros(0, dtype=bool)
+        return Timeline(
+            t_issued_s=t_issued[last],
+            t_effective_s=t_eff[last],
+            w=self.w[last],
+            configuration=self.configuration[last],
+            configurations=self.configurations,
+            modes=tuple(m for m, keep in zip(self.modes, last, strict=True) if keep),
+            timing=timing,
+            tick_s=tick_s,
+            tick_phase_s=tick_phase_s,
         )
-    events.sort(key=lambda e: (e[0], e[1], e[2]))
-    direction: tuple[float, float, float] | None = None
-    fraction = 0.0
-    mode = ""
+
+
+def change_points(commands: pd.DataFrame, modules: pd.DataFrame) -> ChangePoints:
+    """The changes of :func:`command_timeline` as issued (no timing model yet).
+
+    Commands and module changes in time order (a command before a module change at
+    the same time, each in table order); from the first command on, each is a change
+    of the commanded ``w`` (fraction times direction), the module configuration and
+    the mode.
+    """
+    n_cmd = len(commands)
+    cmd_t = commands["t_s"].to_numpy(dtype=float) if n_cmd else np.zeros(0)
+    n_mod = len(modules)
+    mod_t = modules["t_s"].to_numpy(dtype=float) if n_mod else np.zeros(0)
+    # events in time order: commands (kind 0) before module changes (kind 1) at the
+    # same time, each in table order (what a stable sort by (t, kind, index) gives)
+    ev_t = np.r_[cmd_t, mod_t]
+    ev_kind = np.r_[np.zeros(n_cmd, dtype=np.int8), np.ones(n_mod, dtype=np.int8)]
+    order = np.lexsort((ev_kind, ev_t))  # ties keep the index order
+    is_cmd = order < n_cmd
+    first = int(np.argmax(is_cmd)) if n_cmd else order.size  # first command's event
+    if n_cmd:
+        d = np.column_stack([commands[c].to_numpy(dtype=float) for c in ("dx", "dy", "dz")])
+        f = commands["speed_fraction"].to_numpy(dtype=float)
+        modes_in = (
+            [str(m or "") for m in commands["mode"].tolist()]
+            if "mode" in commands.columns
+            else [""] * n_cmd
+        )
+    # the module configuration of each event from the first command on, numbered in
+    # order of first appearance there (the bare hull first)
     active: dict[str, tuple[float, float, float]] = {}
     configs: dict[tuple[str, ...], int] = {}
     config_list: list[Configuration] = []
@@ -247,45 +300,44 @@ def command_timeline(
         return configs[key]
 
     config_index()  # the bare hull is configuration 0
-    issued, w, cfg, modes = [], [], [], []
-    for t_i, _, _, kind, payload in events:
-        if kind == "command":
-            direction, fraction, mode = payload
-        else:
-            name, on, mass, thrust, g = payload
-            if on:
-                active[name] = (mass, thrust, g)
+    cfg_of_event = np.zeros(order.size, dtype=int)
+    if n_mod:
+        names = [str(m) for m in modules["module"].tolist()]
+        on = [bool(v) for v in modules["active"].tolist()]
+        mass = modules["mass_addition_kg"].to_numpy(dtype=float).tolist()
+        thrust = modules["thrust_n"].to_numpy(dtype=float).tolist()
+        factor = modules["speed_factor"].to_numpy(dtype=float).tolist()
+        # between module changes the configuration holds: one stretch of events each
+        start = 0
+        for e in [*np.flatnonzero(~is_cmd).tolist(), order.size]:
+            if e > first and e > start:
+                cfg_of_event[max(start, first) : e] = config_index()
+            if e == order.size:
+                break
+            i = int(order[e]) - n_cmd
+            if on[i]:
+                active[names[i]] = (mass[i], thrust[i], factor[i])
             else:
-                active.pop(name, None)
-        if direction is None:
-            continue  # no command yet: the state is unknown, nothing to model
-        issued.append(t_i)
+                active.pop(names[i], None)
+            start = e
+    # from the first command on, every event is a change; the command in force at
+    # each is the latest command event at or before it
+    keep = np.arange(order.size) >= first
+    cmd_rank = np.cumsum(is_cmd) - 1  # index into the command events in order
+    cmd_rows = order[is_cmd]
+    if n_cmd:
+        in_force = cmd_rows[cmd_rank[keep]]
         with np.errstate(invalid="ignore", over="ignore"):
-            w.append(np.asarray(direction) * fraction)
-        cfg.append(config_index())
-        modes.append(mode)
-    t_issued = np.asarray(issued, dtype=float)
-    if timing == "tick":
-        if tick_s is None:
-            raise ValueError("tick timing needs tick_s")
-        t_eff = quantise_to_tick(t_issued, tick_s, tick_phase_s)
+            w = d[in_force] * f[in_force][:, None]
+        modes = [modes_in[i] for i in in_force.tolist()]
     else:
-        t_eff = t_issued.copy()
-    # several changes acting at the same instant: the last one wins
-    if t_eff.size:
-        last = np.r_[t_eff[1:] != t_eff[:-1], True]
-    else:
-        last = np.zeros(0, dtype=bool)
-    return Timeline(
-        t_issued_s=t_issued[last],
-        t_effective_s=t_eff[last],
-        w=np.asarray(w, dtype=float).reshape(-1, 3)[last],
-        configuration=np.asarray(cfg, dtype=int)[last],
+        w, modes = np.zeros((0, 3)), []
+    return ChangePoints(
+        t_issued_s=ev_t[order][keep],
+        w=np.asarray(w, dtype=float).reshape(-1, 3),
+        configuration=cfg_of_event[keep],
         configurations=tuple(config_list),
-        modes=tuple(m for m, keep in zip(modes, last, strict=True) if keep),
-        timing=timing,
-        tick_s=tick_s,
-        tick_phase_s=tick_phase_s,
+        modes=tuple(modes),
     )
 
 
