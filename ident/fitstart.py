@@ -56,9 +56,10 @@ def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: N
     """Residual sum of squares of the linear solve at each of ``G`` candidates.
 
     ``tau`` (G, n_tau) and ``shift`` (G, n_shift); ``inf`` where a candidate's design
-    is not finite. The solves are batched through the column-scaled normal equations
-    (a pseudo-inverse by eigendecomposition), the residual itself computed explicitly:
-    accurate enough to rank candidates, far cheaper than one ``lstsq`` each.
+    is not finite. The solves go through the column-scaled normal equations (a
+    pseudo-inverse by eigendecomposition, batched), the residual itself computed
+    explicitly: accurate enough to rank candidates, far cheaper than one ``lstsq``
+    each.
     """
     A = linear_design(ex, lay, tau, shift)
     G, q = A.shape[0], A.shape[-1]
@@ -71,17 +72,23 @@ def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: N
             sse[ok] = float(b @ b)
         return sse
     A = A[ok]
-    norm = np.sqrt(np.einsum("gnq,gnq->gq", A, A))
-    norm[norm == 0] = 1.0
-    As = A / norm[:, None, :]
-    At = As.transpose(0, 2, 1)
-    w, V = np.linalg.eigh(At @ As)
+    # the Gram matrices and A^T b, one BLAS product per candidate (q is small)
+    gram = np.empty((A.shape[0], q, q))
+    c = np.empty((A.shape[0], q))
+    for g in range(A.shape[0]):
+        gram[g] = A[g].T @ A[g]
+        c[g] = b @ A[g]
+    norm = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))  # column norms
+    norm = np.where(norm == 0, 1.0, norm)
+    w, V = np.linalg.eigh(gram / (norm[:, :, None] * norm[:, None, :]))
     keep = w > w[:, -1:] * 1e-13  # normal equations: rounding near eps * w_max
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
-    c = At @ b  # (G, q)
-    beta = V @ (inv * np.einsum("gqr,gq->gr", V, c))[..., None]
-    r = b - (As @ beta)[..., 0]
-    sse[ok] = np.einsum("gn,gn->g", r, r)
+    beta = np.einsum("gqr,gr->gq", V, inv * np.einsum("gqr,gq->gr", V, c / norm)) / norm
+    out = np.empty(A.shape[0])
+    for g in range(A.shape[0]):
+        r = b - A[g] @ beta[g]  # the residual itself, not b^T b - c^T beta
+        out[g] = r @ r
+    sse[ok] = out
     sse[~np.isfinite(sse)] = math.inf
     return sse
 

@@ -420,26 +420,47 @@ def piecewise_response(
         a0 = (U[0] - V[0]) / TAU[0]
         SV[0] = SV[0] - a0[:, None] * dshift[0][None, :]
         SX[0] = SX[0] - V[0][:, None] * dshift[0][None, :]
+    # velocity: V[j+1] = u_j + (V[j] - u_j) e_j, one interval after the other
     for j in range(m - 1):
-        uj, tj, h, e = U[j], TAU[j], H[j], E[j]
-        dvu = V[j] - uj
-        V[j + 1] = uj + dvu * e
+        V[j + 1] = U[j] + (V[j] - U[j]) * E[j]
+    # what does not depend on the recursion, for every interval at once (the same
+    # operations, element by element, as one interval at a time)
+    U0, TAU0 = U[:-1], TAU[:-1]
+    DVU = V[:-1] - U0  # (m - 1, k): v - u at the start of each interval
+    OME = 1.0 - E
+    if want_x:
+        # X[j+1] = (X[j] + u_j h_j) + (v_j - u_j) tau_j (1 - e_j): a running sum
+        steps = np.empty((2 * (m - 1) + 1, k))
+        steps[0] = X[0]
+        steps[1::2] = U0 * H[:, None]
+        steps[2::2] = DVU * TAU0[:, None] * OME[:, None]
+        X[:] = np.add.accumulate(steps, axis=0)[::2]
+    if sens and m > 1:
+        DE = (E * (H / TAU0**2))[:, None] * dTAU[:-1]  # de/dp = e h / tau^2 dtau/dp
+        A_ = dU[:-1] * OME[:, None, None]
+        C_ = DVU[:, :, None] * DE[:, None, :]
+        # shifting T_{j+1}: state jump (a_before - a_after) * d T_{j+1}
+        a_before = (U0 - V[1:]) / TAU0[:, None]
+        a_after = (U[1:] - V[1:]) / TAU[1:, None]
+        D_ = (a_before - a_after)[:, :, None] * dshift[1:][:, None, :]
+        tmp = np.empty((k, p))
+        for j in range(m - 1):
+            # SV[j+1] = ((dU_j (1 - e_j) + SV[j] e_j) + (v_j - u_j) de_j) + jump_j
+            np.multiply(SV[j], E[j], out=tmp)
+            np.add(A_[j], tmp, out=tmp)
+            np.add(tmp, C_[j], out=tmp)
+            np.add(tmp, D_[j], out=SV[j + 1])
         if want_x:
-            X[j + 1] = X[j] + uj * h + dvu * tj * (1.0 - e)
-        if sens:
-            de = (e * (h / tj**2)) * dTAU[j]  # de/dp = e h / tau^2 dtau/dp
-            dvv = dU[j] * (1.0 - e) + SV[j] * e + dvu[:, None] * de[None, :]
-            if want_x:
-                SX[j + 1] = (
-                    SX[j]
-                    + dU[j] * h
-                    + (SV[j] - dU[j]) * (tj * (1.0 - e))
-                    + dvu[:, None] * ((1.0 - e) * dTAU[j] - tj * de)[None, :]
-                )
-            # shifting T_{j+1}: state jump (a_before - a_after) * d T_{j+1}
-            a_before = (uj - V[j + 1]) / tj
-            a_after = (U[j + 1] - V[j + 1]) / TAU[j + 1]
-            SV[j + 1] = dvv + (a_before - a_after)[:, None] * dshift[j + 1][None, :]
+            # SX[j+1] = ((SX[j] + dU_j h_j) + (SV[j] - dU_j) tau_j (1 - e_j))
+            #           + (v_j - u_j) ((1 - e_j) dtau_j - tau_j de_j): a running sum
+            steps = np.empty((3 * (m - 1) + 1, k, p))
+            steps[0] = SX[0]
+            steps[1::3] = dU[:-1] * H[:, None, None]
+            steps[2::3] = (SV[:-1] - dU[:-1]) * (TAU0 * OME)[:, None, None]
+            steps[3::3] = (
+                DVU[:, :, None] * (OME[:, None] * dTAU[:-1] - TAU0[:, None] * DE)[:, None, :]
+            )
+            SX[:] = np.add.accumulate(steps, axis=0)[::3]
 
     # every sample from the state at the start of its interval (a sample at a change
     # time belongs to the new interval; samples before T_0 to the first)
@@ -454,9 +475,13 @@ def piecewise_response(
     if want_x:
         out_x = X[J] + Uj * h[:, None] + dvu * tj * (1.0 - e)
     if sens:
-        dUj, SVj = dU[J], SV[J]
-        de = (e * (h[:, None] / tj**2))[:, :, None] * dTAU[J][:, None, :]
-        out_dv = dUj * (1.0 - e)[:, :, None] + SVj * e[:, :, None] + dvu[:, :, None] * de
+        dUj, SVj = np.take(dU, J, axis=0), np.take(SV, J, axis=0)
+        de = (e * (h[:, None] / tj**2))[:, :, None] * np.take(dTAU, J, axis=0)[:, None, :]
+        # (dU (1 - e) + SV e) + (v - u) de, in place (large temporaries cost page faults)
+        out_dv = np.multiply(dUj, (1.0 - e)[:, :, None])
+        buf = np.multiply(SVj, e[:, :, None], out=None if want_x else SVj)
+        np.add(out_dv, buf, out=out_dv)
+        np.add(out_dv, np.multiply(dvu[:, :, None], de, out=buf), out=out_dv)
         if want_x:
             out_dx = (
                 SX[J]

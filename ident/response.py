@@ -202,43 +202,11 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
         T[:, 0] = ts[0]
         T = np.maximum.accumulate(T, axis=1)
         TAU = tau[:, tg]  # (G, m)
-        # states at the (shifted) change times: the exact update across each interval
-        V = np.empty((G, m, k, q))
-        V[:, 0] = Sv
-        if pos:
-            X = np.empty((G, m, k, q))
-            X[:, 0] = Sx
-        if m > 1:
-            span = np.diff(T, axis=1)  # (G, m - 1)
-            E = np.exp(-span / TAU[:, :-1])
-            for j in range(m - 1):
-                dvu = V[:, j] - dU[j]
-                e = E[:, j, None, None]
-                V[:, j + 1] = dU[j] + dvu * e
-                if pos:
-                    X[:, j + 1] = (
-                        X[:, j]
-                        + dU[j] * span[:, j, None, None]
-                        + dvu * (TAU[:, j] * (1.0 - E[:, j]))[:, None, None]
-                    )
-        # the interval of each sample (samples at a change time belong to the new one)
-        if G * ts.size * m <= 200_000:  # searchsorted (side="right"), all candidates at once
-            J = np.count_nonzero(T[:, None, 1:] <= ts[None, :, None], axis=2)
+        seeded = np.argwhere(Sv[:, ng:] != 0)
+        if not pos and np.all(Sv[seeded[:, 0], ng + seeded[:, 1]] == 1.0):
+            out = _velocity_design(G, m, k, q, ng, ts, T, TAU, dU, Sv, seeded)
         else:
-            J = np.empty((G, ts.size), dtype=np.intp)
-            for g in range(G):
-                J[g] = np.searchsorted(T[g, 1:], ts, side="right")
-        rows = np.arange(G)[:, None]
-        h = ts[None, :] - T[rows, J]  # (G, ns)
-        tj = TAU[rows, J]
-        e = np.exp(-h / tj)[..., None, None]
-        Vj = V[rows, J]
-        Uj = dU[J]
-        out = Uj + (Vj - Uj) * e
-        if pos:
-            out = (
-                X[rows, J] + Uj * h[..., None, None] + (Vj - Uj) * (tj[..., None, None] * (1.0 - e))
-            )
+            out = _general_design(G, m, k, q, ts, T, TAU, dU, Sv, Sx, pos)
         if whole:
             A = out
         else:
@@ -246,6 +214,86 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
     if ex.offset:
         A[:, :, ax, ng + ax] = 1.0
     return A
+
+
+def _sample_interval(G: int, m: int, ts: NDArray, T: NDArray) -> NDArray:
+    """Interval of each sample per candidate, (G, ns) (a sample at a change time
+    belongs to the new interval: ``searchsorted(side="right")``)."""
+    if G * ts.size * m <= 200_000:  # all candidates at once
+        return np.count_nonzero(T[:, None, 1:] <= ts[None, :, None], axis=2)
+    J = np.empty((G, ts.size), dtype=np.intp)
+    for g in range(G):
+        J[g] = np.searchsorted(T[g, 1:], ts, side="right")
+    return J
+
+
+def _velocity_design(G, m, k, q, ng, ts, T, TAU, dU, Sv, seeded) -> NDArray:
+    """:func:`linear_design` of one stretch of a velocity output, (G, ns, k, q).
+
+    The same numbers as :func:`_general_design`, computed only where they are not
+    zero: the gain columns through the exact update, and each initial state's
+    column, which is its free decay (the product of the interval factors) on its own
+    axis, the same for every axis.
+    """
+    Vg = np.empty((G, m, k, ng))
+    Vg[:, 0] = Sv[:, :ng]
+    dUg = dU[:, :, :ng]
+    phi = np.ones((G, m))
+    if m > 1:
+        E = np.exp(-np.diff(T, axis=1) / TAU[:, :-1])
+        for j in range(m - 1):
+            dvu = Vg[:, j] - dUg[j]
+            Vg[:, j + 1] = dUg[j] + dvu * E[:, j, None, None]
+        phi[:, 1:] = np.multiply.accumulate(E, axis=1)
+    ns = ts.size
+    if G > 1 and np.all(T[1:] == T[0]):  # no dead time: one interval index for all
+        J = np.broadcast_to(_sample_interval(1, m, ts, T[:1]), (G, ns))
+    else:
+        J = _sample_interval(G, m, ts, T)
+    flat = (np.arange(G)[:, None] * m + J).ravel()  # (candidate, interval) of each sample
+    h = ts[None, :] - np.take(T, flat).reshape(G, ns)
+    e = np.exp(-h / np.take(TAU, flat).reshape(G, ns))
+    out = np.zeros((G, ns, k, q))
+    Uj = np.take(dUg.reshape(m, k * ng), J.ravel(), axis=0).reshape(G, ns, k, ng)
+    Vj = np.take(Vg.reshape(G * m, k * ng), flat, axis=0).reshape(G, ns, k, ng)
+    out[..., :ng] = Uj + (Vj - Uj) * e[..., None, None]
+    decay = np.take(phi, flat).reshape(G, ns) * e
+    for a, c in seeded.tolist():
+        out[:, :, a, ng + c] = decay
+    return out
+
+
+def _general_design(G, m, k, q, ts, T, TAU, dU, Sv, Sx, pos) -> NDArray:
+    """:func:`linear_design` of one stretch, (G, ns, k, q), every column propagated."""
+    # states at the (shifted) change times: the exact update across each interval
+    V = np.empty((G, m, k, q))
+    V[:, 0] = Sv
+    if pos:
+        X = np.empty((G, m, k, q))
+        X[:, 0] = Sx
+    if m > 1:
+        span = np.diff(T, axis=1)  # (G, m - 1)
+        E = np.exp(-span / TAU[:, :-1])
+        for j in range(m - 1):
+            dvu = V[:, j] - dU[j]
+            e = E[:, j, None, None]
+            V[:, j + 1] = dU[j] + dvu * e
+            if pos:
+                X[:, j + 1] = (
+                    X[:, j]
+                    + dU[j] * span[:, j, None, None]
+                    + dvu * (TAU[:, j] * (1.0 - E[:, j]))[:, None, None]
+                )
+    J = _sample_interval(G, m, ts, T)
+    rows = np.arange(G)[:, None]
+    h = ts[None, :] - T[rows, J]  # (G, ns)
+    tj = TAU[rows, J]
+    e = np.exp(-h / tj)[..., None, None]
+    Vj = V[rows, J]
+    Uj = dU[J]
+    if pos:
+        return X[rows, J] + Uj * h[..., None, None] + (Vj - Uj) * (tj[..., None, None] * (1.0 - e))
+    return Uj + (Vj - Uj) * e
 
 
 def _design_parts(ex: Experiment, lay: Layout) -> list[tuple]:
