@@ -436,7 +436,10 @@ def piecewise_response(
         steps[2::2] = DVU * TAU0[:, None] * OME[:, None]
         X[:] = np.add.accumulate(steps, axis=0)[::2]
     if sens and m > 1:
-        DE = (E * (H / TAU0**2))[:, None] * dTAU[:-1]  # de/dp = e h / tau^2 dtau/dp
+        # de/dp = e h / tau^2 dtau/dp; tau^2 as a scalar power (libm pow, which can differ
+        # from the array square tau * tau in the last bit) as one interval at a time did
+        tau2 = np.array([tj**2 for tj in TAU0], dtype=float)
+        DE = (E * (H / tau2))[:, None] * dTAU[:-1]
         A_ = dU[:-1] * OME[:, None, None]
         C_ = DVU[:, :, None] * DE[:, None, :]
         # shifting T_{j+1}: state jump (a_before - a_after) * d T_{j+1}
