@@ -21,14 +21,18 @@ import contextlib
 import io
 import math
 import re
+from collections import OrderedDict
 from collections.abc import Sequence
 
+import matplotlib as mpl
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.transforms import Bbox
 from numpy.typing import NDArray
+from PIL import Image
 
 from ident import stats
 from ident.results import EntityResult
@@ -92,12 +96,116 @@ def _new_figure(
 def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
     """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``).
 
-    zlib level 3: about two thirds of the default level's encoding time for ~10 %
-    more bytes.
+    At the figure's own dpi (every figure of this module is made at the dpi the report
+    renders at) it is drawn by :func:`_render` and encoded by Pillow, matplotlib's PNG
+    writer: RGB when the figure is opaque (its alpha channel is all 255, a quarter of
+    the bytes to filter and compress), zlib level 1 (the PNG filter, not the level,
+    is most of the encoding time). At another dpi: ``savefig``. Text is drawn without
+    FreeType's hinting (:data:`_RC`).
     """
+    dpi = float(dpi or DPI * PIXEL_RATIO)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi or DPI * PIXEL_RATIO, pil_kwargs={"compress_level": 3})
+    with mpl.rc_context(_RC):
+        if dpi != fig.dpi:
+            fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})
+            return buf.getvalue()
+        _render(fig)
+    canvas = fig.canvas
+    w, h = canvas.get_width_height(physical=True)
+    image = Image.frombuffer("RGBA", (w, h), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+    if fig.get_facecolor()[3] == 1.0:
+        image = image.convert("RGB")
+    image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
     return buf.getvalue()
+
+
+#: rcParams the figures are drawn with: no FreeType hinting (the glyphs' outlines as
+#: designed, which a 2x image needs no snapping of; loading hinted glyphs was a third
+#: of the time spent on text).
+_RC = {"text.hinting": "none"}
+#: Legends whose pixels a reused figure keeps (by content), per figure.
+_LEGEND_CACHE = 32
+
+
+class _Layers:
+    """What a reused figure keeps between renders (see :func:`_render`).
+
+    ``static``: the artists that are the same for every entity (figure and axes
+    backgrounds, axis labels), drawn once into ``background``; ``legends``: the
+    pixels of each legend drawn before, by its content (:func:`_legend`).
+    """
+
+    __slots__ = ("background", "key", "legends", "static")
+
+    def __init__(self, fig: Figure) -> None:
+        self.static = [fig.patch]
+        for ax in fig.axes:
+            self.static += [ax.patch, ax.xaxis.label, ax.yaxis.label]
+        self.background = None
+        self.key: tuple | None = None
+        self.legends: OrderedDict[tuple, object] = OrderedDict()
+
+
+def _render(fig: Figure) -> None:
+    """Draw ``fig`` into its Agg buffer, reusing what its :class:`_Layers` kept.
+
+    The background (static artists) is drawn once and restored (a copy of the
+    buffer) for each entity; a legend drawn before with the same content is not
+    drawn again but its pixels restored. Both lie where nothing else draws (the
+    backgrounds below everything, axis labels and legends in the margins), so the
+    pixels are those of a full draw, bar the order of the overlaps of the axis labels
+    with the backgrounds (the same either way). A figure without layers: a full draw.
+    """
+    layers: _Layers | None = getattr(fig, "_ident_layers", None)
+    canvas = fig.canvas
+    if layers is None:
+        canvas.draw()
+        return
+    renderer = canvas.get_renderer()
+    key = (
+        renderer.width,
+        renderer.height,
+        fig.dpi,
+        tuple((a.get_visible(), getattr(a, "get_text", str)()) for a in layers.static),
+    )
+    if layers.key != key:
+        renderer.clear()
+        for artist in layers.static:
+            if artist.get_visible():
+                artist.draw(renderer)
+        layers.background = canvas.copy_from_bbox(fig.bbox)
+        layers.key = key
+        layers.legends.clear()
+    else:
+        canvas.restore_region(layers.background)
+    hidden = [a for a in layers.static if a.get_visible()]
+    pasted, fresh = [], []
+    for ax in fig.axes:
+        leg = ax.get_legend()
+        lkey = getattr(leg, "_ident_key", None)
+        if leg is None or lkey is None or not leg.get_visible():
+            continue
+        if lkey in layers.legends:
+            layers.legends.move_to_end(lkey)
+            pasted.append(layers.legends[lkey])
+            hidden.append(leg)
+        else:
+            fresh.append((lkey, leg))
+    for artist in hidden:
+        artist.set_visible(False)
+    try:
+        fig.draw(renderer)
+    finally:
+        for artist in hidden:
+            artist.set_visible(True)
+    for region in pasted:
+        canvas.restore_region(region)
+    for lkey, leg in fresh:
+        box = Bbox.intersection(leg.get_window_extent(renderer).padded(3), fig.bbox)
+        if box is not None:
+            layers.legends[lkey] = canvas.copy_from_bbox(box)
+            while len(layers.legends) > _LEGEND_CACHE:
+                layers.legends.popitem(last=False)
 
 
 def _fixed_layout(fig: Figure) -> None:
@@ -126,16 +234,15 @@ def _title(ax, text: str, fontsize: float) -> None:
 def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
     """``fig`` emptied for redrawing when it was made for ``layout``, else ``make()``.
 
-    Reusing a figure keeps its axes, ticks and text caches (most of the cost of a
-    small figure); every data artist, title and legend goes, and the data limits are
-    reset so the next entity's autoscaling starts afresh.
+    Reusing a figure keeps its axes, ticks, text caches and :class:`_Layers` (most
+    of the cost of a small figure); every data artist and title goes (a legend stays
+    until :func:`_legend` replaces it), and the data limits are reset so the next
+    entity's autoscaling starts afresh.
     """
     if fig is not None and getattr(fig, "_ident_layout", None) == layout:
         for ax in fig.axes:
             for artist in [*ax.lines, *ax.collections, *ax.patches, *ax.texts]:
                 artist.remove()
-            if ax.get_legend() is not None:
-                ax.get_legend().remove()
             _title(ax, "", 10)
             ax.relim()
             ax.set_autoscale_on(True)
@@ -143,6 +250,7 @@ def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
     fig = make()
     _fixed_layout(fig)
     fig._ident_layout = layout
+    fig._ident_layers = _Layers(fig)
     return fig, list(fig.axes)
 
 
@@ -374,14 +482,44 @@ def _noise_free(entity: EntityResult) -> bool:
 
 
 def _legend(ax, extra: Sequence = (), *, outside: bool = False) -> None:
+    """The axes' legend of ``extra`` and its labelled artists (kept if it has not changed).
+
+    A legend is keyed by its content (:func:`_handle_key`): a reused figure keeps the
+    legend, and :func:`_render` its pixels, while the next entity's is the same.
+    """
     handles, _labels = ax.get_legend_handles_labels()
     handles = [*extra, *handles]
+    old = ax.get_legend()
+    key = (outside, *(_handle_key(h) for h in handles)) if handles else None
+    if old is not None:
+        if key is not None and getattr(old, "_ident_key", None) == key:
+            return
+        old.remove()
     if not handles:
         return
     if outside:
-        ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        leg = ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     else:
-        ax.legend(handles=handles, fontsize=8, loc="best", framealpha=0.85)
+        leg = ax.legend(handles=handles, fontsize=8, loc="best", framealpha=0.85)
+        key = None  # placed by the data: never the same pixels
+    leg._ident_key = key
+
+
+def _handle_key(h) -> tuple:
+    """What a legend entry draws: its label and the look of its handle."""
+    if isinstance(h, Line2D):
+        return (
+            "line",
+            h.get_label(),
+            str(h.get_color()),
+            str(h.get_marker()),
+            str(h.get_linestyle()),
+            float(h.get_linewidth()),
+            float(h.get_markersize()),
+            h.get_alpha(),
+        )
+    face = np.asarray(h.get_facecolor(), dtype=float).round(6).ravel()
+    return (type(h).__name__, h.get_label(), tuple(face.tolist()), h.get_alpha())
 
 
 def _table_figure(
