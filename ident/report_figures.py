@@ -234,15 +234,18 @@ def _title(ax, text: str, fontsize: float) -> None:
 def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
     """``fig`` emptied for redrawing when it was made for ``layout``, else ``make()``.
 
-    Reusing a figure keeps its axes, ticks, text caches and :class:`_Layers` (most
-    of the cost of a small figure); every data artist and title goes (a legend stays
-    until :func:`_legend` replaces it), and the data limits are reset so the next
-    entity's autoscaling starts afresh.
+    Reusing a figure keeps its axes, ticks, text caches, :class:`_Layers` and the
+    artists ``make`` listed in ``fig._ident_parts["keep"]`` (redrawn with new data by
+    ``set_data``): most of the cost of a small figure. Every other data artist and
+    the titles go (a legend stays until :func:`_legend` replaces it), and the data
+    limits are reset so the next entity's autoscaling starts afresh.
     """
     if fig is not None and getattr(fig, "_ident_layout", None) == layout:
+        keep = {id(a) for a in getattr(fig, "_ident_parts", {}).get("keep", ())}
         for ax in fig.axes:
             for artist in [*ax.lines, *ax.collections, *ax.patches, *ax.texts]:
-                artist.remove()
+                if id(artist) not in keep:
+                    artist.remove()
             _title(ax, "", 10)
             ax.relim()
             ax.set_autoscale_on(True)
@@ -250,6 +253,7 @@ def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
     fig = make()
     _fixed_layout(fig)
     fig._ident_layout = layout
+    fig._ident_parts = getattr(fig, "_ident_parts", {})
     fig._ident_layers = _Layers(fig)
     return fig, list(fig.axes)
 
@@ -370,12 +374,8 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
     if entity.kind == "table":
         return _table_figure(entity, t, y[:, 0], yhat[:, 0], resid[:, 0], reuse)
 
-    def make() -> Figure:
-        fig = _new_figure(9.0, 5.0, right=1.9, hspace=0.3)
-        fig.subplots(2, 1, sharex=True, height_ratios=(2.3, 1.0))
-        return fig
-
-    fig, (ax, axr) = _reuse(reuse, "ship_fit", make)
+    fig, (ax, axr) = _reuse(reuse, "ship_fit", _make_ship_fit)
+    parts = fig._ident_parts
     position = ex.measured == "position"
     if position:
         shown = _smoothed_velocity(t, y)
@@ -388,23 +388,33 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
     moving = _moving(model_v)
     marker = 2.5 if t.size > 400 else 3.5
     handles = []
-    for j in moving:
-        c = _AXIS_COLOURS[j % 3]
-        if shown is not None:
+    for slot, (points, model) in enumerate(zip(parts["points"], parts["model"], strict=True)):
+        j = moving[slot] if slot < len(moving) else None
+        if j is None or shown is None:
+            _set_line(points, None, None)
+        else:
             k = _draw_index(shown[:, j])
-            ax.plot(t[k], shown[k, j], ".", ms=marker, color=c, alpha=0.6)
+            _set_line(points, t[k], shown[k, j], color=_AXIS_COLOURS[j % 3], ms=marker)
+        if j is None:
+            _set_line(model, None, None)
+            continue
         k = _draw_index(model_v[:, j])
-        ax.plot(t[k], model_v[k, j], "-", lw=0.9, color="k", zorder=3)
+        _set_line(model, t[k], model_v[k, j])
+        c = _AXIS_COLOURS[j % 3]
         handles.append(Line2D([], [], color=c, marker="o", ms=4, lw=0, label=names[j]))
     handles.append(Line2D([], [], color="k", lw=0.9, label="fitted model"))
     ax.set_ylabel("velocity [m/s]")
     _mark_segments([ax, axr], entity)
-    for j in range(resid.shape[1]):
-        ok = np.isfinite(resid[:, j])
+    for j, line in enumerate(parts["resid"]):
+        ok = np.isfinite(resid[:, j]) if j < resid.shape[1] else np.zeros(0, bool)
         if ok.any():
             k = np.flatnonzero(ok)[_draw_index(resid[ok, j])]
-            axr.plot(t[k], resid[k, j], ".", ms=marker, color=_AXIS_COLOURS[j % 3], alpha=0.7)
-    axr.axhline(0.0, color="k", lw=0.6)
+            _set_line(line, t[k], resid[k, j], ms=marker)
+        else:
+            _set_line(line, None, None)
+    for a in (ax, axr):
+        a.relim()
+        a.autoscale()
     runit = "m" if position else "m/s"
     axr.set_ylabel(f"residual [{runit}]")
     axr.set_xlabel("time [s]")
@@ -423,6 +433,44 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
     )
     _legend(ax, handles, outside=True)
     return fig
+
+
+def _make_ship_fit() -> Figure:
+    """The ship fit figure with its lasting lines (``fig._ident_parts``).
+
+    Per moving axis a line of points and one of the model (the points under every
+    model line, as ``zorder`` orders them), per residual column a line of points,
+    and the zero line last: each redrawn by :func:`_set_line`, hidden when unused.
+    """
+    fig = _new_figure(9.0, 5.0, right=1.9, hspace=0.3)
+    ax, axr = fig.subplots(2, 1, sharex=True, height_ratios=(2.3, 1.0))
+    points = [Line2D([], [], ls="none", marker=".", alpha=0.6) for _ in range(3)]
+    model = [Line2D([], [], ls="-", lw=0.9, color="k", zorder=3) for _ in range(3)]
+    resid = [
+        Line2D([], [], ls="none", marker=".", color=_AXIS_COLOURS[j], alpha=0.7) for j in range(3)
+    ]
+    zero = Line2D([0, 1], [0, 0], color="k", lw=0.6, transform=axr.get_yaxis_transform())
+    for line in [*points, *model]:
+        ax.add_line(line)
+    for line in [*resid, zero]:
+        axr.add_line(line)
+    fig._ident_parts = {
+        "points": points,
+        "model": model,
+        "resid": resid,
+        "keep": [*points, *model, *resid, zero],
+    }
+    return fig
+
+
+def _set_line(line: Line2D, x, y, **props) -> None:
+    """A lasting line redrawn with new data (hidden when ``x`` is None)."""
+    if x is None:
+        line.set_data([], [])
+        line.set_visible(False)
+        return
+    line.set_data(x, y)
+    line.set(visible=True, **props)
 
 
 def _draw_index(y: NDArray, max_points: int | None = None) -> NDArray:
@@ -601,7 +649,9 @@ def acf_figure(
 
     def make() -> Figure:
         fig = _new_figure(9.0, 2.9, right=1.9, top=0.4)
-        fig.subplots()
+        ax = fig.subplots()
+        zero = ax.axhline(0.0, color="k", lw=0.6)
+        fig._ident_parts = {"keep": [zero]}
         return fig
 
     fig, (ax,) = _reuse(reuse, "acf", make)
@@ -611,20 +661,24 @@ def acf_figure(
     else:
         names = tuple(_axis_name(entity, a) for a in axes)
     width = 0.8 / acf.shape[1]
+    corners = [np.zeros((1, 2))]  # the data limits: every bar, and 0
     for j in range(acf.shape[1]):
         if not np.isfinite(acf[:, j]).any():
             continue
-        _bars(
-            ax,
-            lags + (j - (acf.shape[1] - 1) / 2) * width,
-            acf[:, j],
-            width,
-            color=_AXIS_COLOURS[axes[j] % 3] if acf.shape[1] > 1 else "tab:blue",
-            label=names[j] if acf.shape[1] > 1 else None,
+        corners.append(
+            _bars(
+                ax,
+                lags + (j - (acf.shape[1] - 1) / 2) * width,
+                acf[:, j],
+                width,
+                color=_AXIS_COLOURS[axes[j] % 3] if acf.shape[1] > 1 else "tab:blue",
+                label=names[j] if acf.shape[1] > 1 else None,
+            )
         )
+    ax.update_datalim(np.concatenate(corners))
     b = float(np.max(bound)) if np.ndim(bound) else float(bound)
     ax.axhspan(-b, b, color="0.85", zorder=0, label=f"±2.58/√N = ±{b:.3g}")
-    ax.axhline(0.0, color="k", lw=0.6)
+    ax.autoscale()
     ax.set_xlim(0.3, float(np.max(lags)) + 0.7)
     ax.set_xlabel("lag [samples]")
     ax.set_ylabel("autocorrelation")
@@ -636,8 +690,11 @@ def acf_figure(
     return fig
 
 
-def _bars(ax, x: NDArray, height: NDArray, width: float, *, color, label) -> None:
-    """Bars centred on ``x`` from 0 to ``height`` as one PolyCollection."""
+def _bars(ax, x: NDArray, height: NDArray, width: float, *, color, label) -> NDArray:
+    """Bars centred on ``x`` from 0 to ``height`` as one PolyCollection; its corners.
+
+    The caller adds the corners to the data limits (once for all bars).
+    """
     ok = np.isfinite(height)
     x, h = x[ok], height[ok]
     left, right = x - width / 2, x + width / 2
@@ -646,9 +703,8 @@ def _bars(ax, x: NDArray, height: NDArray, width: float, *, color, label) -> Non
         [np.c_[left, zero], np.c_[left, h], np.c_[right, h], np.c_[right, zero]], axis=1
     )
     coll = PolyCollection(verts, facecolors=color, edgecolors="none", label=label)
-    ax.add_collection(coll)
-    ax.update_datalim(np.r_[verts.reshape(-1, 2), [[0.0, 0.0]]])
-    ax.autoscale_view()
+    ax.add_collection(coll, autolim=False)
+    return verts.reshape(-1, 2)
 
 
 def entity_figures(
