@@ -385,28 +385,85 @@ def _render_one(name: str, alt: str, fig: Figure, dpi: float) -> _Rendered:
     return _Rendered(name, alt, png, round(w_in * dpi), round(h_in * dpi))
 
 
+#: Fewest entities per worker for the figures to be drawn in worker processes (each
+#: worker imports matplotlib once, about half a second).
+POOL_MIN_ENTITIES = 8
+#: Chunks of entities per worker (a chunk is drawn into one figure per kind).
+_CHUNKS_PER_WORKER = 4
+#: This process's figures, one per kind, redrawn for every entity (see _render_chunk).
+_REUSE: dict[str, Figure] = {}
+
+
+def _render_chunk(entries: Sequence[tuple[int, str, EntityResult]], dpi: float, bar=None) -> list:
+    """``[(n, [_Rendered, ...]), ...]``: the figures of each entity, drawn here.
+
+    One figure per kind is kept in this process and redrawn for every entity (and
+    every chunk a worker draws): the fast path of :func:`ident.report_figures.figure_png`.
+    ``bar``: a tqdm bar advanced per entity.
+    """
+    out = []
+    for n, path, e in entries:
+        figs = entity_figures(e, reuse=_REUSE)
+        prefix = f"{n:03d}_{_slug(Path(path).stem)}_{_slug(e.entity)}"
+        out.append(
+            (
+                n,
+                [
+                    _render_one(f"{prefix}_{key}.png", f"{e.entity} {key}", fig, dpi)
+                    for key, fig in figs.items()
+                ],
+            )
+        )
+        _REUSE.update(figs)
+        if bar is not None:
+            bar.update(1)
+    return out
+
+
+class _ChunkProgress:
+    """A tqdm bar over entities advanced by whole chunks (``update(1)`` per chunk)."""
+
+    def __init__(self, bar, sizes: Sequence[int]) -> None:
+        self.bar, self.sizes, self.done = bar, list(sizes), 0
+
+    def update(self, _n: int = 1) -> None:
+        if self.done < len(self.sizes):
+            self.bar.update(self.sizes[self.done])
+            self.done += 1
+
+
 def _render_all(
-    identification: Identification, dpi: int, progress: bool = False
+    identification: Identification, dpi: int, progress: bool = False, jobs: int | None = 1
 ) -> tuple[list[_Rendered], dict[int, list[_Rendered]]]:
+    from ident.parallel import resolve_jobs, run_each
+
+    workers = resolve_jobs(jobs)
+    entries = [(n, str(path), e) for n, (path, e) in enumerate(identification.entities())]
+    if workers > 1 and len(entries) >= POOL_MIN_ENTITIES * workers:
+        k = min(len(entries), workers * _CHUNKS_PER_WORKER)
+        chunks = [list(c) for c in np.array_split(np.arange(len(entries)), k)]
+        items = [([entries[i] for i in c], dpi) for c in chunks]
+    else:
+        workers, chunks, items = 1, [], []
     fleet = [
         _render_one(f"{key}.png", key.replace("_", " "), fig, dpi)
         for key, fig in fleet_figures(identification).items()
     ]
-    per_entity: dict[int, list[_Rendered]] = {}
-    entities: Iterable = enumerate(identification.entities())
+    bar = None
     if progress:
         from tqdm import tqdm
 
-        entities = tqdm(list(entities), desc="report figures", unit="entity", leave=False)
-    reuse: dict[str, Figure] = {}  # one figure per kind, redrawn for every entity
-    for n, (path, e) in entities:
-        figs = entity_figures(e, reuse=reuse)
-        prefix = f"{n:03d}_{_slug(Path(path).stem)}_{_slug(e.entity)}"
-        per_entity[n] = [
-            _render_one(f"{prefix}_{key}.png", f"{e.entity} {key}", fig, dpi)
-            for key, fig in figs.items()
-        ]
-        reuse.update(figs)
+        bar = tqdm(total=len(entries), desc="report figures", unit="entity", leave=False)
+    try:
+        if workers == 1:
+            done = [_render_chunk(entries, dpi, bar)]
+        else:
+            tick = _ChunkProgress(bar, [len(c) for c in chunks]) if bar is not None else None
+            done = run_each(_render_chunk, items, jobs=workers, progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    per_entity = {n: rendered for chunk in done for n, rendered in chunk}
     return fleet, per_entity
 
 
@@ -417,10 +474,11 @@ def render_report(
     title: str = "ident report",
     dpi: int = DPI,
     file_errors: Sequence[tuple[str, str]] = (),
+    jobs: int | None = 1,
     _rendered: tuple | None = None,
 ) -> str:
     """The report as one self-contained HTML document (see :func:`write_report`)."""
-    fleet, per_entity = _rendered or _render_all(identification, dpi)
+    fleet, per_entity = _rendered or _render_all(identification, dpi, jobs=jobs)
     checked = _checks_of(validation_report)
     entities = identification.entities()
     evs = [checked.get((str(p), e.entity)) for p, e in entities]
@@ -547,6 +605,7 @@ def write_report(
     dpi: int = DPI,
     progress: bool = False,
     file_errors: Sequence[tuple[str, str]] = (),
+    jobs: int | None = 1,
 ) -> Path:
     """Write the HTML report (and, with ``png_dir``, each figure as a PNG file).
 
@@ -572,6 +631,10 @@ def write_report(
         A progress bar (tqdm, on stderr) over the entities while their figures render.
     file_errors : sequence of (path, message)
         Files given but not processed (bad input), listed with the files.
+    jobs : int or None
+        Worker processes drawing the entities' figures (:func:`ident.parallel.run_each`;
+        ``None``: the machine's cores); at least :data:`POOL_MIN_ENTITIES` entities per
+        worker, else this process draws them. The figures are the same either way.
 
     Returns
     -------
@@ -588,7 +651,7 @@ def write_report(
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():  # fail before the (slow) rendering
         raise OutputError(f"{path}: cannot write output (no directory {parent})")
-    rendered = _render_all(identification, dpi, progress)
+    rendered = _render_all(identification, dpi, progress, jobs)
     text = render_report(
         identification,
         validation_report,
