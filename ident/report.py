@@ -19,11 +19,13 @@ figures, then per entity its parameters, figures, checks and numbered notes. It
 writes atomically (a temporary file renamed into place) and, with ``png_dir``, each
 figure as a PNG file too (:func:`ident.atomic.write_atomic`).
 
-The stage is three modules: :mod:`ident.report_figures` (the figures of one entity
-and the figure machinery they share), :mod:`ident.report_fleet` (the fleet figure)
-and this one (the HTML assembly and writing), which re-exports every public name of
-the other two. matplotlib is imported in these three modules and nowhere else in the
-package.
+The stage is four modules: :mod:`ident.report_figures` (the figures of one entity),
+:mod:`ident.report_fleet` (the fleet figure), :mod:`ident.report_render` (drawing and
+PNG encoding, fast for a figure redrawn per entity) and this one (the HTML assembly
+and writing), which re-exports every public name of the others. matplotlib is
+imported in these four modules and nowhere else in the package. With ``jobs``, the
+entities' figures are drawn in chunks over the worker pool of :mod:`ident.parallel`
+(the same PNGs as in one process).
 """
 
 from __future__ import annotations

@@ -10,31 +10,28 @@ pyplot, so importing this module never changes a notebook's backend:
   99 % bounds ``±2.58/sqrt(N)`` (:func:`ident.validate.residual_acf`);
 - :func:`entity_figures`: both, by key.
 
-:func:`figure_png` renders a figure as PNG bytes at ``DPI * PIXEL_RATIO``. The fleet
-figure is in :mod:`ident.report_fleet`, the HTML report in :mod:`ident.report` (which
-re-exports every public name here). matplotlib is imported in these three modules only.
+:func:`figure_png` (:mod:`ident.report_render`, re-exported here) renders a figure as
+PNG bytes at ``DPI * PIXEL_RATIO``; a figure passed back as ``reuse`` is redrawn with
+the next entity's data (its lines by ``set_data``, its static background and legends
+drawn once). The fleet figure is in :mod:`ident.report_fleet`, the HTML report in
+:mod:`ident.report` (which re-exports every public name here).
 """
 
 from __future__ import annotations
 
 import contextlib
-import io
 import math
 import re
-from collections import OrderedDict
 from collections.abc import Sequence
 
-import matplotlib as mpl
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.transforms import Bbox
 from numpy.typing import NDArray
-from PIL import Image
 
 from ident import stats
+from ident.report_render import DPI, PIXEL_RATIO, _Layers, _new_figure, figure_png
 from ident.results import EntityResult
 
 __all__ = [
@@ -49,12 +46,6 @@ __all__ = [
     "fit_figure",
 ]
 
-#: Display resolution of the figures, CSS pixels per inch of figure size (modest: a
-#: 20-ship fleet's report stays a few MB).
-DPI = 80
-#: Device pixels per CSS pixel of the PNGs: the image is drawn at ``DPI * PIXEL_RATIO``
-#: and shown at ``DPI``, so it stays sharp on high-DPI ("retina") screens.
-PIXEL_RATIO = 2
 #: Lags of the residual autocorrelation figure.
 ACF_LAGS = 25
 #: Above this many segments their boundaries are not drawn (an orbit commands every tick).
@@ -65,147 +56,6 @@ MAX_DRAW_POINTS = 3000
 _AXIS_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 _MODULE_COLOUR = "#f6d7a7"
 _IDLE_COLOUR = "#e6e6e6"
-
-
-def _new_figure(
-    width_in: float,
-    height_in: float,
-    *,
-    left: float = 0.9,
-    right: float = 0.25,
-    bottom: float = 0.5,
-    top: float = 0.35,
-    hspace: float = 0.45,
-) -> Figure:
-    """A figure on an Agg canvas with fixed margins in inches (fast: no layout engine).
-
-    Its dpi is the one the report renders at, so saving it needs no second layout.
-    """
-    fig = Figure(figsize=(width_in, height_in), dpi=DPI * PIXEL_RATIO)
-    FigureCanvasAgg(fig)
-    fig.subplots_adjust(
-        left=left / width_in,
-        right=1 - right / width_in,
-        bottom=bottom / height_in,
-        top=1 - top / height_in,
-        hspace=hspace,
-    )
-    return fig
-
-
-def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
-    """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``).
-
-    At the figure's own dpi (every figure of this module is made at the dpi the report
-    renders at) it is drawn by :func:`_render` and encoded by Pillow, matplotlib's PNG
-    writer: RGB when the figure is opaque (its alpha channel is all 255, a quarter of
-    the bytes to filter and compress), zlib level 1 (the PNG filter, not the level,
-    is most of the encoding time). At another dpi: ``savefig``. Text is drawn without
-    FreeType's hinting (:data:`_RC`).
-    """
-    dpi = float(dpi or DPI * PIXEL_RATIO)
-    buf = io.BytesIO()
-    with mpl.rc_context(_RC):
-        if dpi != fig.dpi:
-            fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})
-            return buf.getvalue()
-        _render(fig)
-    canvas = fig.canvas
-    w, h = canvas.get_width_height(physical=True)
-    image = Image.frombuffer("RGBA", (w, h), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
-    if fig.get_facecolor()[3] == 1.0:
-        image = image.convert("RGB")
-    image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
-    return buf.getvalue()
-
-
-#: rcParams the figures are drawn with: no FreeType hinting (the glyphs' outlines as
-#: designed, which a 2x image needs no snapping of; loading hinted glyphs was a third
-#: of the time spent on text).
-_RC = {"text.hinting": "none"}
-#: Legends whose pixels a reused figure keeps (by content), per figure.
-_LEGEND_CACHE = 32
-
-
-class _Layers:
-    """What a reused figure keeps between renders (see :func:`_render`).
-
-    ``static``: the artists that are the same for every entity (figure and axes
-    backgrounds, axis labels), drawn once into ``background``; ``legends``: the
-    pixels of each legend drawn before, by its content (:func:`_legend`).
-    """
-
-    __slots__ = ("background", "key", "legends", "static")
-
-    def __init__(self, fig: Figure) -> None:
-        self.static = [fig.patch]
-        for ax in fig.axes:
-            self.static += [ax.patch, ax.xaxis.label, ax.yaxis.label]
-        self.background = None
-        self.key: tuple | None = None
-        self.legends: OrderedDict[tuple, object] = OrderedDict()
-
-
-def _render(fig: Figure) -> None:
-    """Draw ``fig`` into its Agg buffer, reusing what its :class:`_Layers` kept.
-
-    The background (static artists) is drawn once and restored (a copy of the
-    buffer) for each entity; a legend drawn before with the same content is not
-    drawn again but its pixels restored. Both lie where nothing else draws (the
-    backgrounds below everything, axis labels and legends in the margins), so the
-    pixels are those of a full draw, bar the order of the overlaps of the axis labels
-    with the backgrounds (the same either way). A figure without layers: a full draw.
-    """
-    layers: _Layers | None = getattr(fig, "_ident_layers", None)
-    canvas = fig.canvas
-    if layers is None:
-        canvas.draw()
-        return
-    renderer = canvas.get_renderer()
-    key = (
-        renderer.width,
-        renderer.height,
-        fig.dpi,
-        tuple((a.get_visible(), getattr(a, "get_text", str)()) for a in layers.static),
-    )
-    if layers.key != key:
-        renderer.clear()
-        for artist in layers.static:
-            if artist.get_visible():
-                artist.draw(renderer)
-        layers.background = canvas.copy_from_bbox(fig.bbox)
-        layers.key = key
-        layers.legends.clear()
-    else:
-        canvas.restore_region(layers.background)
-    hidden = [a for a in layers.static if a.get_visible()]
-    pasted, fresh = [], []
-    for ax in fig.axes:
-        leg = ax.get_legend()
-        lkey = getattr(leg, "_ident_key", None)
-        if leg is None or lkey is None or not leg.get_visible():
-            continue
-        if lkey in layers.legends:
-            layers.legends.move_to_end(lkey)
-            pasted.append(layers.legends[lkey])
-            hidden.append(leg)
-        else:
-            fresh.append((lkey, leg))
-    for artist in hidden:
-        artist.set_visible(False)
-    try:
-        fig.draw(renderer)
-    finally:
-        for artist in hidden:
-            artist.set_visible(True)
-    for region in pasted:
-        canvas.restore_region(region)
-    for lkey, leg in fresh:
-        box = Bbox.intersection(leg.get_window_extent(renderer).padded(3), fig.bbox)
-        if box is not None:
-            layers.legends[lkey] = canvas.copy_from_bbox(box)
-            while len(layers.legends) > _LEGEND_CACHE:
-                layers.legends.popitem(last=False)
 
 
 def _fixed_layout(fig: Figure) -> None:

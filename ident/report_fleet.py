@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from ident import model
-from ident.report_figures import _new_figure
+from ident.report_render import _new_figure
 from ident.results import ConfigurationResult, EntityResult, Identification
 
 __all__ = ["MAX_LABELS", "fleet_figure", "fleet_figures"]
