@@ -379,3 +379,40 @@ def test_a_long_trace_is_decimated_for_drawing_not_for_statistics(tmp_path):
     assert lines and all(d.size <= report.MAX_DRAW_POINTS < n for d in lines)
     drawn = np.concatenate(lines)
     assert np.nanmax(np.abs(drawn)) == np.nanmax(np.abs(e.fit.residuals))
+
+
+def test_a_reused_figure_has_the_pixels_of_a_full_draw(fleet):
+    """Background drawn once and legends' pixels kept by content: as a full draw."""
+    import matplotlib as mpl
+
+    from ident import report_render
+
+    result, _ = fleet
+    figs: dict = {}
+    pasted = 0
+    for _, e in result.entities():
+        for key, make in (("fit", report.fit_figure), ("acf", report.acf_figure)):
+            fig = figs[key] = make(e, reuse=figs.get(key))
+            known = set(fig._ident_layers.legends)
+            report.figure_png(fig)
+            pasted += fig.axes[0].get_legend()._ident_key in known
+            fast = np.asarray(fig.canvas.buffer_rgba()).copy()
+            with mpl.rc_context(report_render._RC):
+                fig.canvas.draw()
+            assert np.array_equal(fast, np.asarray(fig.canvas.buffer_rgba())), (e.entity, key)
+    assert pasted >= 20  # most legends repeat in a fleet: their pixels were reused
+
+
+def test_figures_drawn_in_workers_are_the_same(fleet, tmp_path):
+    result, checks = fleet
+    assert len(result.entities()) >= 2 * report.POOL_MIN_ENTITIES  # the pool is used
+    for jobs in (1, 2):
+        report.write_report(result, checks, tmp_path / f"{jobs}.html", tmp_path / f"png{jobs}",
+                            jobs=jobs)  # fmt: skip
+    one = sorted((tmp_path / "png1").glob("*.png"))
+    assert len(one) == 2 * 20 + 2
+    for f in one:
+        assert f.read_bytes() == (tmp_path / "png2" / f.name).read_bytes(), f.name
+    html = [re.sub(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", "", (tmp_path / f"{j}.html").read_text())
+            for j in (1, 2)]  # fmt: skip
+    assert html[0] == html[1]
