@@ -457,6 +457,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         png_dir=args.png,
         progress=_progress_wanted(args),
         file_errors=file_errors,
+        jobs=getattr(args, "jobs", 1),
     )
     _write_junit(args, report, bad)
     _report_file_errors(bad)
