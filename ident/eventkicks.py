@@ -88,12 +88,18 @@ def _usable_steps(
 
 def _fit(x: NDArray, y: NDArray, use: NDArray) -> tuple[float, NDArray]:
     """Common ``k`` (clipped to [0, 1]) and per-axis ``c`` of ``y = k x + c`` over ``use``."""
-    xm, ym = x[use].mean(axis=0), y[use].mean(axis=0)
-    xc, yc = x[use] - xm, y[use] - ym
+    xu, yu = x[use], y[use]
+    xm, ym = xu.mean(axis=0), yu.mean(axis=0)
+    xc, yc = xu - xm, yu - ym
     den = float(np.sum(xc**2))
     k = float(np.sum(xc * yc)) / den if den > 0.0 else 0.0
     k = min(max(k, 0.0), 1.0)
     return k, ym - k * xm
+
+
+def _row_norms(a: NDArray) -> NDArray:
+    """Euclidean norm of each row of ``a`` (what ``np.linalg.norm(a, axis=1)`` computes)."""
+    return np.sqrt(np.add.reduce(a * a, axis=1))
 
 
 def first_order_kicks(
@@ -141,37 +147,48 @@ def first_order_kicks(
     usable, group = _usable_steps(t, finite, command_t, command_mode, dt0)
     z = np.where(finite[:, None], vel, 0.0) / noise[None, :]
     x, y = z[:-1], z[1:]
+    # t and the command times are sorted, so the stretch of each step never decreases:
+    # a stretch is one run of steps [lo, hi), and only its rows are looked at
+    gs, count = np.unique(group[usable], return_counts=True)
+    gs = gs[count >= MIN_STEPS]
+    los = np.searchsorted(group, gs, side="left").tolist()
+    his = np.searchsorted(group, gs, side="right").tolist()
     out = []
-    for g in np.unique(group[usable]).tolist():
-        steps = usable & (group == g)
-        if int(steps.sum()) < MIN_STEPS:
-            continue
+    for lo, hi in zip(los, his, strict=True):
+        xs, ys, steps = x[lo:hi], y[lo:hi], usable[lo:hi]
         use = steps.copy()
+        refit = True
         for _ in range(_MAX_TRIM):
-            k, c = _fit(x, y, use)
-            score = np.linalg.norm(y - k * x - c, axis=1) / math.sqrt(1.0 + k * k)
+            k, c = _fit(xs, ys, use)
+            score = _row_norms(ys - k * xs - c) / math.sqrt(1.0 + k * k)
             worst = int(np.argmax(np.where(use, score, -1.0)))
             if score[worst] <= KICK_SIGMA or int(use.sum()) <= MIN_STEPS:
+                refit = False  # the fit is over the steps still in use
                 break
             use[worst] = False
-        k, c = _fit(x, y, use)
-        r = (y - k * x - c) / math.sqrt(1.0 + k * k)
-        score = np.linalg.norm(r, axis=1)
+        if np.array_equal(use, steps):
+            continue  # no step dropped: nothing to claim
+        if refit:
+            k, c = _fit(xs, ys, use)
+        r = (ys - k * xs - c) / math.sqrt(1.0 + k * k)
+        score = _row_norms(r)
         if float(score[use].max()) > KICK_SIGMA:
             continue  # more jumps than kicks: not first-order motion here
         dropped = np.flatnonzero(steps & ~use & (score > KICK_SIGMA))
         mad = float(np.median(np.abs(r[use] - np.median(r[use], axis=0))))
         if 1.4826 * mad > MISFIT:
             continue
+        last = hi - lo - 1
         for s in dropped.tolist():
-            if s == 0 or s + 1 >= steps.size or not (steps[s - 1] and steps[s + 1]):
-                continue  # the steps either side decide kick or outlier
+            # the steps either side (in this stretch) decide kick or outlier
+            if s == 0 or s >= last or not (steps[s - 1] and steps[s + 1]):
+                continue
             if score[s - 1] > JUMP_SIGMA or score[s + 1] > JUMP_SIGMA:
                 continue
             if float(np.linalg.norm(r[s + 1] + k * r[s])) <= JUMP_SIGMA:
                 continue  # what an outlier at s + 1 leaves
             if k <= 0.0:
                 continue
-            size = float(np.linalg.norm((y[s] - k * x[s] - c) * noise)) / k
-            out.append(Kick(s + 1, size, float(score[s]), k))
+            size = float(np.linalg.norm((ys[s] - k * xs[s] - c) * noise)) / k
+            out.append(Kick(lo + s + 1, size, float(score[s]), k))
     return sorted(out, key=lambda q: q.index)
