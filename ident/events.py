@@ -55,6 +55,7 @@ from ident.smooth import (
     estimate_noise,
     smooth,
 )
+from ident.smooth_noise import shared_estimates
 
 __all__ = [
     "EVENT_KINDS",
@@ -372,6 +373,21 @@ def detect_events(
     if len(modes) != ct.size:
         raise InvalidDataError(f"{ct.size} command times but {len(modes)} command modes")
 
+    with shared_estimates():  # the noise of the same columns is estimated once
+        return _events(t, vel, pos, cols, ct, modes, vmax_mps, session_gap_s)
+
+
+def _events(
+    t: NDArray,
+    vel: NDArray | None,
+    pos: NDArray | None,
+    cols: list[NDArray],
+    ct: NDArray,
+    modes: list[str],
+    vmax_mps: float | None,
+    session_gap_s: float,
+) -> tuple[Event, ...]:
+    """:func:`detect_events` of checked columns (``cols``: the measured ones)."""
     # duplicates (exactly repeated values are impossible on noisy data only)
     ok = np.all([np.all(np.isfinite(c), axis=1) for c in cols], axis=0)
     if int(ok.sum()) < MIN_SAMPLES:

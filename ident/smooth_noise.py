@@ -12,6 +12,9 @@ method ``"filterpy"``, the exact filter's.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -109,6 +112,33 @@ def _robust_std_columns(r: NDArray) -> NDArray:
     return s
 
 
+#: Within :func:`shared_estimates`: the estimates made so far, (t, z, (order, 1-D), result).
+_SHARED: ContextVar[list | None] = ContextVar("ident_shared_noise_estimates", default=None)
+_SHARED_MAX = 8
+
+
+@contextmanager
+def shared_estimates() -> Iterator[None]:
+    """Within it, :func:`estimate_noise` on the same samples again returns the same result.
+
+    One entity's event detection estimates the noise of the same columns in several
+    places (the duplicate test, the smoother, the kick test); inside this context the
+    divided differences are taken once per distinct input (samples compared bit for
+    bit, so the result is what the estimate gives). Outside it nothing is kept.
+    """
+    token = _SHARED.set([])
+    try:
+        yield
+    finally:
+        _SHARED.reset(token)
+
+
+def _same_bits(a: NDArray, b: NDArray) -> bool:
+    return a.shape == b.shape and np.array_equal(
+        np.ascontiguousarray(a).view(np.uint64), np.ascontiguousarray(b).view(np.uint64)
+    )
+
+
 def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | float:
     """Measurement-noise standard deviation of a sampled smooth signal.
 
@@ -165,6 +195,20 @@ def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | f
             f"time has shape {t.shape} and measurements {z.shape}: expected (n,) and (n,) or (n, k)"
         )
     _check_time(t)
+    shared = _SHARED.get()
+    if shared is None:
+        return _estimate(t, z2, order, one_d)
+    for st, sz, so, res in shared:
+        if so == (order, one_d) and _same_bits(st, t) and _same_bits(sz, z2):
+            return res if one_d else res.copy()
+    res = _estimate(t, z2, order, one_d)
+    if len(shared) < _SHARED_MAX:
+        shared.append((t.copy(), z2.copy(), (order, one_d), res if one_d else res.copy()))
+    return res
+
+
+def _estimate(t: NDArray, z2: NDArray, order: int, one_d: bool) -> NDArray | float:
+    """:func:`estimate_noise` of checked inputs (``z2``: shape (n, k))."""
     out = np.empty(z2.shape[1])
     if z2.shape[0] >= order + 2 and np.isfinite(z2).all():  # every axis at once
         out[:] = _robust_std_columns(_difference_residuals(t, z2, order))
