@@ -379,12 +379,28 @@ def _steady_scores(data: _Data, runs: list[NDArray], rows: list[NDArray], cap: f
     S = np.tile(data.r_var[:, 0], len(rows)) * s_unit[inverse]
     total = np.zeros(flat.size)
     groups = [np.flatnonzero(inverse == u) for u in range(uniq.size)]
+    # a group of all the axes in order (a grid point shared by every axis) is a slice
+    # filtered from the differences themselves
+    whole = [
+        slice(int(sel[0]), int(sel[0]) + k)
+        if sel.size == k and np.array_equal(sel, sel[0] + np.arange(k)) and sel[0] % k == 0
+        else None
+        for sel in groups
+    ]
+    log_term = np.log(2.0 * np.pi * S)
+    S_col = S[:, None]
     for w in runs:
         nu = np.empty((flat.size, w.shape[1]))
         for u, sel in enumerate(groups):
-            nu[sel] = _allpole(den[u], w[sel % k])
-        mahal = np.minimum(nu * nu / S[:, None], cap)
-        total -= 0.5 * (np.sum(mahal, axis=1) + w.shape[1] * np.log(2.0 * np.pi * S))
+            if whole[u] is not None:
+                nu[whole[u]] = _allpole(den[u], w)
+            else:
+                nu[sel] = _allpole(den[u], w[sel % k])
+        # min(nu^2 / S, cap), in place (one buffer per run, not three)
+        np.multiply(nu, nu, out=nu)
+        np.divide(nu, S_col, out=nu)
+        np.minimum(nu, cap, out=nu)
+        total -= 0.5 * (np.sum(nu, axis=1) + w.shape[1] * log_term)
     return list(total.reshape(len(rows), k))
 
 
