@@ -89,10 +89,12 @@ def _usable_steps(
 def _fit(x: NDArray, y: NDArray, use: NDArray) -> tuple[float, NDArray]:
     """Common ``k`` (clipped to [0, 1]) and per-axis ``c`` of ``y = k x + c`` over ``use``."""
     xu, yu = x[use], y[use]
-    xm, ym = xu.mean(axis=0), yu.mean(axis=0)
+    m = xu.shape[0]
+    # np.mean and np.sum without their wrappers (the same reductions)
+    xm, ym = np.add.reduce(xu, axis=0) / m, np.add.reduce(yu, axis=0) / m
     xc, yc = xu - xm, yu - ym
-    den = float(np.sum(xc**2))
-    k = float(np.sum(xc * yc)) / den if den > 0.0 else 0.0
+    den = float(np.add.reduce(xc**2, axis=None))
+    k = float(np.add.reduce(xc * yc, axis=None)) / den if den > 0.0 else 0.0
     k = min(max(k, 0.0), 1.0)
     return k, ym - k * xm
 
@@ -100,6 +102,56 @@ def _fit(x: NDArray, y: NDArray, use: NDArray) -> tuple[float, NDArray]:
 def _row_norms(a: NDArray) -> NDArray:
     """Euclidean norm of each row of ``a`` (what ``np.linalg.norm(a, axis=1)`` computes)."""
     return np.sqrt(np.add.reduce(a * a, axis=1))
+
+
+#: The screen's allowance for rounding (:func:`_calm`), in multiples of its error bound.
+_SCREEN_SAFETY = 1.0e3
+
+
+def _calm(x: NDArray, y: NDArray, usable: NDArray, group: NDArray, gs: NDArray) -> NDArray:
+    """Stretches ``gs`` whose first fit provably leaves every step within :data:`KICK_SIGMA`.
+
+    The first fit of :func:`first_order_kicks` (all usable steps of a stretch) for all
+    the stretches at once, by segment sums. Its scores differ from the per-stretch
+    fit's only by rounding; a stretch whose highest score clears :data:`KICK_SIGMA` by
+    more than :data:`_SCREEN_SAFETY` times a bound on that difference has no step
+    trimmed there, so nothing to claim. Returns a mask over ``gs``.
+    """
+    if gs.size == 0:
+        return np.zeros(0, dtype=bool)
+    idx = np.flatnonzero(usable & np.isin(group, gs))
+    seg = np.searchsorted(gs, group[idx])  # stretch of each step, 0 .. len(gs) - 1
+    starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+    m = np.diff(np.r_[starts, idx.size]).astype(float)
+    X, Y = x[idx], y[idx]
+    xm = np.add.reduceat(X, starts, axis=0) / m[:, None]
+    ym = np.add.reduceat(Y, starts, axis=0) / m[:, None]
+    xc, yc = X - xm[seg], Y - ym[seg]
+    sxx = np.add.reduceat(np.sum(xc * xc, axis=1), starts)
+    sxy = np.add.reduceat(np.sum(xc * yc, axis=1), starts)
+    syy = np.add.reduceat(np.sum(yc * yc, axis=1), starts)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        k_raw = np.where(sxx > 0.0, sxy / sxx, 0.0)
+        k = np.clip(k_raw, 0.0, 1.0)
+        c = ym - k[:, None] * xm
+        r = Y - k[seg, None] * X - c[seg]
+        score = np.sqrt(np.sum(r * r, axis=1)) / np.sqrt(1.0 + k * k)[seg]
+        top = np.maximum.reduceat(score, starts)
+        # rounding: the centred values are off by at most e (a sum of m terms of size
+        # at most `size`, then a difference), the sums of products by ds, k by dk
+        # (clipping does not widen it), c by dc; a step's score then by `bound`
+        eps = np.finfo(float).eps
+        size = np.maximum.reduceat(np.maximum(np.abs(X), np.abs(Y)).max(axis=1), starts)
+        e = (m + 2.0) * eps * size
+        n3 = 3.0 * m
+        ds = 2.0 * np.sqrt(n3) * e * (np.sqrt(sxx) + np.sqrt(syy)) + n3 * e * e
+        ds += n3 * eps * (sxx + np.abs(sxy) + syy)
+        dk = np.where(sxx > 2.0 * ds, (ds + np.abs(k_raw) * ds) / (sxx - ds), np.inf)
+        dc = 2.0 * e + dk * size
+        bound = math.sqrt(3.0) * (2.0 * dk * size + 3.0 * dc + 10.0 * eps * size)
+        bound += 2.0 * dk * (top + 1.0)
+        calm = top + _SCREEN_SAFETY * bound < KICK_SIGMA
+    return calm & np.isfinite(top) & np.isfinite(bound)
 
 
 def first_order_kicks(
@@ -150,23 +202,26 @@ def first_order_kicks(
     # t and the command times are sorted, so the stretch of each step never decreases:
     # a stretch is one run of steps [lo, hi), and only its rows are looked at
     gs, count = np.unique(group[usable], return_counts=True)
-    gs = gs[count >= MIN_STEPS]
+    # a stretch of MIN_STEPS steps has none trimmed (the trim stops there): no claim
+    gs = gs[count > MIN_STEPS]
+    gs = gs[~_calm(x, y, usable, group, gs)]
     los = np.searchsorted(group, gs, side="left").tolist()
     his = np.searchsorted(group, gs, side="right").tolist()
     out = []
     for lo, hi in zip(los, his, strict=True):
         xs, ys, steps = x[lo:hi], y[lo:hi], usable[lo:hi]
         use = steps.copy()
-        refit = True
+        used, refit = int(np.count_nonzero(use)), True
         for _ in range(_MAX_TRIM):
             k, c = _fit(xs, ys, use)
             score = _row_norms(ys - k * xs - c) / math.sqrt(1.0 + k * k)
             worst = int(np.argmax(np.where(use, score, -1.0)))
-            if score[worst] <= KICK_SIGMA or int(use.sum()) <= MIN_STEPS:
+            if score[worst] <= KICK_SIGMA or used <= MIN_STEPS:
                 refit = False  # the fit is over the steps still in use
                 break
             use[worst] = False
-        if np.array_equal(use, steps):
+            used -= 1
+        if used == int(np.count_nonzero(steps)):
             continue  # no step dropped: nothing to claim
         if refit:
             k, c = _fit(xs, ys, use)
