@@ -233,20 +233,72 @@ def _designs(d: int, tau: NDArray) -> tuple:
     # a command change: a first-order response from a knot at or before this sample
     knots = np.unique(np.r_[tau[tau <= 0.0], 0.5 * (tau[1:] + tau[:-1])[tau[1:] <= 0.0]])
     shapes = _responses(tau, knots, deg).T  # (n, shapes)
-    out = (
-        names,
-        _prepare(proj, X),
-        _prepare(proj, shapes),
-        # one bad sample on a curved track (a response under way): the command
-        # change's shapes plus the outlier's column
-        _prepare(proj, shapes, at),
-    )
+    changes = _prepare(proj, shapes)
+    # one bad sample on a curved track (a response under way): the command change's
+    # shapes plus the outlier's column
+    changes_spike = _prepare(proj, shapes, at)
+    out = (names, _prepare(proj, X), changes, changes_spike, _screen_terms(changes_spike))
     if len(_DESIGNS) < 512:
         _DESIGNS[key] = out
     return out
 
 
 _DESIGNS: dict[tuple[int, bytes], tuple] = {}
+
+
+#: The screen's bound on rounding (:func:`_screen`), relative to the squared size of
+#: the data and fit (its error is below 1e-13 of it on designs of a few columns).
+_SCREEN_REL = 1e-9
+#: ... and the conditioning (of each 2 x 2 solve) it requires, else no screen.
+_SCREEN_COND = 1e-8
+
+
+def _screen_terms(changes_spike: tuple) -> tuple | None:
+    """What :func:`_screen` needs of the command-change designs beyond them, or None."""
+    _Qb, Xp, a11, sp, _xs, a22, det = changes_spike
+    if not np.all(det > _SCREEN_COND * a11 * a22):
+        return None  # an ill-conditioned solve: no bound worth having
+    return np.einsum("nb,nb->b", Xp, Xp), float(sp @ sp)
+
+
+def _screen(changes: tuple, changes_spike: tuple, terms: tuple, y: NDArray):
+    """Bounds on the command changes' residual sums of squares, from the normal equations.
+
+    Returns ``(kink_lo, kink_hi, ko_lo)``: the exact :func:`_solve` would give a
+    smallest residual sum of squares of the command changes in
+    ``[kink_lo, kink_hi]`` and, with the outlier's column, at least ``ko_lo``. Each
+    residual sum of squares is ``|y|^2 - 2 c.X'y + c'X'Xc`` at the coefficients the
+    solve takes, which is the solve's result but for rounding, bounded by
+    :data:`_SCREEN_REL` of ``(|y| + sum_j |c_j| |X_j|)^2``. None when any is not finite.
+    """
+    xx, ss = terms
+    Qb, Xp, a11 = changes
+    _, _, b11, sp, xs, b22, det = changes_spike
+    yp = y - Qb @ (Qb.T @ y)
+    yy = float(yp @ yp)
+    ny = math.sqrt(yy)
+    xy = yp @ Xp
+    nx = np.sqrt(xx)
+    with np.errstate(all="ignore"):
+        c = xy / a11
+        rss = yy - 2.0 * c * xy + c * c * xx
+        pad = _SCREEN_REL * (ny + np.abs(c) * nx) ** 2
+        kink_lo, kink_hi = float(np.min(rss - pad)), float(np.min(rss + pad))
+        sy = float(sp @ yp)
+        c1 = (b22 * xy - xs * sy) / det
+        c2 = (b11 * sy - xs * xy) / det
+        rss_ko = yy - 2.0 * (c1 * xy + c2 * sy) + c1 * c1 * xx + 2.0 * c1 * c2 * xs + c2 * c2 * ss
+        pad_ko = _SCREEN_REL * (ny + np.abs(c1) * nx + np.abs(c2) * math.sqrt(ss)) ** 2
+        ko_lo = float(np.min(rss_ko - pad_ko))
+    if not all(math.isfinite(v) for v in (kink_lo, kink_hi, ko_lo)):
+        return None
+    return kink_lo, kink_hi, ko_lo
+
+
+def _kink_bar(rss_kink: float) -> float:
+    """What a glitch model's residual sum of squares must be within to beat a command
+    change with residual ``rss_kink`` (non-decreasing in it)."""
+    return rss_kink - max(_LOCAL_MARGIN, _LOCAL_REL * rss_kink)
 
 
 def _base(base: NDArray) -> tuple[NDArray, float]:
@@ -278,19 +330,24 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     sd = math.sqrt(data.r_var[a, 0])
     tau = (t[idx] - t[i]) / data.dt0
     y = data.z[idx, a, 0] / sd
-    names, glitch_models, changes, changes_spike = _designs(data.d, tau)
+    names, glitch_models, changes, changes_spike, terms = _designs(data.d, tau)
     rss, coef = _solve(glitch_models, y)
-    rss_kink = float(np.min(_solve(changes, y)[0]))
-    rss_ko, spike_ko = _solve(changes_spike, y)
-    ko = int(np.argmin(rss_ko))
-    dof = max(idx.size - deg - 3, 1)
-    if (
-        float(rss_ko[ko]) < 0.25 * rss_kink
-        and float(rss_ko[ko]) / dof <= _LOCAL_MISFIT
-        and abs(float(spike_ko[ko])) >= 2.0 * JUMP_SIGMA
-    ):
-        size = abs(float(spike_ko[ko])) * sd
-        return _outlier(data, t, i, size, sigma, unit)
+    # the command changes' solves only decide comparisons: where bounds on their
+    # residuals decide them (most candidates, command changes), they are not run
+    bounds = _screen(changes, changes_spike, terms, y) if terms is not None else None
+    rss_kink = None
+    if bounds is None or bounds[2] < 0.25 * bounds[1]:  # the outlier test may pass
+        rss_kink = float(np.min(_solve(changes, y)[0]))
+        rss_ko, spike_ko = _solve(changes_spike, y)
+        ko = int(np.argmin(rss_ko))
+        dof = max(idx.size - deg - 3, 1)
+        if (
+            float(rss_ko[ko]) < 0.25 * rss_kink
+            and float(rss_ko[ko]) / dof <= _LOCAL_MISFIT
+            and abs(float(spike_ko[ko])) >= 2.0 * JUMP_SIGMA
+        ):
+            size = abs(float(spike_ko[ko])) * sd
+            return _outlier(data, t, i, size, sigma, unit)
     b = int(np.argmin(rss))
     if names[b].startswith("kick") and rss[0] <= rss[b] + _LOCAL_MARGIN:
         b = 0  # a kick must explain the samples clearly better than a single bad sample
@@ -306,7 +363,17 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
         best = "kick"
     # a glitch model must explain the samples clearly better than a command change
     # (relatively so at high signal-to-noise, where no local shape is exact)
-    if rss_best > rss_kink - max(_LOCAL_MARGIN, _LOCAL_REL * rss_kink):
+    if rss_kink is not None:
+        change = rss_best > _kink_bar(rss_kink)
+    else:  # the bar rises with rss_kink: decided at both its bounds, or solved
+        pad = _SCREEN_REL * (abs(bounds[1]) + _LOCAL_MARGIN)
+        if rss_best > _kink_bar(bounds[1]) + pad:
+            change = True
+        elif rss_best <= _kink_bar(bounds[0]) - pad:
+            change = False
+        else:
+            change = rss_best > _kink_bar(float(np.min(_solve(changes, y)[0])))
+    if change:
         return None
     runaway = rss_best / max(idx.size - deg - 2, 1) > _LOCAL_MISFIT
     others = np.delete(rss, b)
