@@ -184,8 +184,13 @@ def _prepare(proj: tuple[NDArray, float], X: NDArray, spike: NDArray | None = No
 
 def _solve(prep: tuple, y: NDArray) -> tuple[NDArray, NDArray]:
     """:func:`_fits` from :func:`_prepare`'s designs."""
-    Qb, Xp, a11 = prep[:3]
-    yp = y - Qb @ (Qb.T @ y)
+    Qb = prep[0]
+    return _solve_projected(prep, y - Qb @ (Qb.T @ y))
+
+
+def _solve_projected(prep: tuple, yp: NDArray) -> tuple[NDArray, NDArray]:
+    """:func:`_solve` of ``yp``, the data with the design's base projected out."""
+    Xp, a11 = prep[1:3]
     xy = yp @ Xp
     if len(prep) == 3:
         c = xy / a11
@@ -237,7 +242,8 @@ def _designs(d: int, tau: NDArray) -> tuple:
     # one bad sample on a curved track (a response under way): the command change's
     # shapes plus the outlier's column
     changes_spike = _prepare(proj, shapes, at)
-    out = (names, _prepare(proj, X), changes, changes_spike, _screen_terms(changes_spike))
+    terms = _screen_terms(changes, changes_spike)
+    out = (names, _prepare(proj, X), changes, changes_spike, terms)
     if len(_DESIGNS) < 512:
         _DESIGNS[key] = out
     return out
@@ -246,53 +252,64 @@ def _designs(d: int, tau: NDArray) -> tuple:
 _DESIGNS: dict[tuple[int, bytes], tuple] = {}
 
 
-#: The screen's bound on rounding (:func:`_screen`), relative to the squared size of
-#: the data and fit (its error is below 1e-13 of it on designs of a few columns).
+#: The screen's allowance for rounding (:func:`_screen`), relative to the squared size
+#: of the data times the designs' conditioning (its error is below 1e-14 of that).
 _SCREEN_REL = 1e-9
-#: ... and the conditioning (of each 2 x 2 solve) it requires, else no screen.
-_SCREEN_COND = 1e-8
+#: ... and the worst conditioning of a 2 x 2 solve it takes (``b11 b22 / det``; the
+#: designs have about 2), else no screen.
+_SCREEN_COND = 100.0
 
 
-def _screen_terms(changes_spike: tuple) -> tuple | None:
-    """What :func:`_screen` needs of the command-change designs beyond them, or None."""
-    _Qb, Xp, a11, sp, _xs, a22, det = changes_spike
-    if not np.all(det > _SCREEN_COND * a11 * a22):
-        return None  # an ill-conditioned solve: no bound worth having
-    return np.einsum("nb,nb->b", Xp, Xp), float(sp @ sp)
+def _screen_terms(changes: tuple, changes_spike: tuple) -> tuple | None:
+    """The quadratic forms :func:`_screen` evaluates, per column; None if ill-conditioned.
+
+    A ridge solve ``c = B^-1 g`` (``B = G + diag(r)``, ``G`` the Gram matrix of the
+    columns, ``g`` their products with the data) leaves the residual sum of squares
+    ``|y|^2 - g' K g`` with ``K = B^-1 (G + 2 diag(r)) B^-1``: returns ``K`` of the
+    command changes (B = a11) and of them with the outlier's column (2 x 2), and the
+    allowances for rounding of both, relative to ``|y|^2``.
+    """
+    _Qb, Xp, a11 = changes
+    _, _, b11, sp, xs, b22, det = changes_spike
+    cond = float(np.max(b11 * b22 / det))
+    if not (math.isfinite(cond) and 0.0 < cond <= _SCREEN_COND):
+        return None
+    xx = np.einsum("nb,nb->b", Xp, Xp)
+    k1 = (2.0 * a11 - xx) / (a11 * a11)
+    r1, r2 = b11 - xx, b22 - float(sp @ sp)
+    det2 = det * det
+    k11 = b22 / det + (r1 * b22 * b22 + r2 * xs * xs) / det2
+    k12 = -xs / det - (r1 * b22 * xs + r2 * xs * b11) / det2
+    k22 = b11 / det + (r1 * xs * xs + r2 * b11 * b11) / det2
+    # the solves' coefficients fit at most |y| (|c_j| |X_j| <= |y| sqrt(2 cond) each)
+    pad_kink = _SCREEN_REL * 4.0
+    pad_ko = _SCREEN_REL * (1.0 + math.sqrt(2.0 * cond)) ** 2 * cond
+    return k1, k11, 2.0 * k12, k22, pad_kink, pad_ko
 
 
-def _screen(changes: tuple, changes_spike: tuple, terms: tuple, y: NDArray):
+def _screen(terms: tuple, Xp: NDArray, sp: NDArray, yp: NDArray) -> tuple | None:
     """Bounds on the command changes' residual sums of squares, from the normal equations.
 
-    Returns ``(kink_lo, kink_hi, ko_lo)``: the exact :func:`_solve` would give a
-    smallest residual sum of squares of the command changes in
-    ``[kink_lo, kink_hi]`` and, with the outlier's column, at least ``ko_lo``. Each
-    residual sum of squares is ``|y|^2 - 2 c.X'y + c'X'Xc`` at the coefficients the
-    solve takes, which is the solve's result but for rounding, bounded by
-    :data:`_SCREEN_REL` of ``(|y| + sum_j |c_j| |X_j|)^2``. None when any is not finite.
+    ``yp``: the data with the local polynomial projected out. Returns ``(kink_lo,
+    kink_hi, ko_lo)``: :func:`_solve` would give a smallest residual sum of squares
+    of the command changes in ``[kink_lo, kink_hi]`` and, with the outlier's column,
+    at least ``ko_lo`` (the forms of :func:`_screen_terms`, which equal the solves'
+    results but for rounding). None when not finite.
     """
-    xx, ss = terms
-    Qb, Xp, a11 = changes
-    _, _, b11, sp, xs, b22, det = changes_spike
-    yp = y - Qb @ (Qb.T @ y)
-    yy = float(yp @ yp)
-    ny = math.sqrt(yy)
-    xy = yp @ Xp
-    nx = np.sqrt(xx)
+    k1, k11, k12x2, k22, pad_kink, pad_ko = terms
     with np.errstate(all="ignore"):
-        c = xy / a11
-        rss = yy - 2.0 * c * xy + c * c * xx
-        pad = _SCREEN_REL * (ny + np.abs(c) * nx) ** 2
-        kink_lo, kink_hi = float(np.min(rss - pad)), float(np.min(rss + pad))
+        yy = float(yp @ yp)
+        xy = yp @ Xp
         sy = float(sp @ yp)
-        c1 = (b22 * xy - xs * sy) / det
-        c2 = (b11 * sy - xs * xy) / det
-        rss_ko = yy - 2.0 * (c1 * xy + c2 * sy) + c1 * c1 * xx + 2.0 * c1 * c2 * xs + c2 * c2 * ss
-        pad_ko = _SCREEN_REL * (ny + np.abs(c1) * nx + np.abs(c2) * math.sqrt(ss)) ** 2
-        ko_lo = float(np.min(rss_ko - pad_ko))
-    if not all(math.isfinite(v) for v in (kink_lo, kink_hi, ko_lo)):
+        x2 = xy * xy
+        rss_kink = yy - float((x2 * k1).max())
+        explained = x2 * k11
+        explained += xy * (sy * k12x2)
+        explained += (sy * sy) * k22
+        ko = yy - float(explained.max())
+    if not (math.isfinite(rss_kink) and math.isfinite(ko)):
         return None
-    return kink_lo, kink_hi, ko_lo
+    return rss_kink - pad_kink * yy, rss_kink + pad_kink * yy, ko - pad_ko * yy
 
 
 def _kink_bar(rss_kink: float) -> float:
@@ -314,10 +331,10 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     t = data.t
     deg = data.d - 1  # local polynomial: linear in velocity, quadratic in position
     lo, hi = max(0, i - _LOCAL_HALF - 1), min(data.n, i + _LOCAL_HALF + 1)
-    idx = lo + np.flatnonzero(data.usable[lo:hi])
+    idx = lo + np.flatnonzero(data.ok[lo:hi] & ~data.skip[lo:hi])  # the usable ones
     unit = "m" if data.d == 3 else "m/s"
     what = "position" if data.d == 3 else "velocity"
-    if int(np.sum(idx > i)) == 0 or idx.size < deg + 4:
+    if idx.size < deg + 4 or idx[-1] <= i:  # (none after it)
         data.skip[i] = True
         return Glitch(
             i,
@@ -331,14 +348,16 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     tau = (t[idx] - t[i]) / data.dt0
     y = data.z[idx, a, 0] / sd
     names, glitch_models, changes, changes_spike, terms = _designs(data.d, tau)
-    rss, coef = _solve(glitch_models, y)
+    Qb = glitch_models[0]  # the local polynomial's basis, shared by all the designs
+    yp = y - Qb @ (Qb.T @ y)
+    rss, coef = _solve_projected(glitch_models, yp)
     # the command changes' solves only decide comparisons: where bounds on their
     # residuals decide them (most candidates, command changes), they are not run
-    bounds = _screen(changes, changes_spike, terms, y) if terms is not None else None
+    bounds = _screen(terms, changes[1], changes_spike[3], yp) if terms is not None else None
     rss_kink = None
     if bounds is None or bounds[2] < 0.25 * bounds[1]:  # the outlier test may pass
-        rss_kink = float(np.min(_solve(changes, y)[0]))
-        rss_ko, spike_ko = _solve(changes_spike, y)
+        rss_kink = float(np.min(_solve_projected(changes, yp)[0]))
+        rss_ko, spike_ko = _solve_projected(changes_spike, yp)
         ko = int(np.argmin(rss_ko))
         dof = max(idx.size - deg - 3, 1)
         if (
@@ -372,7 +391,7 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
         elif rss_best <= _kink_bar(bounds[0]) - pad:
             change = False
         else:
-            change = rss_best > _kink_bar(float(np.min(_solve(changes, y)[0])))
+            change = rss_best > _kink_bar(float(np.min(_solve_projected(changes, yp)[0])))
     if change:
         return None
     runaway = rss_best / max(idx.size - deg - 2, 1) > _LOCAL_MISFIT
