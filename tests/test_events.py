@@ -291,3 +291,40 @@ def test_first_order_kicks_a_kick_not_an_outlier_nor_an_unlogged_command():
     # a moving-target command is not tested; nor a trace without commands
     assert first_order_kicks(t, vn, np.ones(3), ct, ["orbit"] * ct.size) == []
     assert first_order_kicks(t, vn, np.ones(3), np.array([]), []) == []
+
+
+def test_first_order_kicks_screen_leaves_the_kicks_as_the_full_fits_find_them(monkeypatch):
+    # the all-stretches screen (eventkicks._calm) only skips stretches the per-stretch
+    # fits would drop nothing from: with it switched off the kicks are the same, bit
+    # for bit, on traces with kicks, outliers, quiet stretches and noise-free ones
+    import ident.eventkicks as ek
+
+    def kicks(*args):
+        return [(q.index, q.size, q.sigma, q.k) for q in ek.first_order_kicks(*args)]
+
+    cases, found, calm = [], 0, 0
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        u = commands(rng, 200, period=int(rng.integers(12, 40)))
+        at = {int(a): rng.standard_normal(3) * VMAX * 0.2 for a in rng.integers(20, 190, 2)}
+        t, v, x = flight(u, at if seed % 3 else None)
+        vn = v + NOISE_V * rng.standard_normal(v.shape) * (seed % 5 != 0)
+        vn[int(rng.integers(200)), int(rng.integers(3))] += 30.0
+        noise = np.full(3, NOISE_V if seed % 5 else 1e-6 * float(np.abs(vn).max()))
+        ct = np.flatnonzero(np.any(np.diff(u, axis=0) != 0.0, axis=1)).astype(float) + 1.0
+        cases.append((t, vn, noise, np.r_[0.0, ct], [""] * (ct.size + 1)))
+    screened = [kicks(*c) for c in cases]
+    real_calm = ek._calm
+
+    def counting(*args):
+        nonlocal calm
+        out = real_calm(*args)
+        calm += int(out.sum())
+        return out
+
+    monkeypatch.setattr(ek, "_calm", counting)
+    [kicks(*c) for c in cases]
+    monkeypatch.setattr(ek, "_calm", lambda x, y, usable, group, gs: np.zeros(gs.size, bool))
+    full = [kicks(*c) for c in cases]
+    found = sum(len(k) for k in full)
+    assert screened == full and found >= 20 and calm >= 100

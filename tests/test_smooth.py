@@ -573,3 +573,47 @@ def test_quantile_by_partition_equals_numpy():
     for n in (1, 2, 3, 7, 100, 101, 2001):
         x = np.abs(rng.standard_normal((n, 3)))
         np.testing.assert_array_equal(_quantile99(x), np.quantile(x, 0.99, axis=0))
+
+
+def test_glitch_screen_bounds_hold_the_exact_solves():
+    # the command changes' residual bounds (smooth_glitches._screen) must contain what
+    # the solves give, on the regular designs and off-grid ones, at any scale
+    from ident import smooth_glitches as sg
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    for trial in range(3000):
+        d = int(rng.choice([2, 3]))
+        tau = np.arange(-5.0, 5.0)[int(rng.integers(0, 3)) :][: int(rng.integers(7, 11))]
+        if trial % 4 == 0:
+            tau = tau + np.where(tau == 0.0, 0.0, rng.uniform(-0.3, 0.3, tau.size))
+        names, glitch, changes, spike, terms = sg._designs(d, tau)
+        if terms is None:
+            continue
+        y = 10.0 ** rng.uniform(-2, 6) * rng.standard_normal(tau.size)
+        y += 10.0 ** rng.uniform(0, 6) * np.where(tau >= 0.0, 1.0 - np.exp(-tau / 3.0), 0.0)
+        Qb = changes[0]
+        bounds = sg._screen(terms, changes[1], spike[3], y - Qb @ (Qb.T @ y))
+        kink = float(np.min(sg._solve(changes, y)[0]))
+        ko = float(np.min(sg._solve(spike, y)[0]))
+        assert bounds[0] <= kink <= bounds[1] and ko >= bounds[2]
+        assert bounds[1] - bounds[0] <= 1e-7 * float(y @ y) + 1e-300
+        checked += 1
+    assert checked > 2500
+
+
+def test_shared_noise_estimates_return_what_the_estimate_gives():
+    from ident.smooth_noise import shared_estimates
+
+    t = np.arange(0.0, 60.0, 0.1)
+    v, _ = rifter_step(t)
+    vn = v + np.random.default_rng(5).standard_normal(v.shape)
+    alone = estimate_noise(t, vn), estimate_noise(t, vn[:, 0]), estimate_noise(t, vn, order=4)
+    with shared_estimates():
+        first = estimate_noise(t, vn)
+        first[:] = 0.0  # a caller's copy: the kept result is not touched
+        again = estimate_noise(t, vn), estimate_noise(t, vn[:, 0]), estimate_noise(t, vn, order=4)
+        other = estimate_noise(t, 2.0 * vn)  # other samples: estimated afresh
+    assert np.array_equal(again[0], alone[0]) and again[1] == alone[1]
+    assert np.array_equal(again[2], alone[2]) and isinstance(again[1], float)
+    assert np.allclose(other, 2.0 * alone[0], rtol=1e-12)
