@@ -119,6 +119,12 @@ def _calm(x: NDArray, y: NDArray, usable: NDArray, group: NDArray, gs: NDArray) 
     """
     if gs.size == 0:
         return np.zeros(0, dtype=bool)
+    with np.errstate(all="ignore"):  # absurd values: not calm (the fits then say why)
+        return _calm_stretches(x, y, usable, group, gs)
+
+
+def _calm_stretches(x: NDArray, y: NDArray, usable: NDArray, group: NDArray, gs: NDArray):
+    """:func:`_calm` of at least one stretch (floating-point errors left to the caller)."""
     idx = np.flatnonzero(usable & np.isin(group, gs))
     seg = np.searchsorted(gs, group[idx])  # stretch of each step, 0 .. len(gs) - 1
     starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
@@ -130,27 +136,26 @@ def _calm(x: NDArray, y: NDArray, usable: NDArray, group: NDArray, gs: NDArray) 
     sxx = np.add.reduceat(np.sum(xc * xc, axis=1), starts)
     sxy = np.add.reduceat(np.sum(xc * yc, axis=1), starts)
     syy = np.add.reduceat(np.sum(yc * yc, axis=1), starts)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        k_raw = np.where(sxx > 0.0, sxy / sxx, 0.0)
-        k = np.clip(k_raw, 0.0, 1.0)
-        c = ym - k[:, None] * xm
-        r = Y - k[seg, None] * X - c[seg]
-        score = np.sqrt(np.sum(r * r, axis=1)) / np.sqrt(1.0 + k * k)[seg]
-        top = np.maximum.reduceat(score, starts)
-        # rounding: the centred values are off by at most e (a sum of m terms of size
-        # at most `size`, then a difference), the sums of products by ds, k by dk
-        # (clipping does not widen it), c by dc; a step's score then by `bound`
-        eps = np.finfo(float).eps
-        size = np.maximum.reduceat(np.maximum(np.abs(X), np.abs(Y)).max(axis=1), starts)
-        e = (m + 2.0) * eps * size
-        n3 = 3.0 * m
-        ds = 2.0 * np.sqrt(n3) * e * (np.sqrt(sxx) + np.sqrt(syy)) + n3 * e * e
-        ds += n3 * eps * (sxx + np.abs(sxy) + syy)
-        dk = np.where(sxx > 2.0 * ds, (ds + np.abs(k_raw) * ds) / (sxx - ds), np.inf)
-        dc = 2.0 * e + dk * size
-        bound = math.sqrt(3.0) * (2.0 * dk * size + 3.0 * dc + 10.0 * eps * size)
-        bound += 2.0 * dk * (top + 1.0)
-        calm = top + _SCREEN_SAFETY * bound < KICK_SIGMA
+    k_raw = np.where(sxx > 0.0, sxy / sxx, 0.0)
+    k = np.clip(k_raw, 0.0, 1.0)
+    c = ym - k[:, None] * xm
+    r = Y - k[seg, None] * X - c[seg]
+    score = np.sqrt(np.sum(r * r, axis=1)) / np.sqrt(1.0 + k * k)[seg]
+    top = np.maximum.reduceat(score, starts)
+    # rounding: the centred values are off by at most e (a sum of m terms of size at
+    # most `size`, then a difference), the sums of products by ds, k by dk (clipping
+    # does not widen it), c by dc; a step's score then by `bound`
+    eps = np.finfo(float).eps
+    size = np.maximum.reduceat(np.maximum(np.abs(X), np.abs(Y)).max(axis=1), starts)
+    e = (m + 2.0) * eps * size
+    n3 = 3.0 * m
+    ds = 2.0 * np.sqrt(n3) * e * (np.sqrt(sxx) + np.sqrt(syy)) + n3 * e * e
+    ds += n3 * eps * (sxx + np.abs(sxy) + syy)
+    dk = np.where(sxx > 2.0 * ds, (ds + np.abs(k_raw) * ds) / (sxx - ds), np.inf)
+    dc = 2.0 * e + dk * size
+    bound = math.sqrt(3.0) * (2.0 * dk * size + 3.0 * dc + 10.0 * eps * size)
+    bound += 2.0 * dk * (top + 1.0)
+    calm = top + _SCREEN_SAFETY * bound < KICK_SIGMA
     return calm & np.isfinite(top) & np.isfinite(bound)
 
 
