@@ -184,8 +184,13 @@ def _prepare(proj: tuple[NDArray, float], X: NDArray, spike: NDArray | None = No
 
 def _solve(prep: tuple, y: NDArray) -> tuple[NDArray, NDArray]:
     """:func:`_fits` from :func:`_prepare`'s designs."""
-    Qb, Xp, a11 = prep[:3]
-    yp = y - Qb @ (Qb.T @ y)
+    Qb = prep[0]
+    return _solve_projected(prep, y - Qb @ (Qb.T @ y))
+
+
+def _solve_projected(prep: tuple, yp: NDArray) -> tuple[NDArray, NDArray]:
+    """:func:`_solve` of ``yp``, the data with the design's base projected out."""
+    Xp, a11 = prep[1:3]
     xy = yp @ Xp
     if len(prep) == 3:
         c = xy / a11
@@ -233,20 +238,84 @@ def _designs(d: int, tau: NDArray) -> tuple:
     # a command change: a first-order response from a knot at or before this sample
     knots = np.unique(np.r_[tau[tau <= 0.0], 0.5 * (tau[1:] + tau[:-1])[tau[1:] <= 0.0]])
     shapes = _responses(tau, knots, deg).T  # (n, shapes)
-    out = (
-        names,
-        _prepare(proj, X),
-        _prepare(proj, shapes),
-        # one bad sample on a curved track (a response under way): the command
-        # change's shapes plus the outlier's column
-        _prepare(proj, shapes, at),
-    )
+    changes = _prepare(proj, shapes)
+    # one bad sample on a curved track (a response under way): the command change's
+    # shapes plus the outlier's column
+    changes_spike = _prepare(proj, shapes, at)
+    terms = _screen_terms(changes, changes_spike)
+    out = (names, _prepare(proj, X), changes, changes_spike, terms)
     if len(_DESIGNS) < 512:
         _DESIGNS[key] = out
     return out
 
 
 _DESIGNS: dict[tuple[int, bytes], tuple] = {}
+
+
+#: The screen's allowance for rounding (:func:`_screen`), relative to the squared size
+#: of the data times the designs' conditioning (its error is below 1e-14 of that).
+_SCREEN_REL = 1e-9
+#: ... and the worst conditioning of a 2 x 2 solve it takes (``b11 b22 / det``; the
+#: designs have about 2), else no screen.
+_SCREEN_COND = 100.0
+
+
+def _screen_terms(changes: tuple, changes_spike: tuple) -> tuple | None:
+    """The quadratic forms :func:`_screen` evaluates, per column; None if ill-conditioned.
+
+    A ridge solve ``c = B^-1 g`` (``B = G + diag(r)``, ``G`` the Gram matrix of the
+    columns, ``g`` their products with the data) leaves the residual sum of squares
+    ``|y|^2 - g' K g`` with ``K = B^-1 (G + 2 diag(r)) B^-1``: returns ``K`` of the
+    command changes (B = a11) and of them with the outlier's column (2 x 2), and the
+    allowances for rounding of both, relative to ``|y|^2``.
+    """
+    _Qb, Xp, a11 = changes
+    _, _, b11, sp, xs, b22, det = changes_spike
+    cond = float(np.max(b11 * b22 / det))
+    if not (math.isfinite(cond) and 0.0 < cond <= _SCREEN_COND):
+        return None
+    xx = np.einsum("nb,nb->b", Xp, Xp)
+    k1 = (2.0 * a11 - xx) / (a11 * a11)
+    r1, r2 = b11 - xx, b22 - float(sp @ sp)
+    det2 = det * det
+    k11 = b22 / det + (r1 * b22 * b22 + r2 * xs * xs) / det2
+    k12 = -xs / det - (r1 * b22 * xs + r2 * xs * b11) / det2
+    k22 = b11 / det + (r1 * xs * xs + r2 * b11 * b11) / det2
+    # the solves' coefficients fit at most |y| (|c_j| |X_j| <= |y| sqrt(2 cond) each)
+    pad_kink = _SCREEN_REL * 4.0
+    pad_ko = _SCREEN_REL * (1.0 + math.sqrt(2.0 * cond)) ** 2 * cond
+    return k1, k11, 2.0 * k12, k22, pad_kink, pad_ko
+
+
+def _screen(terms: tuple, Xp: NDArray, sp: NDArray, yp: NDArray) -> tuple | None:
+    """Bounds on the command changes' residual sums of squares, from the normal equations.
+
+    ``yp``: the data with the local polynomial projected out. Returns ``(kink_lo,
+    kink_hi, ko_lo)``: :func:`_solve` would give a smallest residual sum of squares
+    of the command changes in ``[kink_lo, kink_hi]`` and, with the outlier's column,
+    at least ``ko_lo`` (the forms of :func:`_screen_terms`, which equal the solves'
+    results but for rounding). None when not finite.
+    """
+    k1, k11, k12x2, k22, pad_kink, pad_ko = terms
+    with np.errstate(all="ignore"):
+        yy = float(yp @ yp)
+        xy = yp @ Xp
+        sy = float(sp @ yp)
+        x2 = xy * xy
+        rss_kink = yy - float((x2 * k1).max())
+        explained = x2 * k11
+        explained += xy * (sy * k12x2)
+        explained += (sy * sy) * k22
+        ko = yy - float(explained.max())
+    if not (math.isfinite(rss_kink) and math.isfinite(ko)):
+        return None
+    return rss_kink - pad_kink * yy, rss_kink + pad_kink * yy, ko - pad_ko * yy
+
+
+def _kink_bar(rss_kink: float) -> float:
+    """What a glitch model's residual sum of squares must be within to beat a command
+    change with residual ``rss_kink`` (non-decreasing in it)."""
+    return rss_kink - max(_LOCAL_MARGIN, _LOCAL_REL * rss_kink)
 
 
 def _base(base: NDArray) -> tuple[NDArray, float]:
@@ -262,10 +331,10 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     t = data.t
     deg = data.d - 1  # local polynomial: linear in velocity, quadratic in position
     lo, hi = max(0, i - _LOCAL_HALF - 1), min(data.n, i + _LOCAL_HALF + 1)
-    idx = lo + np.flatnonzero(data.usable[lo:hi])
+    idx = lo + np.flatnonzero(data.ok[lo:hi] & ~data.skip[lo:hi])  # the usable ones
     unit = "m" if data.d == 3 else "m/s"
     what = "position" if data.d == 3 else "velocity"
-    if int(np.sum(idx > i)) == 0 or idx.size < deg + 4:
+    if idx.size < deg + 4 or idx[-1] <= i:  # (none after it)
         data.skip[i] = True
         return Glitch(
             i,
@@ -278,19 +347,26 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
     sd = math.sqrt(data.r_var[a, 0])
     tau = (t[idx] - t[i]) / data.dt0
     y = data.z[idx, a, 0] / sd
-    names, glitch_models, changes, changes_spike = _designs(data.d, tau)
-    rss, coef = _solve(glitch_models, y)
-    rss_kink = float(np.min(_solve(changes, y)[0]))
-    rss_ko, spike_ko = _solve(changes_spike, y)
-    ko = int(np.argmin(rss_ko))
-    dof = max(idx.size - deg - 3, 1)
-    if (
-        float(rss_ko[ko]) < 0.25 * rss_kink
-        and float(rss_ko[ko]) / dof <= _LOCAL_MISFIT
-        and abs(float(spike_ko[ko])) >= 2.0 * JUMP_SIGMA
-    ):
-        size = abs(float(spike_ko[ko])) * sd
-        return _outlier(data, t, i, size, sigma, unit)
+    names, glitch_models, changes, changes_spike, terms = _designs(data.d, tau)
+    Qb = glitch_models[0]  # the local polynomial's basis, shared by all the designs
+    yp = y - Qb @ (Qb.T @ y)
+    rss, coef = _solve_projected(glitch_models, yp)
+    # the command changes' solves only decide comparisons: where bounds on their
+    # residuals decide them (most candidates, command changes), they are not run
+    bounds = _screen(terms, changes[1], changes_spike[3], yp) if terms is not None else None
+    rss_kink = None
+    if bounds is None or bounds[2] < 0.25 * bounds[1]:  # the outlier test may pass
+        rss_kink = float(np.min(_solve_projected(changes, yp)[0]))
+        rss_ko, spike_ko = _solve_projected(changes_spike, yp)
+        ko = int(np.argmin(rss_ko))
+        dof = max(idx.size - deg - 3, 1)
+        if (
+            float(rss_ko[ko]) < 0.25 * rss_kink
+            and float(rss_ko[ko]) / dof <= _LOCAL_MISFIT
+            and abs(float(spike_ko[ko])) >= 2.0 * JUMP_SIGMA
+        ):
+            size = abs(float(spike_ko[ko])) * sd
+            return _outlier(data, t, i, size, sigma, unit)
     b = int(np.argmin(rss))
     if names[b].startswith("kick") and rss[0] <= rss[b] + _LOCAL_MARGIN:
         b = 0  # a kick must explain the samples clearly better than a single bad sample
@@ -306,7 +382,17 @@ def _classify(data: _Data, i: int, a: int, sigma: float) -> Glitch | None:
         best = "kick"
     # a glitch model must explain the samples clearly better than a command change
     # (relatively so at high signal-to-noise, where no local shape is exact)
-    if rss_best > rss_kink - max(_LOCAL_MARGIN, _LOCAL_REL * rss_kink):
+    if rss_kink is not None:
+        change = rss_best > _kink_bar(rss_kink)
+    else:  # the bar rises with rss_kink: decided at both its bounds, or solved
+        pad = _SCREEN_REL * (abs(bounds[1]) + _LOCAL_MARGIN)
+        if rss_best > _kink_bar(bounds[1]) + pad:
+            change = True
+        elif rss_best <= _kink_bar(bounds[0]) - pad:
+            change = False
+        else:
+            change = rss_best > _kink_bar(float(np.min(_solve_projected(changes, yp)[0])))
+    if change:
         return None
     runaway = rss_best / max(idx.size - deg - 2, 1) > _LOCAL_MISFIT
     others = np.delete(rss, b)
