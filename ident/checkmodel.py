@@ -8,6 +8,7 @@ entity's configurations.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -222,6 +223,107 @@ def _config_group(er, ex: Experiment, c) -> int | None:
     return config_groups(er, ex).get(tuple(sorted(c.modules)))
 
 
+# --------------------------------------------------------------------------- shared
+
+
+def direction_split(ex: Experiment, fit: FitResult):
+    """The fit's model with separate time constants for accelerating and decelerating
+    intervals (:func:`_interval_directions`), or None when no configuration has both.
+
+    Returns
+    -------
+    (Experiment, list, ndarray) or None
+        The experiment with the split ``tau_group``, the ``(group, direction)`` of
+        each new time constant, and the first-order fit's parameters laid out for it
+        (each direction at its configuration's tau).
+    """
+    direction = _interval_directions(ex, fit)
+    new, keys = _relabel(np.column_stack([ex.tau_group, direction]))
+    if len(keys) <= ex.n_tau:
+        return None
+    ex2 = dataclasses.replace(ex, tau_group=new)
+    start = np.r_[fit.tau_s[[g for g, _ in keys]], fit.gain, fit.shift_s, fit.initial]
+    return ex2, keys, start
+
+
+class FitModel:
+    """The first-order fit's output and Jacobian at its optimum, made once per entity.
+
+    The model-order screen and the symmetry refits all start at the fit; this holds
+    what they would each simulate there. The Jacobian of the direction split
+    (:func:`direction_split`) is made first where it exists: its time-constant
+    columns sum, per configuration, to the fit's own, and its other columns are the
+    fit's, so one simulation gives both.
+
+    Parameters
+    ----------
+    ex : Experiment
+    fit : FitResult
+        Its first-order fit.
+    split : bool
+        Whether the direction split is wanted (the symmetry check of a ship).
+    """
+
+    def __init__(self, ex: Experiment, fit: FitResult, *, split: bool = True) -> None:
+        self.ex, self.fit, self._want_split = ex, fit, split
+        self.theta = np.r_[fit.tau_s, fit.gain, fit.shift_s, fit.initial].astype(float)
+        self._split: tuple | None | bool = False  # False: not made yet
+        self._split_out: tuple[NDArray, NDArray] | None = None
+        self._joint: tuple[NDArray, NDArray] | None = None
+
+    def split(self):
+        """:func:`direction_split` of the fit (made once)."""
+        if self._split is False:
+            self._split = direction_split(self.ex, self.fit) if self._want_split else None
+        return self._split
+
+    def split_output(self) -> tuple[NDArray, NDArray] | None:
+        """Output (n, k) and Jacobian (n, k, p2) of the split model at its start."""
+        sp = self.split()
+        if sp is None:
+            return None
+        if self._split_out is None:
+            ex2, _, start = sp
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+                self._split_out = simulate_experiment(ex2, Layout(ex2), start, want_jac=True)
+        return self._split_out
+
+    def joint_output(self) -> tuple[NDArray, NDArray]:
+        """Output (n, k) and Jacobian (n, k, p) of the fit's model at ``theta``."""
+        if self._joint is None:
+            so = self.split_output()
+            if so is None:
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+                    self._joint = simulate_experiment(
+                        self.ex, Layout(self.ex), self.theta, want_jac=True
+                    )
+            else:
+                y, J2 = so
+                keys = self.split()[1]
+                nt, nt2 = self.ex.n_tau, len(keys)
+                J = np.empty(J2.shape[:2] + (J2.shape[2] - nt2 + nt,))
+                J[..., :nt] = 0.0
+                for i, (g, _) in enumerate(keys):
+                    J[..., int(g)] += J2[..., i]
+                J[..., nt:] = J2[..., nt2:]
+                self._joint = (y, J)
+        return self._joint
+
+    def axis_output(self, a: int) -> tuple[NDArray, NDArray, NDArray]:
+        """The fit's parameters of axis ``a`` alone, and the output and Jacobian there.
+
+        Axis ``a``'s output depends on the time constants, gains and dead times and
+        on its own initial states only, with the same derivatives as in the joint
+        model: its columns of the joint Jacobian.
+        """
+        ex, lay = self.ex, Layout(self.ex)
+        cols = np.r_[
+            np.arange(lay.init.start), lay.init.start + a + ex.k * np.arange(lay.n_init // ex.k)
+        ]
+        y, J = self.joint_output()
+        return self.theta[cols], y[:, [a]], J[:, [a]][:, :, cols]
+
+
 # --------------------------------------------------------------------------- refits
 
 #: Residual evaluations of a check's refit (it starts at the fit's optimum of a nested
@@ -235,6 +337,20 @@ _REFIT_MAX_NFEV = 30
 #: within 1e-3 of their standard error of a fresh fit's.
 _REFIT_FTOL = 1e-13
 _REFIT_XTOL = 1e-10
+#: ... or, where the data determine every parameter at the start, as soon as the
+#: undamped Gauss--Newton step from an accepted point would move the parameters by
+#: less than this in the Mahalanobis norm of their covariance (so no parameter, and no
+#: difference of two, by more than this many of its standard errors):
+#: :func:`_gn_step_se`.
+_REFIT_GN_SE = 1e-4
+
+
+class _Converged(Exception):
+    """A refit reached a point its Gauss--Newton test accepts (raised from ``jac``)."""
+
+    def __init__(self, theta: NDArray) -> None:
+        super().__init__("converged")
+        self.theta = theta
 
 
 class _Model:
@@ -243,13 +359,22 @@ class _Model:
     ``evaluate(theta, jac)`` returns the full model output (and its Jacobian); the
     last few points are kept, so ``least_squares`` restarted at a point it reached
     (and the caller, at the solution) pay nothing again. ``count`` is the number of
-    model evaluations actually made.
+    model evaluations actually made. ``seed=(theta, output, J)``: a point whose
+    output and Jacobian the caller already holds. ``on_jac(theta, J, r)``, when set,
+    is called after each Jacobian is handed out (least squares asks for one at its
+    start and at every point it accepts).
     """
 
-    def __init__(self, evaluate, y: NDArray, mask: NDArray) -> None:
-        self._evaluate, self.mask, self.yobs = evaluate, mask, y[mask]
+    def __init__(self, evaluate, y: NDArray, mask: NDArray, seed=None) -> None:
+        self._evaluate, self.mask = evaluate, mask
+        self._all = bool(mask.all())
+        self.yobs = y.reshape(-1) if self._all else y[mask]
         self._memo: dict[bytes, tuple[NDArray, NDArray | None]] = {}
         self.count = 0
+        self.on_jac = None
+        if seed is not None:
+            theta, out, J = seed
+            self._memo[np.asarray(theta, dtype=float).tobytes()] = (out, J)
 
     def output(self, theta: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
         key = np.asarray(theta, dtype=float).tobytes()
@@ -262,14 +387,75 @@ class _Model:
             self._memo[key] = hit
         return hit
 
+    def _rows(self, a: NDArray) -> NDArray:
+        """``a[mask]`` (a view when every sample is finite)."""
+        return a.reshape((-1,) + a.shape[2:]) if self._all else a[self.mask]
+
     def fun(self, theta: NDArray) -> NDArray:
-        return self.output(theta, False)[0][self.mask] - self.yobs
+        return self._rows(self.output(theta, False)[0]) - self.yobs
 
     def jac(self, theta: NDArray) -> NDArray:
-        return self.output(theta, True)[1][self.mask]
+        J = self._rows(self.output(theta, True)[1])
+        if self.on_jac is not None:
+            self.on_jac(theta, J, self.fun(theta))
+        return J
 
 
-def refit_from(ex: Experiment, theta0: NDArray) -> tuple[FitResult, NDArray]:
+def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float, float]:
+    """The undamped Gauss--Newton step from residuals ``r`` with Jacobian ``J``.
+
+    The step ``x`` minimises ``||r - J x||`` (the linearised model's optimum), solved
+    from the normal equations of the unit-norm columns (an all-zero column left
+    out): ``J^T J`` is only p x p, so this costs a few passes over ``J`` where an SVD
+    or QR of the tall ``J`` costs many times more.
+
+    Returns
+    -------
+    reduction : float
+        ``||P_J r||^2``, the sum of squares the step removes by the linear model.
+    sse : float
+        ``||r - J x||^2`` evaluated directly when ``residual`` (NaN otherwise): the
+        sum of squares after the step. It is stationary in ``x``, so an error ``dx``
+        of the solve changes it only by ``||J dx||^2``.
+        Both NaN when ``J`` or ``r`` is not finite or the solve fails.
+    """
+    G = J.T @ J
+    b = J.T @ r
+    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(b))):
+        return math.nan, math.nan
+    d = np.sqrt(np.diag(G))
+    live = d > 0
+    dl = d[live]
+    try:
+        x = np.linalg.solve(G[np.ix_(live, live)] / np.outer(dl, dl), b[live] / dl)
+    except np.linalg.LinAlgError:
+        return math.nan, math.nan
+    reduction = float((b[live] / dl) @ x)
+    if not residual:
+        return reduction, math.nan
+    res = r - J[:, live] @ (x / dl)
+    return reduction, float(res @ res)
+
+
+def _gn_step_se(J: NDArray, r: NDArray) -> float:
+    """Length of the undamped Gauss--Newton step from residuals ``r``, in standard errors.
+
+    ``sqrt(||P_J r||^2 / s^2)`` with ``s^2 = ||r||^2 / (m - p)`` (:func:`gauss_newton`):
+    the step's norm in the metric of the covariance ``s^2 (J^T J)^-1``, which bounds
+    every parameter's move (and any linear combination's) in its own standard error.
+    ``inf`` when it cannot be computed.
+    """
+    m, p = J.shape
+    sse = float(r @ r)
+    if m <= p or not (math.isfinite(sse) and sse > 0):
+        return math.inf
+    reduction = gauss_newton(J, r)[0]
+    return math.sqrt(max(reduction, 0.0) * (m - p) / sse) if math.isfinite(reduction) else math.inf
+
+
+def refit_from(
+    ex: Experiment, theta0: NDArray, start: tuple[NDArray, NDArray] | None = None
+) -> tuple[FitResult, NDArray]:
     """Least squares of the first-order model on ``ex``, started at ``theta0``.
 
     The symmetry check's refits (accelerating against decelerating, one axis alone)
@@ -279,13 +465,19 @@ def refit_from(ex: Experiment, theta0: NDArray) -> tuple[FitResult, NDArray]:
     :func:`ident.fit.fit_experiment`'s, the model's analytic Jacobian) reaches the
     same optimum as a fresh :func:`~ident.fit.fit_experiment` without its
     starting-point search; the covariance is the fit's own choice
-    (:func:`ident.fit._choose_covariance`, ``stderr="auto"``).
+    (:func:`ident.fit._choose_covariance`, ``stderr="auto"``). Where the start's
+    Jacobian determines every parameter, it stops at the first point it accepts
+    from which the Gauss--Newton step is shorter than :data:`_REFIT_GN_SE` standard
+    errors (:func:`_gn_step_se`); the optimiser's own tests stop it otherwise.
 
     Parameters
     ----------
     ex : Experiment
     theta0 : ndarray, shape (p,)
         Start, laid out as :class:`ident.response.Layout` says.
+    start : (ndarray, ndarray), optional
+        The model output (n, k) and Jacobian (n, k, p) at ``theta0``, when the caller
+        holds them (e.g. from the fit it refits): not simulated again.
 
     Returns
     -------
@@ -296,10 +488,10 @@ def refit_from(ex: Experiment, theta0: NDArray) -> tuple[FitResult, NDArray]:
         per s^2.
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-        return _refit_from(ex, np.asarray(theta0, dtype=float))
+        return _refit_from(ex, np.asarray(theta0, dtype=float), start)
 
 
-def _refit_from(ex: Experiment, theta: NDArray) -> tuple[FitResult, NDArray]:
+def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArray]:
     lay = Layout(ex)
     mask = np.isfinite(ex.y)
     n_obs = int(mask.sum())
@@ -310,39 +502,55 @@ def _refit_from(ex: Experiment, theta: NDArray) -> tuple[FitResult, NDArray]:
     if lay.n_shift:
         lower[lay.shift] = ex.shift_bounds[:, 0]
         upper[lay.shift] = ex.shift_bounds[:, 1]
-    model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask)
+    seed = None if start is None else (theta, start[0], start[1])
+    model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask, seed)
     theta = np.clip(theta, lower, upper)
-    sol = fit_mod.least_squares_from(
-        model.fun,
-        model.jac,
-        theta,
-        lower,
-        upper,
-        max_nfev=_REFIT_MAX_NFEV,
-        xtol=_REFIT_XTOL,
-        ftol=_REFIT_FTOL,
-        unit=_se_units(model.jac(theta), theta),
-    )
-    theta = sol.x
-    success, message = bool(sol.success), str(sol.message)
-    if sol.status == 0:
-        success, message = False, f"no convergence in {_REFIT_MAX_NFEV} evaluations"
+    unit, cap = _se_units(model.jac(theta), theta)
+
+    def gauss_newton_test(th: NDArray, J: NDArray, r: NDArray) -> None:
+        if _gn_step_se(J, r) <= _REFIT_GN_SE:
+            raise _Converged(th)
+
+    if np.all(unit < cap):  # every parameter determined: the test applies (at the
+        model.on_jac = gauss_newton_test  # start too: least squares asks for its J)
+    try:
+        sol = fit_mod.least_squares_from(
+            model.fun,
+            model.jac,
+            theta,
+            lower,
+            upper,
+            max_nfev=_REFIT_MAX_NFEV,
+            xtol=_REFIT_XTOL,
+            ftol=_REFIT_FTOL,
+            unit=unit,
+        )
+        theta = sol.x
+        success, message = bool(sol.success), str(sol.message)
+        if sol.status == 0:
+            success, message = False, f"no convergence in {_REFIT_MAX_NFEV} evaluations"
+    except _Converged as stop:
+        theta = np.array(stop.theta, dtype=float)
+        success = True
+        message = f"the Gauss-Newton step is below {_REFIT_GN_SE:g} standard errors"
+    model.on_jac = None
     yhat, Jfull = model.output(theta, True)  # memoised: the last accepted point
     fit = fit_mod.fit_result(
         ex, lay, theta, yhat, Jfull, mask, n_obs, success, message, model.count, "auto"
     )
-    Jm = Jfull[mask]
+    Jm = model._rows(Jfull)
     Jt = Jm[:, lay.tau]
     return fit, np.einsum("np,np->p", Jt, Jt)
 
 
-def _se_units(J: NDArray, theta: NDArray) -> NDArray:
+def _se_units(J: NDArray, theta: NDArray) -> tuple[NDArray, NDArray]:
     """Each parameter's standard error per unit residual sigma by ``J`` (a refit's
-    step unit); at most ``1e14 max(|theta|, 1)`` where the data barely inform it."""
+    step unit); at most ``1e14 max(|theta|, 1)`` (returned as the second array) where
+    the data barely inform it."""
     cap = 1e14 * np.maximum(np.abs(theta), 1.0)
     with np.errstate(invalid="ignore"):
         se = np.sqrt(np.diag(jacobian_covariance(J, 1.0)))
-    return np.where(np.isfinite(se) & (se > 0), np.minimum(se, cap), cap)
+    return np.where(np.isfinite(se) & (se > 0), np.minimum(se, cap), cap), cap
 
 
 def info_se(info: NDArray, sigma: float) -> NDArray:
@@ -364,7 +572,7 @@ class SecondOrderScreen:
         bound on its optimum), in the output's units squared.
     sse_gn : float
         What one undamped Gauss--Newton step from there would leave by the linear
-        model, ``sse - ||P_J r||^2`` (clipped at 0).
+        model, ``min_x ||r - J x||^2 = sse - ||P_J r||^2`` (:func:`gauss_newton`).
     tau_s : ndarray
         ``[tau1..., tau2...]`` at that point, s.
     n_params : int
@@ -394,6 +602,7 @@ def second_order_screen(
     *,
     start: tuple[float, float] = (0.2, 1.2),
     max_nfev: int = 30,
+    shared: FitModel | None = None,
 ) -> SecondOrderScreen:
     """Least squares of the second-order model from the first-order fit, in stages.
 
@@ -422,16 +631,19 @@ def second_order_screen(
     max_nfev : int
         No stage starts once this many model evaluations were made (the last stage
         stops at it, plus the Jacobians of its accepted steps).
+    shared : FitModel, optional
+        The first-order fit's output and Jacobian (mode 1 at the start), when the
+        caller holds them.
 
     Returns
     -------
     SecondOrderScreen
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-        return _second_order_screen(ex, first, stop, start, max_nfev)
+        return _second_order_screen(ex, first, stop, start, max_nfev, shared)
 
 
-def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
+def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrderScreen:
     from ident.fit import _sample_group
 
     lay = Layout(ex)
@@ -445,6 +657,7 @@ def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
     own2[lay.tau] = True
     own2[init2_cols] = True
     onehot = (groups[:, None] == np.arange(nt)[None, :]).astype(float)
+    theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
 
     def evaluate(theta: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
         th1 = theta[:p1]
@@ -452,7 +665,10 @@ def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
         th2[lay.tau] = theta[p1 : p1 + nt]
         th2[init2_cols] = theta[p1 + 2 * nt :]
         c = theta[p1 + nt : p1 + 2 * nt][groups][:, None]
-        y1, J1 = simulate_experiment(ex, lay, th1, want_jac=jac)
+        if shared is not None and np.array_equal(th1, theta1):  # mode 1 at the fit
+            y1, J1 = shared.joint_output()
+        else:
+            y1, J1 = simulate_experiment(ex, lay, th1, want_jac=jac)
         y2, J2 = simulate_experiment(ex, lay, th2, want_jac=jac)
         out = c * y1 + (1.0 - c) * y2
         if not jac:
@@ -473,7 +689,6 @@ def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
     if lay.n_shift:
         lower[lay.shift] = ex.shift_bounds[:, 0]
         upper[lay.shift] = ex.shift_bounds[:, 1]
-    theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
     init2 = theta1[lay.init.start + (k if ex.offset else 0) :][:n_init2]
     ratio, c0 = start
     theta = np.r_[theta1, first.tau_s * ratio, np.full(nt, c0), init2]
@@ -491,18 +706,13 @@ def _second_order_screen(ex, first, stop, start, max_nfev) -> SecondOrderScreen:
             return SecondOrderScreen(
                 sse, math.nan, taus(th), p, model.count, False, "non-finite model"
             )
-        # the undamped Gauss--Newton step's sum of squares: sse - ||P_J r||^2
-        d = np.sqrt(np.einsum("np,np->p", J, J))
-        d[d == 0] = 1.0
-        try:
-            g = np.linalg.svd(J / d, full_matrices=False)[0].T @ r
-        except np.linalg.LinAlgError:
+        # the undamped Gauss--Newton step's sum of squares
+        sse_gn = gauss_newton(J, r, residual=True)[1]
+        if not math.isfinite(sse_gn):
             return SecondOrderScreen(
-                sse, math.nan, taus(th), p, model.count, False, "SVD did not converge"
+                sse, math.nan, taus(th), p, model.count, False, "Gauss-Newton step failed"
             )
-        return SecondOrderScreen(
-            sse, max(sse - float(g @ g), 0.0), taus(th), p, model.count, success, message
-        )
+        return SecondOrderScreen(sse, sse_gn, taus(th), p, model.count, success, message)
 
     screen = screen_at(theta, True, "screened")
     if not screen.success or stop(screen):

@@ -16,12 +16,11 @@ from scipy import stats
 
 from ident import model
 from ident.checkmodel import (
+    FitModel,
     _config_group,
     _config_labels,
     _identified,
-    _interval_directions,
     _moving_axes,
-    _relabel,
     _sigma_eff,
     _stretch_response,
     _zstat,
@@ -34,20 +33,21 @@ from ident.fit import Experiment, FitResult
 from ident.thresholds import Thresholds
 
 
-def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check:
+def _check_symmetry(
+    er, ex: Experiment, fit: FitResult, th: Thresholds, shared: FitModel | None = None
+) -> Check:
     name = "symmetry"
     labels = _config_labels(er, ex)
     comparisons: list[tuple[str, float, float, float]] = []  # label, a, b, z
     parts: list[str] = []
+    shared = shared if shared is not None else FitModel(ex, fit)
 
     # accelerating against decelerating intervals, per configuration
-    direction = _interval_directions(ex, fit)
-    new, keys = _relabel(np.column_stack([ex.tau_group, direction]))
-    if len(keys) > ex.n_tau:
-        ex2 = dataclasses.replace(ex, tau_group=new)
+    split = shared.split()
+    if split is not None:
         # from the first-order fit: each direction starts at its configuration's tau
-        start = np.r_[fit.tau_s[[g for g, _ in keys]], fit.gain, fit.shift_s, fit.initial]
-        f2, info = refit_from(ex2, start)
+        ex2, keys, start = split
+        f2, info = refit_from(ex2, start, shared.split_output())
         se_info = info_se(info, _sigma_eff(f2, ex2, th))
         se_cov = np.sqrt(np.clip(np.diag(f2.cov_array)[: ex2.n_tau], 0, None))
         by_cfg: dict[int, dict[int, int]] = {}
@@ -77,9 +77,10 @@ def _check_symmetry(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check
         per_axis: dict[int, list[tuple[int, float, float]]] = {}
         for a in axes:
             exa = dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]])
-            # the joint fit's parameters, with this axis's initial states only
-            init_a = np.asarray(fit.initial).reshape(-1, ex.k)[:, a]
-            fa, info = refit_from(exa, np.r_[fit.tau_s, fit.gain, fit.shift_s, init_a])
+            # the joint fit's parameters, with this axis's initial states only (and
+            # the joint model's output and Jacobian there, this axis's part)
+            theta_a, y_a, J_a = shared.axis_output(a)
+            fa, info = refit_from(exa, theta_a, (y_a, J_a))
             se_info = info_se(info, _sigma_eff(fa, exa, th))
             se_cov = np.sqrt(np.clip(np.diag(fa.cov_array)[: exa.n_tau], 0, None))
             for g in range(exa.n_tau):

@@ -331,7 +331,9 @@ def _second_order_fit(ex: Experiment, first: FitResult, **kwargs) -> FitResult |
     return fso(ex, first, **kwargs)
 
 
-def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Check:
+def _check_model_order(
+    er, ex: Experiment, fit: FitResult, th: Thresholds, shared: cm.FitModel | None = None
+) -> Check:
     """First order against second order by BIC, screened from the first-order fit.
 
     The decision is ``BIC_1 - BIC_2 > model_order_bic``, i.e. the likelihood-ratio
@@ -396,7 +398,9 @@ def _check_model_order(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
                 return True
         return False
 
-    second = cm.second_order_screen(ex, fit, decided, start=_SCREEN_START, max_nfev=_SCREEN_NFEV)
+    second = cm.second_order_screen(
+        ex, fit, decided, start=_SCREEN_START, max_nfev=_SCREEN_NFEV, shared=shared
+    )
     screened = math.isfinite(second.sse)
     d_bic, d_aic = d_criteria(second.sse, second.n_params) if screened else (math.nan, math.nan)
     how = f"screened from the first-order fit ({second.nfev} evaluations)"
@@ -489,14 +493,17 @@ def validate_entity(
         checks = [Check("fit_percent", None, th.fit_percent_min, False, f"not fitted: {why}")]
         checks += [Check(n, None, None, None, "not fitted") for n in CHECK_NAMES[1:]]
         return EntityValidation(er.entity, False, tuple(checks))
+    ship = getattr(er, "kind", "ship") == "ship"
+    # the fit's output and Jacobian at its optimum, where the refits start
+    shared = cm.FitModel(ex, fit, split=ship)
     runs = [
         ("fit_percent", lambda: _check_fit_percent(er, ex, fit, th)),
         ("whiteness", lambda: _check_whiteness(er, ex, fit, th)),
-        ("model_order", lambda: _check_model_order(er, ex, fit, th)),
+        ("model_order", lambda: _check_model_order(er, ex, fit, th, shared)),
     ]
-    if getattr(er, "kind", "ship") == "ship":
+    if ship:
         runs += [
-            ("symmetry", lambda: _check_symmetry(er, ex, fit, th)),
+            ("symmetry", lambda: _check_symmetry(er, ex, fit, th, shared)),
             ("module_mass_consistency", lambda: _check_module_mass(er, ex, fit, th)),
             (
                 "declared_attributes",
