@@ -548,9 +548,38 @@ def _se_units(J: NDArray, theta: NDArray) -> tuple[NDArray, NDArray]:
     step unit); at most ``1e14 max(|theta|, 1)`` (returned as the second array) where
     the data barely inform it."""
     cap = 1e14 * np.maximum(np.abs(theta), 1.0)
-    with np.errstate(invalid="ignore"):
-        se = np.sqrt(np.diag(jacobian_covariance(J, 1.0)))
+    se = _normal_se(J)
+    if se is None:  # ill-conditioned: the covariance's own rank decisions
+        with np.errstate(invalid="ignore"):
+            se = np.sqrt(np.diag(jacobian_covariance(J, 1.0)))
     return np.where(np.isfinite(se) & (se > 0), np.minimum(se, cap), cap), cap
+
+
+#: Condition number (of the normal matrix of the unit-norm columns) up to which
+#: :func:`_normal_se` answers: its singular values are then far above the rank
+#: threshold of :func:`ident.covariance.jacobian_covariance` (1.5e-8 of the largest),
+#: which would drop none, and the two agree to about 1e-8 relative.
+_NORMAL_COND = 1e8
+
+
+def _normal_se(J: NDArray) -> NDArray | None:
+    """``sqrt(diag((J^T J)^-1))`` from the p x p normal matrix, or None.
+
+    None when a column is zero or not finite, or the normal matrix of the unit-norm
+    columns has a condition number above :data:`_NORMAL_COND`: the SVD of the tall
+    ``J`` decides then.
+    """
+    G = J.T @ J
+    d = np.sqrt(np.diag(G))
+    if not (np.all(np.isfinite(G)) and np.all(d > 0)):
+        return None
+    try:
+        w, V = np.linalg.eigh(G / np.outer(d, d))
+    except np.linalg.LinAlgError:
+        return None
+    if not w[0] > w[-1] / _NORMAL_COND:
+        return None
+    return np.sqrt(np.sum(V**2 / w, axis=1)) / d
 
 
 def info_se(info: NDArray, sigma: float) -> NDArray:

@@ -16,6 +16,7 @@ of the pipeline, so any stage may use it.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -175,7 +176,16 @@ def ljung_box_pvalue(q: float, dof: int) -> float:
 
 
 def ljung_box_critical(alpha: float, dof: int) -> float:
-    """The value of Q that white residuals exceed with probability ``alpha``."""
+    """The value of Q that white residuals exceed with probability ``alpha``.
+
+    Every fit and refit asks it for the same few ``(alpha, dof)``; the quantile is
+    kept (:func:`_chi2_isf`) instead of inverting the distribution each time.
+    """
+    return _chi2_isf(float(alpha), int(dof))
+
+
+@functools.lru_cache(maxsize=256)
+def _chi2_isf(alpha: float, dof: int) -> float:
     return float(_sps.chi2.isf(alpha, dof))
 
 
