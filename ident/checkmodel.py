@@ -362,7 +362,9 @@ class _Model:
     model evaluations actually made. ``seed=(theta, output, J)``: a point whose
     output and Jacobian the caller already holds. ``on_jac(theta, J, r)``, when set,
     is called after each Jacobian is handed out (least squares asks for one at its
-    start and at every point it accepts).
+    start and at every point it accepts). With ``eager`` every evaluation makes the
+    Jacobian too (a refit from close to its optimum accepts nearly every trial point,
+    and then asks for the Jacobian there: one simulation instead of two).
     """
 
     def __init__(self, evaluate, y: NDArray, mask: NDArray, seed=None) -> None:
@@ -372,6 +374,7 @@ class _Model:
         self._memo: dict[bytes, tuple[NDArray, NDArray | None]] = {}
         self.count = 0
         self.on_jac = None
+        self.eager = False
         if seed is not None:
             theta, out, J = seed
             self._memo[np.asarray(theta, dtype=float).tobytes()] = (out, J)
@@ -380,7 +383,7 @@ class _Model:
         key = np.asarray(theta, dtype=float).tobytes()
         hit = self._memo.get(key)
         if hit is None or (jac and hit[1] is None):
-            hit = self._evaluate(theta, jac)
+            hit = self._evaluate(theta, jac or self.eager)
             self.count += 1
             if len(self._memo) >= 4:
                 self._memo.pop(next(iter(self._memo)))
@@ -513,6 +516,7 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
 
     if np.all(unit < cap):  # every parameter determined: the test applies (at the
         model.on_jac = gauss_newton_test  # start too: least squares asks for its J)
+        model.eager = True
     try:
         sol = fit_mod.least_squares_from(
             model.fun,
@@ -702,12 +706,15 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
         out = c * y1 + (1.0 - c) * y2
         if not jac:
             return out, None
-        J = np.zeros(y1.shape + (p,))
+        # written in place, column block by column block (no (n, k, p) temporaries)
+        J = np.empty(y1.shape + (p,))
         cc = c[..., None]
-        J[..., :p1] = cc * J1 + (1.0 - cc) * J2 * ~own2
-        J[..., p1 : p1 + nt] = (1.0 - cc) * J2[..., lay.tau]
-        J[..., p1 + nt : p1 + 2 * nt] = (y1 - y2)[..., None] * onehot[:, None, :]
-        J[..., p1 + 2 * nt :] = (1.0 - cc) * J2[..., init2_cols]
+        c2 = 1.0 - cc
+        np.multiply(cc, J1, out=J[..., :p1])
+        J[..., :p1] += J2 * (c2 * ~own2)
+        np.multiply(c2, J2[..., lay.tau], out=J[..., p1 : p1 + nt])
+        np.multiply((y1 - y2)[..., None], onehot[:, None, :], out=J[..., p1 + nt : p1 + 2 * nt])
+        np.multiply(c2, J2[..., init2_cols], out=J[..., p1 + 2 * nt :])
         return out, J
 
     duration = float(np.ptp(ex.t)) or 1.0
