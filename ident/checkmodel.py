@@ -509,6 +509,12 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask, seed)
     theta = np.clip(theta, lower, upper)
     unit, cap = _se_units(model.jac(theta), theta)
+    if start is not None and not np.all(unit < cap):
+        # a parameter the data barely inform: the optimiser's path along it is
+        # sensitive to the last bit of the start's Jacobian, so it is simulated here
+        # as without a start (the caller's may differ from it by rounding)
+        model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask)
+        unit, cap = _se_units(model.jac(theta), theta)
 
     def gauss_newton_test(th: NDArray, J: NDArray, r: NDArray) -> None:
         if _gn_step_se(J, r) <= _REFIT_GN_SE:
