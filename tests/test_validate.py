@@ -241,6 +241,76 @@ def test_asymmetric_acceleration_fails_symmetry():
     assert "accelerating" in check.detail
 
 
+def test_shared_start_is_the_fit_model(good):
+    """One simulation per entity: the split Jacobian gives the fit's own and each axis's."""
+    from ident.checkmodel import FitModel
+    from ident.response import Layout, simulate_experiment
+
+    er, _ = good
+    ex, fit = er.experiment, er.fit
+    shared = FitModel(ex, fit)
+    assert shared.split() is not None  # the scenario accelerates and decelerates
+    y, J = shared.joint_output()
+    y_ref, J_ref = simulate_experiment(ex, Layout(ex), np.array(fit.x, float), want_jac=True)
+    np.testing.assert_array_equal(y, y_ref)
+    np.testing.assert_allclose(J, J_ref, rtol=1e-12, atol=1e-12 * np.abs(J_ref).max())
+    for a in range(ex.k):
+        exa = dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]])
+        theta_a, y_a, J_a = shared.axis_output(a)
+        ya_ref, Ja_ref = simulate_experiment(exa, Layout(exa), theta_a, want_jac=True)
+        np.testing.assert_allclose(y_a, ya_ref, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(J_a, Ja_ref, rtol=1e-12, atol=1e-12 * np.abs(Ja_ref).max())
+
+
+def test_refits_stop_at_the_full_tolerance_optimum(good, monkeypatch):
+    """The Gauss--Newton stop lands within 1e-4 standard errors of the optimiser's own
+    stop, in fewer evaluations."""
+    from ident import checkmodel as cm
+
+    er, _ = good
+    ex, fit = er.experiment, er.fit
+    shared = cm.FitModel(ex, fit)
+    ex2, _, start = shared.split()
+    problems = [(ex2, start, shared.split_output())]
+    for a in range(ex.k):
+        theta_a, y_a, J_a = shared.axis_output(a)
+        problems.append((dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]]), theta_a,
+                         (y_a, J_a)))  # fmt: skip
+    quick = [cm.refit_from(e, th, st)[0] for e, th, st in problems]
+    monkeypatch.setattr(cm, "_REFIT_GN_SE", -1.0)  # the optimiser's own tests only
+    full = [cm.refit_from(e, th)[0] for e, th, _ in problems]
+    stopped = ["Gauss-Newton" in q.message for q in quick]
+    # the x axis alone barely informs the module configuration's tau (its standard
+    # error is huge): that refit runs to the optimiser's own stop, the rest stop at
+    # the Gauss--Newton test
+    assert stopped == [True, False, True, True], [q.message for q in quick]
+    for q, f, gn in zip(quick, full, stopped, strict=True):
+        assert q.success and f.success
+        if not gn:  # the same path as without a start
+            np.testing.assert_array_equal(q.x, f.x)
+            continue
+        assert q.nfev < f.nfev
+        se = np.asarray(f.tau_stderr)
+        gap = np.abs(np.asarray(q.tau_s) - np.asarray(f.tau_s)) / se
+        assert gap.max() < 2e-4, gap
+        np.testing.assert_allclose(q.tau_stderr, f.tau_stderr, rtol=1e-4)
+
+
+def test_gauss_newton_step_is_the_least_squares_solution():
+    from ident.checkmodel import gauss_newton
+
+    rng = np.random.default_rng(3)
+    J = rng.standard_normal((500, 4)) * np.array([1e-3, 1.0, 1e3, 5.0])
+    J = np.column_stack([J, np.zeros(500)])  # an all-zero column is left out
+    r = rng.standard_normal(500) + J[:, :4] @ np.array([2.0, -1.0, 0.5, 3.0])
+    x = np.linalg.lstsq(J[:, :4], r, rcond=None)[0]
+    res = r - J[:, :4] @ x
+    reduction, sse = gauss_newton(J, r, residual=True)
+    assert sse == pytest.approx(res @ res, rel=1e-10)
+    assert reduction == pytest.approx(r @ r - res @ res, rel=1e-10)
+    assert math.isnan(gauss_newton(J * np.nan, r)[0])
+
+
 def test_heating_system_is_rejected(heating):
     er = heating.entities[0]
     v = validate_entity(er)
