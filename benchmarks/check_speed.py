@@ -134,7 +134,7 @@ def model_order_gap(entities) -> None:
 def refit_gap(entities) -> None:
     """The symmetry check's one-axis refits against a fresh multi-start fit.
 
-    For every moving axis of every entity: :func:`ident.checkmodel.refit_from`
+    For every moving axis of every entity: :func:`ident.checkrefit.refit_from`
     (started at the joint fit) and :func:`ident.fit.fit_experiment` on the axis
     alone; for each time constant either calls identified, the difference in units
     of the fresh fit's standard error, and the refit's model evaluations.
@@ -142,6 +142,7 @@ def refit_gap(entities) -> None:
     import dataclasses
 
     from ident import checkmodel as cm
+    from ident import checkrefit as cr
     from ident.fit import fit_experiment
 
     th = validate.Thresholds()
@@ -155,10 +156,10 @@ def refit_gap(entities) -> None:
             exa = dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]])
             fresh = fit_experiment(exa, tau_grid=cm.seed_taus(fit))
             init_a = np.asarray(fit.initial).reshape(-1, ex.k)[:, a]
-            fa, info = cm.refit_from(exa, np.r_[fit.tau_s, fit.gain, fit.shift_s, init_a])
+            fa, info = cr.refit_from(exa, np.r_[fit.tau_s, fit.gain, fit.shift_s, init_a])
             evals.append(fa.nfev)
             se_fresh = cm._tau_information_se(exa, fresh, cm._sigma_eff(fresh, exa, th))
-            se_refit = cm.info_se(info, cm._sigma_eff(fa, exa, th))
+            se_refit = cr.info_se(info, cm._sigma_eff(fa, exa, th))
             for g in range(exa.n_tau):
                 ok_f, se = cm._identified(fresh.tau_s[g], fresh.tau_stderr[g], se_fresh[g])
                 ok_r, _ = cm._identified(fa.tau_s[g], fa.tau_stderr[g], se_refit[g])

@@ -16,7 +16,6 @@ from scipy import stats
 
 from ident import model
 from ident.checkmodel import (
-    FitModel,
     _config_group,
     _config_labels,
     _identified,
@@ -24,9 +23,8 @@ from ident.checkmodel import (
     _sigma_eff,
     _stretch_response,
     _zstat,
-    info_se,
-    refit_from,
 )
+from ident.checkrefit import FitModel, info_se, refit_from
 from ident.checkreport import Check
 from ident.derive import propagate
 from ident.fit import Experiment, FitResult

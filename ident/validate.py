@@ -67,7 +67,8 @@ Where things are
 ----------------
 :mod:`ident.thresholds` holds the thresholds and their TOML configuration,
 :mod:`ident.checkreport` the result objects and their output formats (text, JSON,
-pandas, JUnit XML), :mod:`ident.checkmodel` the fitted model as the checks use it,
+pandas, JUnit XML), :mod:`ident.checkmodel` the fitted model as the checks use it, :mod:`ident.checkrefit` the
+refits that start at the fit,
 :mod:`ident.shipchecks` the ship-only checks, and this module the model checks and
 the entry points :func:`check`, :func:`validate_identification` and
 :func:`validate_entity`; every public name is importable from here. The statistics
@@ -90,7 +91,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ident import checkmodel as cm
+from ident import checkrefit as cr
 from ident import stats as st
 from ident.checkmodel import (  # noqa: F401  (re-exported for tests and reports)
     _column_mean,
@@ -332,13 +333,13 @@ def _second_order_fit(ex: Experiment, first: FitResult, **kwargs) -> FitResult |
 
 
 def _check_model_order(
-    er, ex: Experiment, fit: FitResult, th: Thresholds, shared: cm.FitModel | None = None
+    er, ex: Experiment, fit: FitResult, th: Thresholds, shared: cr.FitModel | None = None
 ) -> Check:
     """First order against second order by BIC, screened from the first-order fit.
 
     The decision is ``BIC_1 - BIC_2 > model_order_bic``, i.e. the likelihood-ratio
     statistic ``N ln(SSE_1 / SSE_2)`` above ``model_order_bic + q ln N``. The screen
-    (:func:`ident.checkmodel.second_order_screen`) is least squares on the
+    (:func:`ident.checkrefit.second_order_screen`) is least squares on the
     second-order model from one start seeded by the first-order fit, and stops as
     soon as the answer is decided:
 
@@ -398,7 +399,7 @@ def _check_model_order(
                 return True
         return False
 
-    second = cm.second_order_screen(
+    second = cr.second_order_screen(
         ex, fit, decided, start=_SCREEN_START, max_nfev=_SCREEN_NFEV, shared=shared
     )
     screened = math.isfinite(second.sse)
@@ -495,7 +496,7 @@ def validate_entity(
         return EntityValidation(er.entity, False, tuple(checks))
     ship = getattr(er, "kind", "ship") == "ship"
     # the fit's output and Jacobian at its optimum, where the refits start
-    shared = cm.FitModel(ex, fit, split=ship)
+    shared = cr.FitModel(ex, fit, split=ship)
     runs = [
         ("fit_percent", lambda: _check_fit_percent(er, ex, fit, th)),
         ("whiteness", lambda: _check_whiteness(er, ex, fit, th)),

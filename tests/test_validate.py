@@ -243,7 +243,7 @@ def test_asymmetric_acceleration_fails_symmetry():
 
 def test_shared_start_is_the_fit_model(good):
     """One simulation per entity: the split Jacobian gives the fit's own and each axis's."""
-    from ident.checkmodel import FitModel
+    from ident.checkrefit import FitModel
     from ident.response import Layout, simulate_experiment
 
     er, _ = good
@@ -265,20 +265,20 @@ def test_shared_start_is_the_fit_model(good):
 def test_refits_stop_at_the_full_tolerance_optimum(good, monkeypatch):
     """The Gauss--Newton stop lands within 1e-4 standard errors of the optimiser's own
     stop, in fewer evaluations."""
-    from ident import checkmodel as cm
+    from ident import checkrefit as cr
 
     er, _ = good
     ex, fit = er.experiment, er.fit
-    shared = cm.FitModel(ex, fit)
+    shared = cr.FitModel(ex, fit)
     ex2, _, start = shared.split()
     problems = [(ex2, start, shared.split_output())]
     for a in range(ex.k):
         theta_a, y_a, J_a = shared.axis_output(a)
         problems.append((dataclasses.replace(ex, y=ex.y[:, [a]], w=ex.w[:, [a]]), theta_a,
                          (y_a, J_a)))  # fmt: skip
-    quick = [cm.refit_from(e, th, st)[0] for e, th, st in problems]
-    monkeypatch.setattr(cm, "_REFIT_GN_SE", -1.0)  # the optimiser's own tests only
-    full = [cm.refit_from(e, th)[0] for e, th, _ in problems]
+    quick = [cr.refit_from(e, th, st)[0] for e, th, st in problems]
+    monkeypatch.setattr(cr, "_REFIT_GN_SE", -1.0)  # the optimiser's own tests only
+    full = [cr.refit_from(e, th)[0] for e, th, _ in problems]
     stopped = ["Gauss-Newton" in q.message for q in quick]
     # the x axis alone barely informs the module configuration's tau (its standard
     # error is huge): that refit runs to the optimiser's own stop, the rest stop at
@@ -297,7 +297,7 @@ def test_refits_stop_at_the_full_tolerance_optimum(good, monkeypatch):
 
 
 def test_gauss_newton_step_is_the_least_squares_solution():
-    from ident.checkmodel import gauss_newton
+    from ident.checkrefit import gauss_newton
 
     rng = np.random.default_rng(3)
     J = rng.standard_normal((500, 4)) * np.array([1e-3, 1.0, 1e3, 5.0])
