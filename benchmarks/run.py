@@ -580,7 +580,9 @@ def _header(mode, repeat, started, load_start, load_end, args) -> str:
             versions.append(f"{lib} {metadata.version(dist)}")
         except metadata.PackageNotFoundError:
             versions.append(f"{lib} (not installed)")
-    loaded = max(load_start[0], load_end[0]) > 0.5 * (cores or 1)
+    # the load at the end includes the run's own last command (on every core): only the
+    # load before the run says whether other work shared the machine
+    loaded = load_start[0] > 0.5 * (cores or 1)
     lines = [
         "# ident benchmarks",
         "",
@@ -591,7 +593,8 @@ def _header(mode, repeat, started, load_start, load_end, args) -> str:
         f"- started {started:%Y-%m-%d %H:%M} UTC; machine: {cores} cores, "
         f"{platform.machine()}, {platform.system()} {platform.release()}, "
         f"Python {platform.python_version()}",
-        f"- load average (1 min) {load_start[0]:.2f} at the start, {load_end[0]:.2f} at the end"
+        f"- load average (1 min) {load_start[0]:.2f} at the start, {load_end[0]:.2f} at the end "
+        "(which includes the run's own last command)"
         + (
             ": the machine was loaded by other work during the run, so the figures are rough"
             if loaded
