@@ -9,11 +9,13 @@ match.
 
 from __future__ import annotations
 
+import importlib.util
 import struct
 import warnings
 import zlib
 
 import pytest
+from conftest import require
 
 from ident.chunkranges import (
     entity_order,
@@ -110,7 +112,10 @@ def _with_data_crc(src, dst, delta: int = 0):
 
 
 def test_a_stored_data_crc_is_checked_over_the_ranges(fleet_log, tmp_path):
-    pytest.importorskip("zlib_ng", reason="the dask extra brings zlib-ng")
+    require(
+        importlib.util.find_spec("zlib_ng") is not None,
+        "a stored data CRC over chunk ranges needs zlib-ng: pip install -e '.[dask]'",
+    )
     size = fleet_log.stat().st_size
     good = _with_data_crc(fleet_log, tmp_path / "crc.mcap")
     plan = plan_ranges(good, range_bytes=size // 6)
