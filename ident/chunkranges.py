@@ -41,6 +41,7 @@ from ident.errors import IdentError
 from ident.logdata import EntityLog, Log
 from ident.logformat import STATE_TOPIC
 from ident.mcaprecords import (
+    _CHANNEL,
     _CHUNK_INDEX,
     _DATA_END,
     _RECORD_HEADER,
@@ -50,9 +51,9 @@ from ident.mcaprecords import (
     MAGIC,
     _Bad,
     _load,
+    _parse_channel,
     _parse_chunk_index,
     _parse_footer,
-    _parse_summary,
 )
 
 __all__ = [
@@ -150,46 +151,47 @@ def _plan(path: str, buf, footer: tuple[int, int, int, int], range_bytes: int) -
     (data_crc,) = _U32(buf, data_end + 9)
     if data_crc != 0 and _crc_combine() is None:
         return None
-    indexes, channels, _ = _parse_summary(buf, footer)
-    known = {cid for cid, _ in channels}
-    if not indexes or any(ids - known for _, ids in indexes):
-        return None
-    starts, statistics = {}, None
+    # one walk of the summary: the chunk indexes (offset, times, channels), the
+    # channels it defines, the statistics record's message count
+    starts, statistics, listed, known = {}, None, set(), set()
     pos, head = summary, _RECORD_HEADER.unpack_from
     while pos + 9 <= footer[0]:
         op, length = head(buf, pos)
         body = pos + 9
+        end = body + length
         if length > footer[0] - body:
             return None
         if op == _CHUNK_INDEX:
-            offset, _ = _parse_chunk_index(buf, body, body + length)
+            offset, ids = _parse_chunk_index(buf, body, end)
             starts[offset] = (_U64(buf, body)[0], _U64(buf, body + 8)[0])
+            listed |= ids
+        elif op == _CHANNEL:
+            known.add(_parse_channel(buf, body, end)[0])
         elif op == _STATISTICS and length >= 8:
             statistics = _U64(buf, body)[0]
-        pos = body + length
+        pos = end
     chunks = sorted(starts)
-    if not chunks or chunks[0] < 8 or chunks[-1] >= data_end:
+    if not chunks or listed - known or chunks[0] < 8 or chunks[-1] >= data_end:
         return None
-    spans, first = [], 8
-    for offset in chunks[1:]:
-        if offset - first >= range_bytes:
+    spans, first, groups = [], 8, [[]]  # groups: each range's chunks' (start, end) times
+    for offset in chunks:
+        if groups[-1] and offset - first >= range_bytes:
             spans.append((first, offset))
             first = offset
+            groups.append([])
+        groups[-1].append(starts[offset])
     spans.append((first, data_end))
     if len(spans) < 2:
         return None
     # each range's messages no later than the next range's: the ranges in file order
     # are then in time order, as the whole-file reader orders entities and rows
-    bounds = np.searchsorted(chunks, [a for a, _ in spans[1:]])
-    times = [starts[c] for c in chunks]
-    edges = [0, *bounds.tolist(), len(chunks)]
-    for a, b, c in zip(edges, edges[1:], edges[2:], strict=False):
-        if max(t[1] for t in times[a:b]) > min(t[0] for t in times[b:c]):
+    for earlier, later in zip(groups, groups[1:], strict=False):
+        if max(t[1] for t in earlier) > min(t[0] for t in later):
             return None
     return RangePlan(
         path=path,
         spans=tuple(spans),
-        t0_ns=min(t[0] for t in times),
+        t0_ns=min(t[0] for t in starts.values()),
         chunks=tuple(chunks),
         statistics=statistics,
         data_crc=data_crc,

@@ -95,10 +95,13 @@ def _copy(e):
 
 
 def _pick(read, name: str):
-    """Worker: one entity's tables of a read file (or range), copied (the file's can go)."""
-    return (
-        _copy(read[0].entities[name]) if isinstance(read, tuple) else _copy(read.log.entities[name])
-    )
+    """Worker: one entity's tables of a read file, copied (the file's can go)."""
+    return _copy(read[0].entities[name])
+
+
+def _pick_range(got, name: str):
+    """Worker: one entity's tables of a read chunk range, copied."""
+    return _copy(got.log.entities[name])
 
 
 def _read_range(plan, k: int):
@@ -196,7 +199,7 @@ def read_all(
         futures = {}
         for name in names:
             parts = [
-                client.submit(_pick, got[k][0], name, pure=False, priority=10)
+                client.submit(_pick_range, got[k][0], name, pure=False, priority=10)
                 for k, r in enumerate(reads)
                 if name in r.names
             ]

@@ -110,3 +110,15 @@ class DataLossWarning(IdentWarning):
 
 class InternalError(IdentError, RuntimeError):
     """A bug in ident itself (e.g. an exception inside a check): exit 3, never a verdict."""
+
+
+def open_error(path: str, exc: OSError) -> LogReadError | None:
+    """The :class:`LogReadError` for opening ``path`` failing with ``exc`` (a missing
+    file, a directory, no permission), or None for any other error."""
+    if isinstance(exc, FileNotFoundError):
+        return LogReadError(f"{path}: no such file")
+    if isinstance(exc, IsADirectoryError):
+        return LogReadError(f"{path}: is a directory, not a file")
+    if isinstance(exc, PermissionError):
+        return LogReadError(f"{path}: permission denied")
+    return None

@@ -24,7 +24,7 @@ import numpy as np
 import zstandard
 from mcap.opcode import Opcode
 
-from ident.errors import CorruptLogError, LogReadError
+from ident.errors import CorruptLogError, LogReadError, open_error
 
 __all__ = ["MAGIC", "ChannelInfo", "Messages", "TopicInfo", "topic_infos", "topic_infos_of"]
 
@@ -528,14 +528,9 @@ def _load(path: str | os.PathLike, spans=None) -> bytes | mmap.mmap:
                 return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
             except (ValueError, OSError):  # empty, or not a regular file
                 return f.read()
-    except FileNotFoundError as exc:
-        raise LogReadError(f"{path}: no such file") from exc
-    except IsADirectoryError as exc:
-        raise LogReadError(f"{path}: is a directory, not a file") from exc
-    except PermissionError as exc:
-        raise LogReadError(f"{path}: permission denied") from exc
     except OSError as exc:
-        raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+        known = open_error(path, exc)
+        raise known or LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from exc
 
 
 def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:

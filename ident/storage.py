@@ -29,7 +29,7 @@ import tempfile
 from collections.abc import Sequence
 
 from ident._dist import install_hint
-from ident.errors import ConfigError, LogReadError
+from ident.errors import ConfigError, LogReadError, open_error
 
 __all__ = ["EXTRAS", "expand", "is_url", "load_url", "protocol"]
 
@@ -156,14 +156,9 @@ def load_url(url: str, spans: Sequence[tuple[int, int | None]] | None = None) ->
                 return mmap.mmap(tmp.fileno(), 0, access=mmap.ACCESS_READ)
     except LogReadError:
         raise
-    except FileNotFoundError as exc:
-        raise LogReadError(f"{url}: no such file") from exc
-    except PermissionError as exc:
-        raise LogReadError(f"{url}: permission denied") from exc
-    except IsADirectoryError as exc:
-        raise LogReadError(f"{url}: is a directory, not a file") from exc
     except Exception as exc:  # the backend's own errors (network, credentials): named
-        raise LogReadError(f"{url}: cannot read ({type(exc).__name__}: {exc})") from exc
+        known = open_error(url, exc) if isinstance(exc, OSError) else None
+        raise known or LogReadError(f"{url}: cannot read ({type(exc).__name__}: {exc})") from exc
 
 
 def _copy(src, dst, n: int | None) -> None:
