@@ -224,27 +224,32 @@ def _identify_on(args: argparse.Namespace, client, check=None) -> tuple:
     return Identification(files=tuple(good)), bad, report
 
 
-def _identify_each(args: argparse.Namespace) -> tuple[object, list[tuple[int, str, IdentError]]]:
+def _identify_each(args: argparse.Namespace, check=None) -> tuple:
     """Identify each file on its own: the results of the good ones and the bad ones' errors.
 
     Returns the :class:`~ident.results.Identification` of the files that could be read,
-    and ``(position in args.files, path, error)`` for each that could not. When no file
-    could be read the first error is raised after the others are printed (one line
-    each), so nothing is written.
+    ``(position in args.files, path, error)`` for each that could not, and with
+    ``check`` (thresholds, expected ships) the validation report of the logs' entities,
+    each checked in its fit's job (None for tables: they are checked after). When no
+    file could be read the first error is raised after the others are printed (one
+    line each), so nothing is written.
     """
-    from ident.pipeline import identify
+    from ident.pipeline import _identify, check_logs, identify, identify_logs
     from ident.results import Identification
 
     kwargs = _fit_kwargs(args)
     if len(args.files) == 1:
-        return identify(args.files, **kwargs), []
-    good, bad = [], []
+        result, report = _identify(args.files, check=check, **kwargs)
+        return result, [], report
+    good, bad, report = [], [], None
     if not (args.time_col or args.input_col or args.output_col):  # logs: rotated files joined
-        from ident.pipeline import identify_logs
-
         for key in ("time", "input", "output", "sep", "decimal"):
             kwargs.pop(key)
-        good, bad = identify_logs(args.files, separate=getattr(args, "separate", False), **kwargs)
+        kwargs["separate"] = getattr(args, "separate", False)
+        if check is None:
+            good, bad = identify_logs(args.files, **kwargs)
+        else:
+            good, bad, report = check_logs(args.files, *check, **kwargs)
     for n, path in enumerate(args.files if not (good or bad) else ()):
         try:
             good.extend(identify([path], **kwargs).files)
@@ -256,7 +261,7 @@ def _identify_each(args: argparse.Namespace) -> tuple[object, list[tuple[int, st
         for _n, _path, exc in bad[1:]:
             print(f"ident: error: {exc}", file=sys.stderr)
         raise bad[0][2]
-    return Identification(files=tuple(good)), bad
+    return Identification(files=tuple(good)), bad, report
 
 
 def _report_file_errors(bad: Sequence[tuple[int, str, IdentError]]) -> None:
@@ -325,18 +330,21 @@ def _mapped(args: argparse.Namespace):
     )
 
 
-def _identify_or_map(args: argparse.Namespace, check=None):
-    """A mapped recording's identification, else :func:`_identify_each` (on a Dask
-    cluster with --scheduler: with ``check``, also the validation report)."""
+def _identify_or_map(args: argparse.Namespace, check=None) -> tuple:
+    """``(identification, bad files, report)``: a mapped recording's identification,
+    else :func:`_identify_each` (on a Dask cluster with --scheduler). With ``check``
+    (thresholds, expected ships) each log entity's checks run in its fit's job and
+    ``report`` holds them; it is None without ``check``, and for mapped recordings
+    and tables (checked after their fit)."""
     args.files = _expand(args.files)
     client = _client(args)
     if client is not None:
         if _is_mapped(args):
             raise ConfigError("--scheduler runs ident logs, not mapped recordings (--command)")
         result, bad, report = _identify_on(args, client, check)
-        return (result, bad, report) if check is not None else (result, bad)
+        return result, bad, report if check is not None else None
     mapped = _mapped(args)
-    return (mapped, []) if mapped is not None else _identify_each(args)
+    return (mapped, [], None) if mapped is not None else _identify_each(args, check)
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
@@ -345,7 +353,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     ):
         raise ConfigError("--annotate takes one MCAP recording (not several files, not a table)")
     try:
-        result, bad = _identify_or_map(args)
+        result, bad, _ = _identify_or_map(args)
     finally:
         _close_client(args)
     validation = None
@@ -406,16 +414,14 @@ def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
         from ident import ships
 
         expect = ships.load_catalogue(args.expect)
-    try:
-        if _client(args) is not None:  # each entity checked in its fit's task
-            result, bad, report = _identify_or_map(args, check=(thresholds, expect))
-            return result, report, bad
-        result, bad = _identify_or_map(args)
+    try:  # each log entity checked in its fit's job (or task)
+        result, bad, report = _identify_or_map(args, check=(thresholds, expect))
     finally:
         _close_client(args)
-    report = validate_identification(
-        result, thresholds=thresholds, expect=expect, jobs=getattr(args, "jobs", 1)
-    )
+    if report is None:  # a mapped recording or tables
+        report = validate_identification(
+            result, thresholds=thresholds, expect=expect, jobs=getattr(args, "jobs", 1)
+        )
     return result, report, bad
 
 

@@ -25,7 +25,7 @@ The task graph
    each entity's partials, wherever they were read, become the inputs of one
    **fit** task, which Dask moves to the worker that runs it (worker to worker,
    never through the client). The fit joins the pieces (:mod:`ident.join`) and runs
-   the local per-entity job (:func:`ident.pipeline._entity_job`).
+   the local per-entity job (:func:`ident.logfit._entity_job`).
 5. The results are gathered as they complete (progress over entities) and
    assembled into the same :class:`~ident.results.FileResult` objects as locally.
 
@@ -162,7 +162,7 @@ def _then_check(out, check):
 
 def _fit(e, timing: str, tick_s: float | None, robust: bool, check=None):
     """Worker: the local per-entity job of an entity of one file (and its checks)."""
-    from ident.pipeline import _entity_job
+    from ident.logfit import _entity_job
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -187,7 +187,7 @@ def _fit_joined(
     order; ``pieces`` maps a position to the entity's tables in that file."""
     from ident.join import _join
     from ident.logdata import Log
-    from ident.pipeline import _entity_job
+    from ident.logfit import _entity_job
 
     logs = {
         i: Log(path=path, t0_ns=t0, topics=(), entities={name: pieces[i]} if i in pieces else {})

@@ -3,10 +3,12 @@
 This module only chains the stages and assembles their outputs into results:
 
 - :func:`identify` runs it over logs (MCAP) or tables (CSV and the like);
-- :func:`identify_log` over one log, :func:`identify_entity` over one entity's
-  tables; :func:`identify_table` (over a table's input and output columns, first
-  order plus dead time) and :func:`predict_table` live in :mod:`ident.tablefit`
-  and are re-exported here.
+- :func:`identify_entity` over one entity's tables;
+- :func:`identify_log` and :func:`identify_logs` over logs and rotated recordings
+  (entities in a process pool, each entity's checks in its fit's job for
+  ``ident check``) live in :mod:`ident.logfit`, :func:`identify_table` (over a
+  table's input and output columns, first order plus dead time) and
+  :func:`predict_table` in :mod:`ident.tablefit`; all are re-exported here.
 
 Cleaning (samples, commands), the experiments (command-driven, blind, table) and the
 identifiability decision live in their stage modules (:mod:`ident.segment`,
@@ -23,6 +25,7 @@ none of whose (selected) entities can be fitted raises
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import os
 from collections.abc import Sequence
@@ -36,22 +39,13 @@ from ident import eventplan as evp
 from ident import segment as seg
 from ident.assemble import empty_result
 from ident.derive import declared_attributes
-from ident.errors import (
-    ConfigError,
-    EntityNotFoundError,
-    IdentError,
-    InsufficientDataError,
-)
+from ident.errors import ConfigError, InsufficientDataError
 from ident.events import Event
 from ident.experiment import Experiment
 from ident.fit import FitResult, fit_experiment, fit_unless_worse, refine_errors
 from ident.logformat import STATE_TOPIC
 from ident.numeric import require_positive_finite
-from ident.results import (
-    EntityResult,
-    FileResult,
-    Identification,
-)
+from ident.results import EntityResult, Identification
 from ident.segment import fopdt_experiment
 from ident.tablefit import identify_table, predict_table
 
@@ -59,7 +53,9 @@ __all__ = [
     "fopdt_experiment",
     "identify",
     "identify_entity",
+    "identify_entity_log",
     "identify_log",
+    "identify_logs",
     "identify_table",
     "predict_table",
 ]
@@ -354,272 +350,6 @@ def _identify_blind(
     )
 
 
-# --------------------------------------------------------------------------- logs
-
-
-def identify_log(
-    path: str | os.PathLike,
-    *,
-    entity: str | None = None,
-    timing: str = "auto",
-    tick_s: float | None = None,
-    robust: bool = False,
-    strict: bool = False,
-    skip_corrupt: bool = False,
-    progress: bool = False,
-    jobs: int | None = 1,
-) -> FileResult:
-    """Identify every entity (or one) of an ident log.
-
-    Parameters
-    ----------
-    path : str or PathLike
-        An ident log (MCAP).
-    entity : str, optional
-        Only this entity.
-    timing, tick_s, robust
-        As :func:`identify_entity`.
-    strict, skip_corrupt : bool
-        As :func:`ident.read.read_log`.
-    progress : bool
-        A progress bar over the entities (tqdm).
-    jobs : int or None
-        Worker processes over the entities (:mod:`ident.parallel`); ``None``: the
-        machine's cores; ``1``: in this process. The result is the same.
-
-    Returns
-    -------
-    FileResult
-        An entity that cannot be fitted is an entry with ``not fitted: <why>``.
-
-    Raises
-    ------
-    InsufficientDataError
-        When none of the selected entities can be fitted.
-    EntityNotFoundError, TopicNotFoundError, LogReadError
-        Bad input.
-    """
-    from ident.parallel import read_log
-    from ident.read import require_topic
-
-    log = read_log(path, strict=strict, skip_corrupt=skip_corrupt, jobs=jobs)
-    require_topic(log, STATE_TOPIC)
-    names = list(log.entities)
-    if entity is not None:
-        if entity not in log.entities:
-            shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
-            raise EntityNotFoundError(f"{path}: no entity {entity!r} (entities: {shown})")
-        names = [entity]
-    return _identify_entities(
-        str(path),
-        [log.entities[name] for name in names],
-        log.warnings,
-        timing=timing,
-        tick_s=tick_s,
-        robust=robust,
-        progress=progress,
-        jobs=jobs,
-    )
-
-
-def identify_entity_log(
-    e,
-    *,
-    timing: str = "auto",
-    tick_s: float | None = None,
-    robust: bool = False,
-    notes: Sequence[str] = (),
-) -> EntityResult:
-    """Identify one :class:`~ident.read.EntityLog`: in simulation time where its
-    server was under time dilation (:mod:`ident.timebase`), the dilation named as a
-    ``time_dilation`` event and a note. ``notes`` (e.g. from joining files) lead the
-    result's notes. InsufficientDataError as :func:`identify_entity`."""
-    from ident.timebase import simulation_time
-
-    states, commands, modules = e.states, e.commands, e.modules
-    base = simulation_time(states, tick_s=tick_s) if len(states) else None
-    events: list[dict] = []
-    notes = list(notes)
-    if base is not None:
-        states, commands, modules = base.to_simulation(states, commands, modules)
-        events = base.events()
-        notes.append(base.note())
-    r = identify_entity(
-        e.entity,
-        states,
-        commands,
-        modules,
-        e.attributes,
-        timing=timing,
-        tick_s=tick_s,
-        robust=robust,
-        prior_events=events,
-    )
-    if notes:
-        r = dataclasses.replace(r, notes=tuple(notes) + r.notes)
-    return r
-
-
-def _entity_job(
-    e, timing: str, tick_s: float | None, robust: bool, extra: tuple[str, ...]
-) -> tuple[EntityResult, str | None]:
-    """One entity's work (in this process or a worker of :mod:`ident.parallel`): its
-    result, and why it could not be fitted (None when it was)."""
-    try:
-        return identify_entity_log(
-            e, timing=timing, tick_s=tick_s, robust=robust, notes=extra
-        ), None
-    except InsufficientDataError as exc:
-        r = asm.empty_result(e.entity, str(exc), e.attributes)
-        if extra:
-            r = dataclasses.replace(r, notes=tuple(extra) + r.notes)
-        return r, str(exc)
-
-
-def _identify_entities(
-    label: str,
-    entities: Sequence,
-    warnings: Sequence[str],
-    *,
-    timing: str,
-    tick_s: float | None,
-    robust: bool,
-    notes: dict[str, Sequence[str]] | None = None,
-    files: Sequence[str] = (),
-    progress: bool = False,
-    jobs: int | None = 1,
-) -> FileResult:
-    """Identify entity logs into one FileResult named ``label``, ``jobs`` processes
-    over the entities (:mod:`ident.parallel`); InsufficientDataError when none can be
-    fitted."""
-    from ident.parallel import run_each
-
-    notes = notes or {}
-    items = [(e, timing, tick_s, robust, tuple(notes.get(e.entity, ()))) for e in entities]
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        name = os.path.basename(label) if len(label) <= 60 else label[:57] + "..."
-        bar = tqdm(total=len(items), desc=name, unit="entity", leave=False)
-    try:
-        done = run_each(_entity_job, items, jobs=jobs, progress=bar)
-    finally:
-        if bar is not None:
-            bar.close()
-    results = [r for r, _ in done]
-    failures = [why for _, why in done if why is not None]
-    if entities and len(failures) == len(entities):
-        more = f" (and {len(failures) - 1} more entities)" if len(failures) > 1 else ""
-        raise InsufficientDataError(f"{label}: {failures[0]}{more}")
-    return FileResult(
-        path=label, entities=tuple(results), warnings=tuple(warnings), files=tuple(files)
-    )
-
-
-def identify_logs(
-    paths: Sequence[str | os.PathLike],
-    *,
-    separate: bool = False,
-    entity: str | None = None,
-    timing: str = "auto",
-    tick_s: float | None = None,
-    robust: bool = False,
-    strict: bool = False,
-    skip_corrupt: bool = False,
-    progress: bool = False,
-    jobs: int | None = 1,
-) -> tuple[list[FileResult], list[tuple[int, str, IdentError]]]:
-    """Identify logs given together, joining rotated files of one recording.
-
-    Files whose entities continue across them (abutting in time) are one recording
-    (:func:`ident.join.join_logs`): each entity is joined across the files before it
-    is fitted, and the group is one :class:`FileResult` whose ``path`` is the files'
-    names joined by ``+`` and whose ``files`` lists them. ``separate`` identifies
-    each file on its own (:func:`identify_log`).
-
-    Returns
-    -------
-    results : list of FileResult
-        One per recording (file or group of files), in order of their first file.
-    bad : list of (int, str, IdentError)
-        Position in ``paths``, path and error of each file (or group) that could not
-        be read or fitted; the others are still identified.
-    """
-    from ident.errors import InternalError
-    from ident.join import join_logs
-    from ident.parallel import read_log
-    from ident.read import require_topic
-
-    kw = dict(timing=timing, tick_s=tick_s, robust=robust, progress=progress, jobs=jobs)
-    results: list[tuple[int, FileResult]] = []
-    bad: list[tuple[int, str, IdentError]] = []
-    if separate or len(paths) == 1:
-        for n, p in enumerate(paths):
-            try:
-                results.append(
-                    (
-                        n,
-                        identify_log(
-                            p,
-                            entity=entity,
-                            strict=strict,
-                            skip_corrupt=skip_corrupt,
-                            **kw,
-                        ),
-                    )
-                )
-            except InternalError:
-                raise
-            except IdentError as exc:
-                bad.append((n, str(p), exc))
-        return [r for _, r in results], bad
-    logs, where = [], []
-    for n, p in enumerate(paths):
-        try:
-            log = read_log(p, strict=strict, skip_corrupt=skip_corrupt, jobs=jobs)
-            require_topic(log, STATE_TOPIC)
-        except InternalError:
-            raise
-        except IdentError as exc:
-            bad.append((n, str(p), exc))
-            continue
-        logs.append(log)
-        where.append(n)
-    for group in join_logs(logs):
-        n = where[group.index[0]]
-        entities = group.entities
-        try:
-            if entity is not None:
-                entities = [e for e in entities if e.entity == entity]
-                if not entities:
-                    names = [e.entity for e in group.entities]
-                    shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
-                    raise EntityNotFoundError(
-                        f"{group.label}: no entity {entity!r} (entities: {shown})"
-                    )
-            results.append(
-                (
-                    n,
-                    _identify_entities(
-                        group.label,
-                        entities,
-                        group.warnings,
-                        notes=group.notes,
-                        files=group.paths if len(group.paths) > 1 else (),
-                        **kw,
-                    ),
-                )
-            )
-        except InternalError:
-            raise
-        except IdentError as exc:
-            bad.append((n, group.label, exc))
-    results.sort(key=lambda r: r[0])
-    bad.sort(key=lambda b: b[0])
-    return [r for _, r in results], bad
-
-
 TIMINGS = ("auto", "tick", "dead_time", "immediate")
 
 
@@ -701,55 +431,87 @@ def identify(
     >>> result = ident.identify("logs/rifter_ab.mcap")            # doctest: +SKIP
     >>> print(result.summary())                                   # doctest: +SKIP
     """
+    return _identify(
+        paths,
+        entity=entity,
+        time=time,
+        input=input,
+        output=output,
+        timing=timing,
+        tick_s=tick_s,
+        robust=robust,
+        strict=strict,
+        skip_corrupt=skip_corrupt,
+        progress=progress,
+        sep=sep,
+        decimal=decimal,
+        separate=separate,
+        jobs=jobs,
+        client=client,
+    )[0]
+
+
+def _identify(paths, *, check=None, **kwargs) -> tuple[Identification, object]:
+    """:func:`identify` (``kwargs`` are its keywords), and with ``check``
+    (thresholds, expected ships) the :class:`~ident.checkreport.ValidationReport` of
+    what it identified: each log entity's checks run in its fit's job
+    (:func:`ident.logfit.check_logs`), a table's after its fit. Without ``check``
+    the report is None."""
+    bound = inspect.signature(identify).bind(paths, **kwargs)  # TypeError as identify's
+    bound.apply_defaults()
+    kw = dict(bound.arguments)
+    paths, client = kw.pop("paths"), kw.pop("client")
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     if not isinstance(paths, Sequence) or not all(isinstance(p, (str, os.PathLike)) for p in paths):
         raise TypeError(f"paths must be a path or a sequence of paths, got {paths!r:.80}")
-    _check_options(timing, tick_s)
+    _check_options(kw["timing"], kw["tick_s"])
     from ident.parallel import resolve_jobs
 
-    resolve_jobs(jobs)  # a bad value fails before any reading
-    files = []
-    if client is not None and (time is not None or input is not None or output is not None):
+    resolve_jobs(kw["jobs"])  # a bad value fails before any reading
+    table = {k: kw.pop(k) for k in ("time", "input", "output", "sep", "decimal")}
+    if client is not None and any(table[k] is not None for k in ("time", "input", "output")):
         raise ConfigError("client= (--scheduler) runs logs (MCAP), not tables")
-    if time is None and input is None and output is None:
-        logs = dict(
-            separate=separate,
-            entity=entity,
-            timing=timing,
-            tick_s=tick_s,
-            robust=robust,
-            strict=strict,
-            skip_corrupt=skip_corrupt,
-            progress=progress,
-        )
-        if client is None:
-            files, bad = identify_logs(paths, jobs=jobs, **logs)
-        else:
+    if table["time"] is None and table["input"] is None and table["output"] is None:
+        report = None
+        if client is not None:
             from ident.distributed import identify_logs_on, resolve_client
 
+            kw.pop("jobs")
             client, owned = resolve_client(client)
             try:
-                files, bad = identify_logs_on(client, paths, **logs)
+                files, bad = identify_logs_on(client, paths, **kw)
             finally:
                 if owned:
                     client.close()
+        elif check is not None:
+            files, bad, report = check_logs(paths, *check, **kw)
+        else:
+            files, bad = identify_logs(paths, **kw)
         if bad:
             raise bad[0][2]
-        return Identification(files=tuple(files))
+        return Identification(files=tuple(files)), report
     it = paths
-    if progress and len(paths) > 1:
+    if kw["progress"] and len(paths) > 1:
         from tqdm import tqdm
 
         it = tqdm(paths, unit="file")
-    for p in it:
-        files.append(
-            identify_table(
-                p, time=time, input=input, output=output, robust=robust, sep=sep, decimal=decimal
-            )
-        )
-    return Identification(files=tuple(files))
+    files = [identify_table(p, robust=kw["robust"], **table) for p in it]
+    result = Identification(files=tuple(files))
+    if check is None:
+        return result, None
+    from ident.validate import validate_identification
+
+    return result, validate_identification(result, check[0], expect=check[1])
 
 
 #: Kept for callers of the former private name.
 _empty_result = empty_result
+
+# the logs' half of the pipeline, importable from here as before
+from ident.logfit import (  # noqa: E402
+    check_logs,
+    identify_entity_log,
+    identify_log,
+    identify_logs,
+)

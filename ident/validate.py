@@ -731,9 +731,13 @@ def _check(source, th, expect, client, identify_kwargs) -> ValidationReport:
 
                 expect = ships.load_catalogue(expect)
             return check_paths_on(client, source, th, expect, **identify_kwargs)[1]
-        from ident.pipeline import identify
+        from ident.pipeline import _identify
 
-        ident_result = identify(source, **identify_kwargs)
+        if isinstance(expect, (str, os.PathLike)):
+            from ident import ships
+
+            expect = ships.load_catalogue(expect)
+        return _identify(source, check=(th, expect), **identify_kwargs)[1]
     else:
         raise TypeError(
             "check() takes a path, a sequence of paths, an Identification or an "

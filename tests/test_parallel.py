@@ -16,6 +16,7 @@ from ident.cli import main
 from ident.errors import ConfigError, InvalidDataError
 from ident.numeric import require_positive_finite
 from ident.pipeline import identify
+from ident.results import Identification
 from ident.validate import validate_identification
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -200,3 +201,106 @@ def test_one_job_runs_with_one_blas_thread_like_a_worker():
     workers = parallel.run_each(_blas_threads, [(), ()], jobs=2)
     assert inside == workers and all(n == 1 for threads in inside for n in threads)
     assert inside[0]  # numpy's BLAS was seen
+
+
+def _recorded(func, *args, **kwargs):
+    """``func``'s return value and the warnings it raised, in order."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = func(*args, **kwargs)
+    return out, [(w.category, str(w.message)) for w in caught]
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_checks_in_the_fit_jobs_equal_two_passes(disturbed, tmp_path, jobs):
+    """``ident check`` runs each entity's checks in its fit's job: the same results,
+    report, warnings (the fits' first, then the checks', each in entity order) and bad
+    files as fitting everything and then checking everything."""
+    from ident.logfit import check_logs, identify_logs
+    from ident.validate import Thresholds
+
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap file")
+    paths = [*disturbed, str(bad)]
+    th = Thresholds(z_max=2.0)  # strict enough that some checks fail
+    for separate in (False, True):
+
+        def two_passes(separate=separate):
+            results, errors = identify_logs(paths, separate=separate, jobs=jobs)
+            ident = Identification(files=tuple(results))
+            return results, errors, validate_identification(ident, th, jobs=jobs)
+
+        (r1, b1, v1), w1 = _recorded(two_passes)
+        (r2, b2, v2), w2 = _recorded(check_logs, paths, th, separate=separate, jobs=jobs)
+        assert [_dumps(f.to_dict()) for f in r2] == [_dumps(f.to_dict()) for f in r1]
+        assert [(n, p, str(e)) for n, p, e in b2] == [(n, p, str(e)) for n, p, e in b1]
+        assert len(b2) == 1 and b2[0][0] == len(disturbed)
+        assert _dumps(v2.to_dict()) == _dumps(v1.to_dict())
+        assert v2.to_junit() == v1.to_junit()
+        assert w2 == w1
+        n_entities = sum(len(f.entities) for f in r2)
+        assert n_entities == (8 if not separate else sum(len(f.entities) for f in r1))
+        assert sum(len(f.entities) for f in v2.files) == n_entities
+
+
+def test_a_crashed_check_is_raised_after_every_fit(disturbed, monkeypatch):
+    """A check that crashes (a bug) in the fit's job is raised as InternalError once
+    every entity is fitted, as the second pass raised it: not before a fit's warnings."""
+    from ident import validate
+    from ident.errors import InternalError
+    from ident.logfit import check_logs
+
+    calls = []
+
+    def crash(er, *args, **kwargs):
+        calls.append(er.entity)
+        if len(calls) == 3:
+            raise ValueError("boom")
+        return real(er, *args, **kwargs)
+
+    real = validate._check_symmetry
+    monkeypatch.setattr(validate, "_check_symmetry", crash)
+    with pytest.raises(InternalError, match=r"check symmetry crashed \(ValueError: boom\)"):
+        check_logs(disturbed, jobs=1)
+    assert len(calls) == 8  # every entity was fitted and checked before the raise
+
+
+def test_checks_in_the_fit_jobs_warn_as_two_passes(disturbed, tmp_path, monkeypatch):
+    """The warnings of the read, of every fit and then of every check, in that order
+    (a cut file's data-loss warning, and a warning injected into each fit and check)."""
+    from ident import logfit, validate
+    from ident.logfit import check_logs, identify_logs
+
+    cut = tmp_path / "cut.mcap"
+    data = Path(disturbed[0]).read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    fit_one, check_one = logfit.identify_entity_log, validate._check_fit_percent
+
+    def fit(e, **kwargs):
+        warnings.warn(f"fit {e.entity}", UserWarning, stacklevel=2)
+        return fit_one(e, **kwargs)
+
+    def check(er, *args):
+        warnings.warn(f"check {er.entity}", RuntimeWarning, stacklevel=2)
+        return check_one(er, *args)
+
+    monkeypatch.setattr(logfit, "identify_entity_log", fit)
+    monkeypatch.setattr(validate, "_check_fit_percent", check)
+
+    def two_passes():
+        results, errors = identify_logs([str(cut)], jobs=1)
+        return validate_identification(Identification(files=tuple(results)), jobs=1)
+
+    v1, w1 = _recorded(two_passes)
+    (_, _, v2), w2 = _recorded(check_logs, [str(cut)], jobs=1)
+    assert w2 == w1
+    assert _dumps(v2.to_dict()) == _dumps(v1.to_dict())
+    names = [e.entity for e in v2.files[0].entities]
+    fits = [m for _, m in w2 if m.startswith("fit ")]
+    checks = [m for _, m in w2 if m.startswith("check ")]
+    assert len(names) >= 4
+    assert fits == [f"fit {e}" for e in names] and checks == [f"check {e}" for e in names]
+    assert w2[0][0].__name__ == "DataLossWarning"  # the cut file, as it was read
+    last_fit = max(i for i, (_, m) in enumerate(w2) if m.startswith("fit "))
+    first_check = min(i for i, (_, m) in enumerate(w2) if m.startswith("check "))
+    assert last_fit < first_check  # every check's after every fit's
