@@ -32,8 +32,9 @@ Stages
 - smoother: :func:`ident.smooth.smooth` (noise given) against filterpy's
   ``batch_filter`` + ``rts_smoother`` per axis, 3-axis samples per second.
 - end to end: ``ident check`` on a 1000-ship, 1-hour, 1 Hz recording (3.6 M state
-  messages) and at 0.5x and 2x the ships, against ``python benchmarks/naive.py`` (read
-  and fit, no checks), wall time, state messages per second, peak RSS.
+  messages) against ``python benchmarks/naive.py`` (read and fit, no checks), and at
+  0.5x and 2x the ships (ident only: linearity in messages), wall time, state messages
+  per second, peak RSS.
 - ``--jobs`` scaling: ``ident check --jobs 1`` against ``--jobs 2`` on the 1x
   recording, where ``ident check --help`` offers ``--jobs``.
 
@@ -312,7 +313,10 @@ def _run_all(args, size: dict, repeat: int, work: Path, res: Results) -> str:
                 [sys.executable, str(HERE / "naive.py"), str(p)], timeout
             ),
         }
-        for side in ("ident", "naive") if i % 2 == 0 else ("naive", "ident"):
+        # the baseline at the 1x size only (about 11 minutes there): the other sizes
+        # measure ident's linearity, not a ratio
+        sides = ("ident", "naive") if i % 2 == 0 else ("naive", "ident")
+        for side in sides if factor == 1 else ("ident",):
             res.add(f"e2e{factor}/{side}", runs[side](), (0, 1) if side == "ident" else (0,))
 
     jobs = has_jobs()
@@ -447,11 +451,18 @@ def _tables(res: Results, size: dict, read_info, n_fleet: int, e2e: list, jobs: 
             f"{info.n_states:,} states, {info.n_ships} ships, {info.duration_s + 1:.0f} s at 1 Hz, "
             f"{info.size_bytes / 2**20:.0f} MiB",
             cell(ki, f"{_n(wi, '.1f')} s ({info.n_states / wi:,.0f} msg/s)" if wi else "—"),
-            cell(kn, f"{_n(wn, '.1f')} s ({info.n_states / wn:,.0f} msg/s)" if wn else "—"),
+            cell(kn, f"{_n(wn, '.1f')} s ({info.n_states / wn:,.0f} msg/s)" if wn else "—")
+            if factor == 1
+            else "—",
             _ratio(wn, wi),
             _mb(res.rss(ki)),
             _mb(res.rss(kn)),
-            "`ident check` (all checks) vs naive.py (read + fit only); " + per_m,
+            (
+                "`ident check` (all checks) vs naive.py (read + fit only); "
+                if factor == 1
+                else "`ident check` (all checks), for linearity (naive.py at 1x only); "
+            )
+            + per_m,
         )
     # jobs
     if jobs:

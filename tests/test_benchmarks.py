@@ -94,7 +94,9 @@ def test_quick_benchmark_writes_the_table(tmp_path):
         assert NUMBER.search(size), name
         assert NUMBER.search(ident) and "failed" not in ident, (name, ident)
         assert re.fullmatch(r"[\d,]+ MB", rss_i), (name, rss_i)
-        if not name.startswith(("check", "report")):
+        if name in ("end to end 0.5x", "end to end 2x"):  # ident only: linearity
+            assert naive == "—" and ratio == "—", (name, naive, ratio)
+        elif not name.startswith(("check", "report")):
             assert NUMBER.search(naive) and "failed" not in naive, (name, naive)
             assert re.fullmatch(r"\d+\.\d\dx", ratio), (name, ratio)
     # peak RSS is read from the OS: a Python process with numpy and pandas loaded
