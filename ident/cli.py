@@ -467,10 +467,32 @@ def _run(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) ->
     return code
 
 
+def _prestart_pool(words: Sequence[str]) -> None:
+    """For ``fit``/``check``/``report`` over the local pool, start its fork server
+    before the (slow) imports and the parse (:func:`ident.parallel.prestart`)."""
+    if not words or words[0] not in ("fit", "check", "report"):
+        return
+    if any(w in ("-h", "--help") or w.startswith("--scheduler") for w in words):
+        return
+    jobs = None  # the default: the machine's cores
+    for i, w in enumerate(words):
+        if w == "--jobs" and i + 1 < len(words):
+            jobs = words[i + 1]
+        elif w.startswith("--jobs="):
+            jobs = w.partition("=")[2]
+    if jobs is not None and not jobs.strip().isdigit():
+        return  # the parser reports it
+    from ident.parallel import prestart
+
+    prestart(None if jobs is None else int(jobs))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
+    words = sys.argv[1:] if argv is None else list(argv)
+    _prestart_pool(words)
     parser = build_parser()
-    debug = "--debug" in (sys.argv[1:] if argv is None else list(argv))
+    debug = "--debug" in words
     try:
         args = parser.parse_args(argv)
         if args.command is None:

@@ -60,7 +60,7 @@ from typing import Any
 
 from ident.errors import ConfigError, InternalError
 
-__all__ = ["default_jobs", "read_log", "resolve_jobs", "run_each"]
+__all__ = ["default_jobs", "prestart", "read_log", "resolve_jobs", "run_each"]
 
 _PRELOAD = ["ident.pipeline", "ident.validate", "ident.jsonbatch"]
 _POOLS: dict[int, cf.ProcessPoolExecutor] = {}
@@ -140,6 +140,24 @@ def _pool(workers: int) -> cf.ProcessPoolExecutor:
         pool = cf.ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker)
         _POOLS[workers] = pool
     return pool
+
+
+def prestart(jobs: int | None) -> None:
+    """Start the pool's fork server now, where there will be one for ``jobs``.
+
+    The server imports :data:`_PRELOAD` (about 1.5 s of CPU) before it can fork a
+    worker; started while this process is still importing and reading, the two run
+    side by side instead of one after the other. Nothing is started for one job, a
+    bad ``jobs`` (the caller reports it) or a platform without ``forkserver``."""
+    try:
+        workers = resolve_jobs(jobs)
+    except ConfigError:
+        return
+    if workers > 1 and "forkserver" in mp.get_all_start_methods():
+        from multiprocessing import forkserver
+
+        _context()  # the preload list
+        forkserver.ensure_running()
 
 
 def _drop(workers: int) -> None:
