@@ -218,3 +218,60 @@ def _config_labels(er, ex: Experiment) -> dict[int, str]:
 def _config_group(er, ex: Experiment, c) -> int | None:
     """The fit's parameter group of a ConfigurationResult (None: not in the fit)."""
     return config_groups(er, ex).get(tuple(sorted(c.modules)))
+
+
+def segment_fits(
+    t: NDArray, y: NDArray, r: NDArray, ok: NDArray, sample_seg: NDArray
+) -> list[tuple[int, float, float | None, float]]:
+    """Fit % and residual RMS of every segment, all segments in one pass.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Sample times, s.
+    y, r : ndarray, shape (n, k)
+        Measured output and residuals (``y - yhat``), in the data's units.
+    ok : ndarray of bool, shape (n, k)
+        Pairs that count (both finite).
+    sample_seg : ndarray of int, shape (n,)
+        Segment of each sample (negative: none).
+
+    Returns
+    -------
+    list of (int, float, float or None, float)
+        ``(segment, t_start_s, fit %, residual RMS)`` of every segment with 3 or more
+        pairs, in segment order: :func:`ident.validate.fit_percent` of its samples
+        (None where its output does not vary) and the RMS of its residuals, by sums
+        per segment instead of a pass over all samples for each.
+    """
+    used = sample_seg >= 0
+    ids, first, inv = np.unique(sample_seg[used], return_index=True, return_inverse=True)
+    if ids.size == 0:
+        return []
+    rows = np.flatnonzero(used)
+    ys, rs, oks = y[rows], r[rows], ok[rows]
+    m = ids.size
+
+    def by_seg(v):  # per segment and column
+        return np.stack([np.bincount(inv, v[:, c], m) for c in range(v.shape[1])], axis=1)
+
+    n_ok = by_seg(oks.astype(float))
+    mean = by_seg(np.where(oks, ys, 0.0)) / np.maximum(n_ok, 1)
+    dev2 = np.where(oks, ys - mean[inv], 0.0) ** 2
+    miss2 = np.where(oks, ys - (ys - rs), 0.0) ** 2  # y - yhat, as fit_percent takes it
+    den = np.sqrt(np.bincount(inv, dev2.sum(axis=1), m))
+    num = np.sqrt(np.bincount(inv, miss2.sum(axis=1), m))
+    sse = np.bincount(inv, (np.where(oks, rs, 0.0) ** 2).sum(axis=1), m)
+    count = n_ok.sum(axis=1)
+    out = []
+    for j in np.flatnonzero(count >= 3):
+        pct = 100.0 * (1.0 - num[j] / den[j]) if den[j] > 0 else math.nan
+        out.append(
+            (
+                int(ids[j]),
+                float(t[rows[first[j]]]),
+                float(pct) if math.isfinite(pct) else None,
+                math.sqrt(float(sse[j]) / count[j]),
+            )
+        )
+    return out

@@ -541,7 +541,8 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
     model = _Model(evaluate, ex.y, mask)
 
     def screen_at(th: NDArray, success: bool, message: str) -> SecondOrderScreen:
-        r, J = model.fun(th), model.jac(th)
+        J = model.jac(th)  # first: the residuals come with it (one simulation, not two)
+        r = model.fun(th)
         sse = float(r @ r)
         if not (math.isfinite(sse) and np.all(np.isfinite(J))):
             return SecondOrderScreen(

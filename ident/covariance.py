@@ -82,11 +82,15 @@ def _scaled_svd(J: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray] | None:
     dead = ~(D > 0.0)
     Js = J / np.where(dead, 1.0, D)
     Js[:, dead] = 0.0
+    p = J.shape[1]
     try:
-        _, s, Vt = np.linalg.svd(Js, full_matrices=False)
+        # a tall J: the singular values and right vectors of its triangular factor
+        # (Householder QR, backward stable as the SVD, which would make one itself)
+        # without forming the left vectors, which are never used: several times faster
+        R = np.linalg.qr(Js, mode="r") if J.shape[0] > p else Js
+        _, s, Vt = np.linalg.svd(R, full_matrices=False)
     except np.linalg.LinAlgError:
         return None
-    p = J.shape[1]
     if s.size < p:  # fewer residuals than parameters: the missing directions are null
         Vt_full = np.linalg.svd(np.vstack([Js, np.zeros((p - s.size, p))]))[2]
         s = np.r_[s, np.zeros(p - s.size)]

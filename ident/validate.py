@@ -232,16 +232,9 @@ def _check_fit_percent(er, ex: Experiment, fit: FitResult, th: Thresholds) -> Ch
     per_seg = []
     sample_seg = getattr(er, "sample_segment", None)
     if sample_seg is not None and len(sample_seg) == y.shape[0]:
-        for j in np.unique(sample_seg[sample_seg >= 0]):
-            idx = np.flatnonzero(sample_seg == j)
-            oks = ok[idx]
-            if oks.sum() < 3:
-                continue
-            seg_pct = fit_percent(y[idx], y[idx] - r[idx])
-            seg_rms = math.sqrt(float(np.sum(np.where(oks, r[idx], 0.0) ** 2)) / oks.sum())
-            per_seg.append(
-                (int(j), float(ex.t[idx[0]]), seg_pct if math.isfinite(seg_pct) else None, seg_rms)
-            )
+        from ident.checkmodel import segment_fits
+
+        per_seg = segment_fits(ex.t, y, r, ok, np.asarray(sample_seg))
     passed = pct >= th.fit_percent_min and bool(fit.success)
     detail = f"fit {pct:.2f} % overall, residual RMS {rms:.4g}{units}"
     if not fit.success:
