@@ -221,22 +221,34 @@ def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float,
         of the solve changes it only by ``||J dx||^2``.
         Both NaN when ``J`` or ``r`` is not finite or the solve fails.
     """
+    solved = _gn_solve(J, r)
+    if solved is None:
+        return math.nan, math.nan
+    step, reduction = solved
+    if not residual:
+        return reduction, math.nan
+    res = r - J @ step
+    return reduction, float(res @ res)
+
+
+def _gn_solve(J: NDArray, r: NDArray) -> tuple[NDArray, float] | None:
+    """``(x, ||P_J r||^2)``: the ``x`` minimising ``||r - J x||`` (0 on an all-zero
+    column) from the normal equations of the unit-norm columns, or None when ``J``
+    or ``r`` is not finite or the solve fails (:func:`gauss_newton`)."""
     G = J.T @ J
     b = J.T @ r
     if not (np.all(np.isfinite(G)) and np.all(np.isfinite(b))):
-        return math.nan, math.nan
+        return None
     d = np.sqrt(np.diag(G))
     live = d > 0
     dl = d[live]
     try:
         x = np.linalg.solve(G[np.ix_(live, live)] / np.outer(dl, dl), b[live] / dl)
     except np.linalg.LinAlgError:
-        return math.nan, math.nan
-    reduction = float((b[live] / dl) @ x)
-    if not residual:
-        return reduction, math.nan
-    res = r - J[:, live] @ (x / dl)
-    return reduction, float(res @ res)
+        return None
+    step = np.zeros(J.shape[1])
+    step[live] = x / dl
+    return step, float((b[live] / dl) @ x)
 
 
 def _gn_step_se(J: NDArray, r: NDArray) -> float:
@@ -322,6 +334,7 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     if np.all(unit < cap):  # every parameter determined: the test applies (at the
         model.on_jac = gauss_newton_test  # start too: least squares asks for its J)
         model.eager = True
+        theta = _gauss_newton_start(model, theta, lower, upper)
     try:
         sol = fit_mod.least_squares_from(
             model.fun,
@@ -350,6 +363,35 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     Jm = model._rows(Jfull)
     Jt = Jm[:, lay.tau]
     return fit, np.einsum("np,np->p", Jt, Jt)
+
+
+def _gauss_newton_start(model: _Model, theta: NDArray, lower: NDArray, upper: NDArray) -> NDArray:
+    """Where a refit whose parameters the data all determine starts: ``theta``, or the
+    undamped Gauss--Newton step from it when that step is not already below
+    :data:`_REFIT_GN_SE` standard errors, stays strictly inside the bounds and lowers
+    the sum of squares.
+
+    The step is the linear algebra of the Jacobian at ``theta``, which the caller
+    holds (the fit's, carried over); from the nested model's optimum it lands
+    about where the optimiser's first step would, and the refit's own test there
+    usually stops it at once: one simulation (output and Jacobian, memoised for the
+    optimiser) instead of a trust-region iteration or two.
+    """
+    r = model.fun(theta)
+    J = model._rows(model.output(theta, True)[1])
+    solved = _gn_solve(J, r)
+    m, p = J.shape
+    sse = float(r @ r)
+    if solved is None or m <= p or not (math.isfinite(sse) and sse > 0):
+        return theta
+    step, reduction = solved
+    if math.sqrt(max(reduction, 0.0) * (m - p) / sse) <= _REFIT_GN_SE:
+        return theta  # converged at the start (the optimiser's first test says so)
+    new = theta - step
+    if not (np.all(np.isfinite(new)) and np.all(new > lower) and np.all(new < upper)):
+        return theta
+    r_new = model.fun(new)  # eager: with its Jacobian
+    return new if float(r_new @ r_new) < sse else theta
 
 
 def _se_units(J: NDArray, theta: NDArray) -> tuple[NDArray, NDArray]:

@@ -539,16 +539,18 @@ def _check_align(er, ex: Experiment, fit: FitResult, th: Thresholds, expected_sh
         return Check(name, None, None, None, "position-only trace: speed is not measured")
     tick = getattr(er, "tick_s", None) if getattr(er, "timing", "") == "tick" else None
     sig = _sigma_eff(fit, ex, th)
+    # the model's speed at the samples: the fit's own output (velocity, no offset)
+    own = not ex.offset and np.shape(fit.yhat) == np.shape(ex.y)
     results = []
     for s in range(ex.n_stretch):
         samples = np.flatnonzero(ex.sample_stretch == s)
         if samples.size < 3:
             continue
         t = ex.t[samples]
-        out = _stretch_response(ex, fit, s, t)
+        out = _stretch_response(ex, fit, s, t[:1] if own else t)
         T, U, iv = out["T"], out["U"], out["iv"]
         start = _stretch_response(ex, fit, s, np.maximum(T, t[0]))["v"]
-        speed_model = np.linalg.norm(out["v"], axis=1)
+        speed_model = np.linalg.norm(fit.yhat[samples] if own else out["v"], axis=1)
         speed_meas = np.linalg.norm(ex.y[samples], axis=1)
         for j in range(T.size):
             frac = float(np.linalg.norm(ex.w[iv[j]]))
