@@ -280,7 +280,8 @@ def refit_from(
     same optimum as a fresh :func:`~ident.fit.fit_experiment` without its
     starting-point search; the covariance is the fit's own choice
     (:func:`ident.fit._choose_covariance`, ``stderr="auto"``). Where the start's
-    Jacobian determines every parameter, it stops at the first point it accepts
+    Jacobian determines every parameter, the optimiser starts one Gauss--Newton
+    step on (:func:`_gauss_newton_start`) and stops at the first point it accepts
     from which the Gauss--Newton step is shorter than :data:`_REFIT_GN_SE` standard
     errors (:func:`_gn_step_se`); the optimiser's own tests stop it otherwise.
 
