@@ -209,16 +209,25 @@ def _fit_experiment(
 
     every = bool(mask.all())  # no missing sample: the residuals need no gathering
 
+    # the residuals come with their Jacobian (the same output, bit for bit, as
+    # without it): an accepted step asks for the Jacobian where it has just
+    # evaluated the residuals, so that Jacobian is never simulated twice
+    trial: list = []  # the latest residual evaluation: (theta, yhat, J)
+
     def fun(theta: NDArray) -> NDArray:
-        yhat, _ = simulate_experiment(ex, lay, theta, want_jac=False)
+        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        trial[:] = [theta.copy(), yhat, J]
         return (yhat - ex.y).ravel() if every else (yhat - ex.y)[mask]
 
     last: list = []  # the latest Jacobian evaluation: (theta, yhat, J)
 
     def jac(theta: NDArray) -> NDArray:
-        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
-        last[:] = [theta.copy(), yhat, J]
-        return J[mask]
+        if trial and np.array_equal(trial[0], theta):
+            last[:] = trial
+        else:
+            yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+            last[:] = [theta.copy(), yhat, J]
+        return last[2][mask]
 
     kwargs = dict(
         jac=jac,

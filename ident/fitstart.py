@@ -72,22 +72,17 @@ def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: N
             sse[ok] = float(b @ b)
         return sse
     A = A[ok]
-    # the Gram matrices and A^T b, one BLAS product per candidate (q is small)
-    gram = np.empty((A.shape[0], q, q))
-    c = np.empty((A.shape[0], q))
-    for g in range(A.shape[0]):
-        gram[g] = A[g].T @ A[g]
-        c[g] = b @ A[g]
+    # the Gram matrices and A^T b of every candidate at once (q is small)
+    gram = np.matmul(A.transpose(0, 2, 1), A)
+    c = np.matmul(b, A)
     norm = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))  # column norms
     norm = np.where(norm == 0, 1.0, norm)
     w, V = np.linalg.eigh(gram / (norm[:, :, None] * norm[:, None, :]))
     keep = w > w[:, -1:] * 1e-13  # normal equations: rounding near eps * w_max
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
     beta = np.einsum("gqr,gr->gq", V, inv * np.einsum("gqr,gq->gr", V, c / norm)) / norm
-    out = np.empty(A.shape[0])
-    for g in range(A.shape[0]):
-        r = b - A[g] @ beta[g]  # the residual itself, not b^T b - c^T beta
-        out[g] = r @ r
+    r = b - np.matmul(A, beta[:, :, None])[:, :, 0]  # the residual itself, not b^T b - c^T beta
+    out = np.einsum("gn,gn->g", r, r)
     sse[ok] = out
     sse[~np.isfinite(sse)] = math.inf
     return sse
