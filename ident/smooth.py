@@ -437,7 +437,7 @@ def smooth(
     else:
         used = kinds.pop()  # "filterpy" or "exact"
 
-    xs, sd = fw.xs, np.sqrt(np.maximum(fw.var_s, 0.0))  # (k, d, n)
+    xs = fw.xs  # (k, d, n)
     xs[:, : (data.m if d == 3 else 1), :] += ref[:, : (data.m if d == 3 else 1), None]
 
     def col(a: NDArray, c: int) -> NDArray:
@@ -451,9 +451,9 @@ def smooth(
         position=col(xs, 0) if d == 3 else None,
         velocity=velocity_s,
         acceleration=col(xs, d - 1),
-        position_std=col(sd, 0) if d == 3 else None,
-        velocity_std=col(sd, d - 2),
-        acceleration_std=col(sd, d - 1),
+        position_std=fw.sd_column(0) if d == 3 else None,
+        velocity_std=fw.sd_column(d - 2),
+        acceleration_std=fw.sd_column(d - 1),
         speed=np.linalg.norm(velocity_s, axis=1),
         position_noise_std=sp,
         velocity_noise_std=sv,

@@ -260,7 +260,37 @@ class _Pass:
     P_end: dict = field(default_factory=dict)  # last index of a piece -> (k, d, d) covariance
     pieces: list = field(default_factory=list)
     xs: NDArray | None = None  # (k, d, n) smoothed mean
-    var_s: NDArray | None = None  # (k, d, n) smoothed variances
+    # smoothed variances piece by piece, ``(lo, hi, base, tail)``: the last ``p =
+    # tail.shape[-1]`` samples of the piece have the variances ``tail`` (k, d, p), the
+    # others ``base`` (k, d) (a steady stretch's are constant until near its end; None
+    # when ``p = hi - lo``). :attr:`var_s` and :meth:`sd_column` expand them.
+    var_parts: list = field(default_factory=list)
+
+    @property
+    def var_s(self) -> NDArray:
+        """Smoothed variances, (k, d, n)."""
+        k, d, n = self.xs.shape
+        out = np.empty((k, d, n))
+        for lo, hi, base, tail in self.var_parts:
+            cut = hi - tail.shape[-1]
+            if cut > lo:
+                out[:, :, lo:cut] = base[:, :, None]
+            out[:, :, cut:hi] = tail
+        return out
+
+    def sd_column(self, c: int) -> NDArray:
+        """Smoothed standard deviations of state component ``c``, (n, k), time-major.
+
+        ``sqrt(max(var, 0))``, element for element as on :attr:`var_s`, without it.
+        """
+        k, _, n = self.xs.shape
+        out = np.empty((n, k))
+        for lo, hi, base, tail in self.var_parts:
+            cut = hi - tail.shape[-1]
+            if cut > lo:
+                out[lo:cut] = np.sqrt(np.maximum(base[:, c], 0.0))
+            out[cut:hi] = np.sqrt(np.maximum(tail[:, c, :], 0.0)).T
+        return out
 
 
 @dataclass
@@ -358,7 +388,8 @@ def _fp_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     xs, Pss = xs[: hi - lo], Pss[: hi - lo]
     fw.xs[:, :, lo:hi] = xs.reshape(hi - lo, k, d).transpose(1, 2, 0)
     blocks = _diagblocks(Pss, k)
-    fw.var_s[:, :, lo:hi] = np.diagonal(blocks, axis1=-2, axis2=-1).transpose(1, 2, 0)
+    var = np.diagonal(blocks, axis1=-2, axis2=-1).transpose(1, 2, 0)
+    fw.var_parts.append((lo, hi, None, np.ascontiguousarray(var)))
     return fw.xs[:, :, lo].copy(), blocks[0].copy()
 
 
@@ -569,5 +600,5 @@ def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         x = G[i] @ x + e[i]
         xs[i] = x
     fw.xs[:, :, lo:hi] = xs[:L].reshape(L, k, d).transpose(1, 2, 0)
-    fw.var_s[:, :, lo:hi] = var.transpose(1, 2, 0)
+    fw.var_parts.append((lo, hi, None, np.ascontiguousarray(var.transpose(1, 2, 0))))
     return fw.xs[:, :, lo].copy(), first_P.copy()

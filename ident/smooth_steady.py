@@ -571,12 +571,11 @@ def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) ->
 
 
 def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
-    """Smooth in place: fills ``fw.xs`` and ``fw.var_s``."""
-    n, k, d = data.n, data.k, data.d
+    """Smooth in place: fills ``fw.xs`` and ``fw.var_parts``."""
     # the smoothed means overwrite the filtered ones piece by piece, last piece first
     # (each piece reads the filtered means of its own samples only)
     fw.xs = fw.xf
-    fw.var_s = np.empty((k, d, n))
+    fw.var_parts = []
     nxt = None  # (x_s, P_s) at the first sample of the following chained piece
     for pi in range(len(fw.pieces) - 1, -1, -1):
         piece = fw.pieces[pi]
@@ -595,6 +594,8 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     gains: list[_Gains] = piece.store["gains"]
     nu = piece.store["nu"]  # including those of interpolated samples
     first_P = np.empty((k, d, d))
+    base = np.empty((k, d))  # steady smoothed variances per axis
+    corrs: list[NDArray] = [np.zeros((0, d))] * k  # their corrections, from the end back
     lam = np.zeros((k, d))  # adjoint at the stretch's end: zero, or from the next piece
     Lam = np.zeros((k, d, d))
     if nxt is not None:
@@ -628,19 +629,25 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         # smoothed covariance: exact from the end until it reaches its steady value
         tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
         steady = np.diagonal(P_post - P_post @ g.Lam_inf @ P_post)
-        fw.var_s[ax, :, lo:hi] = steady[None, :, None]
         shared = nxt is None  # Lam = 0 on every axis: one correction for the group
         corr = None
         for a in range(ax.start, ax.stop):
-            var = fw.var_s[a, :, lo:hi]
             E0 = Lam[a] - g.Lam_inf
             if corr is None or not shared:
                 corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end back
-            if corr.shape[0]:
-                var[:, n - corr.shape[0] :] -= corr[::-1].T
+            base[a] = steady
+            corrs[a] = corr
             Lam_first = g.Lam_inf
             if corr.shape[0] == n:  # not converged over the stretch: its first sample exactly
                 Apn = np.linalg.matrix_power(g.A, n - 1)
                 Lam_first = g.Lam_inf + Apn.T @ E0 @ Apn
             first_P[a] = P_post - P_post @ Lam_first @ P_post
+    # the variances: steady, less the corrections over the last samples
+    p = max(c.shape[0] for c in corrs)
+    tail = np.empty((k, d, p))
+    tail[:] = base[:, :, None]
+    for a, c in enumerate(corrs):
+        if c.shape[0]:
+            tail[a, :, p - c.shape[0] :] -= c[::-1].T
+    fw.var_parts.append((lo, hi, base, tail))
     return fw.xs[:, :, lo].copy(), first_P
