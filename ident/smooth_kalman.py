@@ -109,8 +109,12 @@ def _median(x: NDArray) -> float:
     """``np.median`` of a 1-D float array without NaN, by one partition (same value)."""
     n = x.size
     h = n // 2
+    if n == 1:
+        return float(x[0])
     if n % 2:
-        return float(np.partition(x, h)[h])
+        # two order statistics, not one: numpy selects a single one by another
+        # algorithm, 2-3 times slower on regular steps and on random data alike
+        return float(np.partition(x, (h, h + 1))[h])
     part = np.partition(x, (h - 1, h))
     return float(0.5 * (part[h - 1] + part[h]))
 

@@ -87,13 +87,13 @@ def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
     for _ in range(_DOUBLING_STEPS):
         W = np.linalg.inv(eye + G @ X)
         AW = A @ W
-        At = np.swapaxes(A, 1, 2)
+        At = A.transpose(0, 2, 1)
         X_new = X + At @ X @ W @ A
         G = G + AW @ G @ At
         A = AW @ A
-        change = np.max(np.abs(X_new - X), axis=(1, 2))
+        change = np.abs(X_new - X).max(axis=(1, 2))
         X = X_new
-        done = change <= _DOUBLING_TOL * np.max(np.abs(X), axis=(1, 2))
+        done = change <= _DOUBLING_TOL * np.abs(X).max(axis=(1, 2))
         if done.all():
             break
     for a in np.flatnonzero(~done | ~np.all(np.isfinite(X), axis=(1, 2))):
@@ -469,7 +469,7 @@ def _ss_forward(
     nu = np.empty((data.k, data.m, n))
     for ax, g in _groups(gains):
         x = out.xf[ax, :, lo:hi]  # (ka, d, n), written in place
-        _forward_bank(g, z[ax], x, nu[ax])
+        _bank(g.fwd[1], g.fwd[0], z[ax], x, pred=(g.fwd_hf, z[ax], nu[ax]))
         # the free response A^(j+1) x_init, component by component
         x0 = x_init[ax]  # (ka, d)
         head = np.empty((x0.shape[0], d, d))  # (axis, component, j)
@@ -491,55 +491,78 @@ def _ss_forward(
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
 
 
-def _forward_bank(g: _Gains, z: NDArray, x: NDArray, nu: NDArray) -> None:
-    """The steady forward filter's forced response to ``z`` (ka, m, n), in place.
+#: samples per block of the steady filters' passes: a block's temporaries (a few arrays
+#: of (axes, block) samples) stay in cache, and small enough for the allocator to reuse
+#: them block after block instead of mapping fresh pages for trace-long ones
+_BLOCK = 4096
 
-    Writes the filtered states into ``x`` (ka, d, n) and the innovations
-    ``z[k] - H F x[k-1]`` into ``nu[:, :, 1:]`` (ka, m, n) (without the free response
-    of the initial state, which the caller adds, nor ``nu[:, :, 0]``). As in
-    :func:`_filter_bank`, one all-pole pass per input for all axes, then short
-    convolutions: one per state component and one per predicted measurement.
+
+def _bank(
+    den: NDArray,
+    num: NDArray,
+    u: NDArray,
+    out: NDArray,
+    add: bool = False,
+    pred: tuple[NDArray, NDArray, NDArray] | None = None,
+) -> None:
+    """Outputs ``sum_j num[j, i](z) / den(z) u[:, j]`` for inputs ``u`` (ka, m, n), in place.
+
+    Written into (``add``: added to) ``out`` (ka, p, n). ``pred = (hnum, z, nu)``: also
+    the innovations ``nu[:, r, 1:] = z[:, r, 1:] - sum_j hnum[j, r](z) / den(z) u[:, j]``
+    one sample later (``nu[:, :, 0]`` is left to the caller). The all-pole part runs
+    once per input for all axes (:func:`scipy.signal.lfilter`), the numerators, which
+    share it, are short convolutions of its output (:func:`numpy.convolve`).
+
+    Notes
+    -----
+    A trace longer than :data:`_BLOCK` samples goes block by block, the filter state
+    carried from block to block (``zi``) and each block's convolutions led by the last
+    ``d`` all-pole outputs of the block before (all axes in one call, each axis's
+    samples led by its own): every output comes from the same operations on the same
+    numbers as in one pass over the whole trace, so equal to it bit for bit.
     """
-    (num, den), hnum = g.fwd, g.fwd_hf
-    ka, m, n = z.shape
-    for j in range(m):
-        w = signal.lfilter([1.0], den, z[:, j, :], axis=-1)
-        for a in range(ka):
-            for i in range(num.shape[1]):
-                c = np.convolve(w[a], num[j, i])[:n]
-                if j:
-                    x[a, i] += c
-                else:
-                    x[a, i] = c
-            for r in range(m):
-                c = np.convolve(w[a], hnum[j, r])[: n - 1]
-                if j:
-                    nu[a, r, 1:] -= c
-                else:
-                    np.subtract(z[a, r, 1:], c, out=nu[a, r, 1:])
-
-
-def _filter_bank(
-    tf: tuple[NDArray, NDArray], u: NDArray, out: NDArray, add: bool = False
-) -> NDArray:
-    """Outputs ``sum_j num[j, i](z) / den(z) u[:, j]`` for inputs ``u`` (ka, m, n).
-
-    Written into (``add``: added to) ``out`` (ka, d, n), which is returned. The
-    all-pole part runs once per input, all axes in one :func:`scipy.signal.lfilter`
-    call; the numerators, which share it, are short convolutions of its output.
-    """
-    num, den = tf
     ka, m, n = u.shape
+    d = den.size - 1
+    # (numerators per input, where the output goes, innovation row or -1)
+    outs = [(num[:, i], out[:, i], -1) for i in range(num.shape[1])]
+    if pred is not None:
+        hnum, z, nu = pred
+        outs += [(hnum[:, r], None, r) for r in range(hnum.shape[1])]
     for j in range(m):
-        w = signal.lfilter([1.0], den, u[:, j, :], axis=-1)
-        for a in range(ka):
-            for i in range(num.shape[1]):
-                c = np.convolve(w[a], num[j, i])[:n]
-                if j or add:
-                    out[a, i] += c
+        zi = np.zeros((ka, d))
+        hist = None  # the all-pole outputs of the block before, each axis's last d
+        for s in range(0, n, _BLOCK):
+            e = min(n, s + _BLOCK)
+            L = e - s
+            if e == n and s == 0:  # one block
+                w = signal.lfilter([1.0], den, u[:, j], axis=-1)
+            else:
+                w, zi = signal.lfilter([1.0], den, u[:, j, s:e], axis=-1, zi=zi)
+            if hist is not None:  # all axes in one convolution, each led by its past
+                wx = np.empty((ka, d + L))
+                wx[:, :d] = hist
+                wx[:, d:] = w
+                flat = wx.reshape(-1)
+            if e < n:
+                hist = w[:, L - d :].copy()
+            hi = min(e + 1, n)  # innovations: samples s + 1 .. hi - 1
+            for taps, dest, r in outs:
+                if s == 0:  # axis by axis, from rest
+                    parts = [(a, np.convolve(w[a], taps[j])[:L]) for a in range(ka)]
                 else:
-                    out[a, i] = c
-    return out
+                    c = np.convolve(flat, taps[j])[: ka * (d + L)].reshape(ka, d + L)[:, d:]
+                    parts = [(slice(None), c)]
+                for a, c in parts:
+                    if dest is None:  # an innovation: measured less predicted, one sample on
+                        c = c[..., : hi - s - 1]
+                        if j:
+                            nu[a, r, s + 1 : hi] -= c
+                        else:
+                            np.subtract(z[a, r, s + 1 : hi], c, out=nu[a, r, s + 1 : hi])
+                    elif j or add:
+                        dest[a, s:e] += c
+                    else:
+                        dest[a, s:e] = c
 
 
 def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) -> NDArray:
@@ -616,7 +639,7 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         P_post = g.P_post
         # x_s = x_post + (the backward filter over the reversed innovations), in place
         y = fw.xs[ax, :, lo:hi][:, :, ::-1]
-        _filter_bank(g.bwd, nu[ax, :, ::-1], y, add=True)
+        _bank(g.bwd[1], g.bwd[0], nu[ax, :, ::-1], y, add=True)
         if nxt is not None:
             # the free response -P_post (A')^j lam, component by component
             head = np.empty((y.shape[0], d, d))
