@@ -14,7 +14,7 @@ pieces are chained state to state, so the result is the filterpy result to round
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +58,8 @@ class _Gains:
     bwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): reversed innovations -> x_s - x_post
     Lam_inf: NDArray  # steady adjoint information (Bryson-Frazier)
     Qm: NDArray  # F' H' S^-1 H F
+    # what the smoother derives from these alone, kept once computed (see _steady_variances)
+    memo: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
@@ -190,11 +192,16 @@ def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     d, m, H = data.d, data.m, data.H
     keys = [(float(q[a]), *map(float, data.r_var[a])) for a in range(data.k)]
     uniq = list(dict.fromkeys(keys))
+    # the process-noise search leaves the covariances of what it chose (by scaling)
+    hinted = [data.steady_hint.get(u) for u in uniq]
+    hints = tuple(h if h is None else h.tobytes() for h in hinted)
+    key = (d, m, H.tobytes(), float(data.dt0), tuple(keys), hints)
+    hit = _GAINS_CACHE.get(key)
+    if hit is not None:
+        return list(hit)
     F, Q1 = _transition(np.array([data.dt0]), d)
     qu = np.array([u[0] for u in uniq])
     R = np.array([u[1:] for u in uniq])[:, :, None] * np.eye(m)
-    # the process-noise search leaves the covariances of what it chose (by scaling)
-    hinted = [data.steady_hint.get(u) for u in uniq]
     todo = [j for j, h in enumerate(hinted) if h is None]
     P = np.empty((len(uniq), d, d))
     for j, h in enumerate(hinted):
@@ -203,7 +210,25 @@ def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     if todo:
         P[todo] = _riccati(F[0], H, qu[todo, None, None] * Q1[0], R[todo])
     made = _gains_stack(F[0], H, R, P)
-    return [made[uniq.index(key)] for key in keys]
+    for g in made:  # shared through the cache: read-only
+        for name in g.__slots__:
+            v = getattr(g, name)
+            for a in v if isinstance(v, tuple) else (v,):
+                if isinstance(a, np.ndarray):
+                    a.setflags(write=False)
+    out = [made[uniq.index(u)] for u in keys]
+    while len(_GAINS_CACHE) >= _GAINS_CACHE_SIZE:  # the oldest entry out
+        del _GAINS_CACHE[next(iter(_GAINS_CACHE))]
+    _GAINS_CACHE[key] = tuple(out)
+    return out
+
+
+#: :func:`_all_gains` by what it is computed from (the step, the noises, the hinted
+#: covariances), so that smoothing again at the same noise levels (the glitch search's
+#: passes and the final one, traces of one fleet under one setting) solves nothing again
+_GAINS_CACHE: dict[tuple, tuple[_Gains, ...]] = {}
+#: entries of :data:`_GAINS_CACHE` (each a few kilobytes); beyond it the oldest go
+_GAINS_CACHE_SIZE = 64
 
 
 def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]:
@@ -593,6 +618,32 @@ def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) ->
     return np.concatenate(rows) if rows else np.zeros((0, d))
 
 
+def _steady_variances(g: _Gains, n: int | None) -> tuple[NDArray, float, NDArray | None]:
+    """A steady stretch's smoothed variances (d,), the tolerance of their decay, and
+    (``n`` given) the corrections over the last samples of a stretch of ``n`` samples
+    with zero adjoint at its end (:func:`_decay_diagonals`, rows from the end back).
+
+    They depend on the gains (and ``n``) only, and are kept on the gains, the
+    corrections for a few lengths.
+    """
+    memo = g.memo
+    if "steady" not in memo:
+        P = g.P_post
+        tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
+        memo["steady"] = (np.diagonal(P - P @ g.Lam_inf @ P), tol)
+    steady, tol = memo["steady"]
+    if n is None:
+        return steady, tol, None
+    corr = memo.get(n)
+    if corr is None:
+        if len(memo) > 8:  # the oldest length out
+            del memo[next(k for k in memo if k != "steady")]
+        P = g.P_post
+        corr = memo[n] = _decay_diagonals(g.A, np.zeros_like(P) - g.Lam_inf, P, n, tol)
+        corr.setflags(write=False)
+    return steady, tol, corr
+
+
 def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
     """Smooth in place: fills ``fw.xs`` and ``fw.var_parts``."""
     # the smoothed means overwrite the filtered ones piece by piece, last piece first
@@ -650,13 +701,10 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
             h = _free_response(g.bwd[1], head, n, g.rho)
             y[:, :, : h.shape[-1]] += h
         # smoothed covariance: exact from the end until it reaches its steady value
-        tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
-        steady = np.diagonal(P_post - P_post @ g.Lam_inf @ P_post)
-        shared = nxt is None  # Lam = 0 on every axis: one correction for the group
-        corr = None
+        steady, tol, corr = _steady_variances(g, n if nxt is None else None)
         for a in range(ax.start, ax.stop):
             E0 = Lam[a] - g.Lam_inf
-            if corr is None or not shared:
+            if nxt is not None:  # the adjoint at the end from the next piece, per axis
                 corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end back
             base[a] = steady
             corrs[a] = corr
