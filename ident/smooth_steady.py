@@ -516,12 +516,6 @@ def _ss_forward(
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
 
 
-#: samples per block of the steady filters' passes: a block's temporaries (a few arrays
-#: of (axes, block) samples) stay in cache, and small enough for the allocator to reuse
-#: them block after block instead of mapping fresh pages for trace-long ones
-_BLOCK = 4096
-
-
 def _bank(
     den: NDArray,
     num: NDArray,
@@ -535,59 +529,28 @@ def _bank(
     Written into (``add``: added to) ``out`` (ka, p, n). ``pred = (hnum, z, nu)``: also
     the innovations ``nu[:, r, 1:] = z[:, r, 1:] - sum_j hnum[j, r](z) / den(z) u[:, j]``
     one sample later (``nu[:, :, 0]`` is left to the caller). The all-pole part runs
-    once per input for all axes (:func:`scipy.signal.lfilter`), the numerators, which
+    once per input for all axes (:func:`scipy.signal.lfilter`); the numerators, which
     share it, are short convolutions of its output (:func:`numpy.convolve`).
-
-    Notes
-    -----
-    A trace longer than :data:`_BLOCK` samples goes block by block, the filter state
-    carried from block to block (``zi``) and each block's convolutions led by the last
-    ``d`` all-pole outputs of the block before (all axes in one call, each axis's
-    samples led by its own): every output comes from the same operations on the same
-    numbers as in one pass over the whole trace, so equal to it bit for bit.
     """
     ka, m, n = u.shape
-    d = den.size - 1
-    # (numerators per input, where the output goes, innovation row or -1)
-    outs = [(num[:, i], out[:, i], -1) for i in range(num.shape[1])]
-    if pred is not None:
-        hnum, z, nu = pred
-        outs += [(hnum[:, r], None, r) for r in range(hnum.shape[1])]
     for j in range(m):
-        zi = np.zeros((ka, d))
-        hist = None  # the all-pole outputs of the block before, each axis's last d
-        for s in range(0, n, _BLOCK):
-            e = min(n, s + _BLOCK)
-            L = e - s
-            if e == n and s == 0:  # one block
-                w = signal.lfilter([1.0], den, u[:, j], axis=-1)
-            else:
-                w, zi = signal.lfilter([1.0], den, u[:, j, s:e], axis=-1, zi=zi)
-            if hist is not None:  # all axes in one convolution, each led by its past
-                wx = np.empty((ka, d + L))
-                wx[:, :d] = hist
-                wx[:, d:] = w
-                flat = wx.reshape(-1)
-            if e < n:
-                hist = w[:, L - d :].copy()
-            hi = min(e + 1, n)  # innovations: samples s + 1 .. hi - 1
-            for taps, dest, r in outs:
-                if s == 0:  # axis by axis, from rest
-                    parts = [(a, np.convolve(w[a], taps[j])[:L]) for a in range(ka)]
+        w = signal.lfilter([1.0], den, u[:, j], axis=-1)
+        for a in range(ka):
+            for i in range(num.shape[1]):
+                c = np.convolve(w[a], num[j, i])[:n]
+                if j or add:
+                    out[a, i] += c
                 else:
-                    c = np.convolve(flat, taps[j])[: ka * (d + L)].reshape(ka, d + L)[:, d:]
-                    parts = [(slice(None), c)]
-                for a, c in parts:
-                    if dest is None:  # an innovation: measured less predicted, one sample on
-                        c = c[..., : hi - s - 1]
-                        if j:
-                            nu[a, r, s + 1 : hi] -= c
-                        else:
-                            np.subtract(z[a, r, s + 1 : hi], c, out=nu[a, r, s + 1 : hi])
-                    elif j or add:
-                        dest[a, s:e] += c
-                    else:
-                        dest[a, s:e] = c
+                    out[a, i] = c
+            if pred is None:
+                continue
+            hnum, z, nu = pred  # an innovation: measured less predicted, one sample on
+            for r in range(hnum.shape[1]):
+                c = np.convolve(w[a], hnum[j, r])[: n - 1]
+                if j:
+                    nu[a, r, 1:] -= c
+                else:
+                    np.subtract(z[a, r, 1:], c, out=nu[a, r, 1:])
 
 
 def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) -> NDArray:
