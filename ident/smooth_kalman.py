@@ -111,6 +111,12 @@ def _median(x: NDArray) -> float:
     h = n // 2
     if n == 1:
         return float(x[0])
+    # regular steps repeat a few values: when the middle one is the value at h, counting
+    # finds it without the partition (the same value)
+    c = x[h]
+    below = int(np.count_nonzero(x < c))
+    if below <= h - 1 + n % 2 and h < below + int(np.count_nonzero(x == c)):
+        return float(c) if n % 2 else float(0.5 * (c + c))
     if n % 2:
         # two order statistics, not one: numpy selects a single one by another
         # algorithm, 2-3 times slower on regular steps and on random data alike
@@ -154,7 +160,8 @@ class _Data:
         steps = self.dt[1:]
         self.dt0 = _median(steps) if steps.size else 1.0
         self.regular = np.zeros(self.n, dtype=bool)
-        np.less_equal(np.abs(steps - self.dt0), REGULAR_RTOL * self.dt0, out=self.regular[1:])
+        dev = steps - self.dt0
+        np.less_equal(np.abs(dev, out=dev), REGULAR_RTOL * self.dt0, out=self.regular[1:])
         self.skip = np.zeros(self.n, dtype=bool)  # outliers: update skipped
         self.inflate: dict[int, NDArray] = {}  # jumps: (k, d) variances added to Q
         self.reset: set[int] = set()  # jumps that re-open the whole state
