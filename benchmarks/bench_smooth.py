@@ -16,12 +16,7 @@ smooths synthetic position traces (3 axes, 10 Hz, 3 m noise, a new command every
 
 Both sides of every ratio run on the same trace (same size), the same number of
 times, interleaved (filterpy, steady, filterpy, steady, ... with the order swapped on
-every repetition), so a machine loaded by other work slows both alike. Each timed run
-follows an untimed run of the same side, so that each side is timed in the state its
-own repeated use leaves the process in, not the other side's: filterpy's run frees
-tens of megabytes, on which glibc returns the heap to the system, and a steady-state
-run timed right after it spends about a third of its time faulting its pages back in
-(some 700-1,200 page faults, none after a run of its own). Reported: the
+every repetition), so a machine loaded by other work slows both alike. Reported: the
 median time of each side, its samples/s, and the median of the per-repetition
 ratios. CPU time of this process (:func:`time.process_time`) is the primary clock,
 because it is what contention disturbs least; wall-clock medians are printed beside
@@ -97,15 +92,11 @@ def timed(fn) -> tuple[float, float]:
 
 
 def interleaved(slow, fast, repeat: int) -> dict:
-    """Run ``slow`` and ``fast`` alternately ``repeat`` times each, order swapped each time.
-
-    Each timed call comes right after an untimed call of the same function.
-    """
+    """Run ``slow`` and ``fast`` alternately ``repeat`` times each, order swapped each time."""
     out = {"slow": [], "fast": []}
     for r in range(repeat):
         order = (("slow", slow), ("fast", fast)) if r % 2 == 0 else (("fast", fast), ("slow", slow))
         for name, fn in order:
-            fn()
             out[name].append(timed(fn))
     return out
 
