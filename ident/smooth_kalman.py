@@ -109,8 +109,18 @@ def _median(x: NDArray) -> float:
     """``np.median`` of a 1-D float array without NaN, by one partition (same value)."""
     n = x.size
     h = n // 2
+    if n == 1:
+        return float(x[0])
+    # regular steps repeat a few values: when the middle one is the value at h, counting
+    # finds it without the partition (the same value)
+    c = x[h]
+    below = int(np.count_nonzero(x < c))
+    if below <= h - 1 + n % 2 and h < below + int(np.count_nonzero(x == c)):
+        return float(c) if n % 2 else float(0.5 * (c + c))
     if n % 2:
-        return float(np.partition(x, h)[h])
+        # two order statistics, not one: numpy selects a single one by another
+        # algorithm, 2-3 times slower on regular steps and on random data alike
+        return float(np.partition(x, (h, h + 1))[h])
     part = np.partition(x, (h - 1, h))
     return float(0.5 * (part[h - 1] + part[h]))
 
@@ -150,7 +160,8 @@ class _Data:
         steps = self.dt[1:]
         self.dt0 = _median(steps) if steps.size else 1.0
         self.regular = np.zeros(self.n, dtype=bool)
-        np.less_equal(np.abs(steps - self.dt0), REGULAR_RTOL * self.dt0, out=self.regular[1:])
+        dev = steps - self.dt0
+        np.less_equal(np.abs(dev, out=dev), REGULAR_RTOL * self.dt0, out=self.regular[1:])
         self.skip = np.zeros(self.n, dtype=bool)  # outliers: update skipped
         self.inflate: dict[int, NDArray] = {}  # jumps: (k, d) variances added to Q
         self.reset: set[int] = set()  # jumps that re-open the whole state
@@ -260,7 +271,37 @@ class _Pass:
     P_end: dict = field(default_factory=dict)  # last index of a piece -> (k, d, d) covariance
     pieces: list = field(default_factory=list)
     xs: NDArray | None = None  # (k, d, n) smoothed mean
-    var_s: NDArray | None = None  # (k, d, n) smoothed variances
+    # smoothed variances piece by piece, ``(lo, hi, base, tail)``: the last ``p =
+    # tail.shape[-1]`` samples of the piece have the variances ``tail`` (k, d, p), the
+    # others ``base`` (k, d) (a steady stretch's are constant until near its end; None
+    # when ``p = hi - lo``). :attr:`var_s` and :meth:`sd_column` expand them.
+    var_parts: list = field(default_factory=list)
+
+    @property
+    def var_s(self) -> NDArray:
+        """Smoothed variances, (k, d, n)."""
+        k, d, n = self.xs.shape
+        out = np.empty((k, d, n))
+        for lo, hi, base, tail in self.var_parts:
+            cut = hi - tail.shape[-1]
+            if cut > lo:
+                out[:, :, lo:cut] = base[:, :, None]
+            out[:, :, cut:hi] = tail
+        return out
+
+    def sd_column(self, c: int) -> NDArray:
+        """Smoothed standard deviations of state component ``c``, (n, k), time-major.
+
+        ``sqrt(max(var, 0))``, element for element as on :attr:`var_s`, without it.
+        """
+        k, _, n = self.xs.shape
+        out = np.empty((n, k))
+        for lo, hi, base, tail in self.var_parts:
+            cut = hi - tail.shape[-1]
+            if cut > lo:
+                out[lo:cut] = np.sqrt(np.maximum(base[:, c], 0.0))
+            out[cut:hi] = np.sqrt(np.maximum(tail[:, c, :], 0.0)).T
+        return out
 
 
 @dataclass
@@ -358,7 +399,8 @@ def _fp_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     xs, Pss = xs[: hi - lo], Pss[: hi - lo]
     fw.xs[:, :, lo:hi] = xs.reshape(hi - lo, k, d).transpose(1, 2, 0)
     blocks = _diagblocks(Pss, k)
-    fw.var_s[:, :, lo:hi] = np.diagonal(blocks, axis1=-2, axis2=-1).transpose(1, 2, 0)
+    var = np.diagonal(blocks, axis1=-2, axis2=-1).transpose(1, 2, 0)
+    fw.var_parts.append((lo, hi, None, np.ascontiguousarray(var)))
     return fw.xs[:, :, lo].copy(), blocks[0].copy()
 
 
@@ -569,5 +611,5 @@ def _ex_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         x = G[i] @ x + e[i]
         xs[i] = x
     fw.xs[:, :, lo:hi] = xs[:L].reshape(L, k, d).transpose(1, 2, 0)
-    fw.var_s[:, :, lo:hi] = var.transpose(1, 2, 0)
+    fw.var_parts.append((lo, hi, None, np.ascontiguousarray(var.transpose(1, 2, 0))))
     return fw.xs[:, :, lo].copy(), first_P.copy()

@@ -14,7 +14,7 @@ pieces are chained state to state, so the result is the filterpy result to round
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +58,8 @@ class _Gains:
     bwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): reversed innovations -> x_s - x_post
     Lam_inf: NDArray  # steady adjoint information (Bryson-Frazier)
     Qm: NDArray  # F' H' S^-1 H F
+    # what the smoother derives from these alone, kept once computed (see _steady_variances)
+    memo: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
@@ -87,13 +89,13 @@ def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
     for _ in range(_DOUBLING_STEPS):
         W = np.linalg.inv(eye + G @ X)
         AW = A @ W
-        At = np.swapaxes(A, 1, 2)
+        At = A.transpose(0, 2, 1)
         X_new = X + At @ X @ W @ A
         G = G + AW @ G @ At
         A = AW @ A
-        change = np.max(np.abs(X_new - X), axis=(1, 2))
+        change = np.abs(X_new - X).max(axis=(1, 2))
         X = X_new
-        done = change <= _DOUBLING_TOL * np.max(np.abs(X), axis=(1, 2))
+        done = change <= _DOUBLING_TOL * np.abs(X).max(axis=(1, 2))
         if done.all():
             break
     for a in np.flatnonzero(~done | ~np.all(np.isfinite(X), axis=(1, 2))):
@@ -190,11 +192,16 @@ def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     d, m, H = data.d, data.m, data.H
     keys = [(float(q[a]), *map(float, data.r_var[a])) for a in range(data.k)]
     uniq = list(dict.fromkeys(keys))
+    # the process-noise search leaves the covariances of what it chose (by scaling)
+    hinted = [data.steady_hint.get(u) for u in uniq]
+    hints = tuple(h if h is None else h.tobytes() for h in hinted)
+    key = (d, m, H.tobytes(), float(data.dt0), tuple(keys), hints)
+    hit = _GAINS_CACHE.get(key)
+    if hit is not None:
+        return list(hit)
     F, Q1 = _transition(np.array([data.dt0]), d)
     qu = np.array([u[0] for u in uniq])
     R = np.array([u[1:] for u in uniq])[:, :, None] * np.eye(m)
-    # the process-noise search leaves the covariances of what it chose (by scaling)
-    hinted = [data.steady_hint.get(u) for u in uniq]
     todo = [j for j, h in enumerate(hinted) if h is None]
     P = np.empty((len(uniq), d, d))
     for j, h in enumerate(hinted):
@@ -203,7 +210,25 @@ def _all_gains(data: _Data, q: NDArray) -> list[_Gains]:
     if todo:
         P[todo] = _riccati(F[0], H, qu[todo, None, None] * Q1[0], R[todo])
     made = _gains_stack(F[0], H, R, P)
-    return [made[uniq.index(key)] for key in keys]
+    for g in made:  # shared through the cache: read-only
+        for name in g.__slots__:
+            v = getattr(g, name)
+            for a in v if isinstance(v, tuple) else (v,):
+                if isinstance(a, np.ndarray):
+                    a.setflags(write=False)
+    out = [made[uniq.index(u)] for u in keys]
+    while len(_GAINS_CACHE) >= _GAINS_CACHE_SIZE:  # the oldest entry out
+        del _GAINS_CACHE[next(iter(_GAINS_CACHE))]
+    _GAINS_CACHE[key] = tuple(out)
+    return out
+
+
+#: :func:`_all_gains` by what it is computed from (the step, the noises, the hinted
+#: covariances), so that smoothing again at the same noise levels (the glitch search's
+#: passes and the final one, traces of one fleet under one setting) solves nothing again
+_GAINS_CACHE: dict[tuple, tuple[_Gains, ...]] = {}
+#: entries of :data:`_GAINS_CACHE` (each a few kilobytes); beyond it the oldest go
+_GAINS_CACHE_SIZE = 64
 
 
 def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]:
@@ -469,7 +494,7 @@ def _ss_forward(
     nu = np.empty((data.k, data.m, n))
     for ax, g in _groups(gains):
         x = out.xf[ax, :, lo:hi]  # (ka, d, n), written in place
-        _forward_bank(g, z[ax], x, nu[ax])
+        _bank(g.fwd[1], g.fwd[0], z[ax], x, pred=(g.fwd_hf, z[ax], nu[ax]))
         # the free response A^(j+1) x_init, component by component
         x0 = x_init[ax]  # (ka, d)
         head = np.empty((x0.shape[0], d, d))  # (axis, component, j)
@@ -491,47 +516,25 @@ def _ss_forward(
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
 
 
-def _forward_bank(g: _Gains, z: NDArray, x: NDArray, nu: NDArray) -> None:
-    """The steady forward filter's forced response to ``z`` (ka, m, n), in place.
+def _bank(
+    den: NDArray,
+    num: NDArray,
+    u: NDArray,
+    out: NDArray,
+    add: bool = False,
+    pred: tuple[NDArray, NDArray, NDArray] | None = None,
+) -> None:
+    """Outputs ``sum_j num[j, i](z) / den(z) u[:, j]`` for inputs ``u`` (ka, m, n), in place.
 
-    Writes the filtered states into ``x`` (ka, d, n) and the innovations
-    ``z[k] - H F x[k-1]`` into ``nu[:, :, 1:]`` (ka, m, n) (without the free response
-    of the initial state, which the caller adds, nor ``nu[:, :, 0]``). As in
-    :func:`_filter_bank`, one all-pole pass per input for all axes, then short
-    convolutions: one per state component and one per predicted measurement.
+    Written into (``add``: added to) ``out`` (ka, p, n). ``pred = (hnum, z, nu)``: also
+    the innovations ``nu[:, r, 1:] = z[:, r, 1:] - sum_j hnum[j, r](z) / den(z) u[:, j]``
+    one sample later (``nu[:, :, 0]`` is left to the caller). The all-pole part runs
+    once per input for all axes (:func:`scipy.signal.lfilter`); the numerators, which
+    share it, are short convolutions of its output (:func:`numpy.convolve`).
     """
-    (num, den), hnum = g.fwd, g.fwd_hf
-    ka, m, n = z.shape
-    for j in range(m):
-        w = signal.lfilter([1.0], den, z[:, j, :], axis=-1)
-        for a in range(ka):
-            for i in range(num.shape[1]):
-                c = np.convolve(w[a], num[j, i])[:n]
-                if j:
-                    x[a, i] += c
-                else:
-                    x[a, i] = c
-            for r in range(m):
-                c = np.convolve(w[a], hnum[j, r])[: n - 1]
-                if j:
-                    nu[a, r, 1:] -= c
-                else:
-                    np.subtract(z[a, r, 1:], c, out=nu[a, r, 1:])
-
-
-def _filter_bank(
-    tf: tuple[NDArray, NDArray], u: NDArray, out: NDArray, add: bool = False
-) -> NDArray:
-    """Outputs ``sum_j num[j, i](z) / den(z) u[:, j]`` for inputs ``u`` (ka, m, n).
-
-    Written into (``add``: added to) ``out`` (ka, d, n), which is returned. The
-    all-pole part runs once per input, all axes in one :func:`scipy.signal.lfilter`
-    call; the numerators, which share it, are short convolutions of its output.
-    """
-    num, den = tf
     ka, m, n = u.shape
     for j in range(m):
-        w = signal.lfilter([1.0], den, u[:, j, :], axis=-1)
+        w = signal.lfilter([1.0], den, u[:, j], axis=-1)
         for a in range(ka):
             for i in range(num.shape[1]):
                 c = np.convolve(w[a], num[j, i])[:n]
@@ -539,7 +542,15 @@ def _filter_bank(
                     out[a, i] += c
                 else:
                     out[a, i] = c
-    return out
+            if pred is None:
+                continue
+            hnum, z, nu = pred  # an innovation: measured less predicted, one sample on
+            for r in range(hnum.shape[1]):
+                c = np.convolve(w[a], hnum[j, r])[: n - 1]
+                if j:
+                    nu[a, r, 1:] -= c
+                else:
+                    np.subtract(z[a, r, 1:], c, out=nu[a, r, 1:])
 
 
 def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) -> NDArray:
@@ -570,13 +581,38 @@ def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) ->
     return np.concatenate(rows) if rows else np.zeros((0, d))
 
 
+def _steady_variances(g: _Gains, n: int | None) -> tuple[NDArray, float, NDArray | None]:
+    """A steady stretch's smoothed variances (d,), the tolerance of their decay, and
+    (``n`` given) the corrections over the last samples of a stretch of ``n`` samples
+    with zero adjoint at its end (:func:`_decay_diagonals`, rows from the end back).
+
+    They depend on the gains (and ``n``) only, and are kept on the gains, the
+    corrections for a few lengths.
+    """
+    memo = g.memo
+    if "steady" not in memo:
+        P = g.P_post
+        tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
+        memo["steady"] = (np.diagonal(P - P @ g.Lam_inf @ P), tol)
+    steady, tol = memo["steady"]
+    if n is None:
+        return steady, tol, None
+    corr = memo.get(n)
+    if corr is None:
+        if len(memo) > 8:  # the oldest length out
+            del memo[next(k for k in memo if k != "steady")]
+        P = g.P_post
+        corr = memo[n] = _decay_diagonals(g.A, np.zeros_like(P) - g.Lam_inf, P, n, tol)
+        corr.setflags(write=False)
+    return steady, tol, corr
+
+
 def _backward(data: _Data, q: NDArray, fw: _Pass) -> None:
-    """Smooth in place: fills ``fw.xs`` and ``fw.var_s``."""
-    n, k, d = data.n, data.k, data.d
+    """Smooth in place: fills ``fw.xs`` and ``fw.var_parts``."""
     # the smoothed means overwrite the filtered ones piece by piece, last piece first
     # (each piece reads the filtered means of its own samples only)
     fw.xs = fw.xf
-    fw.var_s = np.empty((k, d, n))
+    fw.var_parts = []
     nxt = None  # (x_s, P_s) at the first sample of the following chained piece
     for pi in range(len(fw.pieces) - 1, -1, -1):
         piece = fw.pieces[pi]
@@ -595,6 +631,8 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     gains: list[_Gains] = piece.store["gains"]
     nu = piece.store["nu"]  # including those of interpolated samples
     first_P = np.empty((k, d, d))
+    base = np.empty((k, d))  # steady smoothed variances per axis
+    corrs: list[NDArray] = [np.zeros((0, d))] * k  # their corrections, from the end back
     lam = np.zeros((k, d))  # adjoint at the stretch's end: zero, or from the next piece
     Lam = np.zeros((k, d, d))
     if nxt is not None:
@@ -615,7 +653,7 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         P_post = g.P_post
         # x_s = x_post + (the backward filter over the reversed innovations), in place
         y = fw.xs[ax, :, lo:hi][:, :, ::-1]
-        _filter_bank(g.bwd, nu[ax, :, ::-1], y, add=True)
+        _bank(g.bwd[1], g.bwd[0], nu[ax, :, ::-1], y, add=True)
         if nxt is not None:
             # the free response -P_post (A')^j lam, component by component
             head = np.empty((y.shape[0], d, d))
@@ -626,21 +664,24 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
             h = _free_response(g.bwd[1], head, n, g.rho)
             y[:, :, : h.shape[-1]] += h
         # smoothed covariance: exact from the end until it reaches its steady value
-        tol = _RICCATI_TOL * float(np.linalg.norm(g.Lam_inf)) + 1e-300
-        steady = np.diagonal(P_post - P_post @ g.Lam_inf @ P_post)
-        fw.var_s[ax, :, lo:hi] = steady[None, :, None]
-        shared = nxt is None  # Lam = 0 on every axis: one correction for the group
-        corr = None
+        steady, tol, corr = _steady_variances(g, n if nxt is None else None)
         for a in range(ax.start, ax.stop):
-            var = fw.var_s[a, :, lo:hi]
             E0 = Lam[a] - g.Lam_inf
-            if corr is None or not shared:
+            if nxt is not None:  # the adjoint at the end from the next piece, per axis
                 corr = _decay_diagonals(g.A, E0, P_post, n, tol)  # rows from the end back
-            if corr.shape[0]:
-                var[:, n - corr.shape[0] :] -= corr[::-1].T
+            base[a] = steady
+            corrs[a] = corr
             Lam_first = g.Lam_inf
             if corr.shape[0] == n:  # not converged over the stretch: its first sample exactly
                 Apn = np.linalg.matrix_power(g.A, n - 1)
                 Lam_first = g.Lam_inf + Apn.T @ E0 @ Apn
             first_P[a] = P_post - P_post @ Lam_first @ P_post
+    # the variances: steady, less the corrections over the last samples
+    p = max(c.shape[0] for c in corrs)
+    tail = np.empty((k, d, p))
+    tail[:] = base[:, :, None]
+    for a, c in enumerate(corrs):
+        if c.shape[0]:
+            tail[a, :, p - c.shape[0] :] -= c[::-1].T
+    fw.var_parts.append((lo, hi, base, tail))
     return fw.xs[:, :, lo].copy(), first_P
