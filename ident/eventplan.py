@@ -166,7 +166,9 @@ def entity_events(
     """
     cols = {}
     for name, c in (("velocity", ["vx", "vy", "vz"]), ("position", ["x", "y", "z"])):
-        a = states[c].to_numpy(dtype=float)[keep]
+        # column by column: what ``states[c].to_numpy(dtype=float)`` gives, without the
+        # frame ``states[c]`` would build
+        a = np.column_stack([states[name].to_numpy(dtype=float) for name in c])[keep]
         if np.isfinite(a).any():
             cols[name] = np.where(np.isfinite(a), a, np.nan)
     vmax = attributes.get("max_velocity_mps")

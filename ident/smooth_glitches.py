@@ -105,18 +105,25 @@ def _detect(data: _Data, q: NDArray, method: str, glitches: dict[int, Glitch]) -
         cand = np.flatnonzero(score > JUMP_SIGMA)
         if cand.size == 0:
             return fw
+        axes = np.argmax(np.max(zn[:, :, cand], axis=1), axis=0)
+        # the candidates that provably are command changes (as the data stand now)
+        change = _command_changes(data, cand, axes)
         allowed = -1
         found = False
-        for i in cand.tolist():
+        marked: list[int] = []  # this pass's glitches (an outlier's update is skipped)
+        for j, i in enumerate(cand.tolist()):
             if i < allowed:
                 continue
-            axis = int(np.argmax(np.max(zn[:, :, i], axis=1)))
-            g = _classify(data, i, axis, float(score[i]))
+            if change[j] and not any(abs(i - m) <= _LOCAL_HALF + 1 for m in marked):
+                data.cleared.add(i)  # what _classify finds: its samples are unchanged
+                continue
+            g = _classify(data, i, int(axes[j]), float(score[i]))
             if g is None:
                 data.cleared.add(i)  # a change of command: the model's own business
             else:
                 glitches[i] = g
                 found = True
+                marked.append(i)
                 allowed = i + window  # the innovations after it are stale until re-run
         if not found:  # every candidate cleared: the next pass would find none
             return fw
@@ -310,6 +317,70 @@ def _screen(terms: tuple, Xp: NDArray, sp: NDArray, yp: NDArray) -> tuple | None
     if not (math.isfinite(rss_kink) and math.isfinite(ko)):
         return None
     return rss_kink - pad_kink * yy, rss_kink + pad_kink * yy, ko - pad_ko * yy
+
+
+#: The batched screen's own allowance for rounding (:func:`_command_changes`), relative
+#: to the squared size of the data (its sums differ from :func:`_classify`'s by rounding).
+_BATCH_REL = 1e-8
+
+
+def _command_changes(data: _Data, cand: NDArray, axes: NDArray) -> NDArray:
+    """Which candidates :func:`_classify` would provably find command changes (None).
+
+    ``cand``: candidate samples (sorted), ``axes``: the axis tested at each. The
+    candidates with a full window of usable samples around them are screened together,
+    per sample pattern: every glitch model's residual sum of squares (computed again,
+    all candidates at once) must clear the command change's bar at the upper bound of
+    its residual (:func:`_screen`'s forms), and the outlier test must fail at the
+    bounds, each with :data:`_BATCH_REL` of the data's squared size to spare. The
+    others (ends of the trace, skipped or missing samples nearby, a close call) are
+    left to :func:`_classify`: False. Valid while ``data.skip`` stays as it is around
+    a candidate.
+    """
+    out = np.zeros(cand.size, dtype=bool)
+    lo, hi = cand - _LOCAL_HALF - 1, cand + _LOCAL_HALF + 1
+    inside = np.flatnonzero((lo >= 0) & (hi <= data.n))
+    if inside.size == 0:
+        return out
+    win = cand[inside, None] + np.arange(-_LOCAL_HALF - 1, _LOCAL_HALF + 1)  # (c, p)
+    usable = data.ok & ~data.skip
+    inside, win = inside[usable[win].all(axis=1)], win[usable[win].all(axis=1)]
+    if inside.size == 0:
+        return out
+    t = data.t
+    tau = (t[win] - t[cand[inside], None]) / data.dt0  # as _classify computes it
+    groups: dict[bytes, list[int]] = {}
+    for r in range(tau.shape[0]):
+        groups.setdefault(tau[r].tobytes(), []).append(r)
+    sd = np.sqrt(data.r_var[axes[inside], 0])
+    y_all = data.z[win, axes[inside, None], 0] / sd[:, None]
+    for rows in groups.values():
+        _names, glitch_models, changes, changes_spike, terms = _designs(data.d, tau[rows[0]])
+        if terms is None:
+            continue
+        k1, k11, k12x2, k22, pad_kink, pad_ko = terms
+        Qb, Xg, ag = glitch_models[:3]
+        Y = y_all[rows]
+        with np.errstate(all="ignore"):
+            YP = Y - (Y @ Qb) @ Qb.T
+            yy = np.einsum("cp,cp->c", YP, YP)
+            c = (YP @ Xg) / ag  # (c, B)
+            r = YP[:, :, None] - Xg[None] * c[:, None, :]
+            rss_min = np.einsum("cpb,cpb->cb", r, r).min(axis=1)
+            xy = YP @ changes[1]
+            sy = YP @ changes_spike[3]
+            kink = yy - (xy * xy * k1).max(axis=1)
+            explained = xy * xy * k11 + xy * (sy[:, None] * k12x2) + (sy * sy)[:, None] * k22
+            ko = yy - explained.max(axis=1)
+            kink_hi = kink + (pad_kink + _BATCH_REL) * yy
+            ko_lo = ko - (pad_ko + _BATCH_REL) * yy
+            bar = kink_hi - np.maximum(_LOCAL_MARGIN, _LOCAL_REL * kink_hi)
+            pad = _SCREEN_REL * (np.abs(kink_hi) + _LOCAL_MARGIN) + _BATCH_REL * yy
+            sure = (rss_min - _BATCH_REL * yy > bar + pad) & (ko_lo >= 0.25 * kink_hi)
+            sure &= np.isfinite(yy) & (yy < 1e250) & np.isfinite(rss_min)
+            sure &= np.isfinite(kink) & np.isfinite(ko) & (np.abs(Y).max(axis=1) < 1e125)
+        out[inside[rows]] = sure
+    return out
 
 
 def _kink_bar(rss_kink: float) -> float:
