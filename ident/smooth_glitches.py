@@ -328,39 +328,47 @@ def _command_changes(data: _Data, cand: NDArray, axes: NDArray) -> NDArray:
     """Which candidates :func:`_classify` would provably find command changes (None).
 
     ``cand``: candidate samples (sorted), ``axes``: the axis tested at each. The
-    candidates with a full window of usable samples around them are screened together,
-    per sample pattern: every glitch model's residual sum of squares (computed again,
-    all candidates at once) must clear the command change's bar at the upper bound of
-    its residual (:func:`_screen`'s forms), and the outlier test must fail at the
-    bounds, each with :data:`_BATCH_REL` of the data's squared size to spare. The
-    others (ends of the trace, skipped or missing samples nearby, a close call) are
-    left to :func:`_classify`: False. Valid while ``data.skip`` stays as it is around
-    a candidate.
+    candidates are screened together, per sample pattern around them (the usable
+    samples :func:`_classify` takes, in median steps from the candidate): every glitch
+    model's residual sum of squares (computed again, all candidates at once) must clear
+    the command change's bar at the upper bound of its residual (:func:`_screen`'s
+    forms), and the outlier test must fail at the bounds, each with :data:`_BATCH_REL`
+    of the data's squared size to spare. The others (too few samples, a close call)
+    are left to :func:`_classify`: False. Valid while ``data.skip`` stays as it is
+    around a candidate.
     """
     out = np.zeros(cand.size, dtype=bool)
-    lo, hi = cand - _LOCAL_HALF - 1, cand + _LOCAL_HALF + 1
-    inside = np.flatnonzero((lo >= 0) & (hi <= data.n))
-    if inside.size == 0:
-        return out
-    win = cand[inside, None] + np.arange(-_LOCAL_HALF - 1, _LOCAL_HALF + 1)  # (c, p)
+    n, t, dt0 = data.n, data.t, data.dt0
     usable = data.ok & ~data.skip
-    inside, win = inside[usable[win].all(axis=1)], win[usable[win].all(axis=1)]
-    if inside.size == 0:
-        return out
-    t = data.t
-    tau = (t[win] - t[cand[inside], None]) / data.dt0  # as _classify computes it
-    groups: dict[bytes, list[int]] = {}
-    for r in range(tau.shape[0]):
-        groups.setdefault(tau[r].tobytes(), []).append(r)
-    sd = np.sqrt(data.r_var[axes[inside], 0])
-    y_all = data.z[win, axes[inside, None], 0] / sd[:, None]
-    for rows in groups.values():
-        _names, glitch_models, changes, changes_spike, terms = _designs(data.d, tau[rows[0]])
+    lo, hi = cand - _LOCAL_HALF - 1, cand + _LOCAL_HALF + 1
+    win = np.clip(cand[:, None] + np.arange(-_LOCAL_HALF - 1, _LOCAL_HALF + 1), 0, n - 1)
+    full = (lo >= 0) & (hi <= n) & usable[win].all(axis=1)
+    # the full windows' patterns at once, then those near the ends or a skipped sample
+    tau_full = (t[win[full]] - t[cand[full], None]) / dt0  # as _classify computes them
+    groups: dict[bytes, tuple[list[int], list[NDArray]]] = {}
+    for j, w, tau in zip(np.flatnonzero(full).tolist(), win[full], tau_full, strict=True):
+        rows, idxs = groups.setdefault(tau.tobytes(), ([], []))
+        rows.append(j)
+        idxs.append(w)
+    for j in np.flatnonzero(~full).tolist():
+        i, a = int(cand[j]), max(int(lo[j]), 0)
+        idx = a + np.flatnonzero(usable[a : min(int(hi[j]), n)])
+        if idx.size < data.d + 3 or idx[-1] <= i:
+            continue  # too few samples (after it): _classify's to say
+        rows, idxs = groups.setdefault(((t[idx] - t[i]) / dt0).tobytes(), ([], []))
+        rows.append(j)
+        idxs.append(idx)
+    sd = np.sqrt(data.r_var[axes, 0])
+    for rows, idxs in groups.values():
+        sel = np.array(rows)
+        idx = np.array(idxs)  # (c, p)
+        tau = (t[idx[0]] - t[cand[sel[0]]]) / dt0
+        _names, glitch_models, changes, changes_spike, terms = _designs(data.d, tau)
         if terms is None:
             continue
         k1, k11, k12x2, k22, pad_kink, pad_ko = terms
         Qb, Xg, ag = glitch_models[:3]
-        Y = y_all[rows]
+        Y = data.z[idx, axes[sel, None], 0] / sd[sel, None]
         with np.errstate(all="ignore"):
             YP = Y - (Y @ Qb) @ Qb.T
             yy = np.einsum("cp,cp->c", YP, YP)
@@ -379,7 +387,7 @@ def _command_changes(data: _Data, cand: NDArray, axes: NDArray) -> NDArray:
             sure = (rss_min - _BATCH_REL * yy > bar + pad) & (ko_lo >= 0.25 * kink_hi)
             sure &= np.isfinite(yy) & (yy < 1e250) & np.isfinite(rss_min)
             sure &= np.isfinite(kink) & np.isfinite(ko) & (np.abs(Y).max(axis=1) < 1e125)
-        out[inside[rows]] = sure
+        out[sel] = sure
     return out
 
 
