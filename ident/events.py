@@ -454,9 +454,8 @@ def _events(
 
     # each piece through the smoother's innovation test
     for a, b_next in zip(starts, [*starts[1:], t.size], strict=True):
-        b = a
-        while b < b_next and not in_warp[b]:
-            b += 1
+        # the piece ends at its first sample inside a warp
+        b = a + int(np.argmax(np.r_[in_warp[a:b_next], True]))
         piece = slice(a, b)
         finite = np.all(
             [np.all(np.isfinite(c[piece]), axis=1) for c in (pos, vel) if c is not None], axis=0

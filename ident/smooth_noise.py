@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
@@ -71,11 +72,14 @@ def _difference_residuals(t: NDArray, z: NDArray, order: int) -> NDArray:
     """Divided differences of ``order``, scaled to unit noise gain, shape (n - order, k)."""
     n = t.size
     m = n - order
+    # w[s, j] = 1 / prod_{i != j} (t[s + j] - t[s + i]), divided in the order of i (a
+    # division by the 1.0 put at i = j leaves it as it is): one pass per i, all j at once
+    win = sliding_window_view(t, order + 1)  # (m, order + 1): win[s, j] = t[s + j]
     w = np.ones((m, order + 1))
-    for j in range(order + 1):
-        for i in range(order + 1):
-            if i != j:
-                w[:, j] /= t[j : j + m] - t[i : i + m]
+    for i in range(order + 1):
+        den = win - win[:, i : i + 1]
+        den[:, i] = 1.0
+        w /= den
     w /= np.linalg.norm(w, axis=1, keepdims=True)
     r = np.zeros((m, z.shape[1]))
     for j in range(order + 1):
@@ -99,14 +103,15 @@ def _robust_std(r: NDArray) -> float:
 
 def _robust_std_columns(r: NDArray) -> NDArray:
     """:func:`_robust_std` of each column of a finite ``r`` (m, k), all at once."""
-    s = MAD_TO_SIGMA * np.median(np.abs(r), axis=0)
+    ra = np.abs(r)
+    s = MAD_TO_SIGMA * np.median(ra, axis=0)
     with np.errstate(over="ignore"):  # an absurd sample (1e308) squares to inf: trimmed below
         r2 = r * r
     for _ in range(2):
         live = s > 0.0
         if not live.any():
             break
-        kept = np.abs(r) < _TRIM_C * s
+        kept = ra < _TRIM_C * s
         mean = np.sum(np.where(kept, r2, 0.0), axis=0) / np.maximum(np.sum(kept, axis=0), 1)
         s = np.where(live, np.sqrt(mean / _TRIM_CORR), s)
     return s
