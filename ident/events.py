@@ -36,8 +36,9 @@ own, so a warp's landing is not also reported as a jump.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +56,7 @@ from ident.smooth import (
     estimate_noise,
     smooth,
 )
-from ident.smooth_noise import shared_estimates
+from ident.smooth_noise import _difference_residuals, shared_estimates
 
 __all__ = [
     "EVENT_KINDS",
@@ -266,6 +267,17 @@ def _warps(
     return inside, events
 
 
+def _level_not_nan(t: NDArray, col: NDArray, order: int) -> bool:
+    """Whether :func:`_noise_level` of ``col`` is not NaN, from its divided differences.
+
+    The robust scale of residuals without a NaN is finite or infinite, never NaN.
+    """
+    keep = np.all(np.isfinite(col), axis=1)
+    if keep.sum() < order + 2:
+        return True  # the level is 0.0
+    return not np.isnan(_difference_residuals(t[keep], col[keep], order)).any()
+
+
 def _noise_level(t: NDArray, col: NDArray | None, order: int) -> float:
     if col is None:
         return 0.0
@@ -396,15 +408,28 @@ def _events(
         )
     distinct = np.r_[True, np.diff(t) > 0.0]
     tt = t[distinct & ok]
-    noise = max(
-        _noise_level(tt, pos[distinct & ok] if pos is not None else None, 4),
-        _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3),
-    )
-    keep, events = _duplicates(t, cols, noisy=noise > 0.0 and _noisy(t, cols))
+    pos_tt = pos[distinct & ok] if pos is not None else None
+    vel_level = _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3)
+
+    @functools.cache
+    def noise() -> float:
+        """The larger noise level (position's first), taken when a gap asks for it."""
+        return max(_noise_level(tt, pos_tt, 4), vel_level)
+
+    # noise > 0 is the velocity's when the position's level is not NaN (a NaN first
+    # would win): its divided differences say so without its robust scale
+    if pos_tt is not None and vel_level > 0.0 and _level_not_nan(tt, pos_tt, 4):
+        has_noise = True
+    else:
+        has_noise = noise() > 0.0
+    keep, events = _duplicates(t, cols, noisy=has_noise and _noisy(t, cols))
     t, vel, pos = t[keep], None if vel is None else vel[keep], None if pos is None else pos[keep]
     idx = np.flatnonzero(keep)  # original sample of each kept one (for messages)
 
-    pos_noise = _noise_level(t, pos, 4) if pos is not None and vel is not None else 0.0
+    @functools.cache
+    def pos_noise() -> float:
+        """Position noise of the kept samples, taken when a step may be a jump."""
+        return _noise_level(t, pos, 4) if pos is not None and vel is not None else 0.0
 
     # warps: from the speeds and the warp commands
     speed = _speeds(t, vel, pos)
@@ -435,7 +460,7 @@ def _events(
                 s_near = np.r_[speed[max(1, i - 4) : i], speed[i + 1 : hi]]
                 fastest = float(np.max(s_near)) if s_near.size else 0.0
             jump = float(np.linalg.norm(pos[i] - pos[i - 1]))
-            reach = 1.5 * fastest * gap + JUMP_SIGMA * math.sqrt(2.0) * noise
+            reach = 1.5 * fastest * gap + JUMP_SIGMA * math.sqrt(2.0) * noise()
         if gap > session_gap_s or (math.isfinite(jump) and jump > reach):
             moved = f", moved {jump:.4g} m" if math.isfinite(jump) else ""
             events.append(
@@ -547,13 +572,19 @@ def _kick_events(
 
 
 def _position_jumps(
-    t: NDArray, vel: NDArray, pos: NDArray, idx: NDArray, dt0: float, noise: float
+    t: NDArray,
+    vel: NDArray,
+    pos: NDArray,
+    idx: NDArray,
+    dt0: float,
+    noise: Callable[[], float],
 ) -> list[Event]:
     """Teleports: position steps the measured velocities cannot make (no gap between).
 
     Each step is compared with the trapezoid of the velocities at its ends; a step off
     by more than 1.5 times the distance the fastest speed around it covers (plus the
-    position noise) is a jump.
+    position noise, ``noise()``, >= 0 or NaN: taken only when a step is off by more
+    than that distance alone) is a jump.
     """
     ok = np.all(np.isfinite(vel), axis=1) & np.all(np.isfinite(pos), axis=1)
     if t.size < 2:
@@ -566,7 +597,11 @@ def _position_jumps(
     padded = np.r_[np.full(4, -np.inf), speed, -np.inf]
     fastest = sliding_window_view(padded, 6).max(axis=1)[1:]
     usable = ok[1:] & ok[:-1] & (steps <= GAP_FACTOR * dt0)
-    reach = 1.5 * fastest * steps + JUMP_SIGMA * math.sqrt(2.0) * noise
+    travel = 1.5 * fastest * steps
+    with np.errstate(invalid="ignore"):
+        if not (usable & (off > travel)).any():
+            return []  # the noise only raises the reach
+    reach = travel + JUMP_SIGMA * math.sqrt(2.0) * noise()
     with np.errstate(invalid="ignore"):
         jumps = np.flatnonzero(usable & (off > reach)) + 1
     out = []
