@@ -86,6 +86,15 @@ def _usable_steps(
     return ok, group
 
 
+def _runs_of(g: NDArray) -> tuple[NDArray, NDArray]:
+    """``np.unique(g, return_counts=True)``: one pass, no sort, where ``g`` is non-decreasing
+    (sorted times and command times)."""
+    if g.size == 0 or not bool(np.all(g[1:] >= g[:-1])):
+        return np.unique(g, return_counts=True)
+    first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    return g[first], np.diff(np.r_[first, g.size])
+
+
 def _fit(x: NDArray, y: NDArray, use: NDArray) -> tuple[float, NDArray]:
     """Common ``k`` (clipped to [0, 1]) and per-axis ``c`` of ``y = k x + c`` over ``use``."""
     xu, yu = x[use], y[use]
@@ -125,8 +134,11 @@ def _calm(x: NDArray, y: NDArray, usable: NDArray, group: NDArray, gs: NDArray) 
 
 def _calm_stretches(x: NDArray, y: NDArray, usable: NDArray, group: NDArray, gs: NDArray):
     """:func:`_calm` of at least one stretch (floating-point errors left to the caller)."""
-    idx = np.flatnonzero(usable & np.isin(group, gs))
-    seg = np.searchsorted(gs, group[idx])  # stretch of each step, 0 .. len(gs) - 1
+    at = np.searchsorted(gs, group)  # where each step's stretch is (or would be) in gs
+    listed = at < gs.size
+    listed[listed] = gs[at[listed]] == group[listed]
+    idx = np.flatnonzero(usable & listed)
+    seg = at[idx]  # stretch of each step, 0 .. len(gs) - 1
     starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
     m = np.diff(np.r_[starts, idx.size]).astype(float)
     X, Y = x[idx], y[idx]
@@ -206,7 +218,7 @@ def first_order_kicks(
     x, y = z[:-1], z[1:]
     # t and the command times are sorted, so the stretch of each step never decreases:
     # a stretch is one run of steps [lo, hi), and only its rows are looked at
-    gs, count = np.unique(group[usable], return_counts=True)
+    gs, count = _runs_of(group[usable])
     # a stretch of MIN_STEPS steps has none trimmed (the trim stops there): no claim
     gs = gs[count > MIN_STEPS]
     gs = gs[~_calm(x, y, usable, group, gs)]
