@@ -617,3 +617,42 @@ def test_shared_noise_estimates_return_what_the_estimate_gives():
     assert np.array_equal(again[0], alone[0]) and again[1] == alone[1]
     assert np.array_equal(again[2], alone[2]) and isinstance(again[1], float)
     assert np.allclose(other, 2.0 * alone[0], rtol=1e-12)
+
+
+def test_batched_command_change_screen_claims_only_command_changes(monkeypatch):
+    # smooth_glitches._command_changes decides most candidates at once: every one it
+    # claims is one _classify finds a command change, and smooth gives the same result
+    # bit for bit without it (glitches near the claimed ones included)
+    from ident import smooth_glitches as sg
+
+    real = sg._command_changes
+    claimed = []
+
+    def checked(data, cand, axes):
+        out = real(data, cand, axes)
+        for j in np.flatnonzero(out).tolist():
+            assert sg._classify(data, int(cand[j]), int(axes[j]), 7.0) is None
+        claimed.append(int(out.sum()))
+        return out
+
+    t = np.arange(0.0, 600.0, 1.0)
+    rng = np.random.default_rng(11)
+    kinds = set()
+    for seed in range(3):
+        v, x = manoeuvres(t, seed, period=7.0)
+        v, x = v + rng.standard_normal(v.shape), x + rng.standard_normal(x.shape)
+        v[200] += 300.0  # an outlier
+        v[401:] += 80.0 * np.exp(-(t[401:] - 400.5) / TAU)[:, None]  # a kick
+        x[300:] += 500.0  # a teleport
+        x[150] -= 300.0
+        for kw in ({"velocity": v}, {"position": x}):
+            monkeypatch.setattr(sg, "_command_changes", checked)
+            a = smooth(t, **kw)
+            monkeypatch.setattr(sg, "_command_changes", lambda d, c, ax: np.zeros(c.size, bool))
+            b = smooth(t, **kw)
+            assert repr(a.glitches) == repr(b.glitches)
+            for name in ("velocity", "velocity_std", "acceleration", "process_noise"):
+                assert getattr(a, name).tobytes() == getattr(b, name).tobytes()
+            kinds |= {g.kind for g in a.glitches}
+    assert {"outlier", "jump"} <= kinds
+    assert sum(claimed) > 20
