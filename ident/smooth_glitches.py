@@ -346,7 +346,13 @@ def _command_changes(data: _Data, cand: NDArray, axes: NDArray) -> NDArray:
     # the full windows' patterns at once, then those near the ends or a skipped sample
     tau_full = (t[win[full]] - t[cand[full], None]) / dt0  # as _classify computes them
     groups: dict[bytes, tuple[list[int], list[NDArray]]] = {}
-    for j, w, tau in zip(np.flatnonzero(full).tolist(), win[full], tau_full, strict=True):
+    at_full, win_full = np.flatnonzero(full), win[full]
+    if at_full.size:  # a regular trace: (nearly) all of them share the first's pattern
+        bits = tau_full.view(np.uint64)
+        first = np.all(bits == bits[0], axis=1)
+        groups[tau_full[0].tobytes()] = (at_full[first].tolist(), list(win_full[first]))
+        at_full, win_full, tau_full = at_full[~first], win_full[~first], tau_full[~first]
+    for j, w, tau in zip(at_full.tolist(), win_full, tau_full, strict=True):
         rows, idxs = groups.setdefault(tau.tobytes(), ([], []))
         rows.append(j)
         idxs.append(w)
