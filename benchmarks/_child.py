@@ -6,7 +6,10 @@ reads the peak RSS of that process from the OS; the step prints its own timings
 
     read  ident|naive LOG        {"seconds": ...}
     fit   ident|naive LOG        {"read_s": ..., "fit_s": ..., "n_entities": ...}
-    smooth ident-auto|ident-steady_state|naive N   {"seconds": ..., "samples": N}
+    smooth ident-core|ident-auto|ident-steady_state|naive N   {"seconds": ..., "samples": N}
+
+A smoother step times one call on its trace after one untimed call on a shorter one
+(imports and first allocations paid on every side alike).
 
 ``fit ident`` is :func:`ident.identify` on the log minus :func:`ident.read.read_log`
 on it (the read, timed separately in the same process).
@@ -25,6 +28,37 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 #: the smoother's trace: 10 Hz positions, 3 m noise per axis, jerk PSD q (m^2/s^5)
 SMOOTH_DT_S, SMOOTH_NOISE_M, SMOOTH_Q = 0.1, 3.0, 400.0
+
+
+#: samples of the untimed call that precedes each timed smoother call (every side)
+WARM_SAMPLES = 2000
+
+
+def _smoother(side: str):
+    """The smoother of ``side`` as a function of ``(t, z)``, noise given.
+
+    ``ident-core`` is the filter and smoother as :func:`ident.smooth.smooth` runs them
+    (``bench_smooth.core``: the steady-state gains solved afresh in every call, as for
+    each entity of a fleet); ``ident-<method>`` the public ``smooth(method=...)``;
+    ``naive`` filterpy's ``batch_filter`` + ``rts_smoother``."""
+    if side == "ident-core":
+        import bench_smooth
+
+        return lambda t, z: bench_smooth.core(t, z, "steady_state")
+    if side.startswith("ident-"):
+        from ident.smooth import smooth
+
+        method = side.removeprefix("ident-")
+        return lambda t, z: smooth(
+            t,
+            position=z,
+            method=method,
+            position_noise_std=SMOOTH_NOISE_M,
+            process_noise=SMOOTH_Q,
+        )
+    import naive
+
+    return lambda t, z: naive.smooth(t, z, SMOOTH_NOISE_M**2, SMOOTH_Q)
 
 
 def smooth_trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -109,24 +143,11 @@ def main(argv: list[str]) -> int:
             out["read_s"], out["fit_s"] = t1 - t0, t2 - t1
     elif step == "smooth":
         n = int(arg)
+        run = _smoother(side)
+        run(*smooth_trace(min(WARM_SAMPLES, n), seed=1))  # first calls' imports and allocations
         t, z = smooth_trace(n)
-        if side.startswith("ident-"):
-            from ident.smooth import smooth
-
-            method = side.removeprefix("ident-")
-            t0 = time.perf_counter()
-            smooth(
-                t,
-                position=z,
-                method=method,
-                position_noise_std=SMOOTH_NOISE_M,
-                process_noise=SMOOTH_Q,
-            )
-        else:
-            import naive
-
-            t0 = time.perf_counter()
-            naive.smooth(t, z, SMOOTH_NOISE_M**2, SMOOTH_Q)
+        t0 = time.perf_counter()
+        run(t, z)
         out["seconds"], out["samples"] = time.perf_counter() - t0, n
     else:
         raise SystemExit(f"unknown step {step!r}")

@@ -50,6 +50,7 @@ import numpy as np  # noqa: E402
 
 from ident.model import piecewise_response  # noqa: E402
 from ident.smooth import _backward, _Data, _forward, smooth  # noqa: E402
+from ident.smooth_steady import _GAINS_CACHE  # noqa: E402
 
 #: Relative tolerance of the equal-output check (times each quantity's largest value).
 EQUAL_RTOL = 1e-6
@@ -73,6 +74,21 @@ def trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return t, x + NOISE_M * rng.standard_normal(x.shape)
 
 
+def cold(fn):
+    """``fn`` with the steady-state gains solved afresh in every call.
+
+    Repeated calls at the same noise levels reuse the gains (a cache in
+    :mod:`ident.smooth_steady`); a fleet's entities each have their own noise levels,
+    so every timed call here starts from an empty cache, as an entity does."""
+
+    def run(*args, **kwargs):
+        _GAINS_CACHE.clear()
+        return fn(*args, **kwargs)
+
+    return run
+
+
+@cold
 def core(t: np.ndarray, z: np.ndarray, method: str):
     """Trace preparation, filter and smoother, as :func:`smooth` runs them (noise given)."""
     zt = (z - z[0]).T[:, None, :].copy()  # (k, m, n), centred: the layout smooth() builds
@@ -181,8 +197,8 @@ def main() -> int:
 
     kw = {"position_noise_std": NOISE_M, "process_noise": Q, "detect_glitches": False}
     runs = interleaved(
-        lambda: smooth(t, position=z, method="filterpy", **kw),
-        lambda: smooth(t, position=z, method="steady_state", **kw),
+        lambda: cold(smooth)(t, position=z, method="filterpy", **kw),
+        lambda: cold(smooth)(t, position=z, method="steady_state", **kw),
         repeat,
     )
     report_pair(
@@ -200,7 +216,7 @@ def main() -> int:
         )
         print(f"  {size:>9,} samples                       {rate(size, cpu)} CPU")
 
-    cpu = statistics.median(timed(lambda: smooth(t, position=z))[0] for _ in range(repeat))
+    cpu = statistics.median(timed(lambda: cold(smooth)(t, position=z))[0] for _ in range(repeat))
     print("smooth() end to end (noise estimated, glitch search, method='auto'):")
     print(f"  {n:>9,} samples                       {rate(n, cpu)} CPU")
 
