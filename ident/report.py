@@ -31,8 +31,10 @@ entities' figures are drawn in chunks over the worker pool of :mod:`ident.parall
 from __future__ import annotations
 
 import base64
+import dataclasses
 import datetime as _dt
 import html
+import importlib
 import math
 import os
 import re
@@ -42,45 +44,46 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ident import model
 from ident.atomic import write_atomic
 from ident.errors import OutputError
-from ident.report_figures import (
-    ACF_LAGS,
-    DPI,
-    MAX_BOUNDARIES,
-    MAX_DRAW_POINTS,
-    PIXEL_RATIO,
-    _label,
-    acf_figure,
-    entity_figures,
-    figure_png,
-    fit_figure,
-)
-from ident.report_fleet import MAX_LABELS, fleet_figure, fleet_figures
-from ident.results import EntityResult, Identification
+from ident.report_render import DPI, PIXEL_RATIO, _label
+from ident.results import EntityResult, FileResult, Identification
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from ident.validate import EntityValidation, ValidationReport
 
-__all__ = [
-    "ACF_LAGS",
-    "DPI",
-    "MAX_BOUNDARIES",
-    "MAX_DRAW_POINTS",
-    "MAX_LABELS",
-    "PIXEL_RATIO",
-    "acf_figure",
-    "entity_figures",
-    "figure_png",
-    "fit_figure",
-    "fleet_figure",
-    "fleet_figures",
-    "render_report",
-    "write_report",
-]
+#: The figure names re-exported from the modules that draw them, imported (with
+#: matplotlib) on first use: a report whose figures are drawn in worker processes
+#: never imports matplotlib here.
+_DRAWING = {
+    **dict.fromkeys(
+        ("ACF_LAGS", "MAX_BOUNDARIES", "MAX_DRAW_POINTS", "acf_figure", "entity_figures",
+         "fit_figure"),
+        "ident.report_figures",
+    ),
+    "figure_png": "ident.report_render",
+    **dict.fromkeys(("MAX_LABELS", "fleet_figure", "fleet_figures"), "ident.report_fleet"),
+}  # fmt: skip
+
+__all__ = sorted(["DPI", "PIXEL_RATIO", "render_report", "write_report", *_DRAWING])
+
+
+def __getattr__(name: str):
+    module = _DRAWING.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_DRAWING})
+
 
 # --------------------------------------------------------------------------- HTML
 
@@ -382,6 +385,8 @@ class _Rendered:
 
 
 def _render_one(name: str, alt: str, fig: Figure, dpi: float) -> _Rendered:
+    from ident.report_render import figure_png
+
     w_in, h_in = fig.get_size_inches()
     png = figure_png(fig, dpi * PIXEL_RATIO)
     return _Rendered(name, alt, png, round(w_in * dpi), round(h_in * dpi))
@@ -403,6 +408,8 @@ def _render_chunk(entries: Sequence[tuple[int, str, EntityResult]], dpi: float, 
     every chunk a worker draws): the fast path of :func:`ident.report_figures.figure_png`.
     ``bar``: a tqdm bar advanced per entity.
     """
+    from ident.report_figures import entity_figures
+
     out = []
     for n, path, e in entries:
         figs = entity_figures(e, reuse=_REUSE)
@@ -422,6 +429,44 @@ def _render_chunk(entries: Sequence[tuple[int, str, EntityResult]], dpi: float, 
     return out
 
 
+def _render_fleet(identification: Identification, dpi: float) -> list[_Rendered]:
+    """The fleet figures (:func:`ident.report_fleet.fleet_figures`), drawn here."""
+    from ident.report_fleet import fleet_figures
+
+    return [
+        _render_one(f"{key}.png", key.replace("_", " "), fig, dpi)
+        for key, fig in fleet_figures(identification).items()
+    ]
+
+
+def _render_task(kind: str, payload, dpi: float) -> list:
+    """One task of the worker pool: ``"fleet"`` (an Identification) or ``"entities"``."""
+    if kind == "fleet":
+        return _render_fleet(payload, dpi)
+    return _render_chunk(payload, dpi)
+
+
+def _fleet_only(identification: Identification) -> Identification:
+    """What the fleet figures read of an identification: no samples, fits or segments.
+
+    Sent to a worker instead of the whole identification (a smaller pickle).
+    """
+    return Identification(
+        files=tuple(
+            FileResult(
+                f.path,
+                tuple(
+                    dataclasses.replace(
+                        e, fit=None, states=None, sample_segment=None, segments=(), events=()
+                    )
+                    for e in f.entities
+                ),
+            )
+            for f in identification.files
+        )
+    )
+
+
 class _ChunkProgress:
     """A tqdm bar over entities advanced by whole chunks (``update(1)`` per chunk)."""
 
@@ -437,36 +482,42 @@ class _ChunkProgress:
 def _render_all(
     identification: Identification, dpi: int, progress: bool = False, jobs: int | None = 1
 ) -> tuple[list[_Rendered], dict[int, list[_Rendered]]]:
+    """The fleet figures and each entity's, drawn here or over the worker pool.
+
+    With the pool, its first task is the fleet figures (the longest), then chunks
+    of entities (without their raw states, which no figure draws); this process
+    only waits (it imports no matplotlib). The PNGs are the same either way.
+    """
     from ident.parallel import resolve_jobs, run_each
 
     workers = resolve_jobs(jobs)
     entries = [(n, str(path), e) for n, (path, e) in enumerate(identification.entities())]
-    if workers > 1 and len(entries) >= POOL_MIN_ENTITIES * workers:
-        k = min(len(entries), workers * _CHUNKS_PER_WORKER)
-        chunks = [list(c) for c in np.array_split(np.arange(len(entries)), k)]
-        items = [([entries[i] for i in c], dpi) for c in chunks]
-    else:
-        workers, chunks, items = 1, [], []
-    fleet = [
-        _render_one(f"{key}.png", key.replace("_", " "), fig, dpi)
-        for key, fig in fleet_figures(identification).items()
-    ]
+    pooled = workers > 1 and len(entries) >= POOL_MIN_ENTITIES * workers
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(entries), desc="report figures", unit="entity", leave=False)
     try:
-        if workers == 1:
-            done = [_render_chunk(entries, dpi, bar)]
+        if not pooled:
+            fleet = _render_fleet(identification, dpi)
+            done = _render_chunk(entries, dpi, bar)
         else:
-            tick = _ChunkProgress(bar, [len(c) for c in chunks]) if bar is not None else None
-            done = run_each(_render_chunk, items, jobs=workers, progress=tick)
+            k = min(len(entries), workers * _CHUNKS_PER_WORKER)
+            chunks = [
+                [(n, path, dataclasses.replace(e, states=None)) for n, path, e in
+                 (entries[i] for i in c)]
+                for c in np.array_split(np.arange(len(entries)), k)
+            ]  # fmt: skip
+            items = [("fleet", _fleet_only(identification), dpi)]
+            items += [("entities", c, dpi) for c in chunks]
+            tick = _ChunkProgress(bar, [0, *map(len, chunks)]) if bar is not None else None
+            fleet, *parts = run_each(_render_task, items, jobs=workers, progress=tick)
+            done = [r for part in parts for r in part]
     finally:
         if bar is not None:
             bar.close()
-    per_entity = {n: rendered for chunk in done for n, rendered in chunk}
-    return fleet, per_entity
+    return fleet, dict(done)
 
 
 def render_report(

@@ -31,7 +31,7 @@ from matplotlib.lines import Line2D
 from numpy.typing import NDArray
 
 from ident import stats
-from ident.report_render import DPI, PIXEL_RATIO, _Layers, _new_figure, figure_png
+from ident.report_render import DPI, PIXEL_RATIO, _label, _Layers, _new_figure, figure_png
 from ident.results import EntityResult
 
 __all__ = [
@@ -109,11 +109,6 @@ def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
 
 
 # --------------------------------------------------------------------------- per entity
-
-
-def _label(entity: EntityResult) -> str:
-    name = entity.attributes.get("type_name") if entity.attributes else None
-    return f"{entity.entity} ({name})" if name and name != entity.entity else entity.entity
 
 
 def _table_roles(entity: EntityResult) -> tuple[str, str, float]:

@@ -1,29 +1,36 @@
 """Drawing and encoding the report's figures: fast for a figure redrawn per entity.
 
 - :func:`figure_png`: a figure as PNG bytes at ``DPI * PIXEL_RATIO``, drawn by
-  :func:`_render` and encoded by Pillow (matplotlib's PNG writer);
+  :func:`_render` and encoded by :func:`_encode_png` (imagecodecs' libpng where it is
+  installed, else Pillow);
 - :func:`_new_figure`: a figure on an Agg canvas with fixed margins at that dpi;
 - :class:`_Layers`: what a figure redrawn for every entity
   (:func:`ident.report_figures._reuse`) keeps between renders: its static
   background and its legends' pixels.
 
 Where the time of one ship's two figures goes (1440x800 and 1440x464 pixels): PNG
-encoding (Pillow's per-row filter choice, whatever the zlib level) and text (each
-glyph laid out and rendered by FreeType at every draw) are most of it; what a
-reused figure keeps saves the drawing of what does not change. matplotlib is
-imported in the report modules only, Pillow in this one only.
+encoding and text (each glyph laid out and rendered by FreeType at every draw) are
+most of it; what a reused figure keeps saves the drawing of what does not change.
+Pillow's PNG writer chooses a filter per row by trying four of them (about 20 ms
+of CPU per figure, whatever the zlib level); libpng with one filter (``up``) at
+zlib level 1 writes the same pixels in about 6 ms, a few per cent larger.
+matplotlib, Pillow and imagecodecs are imported on demand (this module's constants
+cost no import), in the report modules only; Pillow and imagecodecs in this one only.
 """
 
 from __future__ import annotations
 
 import io
+import zlib
 from collections import OrderedDict
+from typing import TYPE_CHECKING
 
-import matplotlib as mpl
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.transforms import Bbox
-from PIL import Image
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ident.results import EntityResult
 
 __all__ = ["DPI", "PIXEL_RATIO", "figure_png"]
 
@@ -33,6 +40,12 @@ DPI = 80
 #: Device pixels per CSS pixel of the PNGs: the image is drawn at ``DPI * PIXEL_RATIO``
 #: and shown at ``DPI``, so it stays sharp on high-DPI ("retina") screens.
 PIXEL_RATIO = 2
+
+
+def _label(entity: EntityResult) -> str:
+    """An entity's name as the figures and the report show it (with its type name)."""
+    name = entity.attributes.get("type_name") if entity.attributes else None
+    return f"{entity.entity} ({name})" if name and name != entity.entity else entity.entity
 
 
 def _new_figure(
@@ -49,6 +62,9 @@ def _new_figure(
 
     Its dpi is the one the report renders at, so saving it needs no second layout.
     """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width_in, height_in), dpi=DPI * PIXEL_RATIO)
     FigureCanvasAgg(fig)
     fig.subplots_adjust(
@@ -65,26 +81,73 @@ def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
     """The figure as PNG bytes, at ``dpi`` (default ``DPI * PIXEL_RATIO``).
 
     At the figure's own dpi (every figure of this module is made at the dpi the report
-    renders at) it is drawn by :func:`_render` and encoded by Pillow, matplotlib's PNG
-    writer: RGB when the figure is opaque (its alpha channel is all 255, a quarter of
-    the bytes to filter and compress), zlib level 1 (the PNG filter, not the level,
-    is most of the encoding time). At another dpi: ``savefig``. Text is drawn without
-    FreeType's hinting (:data:`_RC`).
+    renders at) it is drawn by :func:`_render` and encoded by :func:`_encode_png`:
+    RGB when the figure is opaque (its alpha channel is all 255, a quarter of the
+    bytes to filter and compress). At another dpi: ``savefig``. Text is drawn
+    without FreeType's hinting (:data:`_RC`).
     """
+    import matplotlib as mpl
+
     dpi = float(dpi or DPI * PIXEL_RATIO)
-    buf = io.BytesIO()
     with mpl.rc_context(_RC):
         if dpi != fig.dpi:
+            buf = io.BytesIO()
             fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})
             return buf.getvalue()
         _render(fig)
-    canvas = fig.canvas
-    w, h = canvas.get_width_height(physical=True)
-    image = Image.frombuffer("RGBA", (w, h), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
-    if fig.get_facecolor()[3] == 1.0:
-        image = image.convert("RGB")
-    image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
-    return buf.getvalue()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    return _encode_png(rgba, dpi, opaque=fig.get_facecolor()[3] == 1.0)
+
+
+def _png_writer():
+    """imagecodecs' ``png_encode`` (libpng) if installed with its PNG codec, else None."""
+    global _PNG_ENCODE
+    if _PNG_ENCODE is None:
+        try:
+            import imagecodecs
+        except ImportError:
+            _PNG_ENCODE = False
+        else:
+            _PNG_ENCODE = imagecodecs.png_encode if imagecodecs.PNG.available else False
+    return _PNG_ENCODE or None
+
+
+#: imagecodecs' PNG encoder once looked for (False: not installed).
+_PNG_ENCODE = None
+#: libpng's filter for every row: ``up`` (PNG filter type 2; PNG_FILTER_UP is its flag).
+_LIBPNG_FILTER_UP = 0x20
+
+
+def _encode_png(rgba: np.ndarray, dpi: float, *, opaque: bool, pillow: bool = False) -> bytes:
+    """PNG bytes of an ``(h, w, 4)`` uint8 image, RGB when ``opaque``, at zlib level 1.
+
+    With imagecodecs (and not ``pillow``): libpng, every row filtered ``up``, and a
+    ``pHYs`` chunk of ``dpi`` as Pillow writes one. Else Pillow (its filter chosen per
+    row). Both are lossless: the same pixels, as decoded.
+    """
+    encode = None if pillow else _png_writer()
+    if encode is None:
+        from PIL import Image
+
+        h, w = rgba.shape[:2]
+        image = Image.frombuffer("RGBA", (w, h), rgba, "raw", "RGBA", 0, 1)
+        if opaque:
+            image = image.convert("RGB")
+        buf = io.BytesIO()
+        image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
+        return buf.getvalue()
+    pixels = np.ascontiguousarray(rgba[..., :3] if opaque else rgba)
+    png = bytes(encode(pixels, level=1, filter=_LIBPNG_FILTER_UP))
+    return _with_phys(png, dpi)
+
+
+def _with_phys(png: bytes, dpi: float) -> bytes:
+    """``png`` with a ``pHYs`` chunk (pixels per metre of ``dpi``) after its IHDR."""
+    end = 8 + 8 + int.from_bytes(png[8:12], "big") + 4  # signature, IHDR chunk
+    ppm = int(dpi / 0.0254 + 0.5).to_bytes(4, "big")
+    body = b"pHYs" + ppm + ppm + b"\x01"  # unit: metre
+    chunk = (9).to_bytes(4, "big") + body + zlib.crc32(body).to_bytes(4, "big")
+    return png[:end] + chunk + png[end:]
 
 
 #: rcParams the figures are drawn with: no FreeType hinting (the glyphs' outlines as
@@ -124,6 +187,8 @@ def _render(fig: Figure) -> None:
     pixels are those of a full draw, bar the order of the overlaps of the axis labels
     with the backgrounds (the same either way). A figure without layers: a full draw.
     """
+    from matplotlib.transforms import Bbox
+
     layers: _Layers | None = getattr(fig, "_ident_layers", None)
     canvas = fig.canvas
     if layers is None:
