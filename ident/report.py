@@ -22,10 +22,11 @@ figure as a PNG file too (:func:`ident.atomic.write_atomic`).
 The stage is four modules: :mod:`ident.report_figures` (the figures of one entity),
 :mod:`ident.report_fleet` (the fleet figure), :mod:`ident.report_render` (drawing and
 PNG encoding, fast for a figure redrawn per entity) and this one (the HTML assembly
-and writing), which re-exports every public name of the others. matplotlib is
-imported in these four modules and nowhere else in the package. With ``jobs``, the
-entities' figures are drawn in chunks over the worker pool of :mod:`ident.parallel`
-(the same PNGs as in one process).
+and writing), which re-exports every public name of the others (imported, with
+matplotlib, on first use). matplotlib is imported in these four modules and nowhere
+else in the package. With ``jobs``, the fleet figures and the entities' figures (in
+chunks) are drawn over the worker pool of :mod:`ident.parallel` and this process
+never imports matplotlib (the same PNGs as in one process).
 """
 
 from __future__ import annotations
@@ -685,7 +686,7 @@ def write_report(
     file_errors : sequence of (path, message)
         Files given but not processed (bad input), listed with the files.
     jobs : int or None
-        Worker processes drawing the entities' figures (:func:`ident.parallel.run_each`;
+        Worker processes drawing the figures (:func:`ident.parallel.run_each`;
         ``None``: the machine's cores); at least :data:`POOL_MIN_ENTITIES` entities per
         worker, else this process draws them. The figures are the same either way.
 
