@@ -32,15 +32,12 @@ never imports matplotlib (the same PNGs as in one process).
 from __future__ import annotations
 
 import base64
-import dataclasses
 import datetime as _dt
 import html
 import importlib
 import math
 import os
-import re
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -49,12 +46,13 @@ import numpy as np
 from ident import model
 from ident.atomic import write_atomic
 from ident.errors import OutputError
-from ident.report_render import DPI, PIXEL_RATIO, _label
-from ident.results import EntityResult, FileResult, Identification
+from ident.report_render import DPI, _label, _render_all
+from ident.report_render import PIXEL_RATIO as PIXEL_RATIO
+from ident.report_render import POOL_MIN_ENTITIES as POOL_MIN_ENTITIES
+from ident.results import EntityResult, Identification
 
 if TYPE_CHECKING:
-    from matplotlib.figure import Figure
-
+    from ident.report_render import _Rendered
     from ident.validate import EntityValidation, ValidationReport
 
 #: The figure names re-exported from the modules that draw them, imported (with
@@ -370,155 +368,6 @@ def _segments_table(e: EntityResult) -> str:
         )
     out.append("</table></details>")
     return "\n".join(out)
-
-
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "x"
-
-
-@dataclass(frozen=True, slots=True)
-class _Rendered:
-    name: str  # PNG file name
-    alt: str
-    png: bytes
-    width: int  # shown size, CSS pixels (the PNG has PIXEL_RATIO times as many)
-    height: int
-
-
-def _render_one(name: str, alt: str, fig: Figure, dpi: float) -> _Rendered:
-    from ident.report_render import figure_png
-
-    w_in, h_in = fig.get_size_inches()
-    png = figure_png(fig, dpi * PIXEL_RATIO)
-    return _Rendered(name, alt, png, round(w_in * dpi), round(h_in * dpi))
-
-
-#: Fewest entities per worker for the figures to be drawn in worker processes (each
-#: worker imports matplotlib once, about half a second).
-POOL_MIN_ENTITIES = 8
-#: Chunks of entities per worker (a chunk is drawn into one figure per kind).
-_CHUNKS_PER_WORKER = 4
-#: This process's figures, one per kind, redrawn for every entity (see _render_chunk).
-_REUSE: dict[str, Figure] = {}
-
-
-def _render_chunk(entries: Sequence[tuple[int, str, EntityResult]], dpi: float, bar=None) -> list:
-    """``[(n, [_Rendered, ...]), ...]``: the figures of each entity, drawn here.
-
-    One figure per kind is kept in this process and redrawn for every entity (and
-    every chunk a worker draws): the fast path of :func:`ident.report_figures.figure_png`.
-    ``bar``: a tqdm bar advanced per entity.
-    """
-    from ident.report_figures import entity_figures
-
-    out = []
-    for n, path, e in entries:
-        figs = entity_figures(e, reuse=_REUSE)
-        prefix = f"{n:03d}_{_slug(Path(path).stem)}_{_slug(e.entity)}"
-        out.append(
-            (
-                n,
-                [
-                    _render_one(f"{prefix}_{key}.png", f"{e.entity} {key}", fig, dpi)
-                    for key, fig in figs.items()
-                ],
-            )
-        )
-        _REUSE.update(figs)
-        if bar is not None:
-            bar.update(1)
-    return out
-
-
-def _render_fleet(identification: Identification, dpi: float) -> list[_Rendered]:
-    """The fleet figures (:func:`ident.report_fleet.fleet_figures`), drawn here."""
-    from ident.report_fleet import fleet_figures
-
-    return [
-        _render_one(f"{key}.png", key.replace("_", " "), fig, dpi)
-        for key, fig in fleet_figures(identification).items()
-    ]
-
-
-def _render_task(kind: str, payload, dpi: float) -> list:
-    """One task of the worker pool: ``"fleet"`` (an Identification) or ``"entities"``."""
-    if kind == "fleet":
-        return _render_fleet(payload, dpi)
-    return _render_chunk(payload, dpi)
-
-
-def _fleet_only(identification: Identification) -> Identification:
-    """What the fleet figures read of an identification: no samples, fits or segments.
-
-    Sent to a worker instead of the whole identification (a smaller pickle).
-    """
-    return Identification(
-        files=tuple(
-            FileResult(
-                f.path,
-                tuple(
-                    dataclasses.replace(
-                        e, fit=None, states=None, sample_segment=None, segments=(), events=()
-                    )
-                    for e in f.entities
-                ),
-            )
-            for f in identification.files
-        )
-    )
-
-
-class _ChunkProgress:
-    """A tqdm bar over entities advanced by whole chunks (``update(1)`` per chunk)."""
-
-    def __init__(self, bar, sizes: Sequence[int]) -> None:
-        self.bar, self.sizes, self.done = bar, list(sizes), 0
-
-    def update(self, _n: int = 1) -> None:
-        if self.done < len(self.sizes):
-            self.bar.update(self.sizes[self.done])
-            self.done += 1
-
-
-def _render_all(
-    identification: Identification, dpi: int, progress: bool = False, jobs: int | None = 1
-) -> tuple[list[_Rendered], dict[int, list[_Rendered]]]:
-    """The fleet figures and each entity's, drawn here or over the worker pool.
-
-    With the pool, its first task is the fleet figures (the longest), then chunks
-    of entities (without their raw states, which no figure draws); this process
-    only waits (it imports no matplotlib). The PNGs are the same either way.
-    """
-    from ident.parallel import resolve_jobs, run_each
-
-    workers = resolve_jobs(jobs)
-    entries = [(n, str(path), e) for n, (path, e) in enumerate(identification.entities())]
-    pooled = workers > 1 and len(entries) >= POOL_MIN_ENTITIES * workers
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(entries), desc="report figures", unit="entity", leave=False)
-    try:
-        if not pooled:
-            fleet = _render_fleet(identification, dpi)
-            done = _render_chunk(entries, dpi, bar)
-        else:
-            k = min(len(entries), workers * _CHUNKS_PER_WORKER)
-            chunks = [
-                [(n, path, dataclasses.replace(e, states=None)) for n, path, e in
-                 (entries[i] for i in c)]
-                for c in np.array_split(np.arange(len(entries)), k)
-            ]  # fmt: skip
-            items = [("fleet", _fleet_only(identification), dpi)]
-            items += [("entities", c, dpi) for c in chunks]
-            tick = _ChunkProgress(bar, [0, *map(len, chunks)]) if bar is not None else None
-            fleet, *parts = run_each(_render_task, items, jobs=workers, progress=tick)
-            done = [r for part in parts for r in part]
-    finally:
-        if bar is not None:
-            bar.close()
-    return fleet, dict(done)
 
 
 def render_report(
