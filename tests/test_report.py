@@ -416,3 +416,36 @@ def test_figures_drawn_in_workers_are_the_same(fleet, tmp_path):
     html = [re.sub(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", "", (tmp_path / f"{j}.html").read_text())
             for j in (1, 2)]  # fmt: skip
     assert html[0] == html[1]
+
+
+@pytest.mark.parametrize("pillow", [False, True], ids=["libpng", "pillow"])
+def test_pngs_hold_the_drawn_pixels_and_the_dpi(noisy, pillow):
+    """Either PNG writer is lossless and says the figure's dpi (a pHYs chunk)."""
+    import io
+
+    from conftest import require
+    from PIL import Image
+
+    from ident import report_render
+
+    if not pillow:
+        require(report_render._png_writer() is not None, "imagecodecs (libpng) is not installed")
+    fig = report.fit_figure(noisy.files[0].entities[0])
+    report.figure_png(fig)
+    drawn = np.asarray(fig.canvas.buffer_rgba()).copy()
+    dpi = report.DPI * report.PIXEL_RATIO
+    png = report_render._encode_png(drawn, dpi, opaque=True, pillow=pillow)
+    image = Image.open(io.BytesIO(png))
+    assert np.array_equal(np.asarray(image.convert("RGBA")), drawn)
+    assert image.info["dpi"] == pytest.approx((dpi, dpi), abs=0.01)
+
+
+def test_the_report_module_imports_no_matplotlib():
+    """With --jobs the figures are drawn in workers: the parent never imports matplotlib."""
+    import subprocess
+    import sys
+
+    code = "import sys, ident.report; print('matplotlib' in sys.modules, 'PIL' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+    assert report.fit_figure is report_figures.fit_figure  # re-exported on first use
