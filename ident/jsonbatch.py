@@ -36,6 +36,7 @@ _NAN3 = (float("nan"),) * 3
 _ENTITY = operator.attrgetter("entity")
 _VELOCITY = operator.attrgetter("velocity")
 _POSITION = operator.attrgetter("position")
+_VELOCITY_POSITION = operator.attrgetter("velocity", "position")
 _TICK = operator.attrgetter("tick")
 
 
@@ -140,9 +141,8 @@ def decode_batch(topic: str, text, n: int) -> Batch:
         # one row per state as its table holds it: column 0 for the time, then
         # vx vy vz, x y z
         rows = np.empty((n, 7))
-        try:  # every state with both vectors: straight into the rows
-            rows[:, 1:4] = _vectors(map(_VELOCITY, objs), n)
-            rows[:, 4:7] = _vectors(map(_POSITION, objs), n)
+        try:  # every state with both vectors: straight into the rows, in one pass
+            rows[:, 1:] = _vectors(map(_VELOCITY_POSITION, objs), n, 6)
         except TypeError:  # a None among them
             velocity = list(map(_VELOCITY, objs))
             position = list(map(_POSITION, objs))
@@ -151,12 +151,10 @@ def decode_batch(topic: str, text, n: int) -> Batch:
             rows[:, 1:4] = _vectors([_NAN3 if v is None else v for v in velocity], n)
             rows[:, 4:7] = _vectors([_NAN3 if p is None else p for p in position], n)
         fields["rows"] = rows
-        # the optional tick: where the batch's text never names it (nor escapes a
-        # character, as in "ti\\u0063k"), no message has it
-        if _may_name(text, b'"tick"'):
-            ticks = list(map(_TICK, objs))
-            if ticks.count(None) != n:
-                fields["tick"] = np.array([np.nan if k is None else k for k in ticks], float)
+        # the optional tick (format 1.1), kept only where some message has one
+        ticks = list(map(_TICK, objs))
+        if ticks.count(None) != n:
+            fields["tick"] = np.array([np.nan if k is None else k for k in ticks], float)
     elif topic == COMMAND_TOPIC:
         direction = [o.direction for o in objs]
         fraction = [o.speed_fraction for o in objs]
@@ -188,7 +186,8 @@ _SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"
 #: between the payloads of adjacent message records: the record header (opcode and
 #: length, 9 bytes) and the message's fixed fields (22 bytes)
 _HEADER = 9 + 22
-_HEADER_RAMP = np.arange(_HEADER)
+#: what such a gap becomes: spaces, and the comma before the next payload
+_HEADER_GAP = np.frombuffer(b" " * (_HEADER - 1) + b",", np.uint8)
 
 
 def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
@@ -203,19 +202,23 @@ def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarr
     out[1:] = raw[lo + 1 : hi]
     gap_starts = ends[:-1] - lo
     gap_lengths = starts[1:] - ends[:-1]
-    if len(gap_lengths):
-        # mostly the header of the next message record: one (n, 31) index
-        header = gap_lengths == _HEADER
+    if not len(gap_lengths):
+        return
+    # mostly the header of the next message record: each such gap is a row of a
+    # (len - 30, 31) view of ``out`` (overlapping rows, one per byte), written whole
+    header = gap_lengths == _HEADER
+    if header.any():
+        rows = np.lib.stride_tricks.as_strided(out, (len(out) - _HEADER + 1, _HEADER), (1, 1))
         if header.all():
-            out[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
-        else:
-            out[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
-            gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
-            # every byte of the other gaps: each gap's start repeated, plus a ramp
-            total = int(gap_lengths.sum())
-            first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
-            out[first + np.arange(total)] = _SPACE
-        out[starts[1:] - 1 - lo] = _COMMA
+            rows[gap_starts] = _HEADER_GAP
+            return
+        rows[gap_starts[header]] = _HEADER_GAP
+    gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
+    # every byte of the other gaps: each gap's start repeated, plus a ramp
+    total = int(gap_lengths.sum())
+    first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
+    out[first + np.arange(total)] = _SPACE
+    out[gap_starts + gap_lengths - 1] = _COMMA
 
 
 def build_text(pieces: list[tuple], out: np.ndarray) -> None:
@@ -265,7 +268,7 @@ def decode_pieces(
     counts = np.bincount(batch.codes, minlength=len(batch.keys))
     ends = np.cumsum(counts)
     starts = ends - counts
-    rows, position = rows[order], position[order]
+    rows, position = rows.take(order, axis=0), position[order]
     times = rows.view(np.uint64)[:, 0]
     earliest = np.minimum.reduceat(times, starts)
     at = np.flatnonzero(times == np.repeat(earliest, counts))
@@ -281,17 +284,10 @@ def decode_pieces(
     return batch
 
 
-def _may_name(text, key: bytes) -> bool:
-    """Whether the JSON ``text`` (bytes, or a view of a bytearray from its start) may
-    hold the object key ``key`` (quoted): it contains it, or an escape (which could
-    spell it)."""
-    buf = text.obj if isinstance(text, memoryview) else text
-    size = len(text)
-    return buf.find(key, 0, size) >= 0 or buf.find(b"\\", 0, size) >= 0
-
-
-def _vectors(rows, n: int) -> np.ndarray:
-    """n 3-tuples of floats (an iterable) as an (n, 3) float array (TypeError for a
-    None among them)."""
-    flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
-    return flat.reshape(n, 3)
+def _vectors(rows, n: int, width: int = 3) -> np.ndarray:
+    """n rows of ``width`` floats (an iterable of tuples, or of pairs of 3-tuples for
+    width 6) as an (n, width) float array (TypeError for a None among them)."""
+    flat = itertools.chain.from_iterable(rows)
+    if width == 6:  # (velocity, position) pairs
+        flat = itertools.chain.from_iterable(flat)
+    return np.fromiter(flat, dtype=float, count=width * n).reshape(n, width)

@@ -117,7 +117,7 @@ class StateRows:
         present = np.flatnonzero(counts)
         ends = np.cumsum(counts[present])
         starts = ends - counts[present]
-        rows = rows[order]
+        rows = rows.take(order, axis=0)  # 2-3x faster than rows[order] for (n, 7)
         position = position[order]
         if tick is not None:
             tick = tick[order]
@@ -147,7 +147,7 @@ class StateRows:
             order = None
             if len(rows) > 1 and bool((times[1:] < times[:-1]).any()):
                 order = np.argsort(times, kind="stable")
-                rows = rows[order]
+                rows = rows.take(order, axis=0)
                 times = rows.view(np.uint64)[:, 0]
             rows[:, 0] = (times - t0).astype(np.float64) / 1e9
             frame = pd.DataFrame(rows, columns=_COLUMNS, copy=False)
