@@ -267,7 +267,9 @@ class _Sink:
             self.scratch = bytearray(max(size, 2 * len(self.scratch)))
         text = memoryview(self.scratch)[:size]
         build_text(pending.pieces, np.frombuffer(text, np.uint8))
-        batch = decode_batch(topic, text, pending.n)
+        # the states are decoded straight into the rows of their group
+        rows = self.states.reserve(pending.n) if topic == STATE_TOPIC else None
+        batch = decode_batch(topic, text, pending.n, rows)
         self.absorb(topic, batch, log_time, position)
 
     # -- decoding

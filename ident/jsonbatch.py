@@ -95,7 +95,7 @@ class Batch:
     declared: list[dict] = field(default_factory=list)
 
 
-def decode_batch(topic: str, text, n: int) -> Batch:
+def decode_batch(topic: str, text, n: int, rows: np.ndarray | None = None) -> Batch:
     """Decode ``text``, a JSON array of ``n`` payloads of ``topic``.
 
     Parameters
@@ -106,6 +106,9 @@ def decode_batch(topic: str, text, n: int) -> Batch:
         The payloads as one JSON array.
     n : int
         How many payloads it holds.
+    rows : ndarray, optional
+        ``/ship/state`` only: the (n, 7) float64 array to write the rows into
+        (:meth:`ident.staterows.StateRows.reserve`); a new one by default.
 
     Returns
     -------
@@ -129,18 +132,14 @@ def decode_batch(topic: str, text, n: int) -> Batch:
         raise Fallback(f"{topic}: {exc}") from None
     if len(objs) != n:
         raise Fallback(f"{topic}: payloads do not decode one object each")
-    keys = list(map(_ENTITY, objs))
-    local: dict = {}
-    for key in dict.fromkeys(keys):
-        local[key] = len(local)
-    codes = np.fromiter(map(local.__getitem__, keys), np.int32, count=n)
-    del keys
+    codes, keys = _entity_codes(objs, n)
     fields: dict[str, np.ndarray] = {}
     declared: list[dict] = []
     if topic == STATE_TOPIC:
         # one row per state as its table holds it: column 0 for the time, then
         # vx vy vz, x y z
-        rows = np.empty((n, 7))
+        if rows is None:
+            rows = np.empty((n, 7))
         try:  # every state with both vectors: straight into the rows, in one pass
             rows[:, 1:] = _vectors(map(_VELOCITY_POSITION, objs), n, 6)
         except TypeError:  # a None among them
@@ -179,7 +178,23 @@ def decode_batch(topic: str, text, n: int) -> Batch:
             declared.append(
                 {k: getattr(o, k) for k in _ATTRIBUTE_FIELDS if getattr(o, k) is not None}
             )
-    return Batch(list(local), codes, fields, declared)
+    return Batch(keys, codes, fields, declared)
+
+
+def _entity_codes(objs: list, n: int) -> tuple[np.ndarray, list]:
+    """Each message's entity as a code (int32) into the distinct ``entity`` values in
+    order of first appearance, and those values. One dict lookup per message: each
+    value is first mapped to the index of the first message with it (``setdefault``
+    with a counter), and those indices (ascending) are then renumbered 0, 1, ..."""
+    first_of: dict = {}
+    first = np.fromiter(
+        map(first_of.setdefault, map(_ENTITY, objs), itertools.count()), np.int64, count=n
+    )
+    renumber = np.zeros(n, np.int32)
+    renumber[np.fromiter(first_of.values(), np.int64, count=len(first_of))] = np.arange(
+        len(first_of), dtype=np.int32
+    )
+    return renumber[first], list(first_of)
 
 
 _SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"

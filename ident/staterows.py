@@ -38,17 +38,33 @@ class StateRows:
         #: per entity code: log time and file position of its first state
         self.first_time = np.full(0, _NO_TIME, np.uint64)
         self.first_position = np.full(0, _NO_POSITION, np.int64)
-        self.pending: list[tuple] = []  # (rows, codes, positions, ticks or None)
-        self.n_pending = 0
+        #: the queued rows, written in place (:meth:`reserve`): one group's worth,
+        #: reused from group to group (fresh memory for each would cost page faults)
+        self.buffer: np.ndarray | None = None
+        self.n_pending = 0  # rows of the buffer in use
+        self.pending: list[tuple] = []  # (codes, positions, ticks or None) per batch
+
+    def reserve(self, n: int) -> np.ndarray:
+        """Where the next batch's ``n`` rows are to be written (then :meth:`add`)."""
+        if self.buffer is None or self.n_pending + n > len(self.buffer):
+            self.group()
+            if self.buffer is None or n > len(self.buffer):
+                self.buffer = np.empty((max(n, GROUP), 7))
+        return self.buffer[self.n_pending : self.n_pending + n]
 
     def add(
         self, rows: np.ndarray, codes: np.ndarray, position: np.ndarray, tick: np.ndarray | None
     ) -> None:
         """Queue a decoded batch: ``rows`` (n, 7) float64 with the log time's bits in
-        column 0, the entity ``codes``, the messages' file ``position`` and the
+        column 0 (the array :meth:`reserve` gave, filled; anything else is copied
+        there), the entity ``codes``, the messages' file ``position`` and the
         ``tick`` column (None where no message of the batch has one)."""
-        self.pending.append((rows, codes, position, tick))
-        self.n_pending += len(rows)
+        n = len(rows)
+        at = self.reserve(n)
+        if not (at.base is rows.base is self.buffer and at.ctypes.data == rows.ctypes.data):
+            at[...] = rows
+        self.pending.append((codes, position, tick))
+        self.n_pending += n
         if tick is not None:
             self.ticked = True
         if self.n_pending >= GROUP:
@@ -95,16 +111,16 @@ class StateRows:
         """Sort the queued rows out to their entities."""
         if not self.pending:
             return
-        pending, self.pending, self.n_pending = self.pending, [], 0
+        pending, self.pending = self.pending, []
+        rows, self.n_pending = self.buffer[: self.n_pending], 0
         if len(pending) == 1:
-            rows, codes, position, tick = pending[0]
+            codes, position, tick = pending[0]
         else:
-            rows = np.concatenate([p[0] for p in pending])
-            codes = np.concatenate([p[1] for p in pending])
-            position = np.concatenate([p[2] for p in pending])
-            if any(p[3] is not None for p in pending):
+            codes = np.concatenate([p[0] for p in pending])
+            position = np.concatenate([p[1] for p in pending])
+            if any(p[2] is not None for p in pending):
                 tick = np.concatenate(
-                    [np.full(len(p[0]), np.nan) if p[3] is None else p[3] for p in pending]
+                    [np.full(len(p[0]), np.nan) if p[2] is None else p[2] for p in pending]
                 )
             else:
                 tick = None
@@ -117,25 +133,24 @@ class StateRows:
         present = np.flatnonzero(counts)
         ends = np.cumsum(counts[present])
         starts = ends - counts[present]
-        rows = rows.take(order, axis=0)  # 2-3x faster than rows[order] for (n, 7)
-        position = position[order]
-        if tick is not None:
-            tick = tick[order]
         # each entity's first state here: its earliest time, the first row with it
-        times = rows.view(np.uint64)[:, 0]
+        times = rows.view(np.uint64)[:, 0].take(order)
         earliest = np.minimum.reduceat(times, starts)
         at = np.flatnonzero(times == np.repeat(earliest, counts[present]))
         at = at[np.searchsorted(at, starts)]
-        self._firsts(present, earliest, position[at])
+        self._firsts(present, earliest, position.take(order[at]))
+        # each entity's rows gathered straight into a block of its own (the group
+        # goes when this ends); take is 2-3x faster than fancy indexing for (n, 7)
         for code, a, b in zip(present.tolist(), starts.tolist(), ends.tolist(), strict=True):
-            block = rows[a:b].copy()  # its own memory: the group goes when this ends
-            self.blocks.setdefault(code, []).append(block)
-            self.ticks.setdefault(code, []).append(None if tick is None else tick[a:b].copy())
+            rows_of = order[a:b]
+            self.blocks.setdefault(code, []).append(rows.take(rows_of, axis=0))
+            self.ticks.setdefault(code, []).append(None if tick is None else tick.take(rows_of))
 
     def tables(self, t0_ns: int) -> dict[int, pd.DataFrame]:
         """Each entity's state table (uses the rows up: each entity's blocks go as its
         table is made), times in float s from ``t0_ns``."""
         self.group()
+        self.buffer = None
         t0 = np.uint64(t0_ns)
         out = {}
         for code in sorted(self.blocks):
