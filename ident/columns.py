@@ -281,13 +281,13 @@ class _Sink:
     def absorb(self, topic: str, batch: Batch, log_time: np.ndarray, position) -> None:
         """Store a decoded batch: entity codes made global, states to their entities."""
         known = self.keys
-        lut = np.empty(len(batch.keys), np.int64)
-        for i, key in enumerate(batch.keys):
-            code = known.get(key)
-            if code is None:
-                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
-                code = known[key] = self.codes.setdefault(name, len(self.codes))
-            lut[i] = code
+        found = list(map(known.get, batch.keys))
+        if None in found:  # entities not seen before
+            for i, key in enumerate(batch.keys):
+                if found[i] is None:
+                    name = key if type(key) is str else str(key)  # 7 and "7" are one entity
+                    found[i] = known[key] = self.codes.setdefault(name, len(self.codes))
+        lut = np.array(found, np.int64)
         if topic == STATE_TOPIC and "ends" in batch.fields:  # sorted by the worker
             self.states.add_grouped(lut, batch.fields)
             return

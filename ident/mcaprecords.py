@@ -379,7 +379,7 @@ def _walk_chunk_indexed(
         return _full_walk(data, schemas, channels)
     starts = starts.astype(np.int64)
     raw = np.frombuffer(data, np.uint8)
-    lengths = raw[starts[:, None] + np.arange(1, 9)].view("<u8").ravel()
+    lengths = _at(raw, starts + 1, 8).view("<u8").ravel()
     if (raw[starts] != _MESSAGE).any() or (lengths < _MESSAGE_HEAD_SIZE).any():
         return _full_walk(data, schemas, channels)
     if (lengths > np.uint64(n)).any():
@@ -545,20 +545,25 @@ def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:
     return out
 
 
-_TIME_RAMP = np.arange(6, 14)  # log_time: bytes 6..13 of a message body
+#: channel_id, sequence, log_time: the first 14 bytes of a message body
+_CHANNEL_TIME = np.dtype([("channel_id", "<u2"), ("sequence", "<u4"), ("log_time", "<u8")])
+
+
+def _at(raw: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
+    """The ``width`` bytes at each offset of ``raw`` (uint8), as an (n, width) array:
+    rows of a sliding-window view, one index per offset (not one per byte)."""
+    if len(raw) < width:
+        return np.empty((0, width), np.uint8)
+    return np.lib.stride_tricks.sliding_window_view(raw, width)[offsets]
 
 
 def _channels_and_times(buffer: bytes, bodies: list[int] | np.ndarray) -> tuple:
     """(channel_id uint16, log_time uint64) at each body offset: :func:`_heads` for
-    the two fields a reader of the ident topics needs (10 of the 22 bytes)."""
-    raw = np.frombuffer(buffer, np.uint8)
+    the two fields a reader of the ident topics needs."""
     at = np.asarray(bodies, np.int64)
-    cid = raw[at[:, None] + _CID_RAMP].view("<u2").ravel()
-    log_time = raw[at[:, None] + _TIME_RAMP].view("<u8").ravel()
-    return cid, log_time
-
-
-_CID_RAMP = np.arange(2)
+    head = _at(np.frombuffer(buffer, np.uint8), at, _CHANNEL_TIME.itemsize)
+    head = head.view(_CHANNEL_TIME).ravel()
+    return head["channel_id"], head["log_time"]
 
 
 def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> bytes:
