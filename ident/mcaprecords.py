@@ -379,7 +379,7 @@ def _walk_chunk_indexed(
         return _full_walk(data, schemas, channels)
     starts = starts.astype(np.int64)
     raw = np.frombuffer(data, np.uint8)
-    lengths = _at(raw, starts + 1, 8).view("<u8").ravel()
+    lengths = _unaligned(data, "<u8", 1)[starts]
     if (raw[starts] != _MESSAGE).any() or (lengths < _MESSAGE_HEAD_SIZE).any():
         return _full_walk(data, schemas, channels)
     if (lengths > np.uint64(n)).any():
@@ -545,25 +545,22 @@ def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:
     return out
 
 
-#: channel_id, sequence, log_time: the first 14 bytes of a message body
-_CHANNEL_TIME = np.dtype([("channel_id", "<u2"), ("sequence", "<u4"), ("log_time", "<u8")])
-
-
-def _at(raw: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
-    """The ``width`` bytes at each offset of ``raw`` (uint8), as an (n, width) array:
-    rows of a sliding-window view, one index per offset (not one per byte)."""
-    if len(raw) < width:
-        return np.empty((0, width), np.uint8)
-    return np.lib.stride_tricks.sliding_window_view(raw, width)[offsets]
+def _unaligned(buffer, dtype: str, offset: int = 0) -> np.ndarray:
+    """A view of ``buffer`` whose element i is the ``dtype`` value (little-endian
+    integer) at byte ``offset + i``: gathering it at a list of offsets reads each value
+    in one piece (not one index per byte)."""
+    size = np.dtype(dtype).itemsize
+    n = max(len(buffer) - offset - size + 1, 0)
+    if not n:
+        return np.empty(0, dtype)
+    return np.ndarray((n,), dtype, buffer=buffer, offset=offset, strides=(1,))
 
 
 def _channels_and_times(buffer: bytes, bodies: list[int] | np.ndarray) -> tuple:
     """(channel_id uint16, log_time uint64) at each body offset: :func:`_heads` for
-    the two fields a reader of the ident topics needs."""
+    the two fields a reader of the ident topics needs (bytes 0-1 and 6-13)."""
     at = np.asarray(bodies, np.int64)
-    head = _at(np.frombuffer(buffer, np.uint8), at, _CHANNEL_TIME.itemsize)
-    head = head.view(_CHANNEL_TIME).ravel()
-    return head["channel_id"], head["log_time"]
+    return _unaligned(buffer, "<u2")[at], _unaligned(buffer, "<u8", 6)[at]
 
 
 def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> bytes:
