@@ -3,8 +3,8 @@
 The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
 decompressed, checked and walked (the file itself is memory-mapped, never read whole;
-the next chunk is decompressed and CRC'd in a background thread meanwhile, which
-zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
+the next few chunks are decompressed and CRC'd in a background thread meanwhile,
+:mod:`ident.prefetch`, which zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
 the whole chunk at once (numpy), the payloads of each ident topic are gathered in
 batches of :data:`BATCH` messages (across chunks), their JSON text built without a
 Python step per message (:func:`ident.jsonbatch.build_text`: each chunk's stretch of
@@ -64,11 +64,11 @@ from ident.mcapfile import _load, _Walker
 from ident.mcaprecords import (
     MAGIC,
     ChannelInfo,
-    _Ahead,
     _channels_and_times,
     _Part,
     topic_infos_of,
 )
+from ident.prefetch import _Ahead
 from ident.staterows import StateRows
 
 __all__ = [

@@ -74,8 +74,6 @@ from ident.mcaprecords import (
     MAGIC,
     ChannelInfo,
     Messages,
-    _after_indexes,
-    _Ahead,
     _Bad,
     _heads,
     _indexed_offsets,
@@ -94,6 +92,7 @@ from ident.mcaprecords import (
     _walk_chunk,
     _walk_chunk_indexed,
 )
+from ident.prefetch import _after_indexes, _Ahead
 
 __all__ = ["read_messages"]
 
@@ -112,7 +111,7 @@ class _Walker:
         #: with a sink, each part (a chunk's messages, or a run of top-level messages)
         #: is handed to it in file order as soon as it is complete and then dropped
         self.sink = sink
-        #: if set (:mod:`ident.columns`), the next chunk is decompressed in a thread
+        #: if set (:mod:`ident.columns`), the next chunks are decompressed in a thread
         self.ahead: _Ahead | None = None
         self.sunk = 0  # messages handed to the sink
         self.released = 0  # file pages before this offset were dropped (sink mode)
@@ -327,7 +326,7 @@ class _Walker:
             if rlen > end - rstart:
                 raise _Bad(f"records length {rlen} runs past the end of the chunk")
             ahead = self.ahead.take(pos) if self.ahead is not None else None
-            if self.ahead is not None:  # the next chunk is decompressed while this one is used
+            if self.ahead is not None:  # the next chunks are decompressed while this one is used
                 self.ahead.submit(self.buf, self.limit, _after_indexes(self.buf, self.limit, end))
             if ahead is not None:
                 data, actual = ahead.result()

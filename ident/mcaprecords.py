@@ -16,7 +16,6 @@ import os
 import struct
 import threading
 import zlib
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import lz4.frame
@@ -643,63 +642,3 @@ def _inflate_and_crc(compression: str, raw: bytes, usize: int, crc: int) -> tupl
     chunk stores one)."""
     data = _inflate(compression, raw, usize, partial=False)
     return data, zlib.crc32(data) if crc != 0 else 0
-
-
-class _Ahead:
-    """Decompresses (and CRCs) the next chunk in a background thread while the caller
-    decodes this one: zstd, lz4 and zlib's CRC release the GIL, so on two cores the
-    decompression costs no wall time. At most one chunk is ahead (bounded memory);
-    the result is exactly what :func:`_inflate_and_crc` gives in the caller's thread,
-    exceptions included, raised where the caller asks for that chunk."""
-
-    def __init__(self) -> None:
-        self.pool: ThreadPoolExecutor | None = None
-        self.pos: int | None = None
-        self.future: Future | None = None
-
-    def submit(self, buf, size: int, pos: int) -> None:
-        """Start on the chunk record at ``pos``, if there is a whole one there."""
-        if pos + 9 > size or buf[pos] != _CHUNK:
-            return
-        (length,) = _U64(buf, pos + 1)
-        if length > size - pos - 9:
-            return
-        try:
-            usize, compression, crc, rstart, rlen = _parse_chunk_head(
-                buf, pos + 9, pos + 9 + length
-            )
-        except _Bad:
-            return
-        if rlen > pos + 9 + length - rstart or compression not in ("zstd", "lz4", ""):
-            return
-        if self.pool is None:
-            self.pool = ThreadPoolExecutor(1, thread_name_prefix="ident-inflate")
-        raw = buf[rstart : rstart + rlen]
-        self.pos = pos
-        self.future = self.pool.submit(_inflate_and_crc, compression, raw, usize, crc)
-
-    def take(self, pos: int) -> Future | None:
-        """The work started for the chunk at ``pos``, if any (then it is handed over)."""
-        future, self.future = self.future, None
-        if future is not None and self.pos != pos:
-            future.cancel()
-            return None
-        return future
-
-    def close(self) -> None:
-        if self.future is not None:
-            self.future.cancel()
-            self.future = None
-        if self.pool is not None:
-            self.pool.shutdown(wait=True)
-            self.pool = None
-
-
-def _after_indexes(buf, size: int, pos: int) -> int:
-    """The first record at or after ``pos`` that is not a message index."""
-    while pos + 9 <= size and buf[pos] == _MESSAGE_INDEX:
-        (length,) = _U64(buf, pos + 1)
-        if length > size - pos - 9:
-            break
-        pos += 9 + length
-    return pos
