@@ -3,7 +3,7 @@
 The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
 decompressed, checked and walked (the file itself is memory-mapped, never read whole;
-the next few chunks are decompressed and CRC'd in a background thread meanwhile,
+the next chunk is decompressed and CRC'd in a background thread meanwhile,
 :mod:`ident.prefetch`, which zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
 the whole chunk at once (numpy), the payloads of each ident topic are gathered in
 batches of :data:`BATCH` messages (across chunks), their JSON text built without a

@@ -111,7 +111,7 @@ class _Walker:
         #: with a sink, each part (a chunk's messages, or a run of top-level messages)
         #: is handed to it in file order as soon as it is complete and then dropped
         self.sink = sink
-        #: if set (:mod:`ident.columns`), the next chunks are decompressed in a thread
+        #: if set (:mod:`ident.columns`), the next chunk is decompressed in a thread
         self.ahead: _Ahead | None = None
         self.sunk = 0  # messages handed to the sink
         self.released = 0  # file pages before this offset were dropped (sink mode)
@@ -326,7 +326,7 @@ class _Walker:
             if rlen > end - rstart:
                 raise _Bad(f"records length {rlen} runs past the end of the chunk")
             ahead = self.ahead.take(pos) if self.ahead is not None else None
-            if self.ahead is not None:  # the next chunks are decompressed while this one is used
+            if self.ahead is not None:  # the next chunk is decompressed while this one is used
                 self.ahead.submit(self.buf, self.limit, _after_indexes(self.buf, self.limit, end))
             if ahead is not None:
                 data, actual = ahead.result()

@@ -1,13 +1,14 @@
 """Decompress the chunks ahead of the walk, in a background thread.
 
 :class:`_Ahead` serves :class:`ident.mcapfile._Walker` in sink mode
-(:mod:`ident.columns`): while the caller decodes one chunk, the next few are
-decompressed and CRC'd in a thread (zstd, lz4 and zlib's CRC release the GIL, so on
-two cores that costs no wall time). A few chunks, not one: most chunks take the
-caller only a moment (their payloads are queued for a later batch), and with one
-chunk ahead the caller would wait for each of those; with several, the thread works
-on while the caller decodes a batch. The compressed bytes are handed over as a view
-of the mapped file, so reading them in (page faults) is done in the thread too.
+(:mod:`ident.columns`): while the caller decodes one chunk, the next
+:data:`AHEAD_CHUNKS` are decompressed and CRC'd in a thread (zstd, lz4 and zlib's
+CRC release the GIL, so on two cores that costs little wall time). The compressed
+bytes are handed over as a view of the mapped file, so reading them in (page
+faults) is done in the thread too. One chunk ahead is the default: on the 2 M-message
+log of ``benchmarks/bench_read.py`` (1 MiB chunks), 2 or 4 ahead read no faster on a
+shared 2-core machine (load 3-4; in-process, interleaved: wall +3 % and +8 %),
+though the caller waited for the thread less.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from ident.mcaprecords import (
 __all__ = ["AHEAD_BYTES", "AHEAD_CHUNKS"]
 
 #: chunks decompressed ahead of the one the caller is on, at most ...
-AHEAD_CHUNKS = 4
+AHEAD_CHUNKS = 1
 #: ... and no more than this many decompressed bytes among them (at least one chunk)
 AHEAD_BYTES = 16 << 20
 
