@@ -3,8 +3,8 @@
 The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
 decompressed, checked and walked (the file itself is memory-mapped, never read whole;
-the next chunk is decompressed and CRC'd in a background thread meanwhile, which
-zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
+the next chunk is decompressed and CRC'd in a background thread meanwhile,
+:mod:`ident.prefetch`, which zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
 the whole chunk at once (numpy), the payloads of each ident topic are gathered in
 batches of :data:`BATCH` messages (across chunks), their JSON text built without a
 Python step per message (:func:`ident.jsonbatch.build_text`: each chunk's stretch of
@@ -64,11 +64,11 @@ from ident.mcapfile import _load, _Walker
 from ident.mcaprecords import (
     MAGIC,
     ChannelInfo,
-    _Ahead,
     _channels_and_times,
     _Part,
     topic_infos_of,
 )
+from ident.prefetch import _Ahead
 from ident.staterows import StateRows
 
 __all__ = [
@@ -267,7 +267,9 @@ class _Sink:
             self.scratch = bytearray(max(size, 2 * len(self.scratch)))
         text = memoryview(self.scratch)[:size]
         build_text(pending.pieces, np.frombuffer(text, np.uint8))
-        batch = decode_batch(topic, text, pending.n)
+        # the states are decoded straight into the rows of their group
+        rows = self.states.reserve(pending.n) if topic == STATE_TOPIC else None
+        batch = decode_batch(topic, text, pending.n, rows)
         self.absorb(topic, batch, log_time, position)
 
     # -- decoding
@@ -279,13 +281,13 @@ class _Sink:
     def absorb(self, topic: str, batch: Batch, log_time: np.ndarray, position) -> None:
         """Store a decoded batch: entity codes made global, states to their entities."""
         known = self.keys
-        lut = np.empty(len(batch.keys), np.int64)
-        for i, key in enumerate(batch.keys):
-            code = known.get(key)
-            if code is None:
-                name = key if type(key) is str else str(key)  # 7 and "7" are one entity
-                code = known[key] = self.codes.setdefault(name, len(self.codes))
-            lut[i] = code
+        found = list(map(known.get, batch.keys))
+        if None in found:  # entities not seen before
+            for i, key in enumerate(batch.keys):
+                if found[i] is None:
+                    name = key if type(key) is str else str(key)  # 7 and "7" are one entity
+                    found[i] = known[key] = self.codes.setdefault(name, len(self.codes))
+        lut = np.array(found, np.int64)
         if topic == STATE_TOPIC and "ends" in batch.fields:  # sorted by the worker
             self.states.add_grouped(lut, batch.fields)
             return

@@ -36,6 +36,7 @@ _NAN3 = (float("nan"),) * 3
 _ENTITY = operator.attrgetter("entity")
 _VELOCITY = operator.attrgetter("velocity")
 _POSITION = operator.attrgetter("position")
+_VELOCITY_POSITION = operator.attrgetter("velocity", "position")
 _TICK = operator.attrgetter("tick")
 
 
@@ -94,7 +95,7 @@ class Batch:
     declared: list[dict] = field(default_factory=list)
 
 
-def decode_batch(topic: str, text, n: int) -> Batch:
+def decode_batch(topic: str, text, n: int, rows: np.ndarray | None = None) -> Batch:
     """Decode ``text``, a JSON array of ``n`` payloads of ``topic``.
 
     Parameters
@@ -105,6 +106,9 @@ def decode_batch(topic: str, text, n: int) -> Batch:
         The payloads as one JSON array.
     n : int
         How many payloads it holds.
+    rows : ndarray, optional
+        ``/ship/state`` only: the (n, 7) float64 array to write the rows into
+        (:meth:`ident.staterows.StateRows.reserve`); a new one by default.
 
     Returns
     -------
@@ -128,21 +132,16 @@ def decode_batch(topic: str, text, n: int) -> Batch:
         raise Fallback(f"{topic}: {exc}") from None
     if len(objs) != n:
         raise Fallback(f"{topic}: payloads do not decode one object each")
-    keys = list(map(_ENTITY, objs))
-    local: dict = {}
-    for key in dict.fromkeys(keys):
-        local[key] = len(local)
-    codes = np.fromiter(map(local.__getitem__, keys), np.int32, count=n)
-    del keys
+    codes, keys = _entity_codes(objs, n)
     fields: dict[str, np.ndarray] = {}
     declared: list[dict] = []
     if topic == STATE_TOPIC:
         # one row per state as its table holds it: column 0 for the time, then
         # vx vy vz, x y z
-        rows = np.empty((n, 7))
-        try:  # every state with both vectors: straight into the rows
-            rows[:, 1:4] = _vectors(map(_VELOCITY, objs), n)
-            rows[:, 4:7] = _vectors(map(_POSITION, objs), n)
+        if rows is None:
+            rows = np.empty((n, 7))
+        try:  # every state with both vectors: straight into the rows, in one pass
+            rows[:, 1:] = _vectors(map(_VELOCITY_POSITION, objs), n, 6)
         except TypeError:  # a None among them
             velocity = list(map(_VELOCITY, objs))
             position = list(map(_POSITION, objs))
@@ -151,12 +150,10 @@ def decode_batch(topic: str, text, n: int) -> Batch:
             rows[:, 1:4] = _vectors([_NAN3 if v is None else v for v in velocity], n)
             rows[:, 4:7] = _vectors([_NAN3 if p is None else p for p in position], n)
         fields["rows"] = rows
-        # the optional tick: where the batch's text never names it (nor escapes a
-        # character, as in "ti\\u0063k"), no message has it
-        if _may_name(text, b'"tick"'):
-            ticks = list(map(_TICK, objs))
-            if ticks.count(None) != n:
-                fields["tick"] = np.array([np.nan if k is None else k for k in ticks], float)
+        # the optional tick (format 1.1), kept only where some message has one
+        ticks = list(map(_TICK, objs))
+        if ticks.count(None) != n:
+            fields["tick"] = np.array([np.nan if k is None else k for k in ticks], float)
     elif topic == COMMAND_TOPIC:
         direction = [o.direction for o in objs]
         fraction = [o.speed_fraction for o in objs]
@@ -181,14 +178,31 @@ def decode_batch(topic: str, text, n: int) -> Batch:
             declared.append(
                 {k: getattr(o, k) for k in _ATTRIBUTE_FIELDS if getattr(o, k) is not None}
             )
-    return Batch(list(local), codes, fields, declared)
+    return Batch(keys, codes, fields, declared)
+
+
+def _entity_codes(objs: list, n: int) -> tuple[np.ndarray, list]:
+    """Each message's entity as a code (int32) into the distinct ``entity`` values in
+    order of first appearance, and those values. One dict lookup per message: each
+    value is first mapped to the index of the first message with it (``setdefault``
+    with a counter), and those indices (ascending) are then renumbered 0, 1, ..."""
+    first_of: dict = {}
+    first = np.fromiter(
+        map(first_of.setdefault, map(_ENTITY, objs), itertools.count()), np.int64, count=n
+    )
+    renumber = np.zeros(n, np.int32)
+    renumber[np.fromiter(first_of.values(), np.int64, count=len(first_of))] = np.arange(
+        len(first_of), dtype=np.int32
+    )
+    return renumber[first], list(first_of)
 
 
 _SPACE, _OPEN, _COMMA, _CLOSE = b" [,]"
 #: between the payloads of adjacent message records: the record header (opcode and
 #: length, 9 bytes) and the message's fixed fields (22 bytes)
 _HEADER = 9 + 22
-_HEADER_RAMP = np.arange(_HEADER)
+#: what such a gap becomes: spaces, and the comma before the next payload
+_HEADER_GAP = np.frombuffer(b" " * (_HEADER - 1) + b",", np.uint8)
 
 
 def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
@@ -203,19 +217,23 @@ def _joined(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray, out: np.ndarr
     out[1:] = raw[lo + 1 : hi]
     gap_starts = ends[:-1] - lo
     gap_lengths = starts[1:] - ends[:-1]
-    if len(gap_lengths):
-        # mostly the header of the next message record: one (n, 31) index
-        header = gap_lengths == _HEADER
+    if not len(gap_lengths):
+        return
+    # mostly the header of the next message record: each such gap is a row of a
+    # (len - 30, 31) view of ``out`` (overlapping rows, one per byte), written whole
+    header = gap_lengths == _HEADER
+    if header.any():
+        rows = np.lib.stride_tricks.as_strided(out, (len(out) - _HEADER + 1, _HEADER), (1, 1))
         if header.all():
-            out[gap_starts[:, None] + _HEADER_RAMP] = _SPACE
-        else:
-            out[gap_starts[header][:, None] + _HEADER_RAMP] = _SPACE
-            gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
-            # every byte of the other gaps: each gap's start repeated, plus a ramp
-            total = int(gap_lengths.sum())
-            first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
-            out[first + np.arange(total)] = _SPACE
-        out[starts[1:] - 1 - lo] = _COMMA
+            rows[gap_starts] = _HEADER_GAP
+            return
+        rows[gap_starts[header]] = _HEADER_GAP
+    gap_starts, gap_lengths = gap_starts[~header], gap_lengths[~header]
+    # every byte of the other gaps: each gap's start repeated, plus a ramp
+    total = int(gap_lengths.sum())
+    first = np.repeat(gap_starts - np.cumsum(gap_lengths) + gap_lengths, gap_lengths)
+    out[first + np.arange(total)] = _SPACE
+    out[gap_starts + gap_lengths - 1] = _COMMA
 
 
 def build_text(pieces: list[tuple], out: np.ndarray) -> None:
@@ -265,7 +283,7 @@ def decode_pieces(
     counts = np.bincount(batch.codes, minlength=len(batch.keys))
     ends = np.cumsum(counts)
     starts = ends - counts
-    rows, position = rows[order], position[order]
+    rows, position = rows.take(order, axis=0), position[order]
     times = rows.view(np.uint64)[:, 0]
     earliest = np.minimum.reduceat(times, starts)
     at = np.flatnonzero(times == np.repeat(earliest, counts))
@@ -281,17 +299,10 @@ def decode_pieces(
     return batch
 
 
-def _may_name(text, key: bytes) -> bool:
-    """Whether the JSON ``text`` (bytes, or a view of a bytearray from its start) may
-    hold the object key ``key`` (quoted): it contains it, or an escape (which could
-    spell it)."""
-    buf = text.obj if isinstance(text, memoryview) else text
-    size = len(text)
-    return buf.find(key, 0, size) >= 0 or buf.find(b"\\", 0, size) >= 0
-
-
-def _vectors(rows, n: int) -> np.ndarray:
-    """n 3-tuples of floats (an iterable) as an (n, 3) float array (TypeError for a
-    None among them)."""
-    flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=float, count=3 * n)
-    return flat.reshape(n, 3)
+def _vectors(rows, n: int, width: int = 3) -> np.ndarray:
+    """n rows of ``width`` floats (an iterable of tuples, or of pairs of 3-tuples for
+    width 6) as an (n, width) float array (TypeError for a None among them)."""
+    flat = itertools.chain.from_iterable(rows)
+    if width == 6:  # (velocity, position) pairs
+        flat = itertools.chain.from_iterable(flat)
+    return np.fromiter(flat, dtype=float, count=width * n).reshape(n, width)

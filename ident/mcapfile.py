@@ -74,8 +74,6 @@ from ident.mcaprecords import (
     MAGIC,
     ChannelInfo,
     Messages,
-    _after_indexes,
-    _Ahead,
     _Bad,
     _heads,
     _indexed_offsets,
@@ -94,6 +92,7 @@ from ident.mcaprecords import (
     _walk_chunk,
     _walk_chunk_indexed,
 )
+from ident.prefetch import _after_indexes, _Ahead
 
 __all__ = ["read_messages"]
 

@@ -16,7 +16,6 @@ import os
 import struct
 import threading
 import zlib
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import lz4.frame
@@ -379,7 +378,7 @@ def _walk_chunk_indexed(
         return _full_walk(data, schemas, channels)
     starts = starts.astype(np.int64)
     raw = np.frombuffer(data, np.uint8)
-    lengths = raw[starts[:, None] + np.arange(1, 9)].view("<u8").ravel()
+    lengths = _unaligned(data, "<u8", 1)[starts]
     if (raw[starts] != _MESSAGE).any() or (lengths < _MESSAGE_HEAD_SIZE).any():
         return _full_walk(data, schemas, channels)
     if (lengths > np.uint64(n)).any():
@@ -545,20 +544,22 @@ def _heads(buffer: bytes, bodies: list[int]) -> np.ndarray:
     return out
 
 
-_TIME_RAMP = np.arange(6, 14)  # log_time: bytes 6..13 of a message body
+def _unaligned(buffer, dtype: str, offset: int = 0) -> np.ndarray:
+    """A view of ``buffer`` whose element i is the ``dtype`` value (little-endian
+    integer) at byte ``offset + i``: gathering it at a list of offsets reads each value
+    in one piece (not one index per byte)."""
+    size = np.dtype(dtype).itemsize
+    n = max(len(buffer) - offset - size + 1, 0)
+    if not n:
+        return np.empty(0, dtype)
+    return np.ndarray((n,), dtype, buffer=buffer, offset=offset, strides=(1,))
 
 
 def _channels_and_times(buffer: bytes, bodies: list[int] | np.ndarray) -> tuple:
     """(channel_id uint16, log_time uint64) at each body offset: :func:`_heads` for
-    the two fields a reader of the ident topics needs (10 of the 22 bytes)."""
-    raw = np.frombuffer(buffer, np.uint8)
+    the two fields a reader of the ident topics needs (bytes 0-1 and 6-13)."""
     at = np.asarray(bodies, np.int64)
-    cid = raw[at[:, None] + _CID_RAMP].view("<u2").ravel()
-    log_time = raw[at[:, None] + _TIME_RAMP].view("<u8").ravel()
-    return cid, log_time
-
-
-_CID_RAMP = np.arange(2)
+    return _unaligned(buffer, "<u2")[at], _unaligned(buffer, "<u8", 6)[at]
 
 
 def _inflate(compression: str, raw: bytes, usize: int, *, partial: bool) -> bytes:
@@ -641,63 +642,3 @@ def _inflate_and_crc(compression: str, raw: bytes, usize: int, crc: int) -> tupl
     chunk stores one)."""
     data = _inflate(compression, raw, usize, partial=False)
     return data, zlib.crc32(data) if crc != 0 else 0
-
-
-class _Ahead:
-    """Decompresses (and CRCs) the next chunk in a background thread while the caller
-    decodes this one: zstd, lz4 and zlib's CRC release the GIL, so on two cores the
-    decompression costs no wall time. At most one chunk is ahead (bounded memory);
-    the result is exactly what :func:`_inflate_and_crc` gives in the caller's thread,
-    exceptions included, raised where the caller asks for that chunk."""
-
-    def __init__(self) -> None:
-        self.pool: ThreadPoolExecutor | None = None
-        self.pos: int | None = None
-        self.future: Future | None = None
-
-    def submit(self, buf, size: int, pos: int) -> None:
-        """Start on the chunk record at ``pos``, if there is a whole one there."""
-        if pos + 9 > size or buf[pos] != _CHUNK:
-            return
-        (length,) = _U64(buf, pos + 1)
-        if length > size - pos - 9:
-            return
-        try:
-            usize, compression, crc, rstart, rlen = _parse_chunk_head(
-                buf, pos + 9, pos + 9 + length
-            )
-        except _Bad:
-            return
-        if rlen > pos + 9 + length - rstart or compression not in ("zstd", "lz4", ""):
-            return
-        if self.pool is None:
-            self.pool = ThreadPoolExecutor(1, thread_name_prefix="ident-inflate")
-        raw = buf[rstart : rstart + rlen]
-        self.pos = pos
-        self.future = self.pool.submit(_inflate_and_crc, compression, raw, usize, crc)
-
-    def take(self, pos: int) -> Future | None:
-        """The work started for the chunk at ``pos``, if any (then it is handed over)."""
-        future, self.future = self.future, None
-        if future is not None and self.pos != pos:
-            future.cancel()
-            return None
-        return future
-
-    def close(self) -> None:
-        if self.future is not None:
-            self.future.cancel()
-            self.future = None
-        if self.pool is not None:
-            self.pool.shutdown(wait=True)
-            self.pool = None
-
-
-def _after_indexes(buf, size: int, pos: int) -> int:
-    """The first record at or after ``pos`` that is not a message index."""
-    while pos + 9 <= size and buf[pos] == _MESSAGE_INDEX:
-        (length,) = _U64(buf, pos + 1)
-        if length > size - pos - 9:
-            break
-        pos += 9 + length
-    return pos
