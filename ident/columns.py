@@ -4,8 +4,9 @@ The fast path of :func:`ident.read.read_log`. The record walker of
 :mod:`ident.mcapfile` hands over each chunk's messages as soon as the chunk is
 decompressed, checked and walked (the file itself is memory-mapped, never read whole;
 the next chunk is decompressed and CRC'd in a background thread meanwhile,
-:mod:`ident.prefetch`, which zstd, lz4 and zlib allow by releasing the GIL); the fixed message fields are read for
-the whole chunk at once (numpy), the payloads of each ident topic are gathered in
+:mod:`ident.prefetch`, which zstd, lz4 and zlib allow by releasing the GIL); the fixed
+message fields are read for the whole chunk at once (numpy), the payloads of each
+ident topic are gathered in
 batches of :data:`BATCH` messages (across chunks), their JSON text built without a
 Python step per message (:func:`ident.jsonbatch.build_text`: each chunk's stretch of
 payloads copied once, the record headers between them overwritten with whitespace and
@@ -14,8 +15,8 @@ a comma) and decoded by msgspec in one call per batch
 (:class:`~ident.staterows.StateRows`); the other topics stay columns until the end.
 What stays in memory is the output rows, the current chunk, one batch of payloads per
 topic and one group of state rows: on the 2 M-message, 1000-entity log of
-``benchmarks/bench_read.py`` (112 MiB of state rows), a peak RSS of 287 MiB, 110 of them
-the imports (494 MiB before the rows were gathered per entity).
+``benchmarks/run.py`` (109 MB of state rows), a peak RSS of 273 MB
+(``benchmarks/RESULTS.md``), about 110 MB of it the imports.
 
 With a process pool (``--jobs N``: :func:`ident.parallel.read_log`) the batches are
 built, decoded and sorted by entity in the workers
