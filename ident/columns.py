@@ -16,7 +16,7 @@ a comma) and decoded by msgspec in one call per batch
 What stays in memory is the output rows, the current chunk, one batch of payloads per
 topic and one group of state rows: on the 2 M-message, 1000-entity log of
 ``benchmarks/run.py`` (109 MB of state rows), a peak RSS of 273 MB
-(``benchmarks/RESULTS.md``), about 110 MB of it the imports.
+(``benchmarks/RESULTS.md``).
 
 With a process pool (``--jobs N``: :func:`ident.parallel.read_log`) the batches are
 built, decoded and sorted by entity in the workers
