@@ -232,7 +232,12 @@ _GAINS_CACHE_SIZE = 64
 
 
 def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]:
-    """:func:`_gains` for a stack of noise levels, R (g, m, m) and P (g, d, d), at once."""
+    """Steady filter and smoother gains from the steady predicted covariances, for a
+    stack of noise levels at once: R (g, m, m) and P (g, d, d).
+
+    ``Lam_inf`` solves ``Lam = A' Lam A + Qm`` as the d^2 x d^2 linear system (what
+    scipy's ``solve_discrete_lyapunov`` solves for small systems, without its
+    overheads); the backward pass runs ``lambda[k-1] = A' lambda[k] + Bb nu[k]``."""
     d, m = F.shape[0], H.shape[0]
     S = H @ P @ H.T + R
     S_inv = np.linalg.inv(S)
@@ -269,41 +274,6 @@ def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]
         )
         for j in range(g)
     ]
-
-
-def _gains(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> _Gains:
-    """Steady filter and smoother from the steady predicted covariance ``P``."""
-    d, m = F.shape[0], H.shape[0]
-    S = H @ P @ H.T + R
-    S_inv = np.linalg.inv(S)
-    K = P @ H.T @ S_inv
-    ikh = np.eye(d) - K @ H
-    P_post = ikh @ P @ ikh.T + K @ R @ K.T
-    A = ikh @ F
-    HF = H @ F
-    Qm = HF.T @ S_inv @ HF
-    # Lam = A' Lam A + Qm: the d^2 x d^2 linear system (what scipy's
-    # solve_discrete_lyapunov solves for small systems, without its overheads)
-    kron = np.eye(d * d) - np.kron(A.T, A.T)
-    Lam_inf = np.linalg.solve(kron, Qm.reshape(-1)).reshape(d, d)
-    Bb = -HF.T @ S_inv  # lambda[k-1] = A' lambda[k] + Bb nu[k]
-    fnum, fden = _transfer(A, K, A, K)
-    bnum, bden = _transfer(A.T, Bb, -P_post, np.zeros((d, m)))
-    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-    return _Gains(
-        F=F,
-        P_post=P_post,
-        S=S,
-        S_inv=S_inv,
-        A=A,
-        HF=HF,
-        rho=rho,
-        fwd=(fnum, fden),
-        fwd_hf=np.einsum("ri,jik->jrk", HF, fnum),
-        bwd=(bnum, bden),
-        Lam_inf=Lam_inf,
-        Qm=Qm,
-    )
 
 
 def _transfer(A: NDArray, B: NDArray, C: NDArray, D: NDArray) -> tuple[NDArray, NDArray]:
