@@ -25,7 +25,7 @@ from ident.errors import EntityNotFoundError, IdentError, InsufficientDataError
 from ident.logformat import STATE_TOPIC
 from ident.results import EntityResult, FileResult
 
-__all__ = ["identify_entity_log", "identify_log", "identify_logs"]
+__all__ = ["check_logs", "identify_entity_log", "identify_log", "identify_logs"]
 
 
 def identify_log(

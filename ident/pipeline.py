@@ -50,6 +50,7 @@ from ident.segment import fopdt_experiment
 from ident.tablefit import identify_table, predict_table
 
 __all__ = [
+    "check_logs",
     "fopdt_experiment",
     "identify",
     "identify_entity",
