@@ -224,22 +224,24 @@ def _identify_on(args: argparse.Namespace, client, check=None) -> tuple:
     return Identification(files=tuple(good)), bad, report
 
 
-def _identify_each(args: argparse.Namespace, check=None) -> tuple:
+def _identify_each(args: argparse.Namespace, check=None, keep_fits: bool = True) -> tuple:
     """Identify each file on its own: the results of the good ones and the bad ones' errors.
 
     Returns the :class:`~ident.results.Identification` of the files that could be read,
     ``(position in args.files, path, error)`` for each that could not, and with
     ``check`` (thresholds, expected ships) the validation report of the logs' entities,
-    each checked in its fit's job (None for tables: they are checked after). When no
+    each checked in its fit's job (None for tables: they are checked after); without
+    ``keep_fits`` the logs' results are stubs (:func:`ident.logfit._check_logs`). When no
     file could be read the first error is raised after the others are printed (one
     line each), so nothing is written.
     """
-    from ident.pipeline import _identify, check_logs, identify, identify_logs
+    from ident.logfit import _check_logs
+    from ident.pipeline import _identify, identify, identify_logs
     from ident.results import Identification
 
     kwargs = _fit_kwargs(args)
     if len(args.files) == 1:
-        result, report = _identify(args.files, check=check, **kwargs)
+        result, report = _identify(args.files, check=check, keep_fits=keep_fits, **kwargs)
         return result, [], report
     good, bad, report = [], [], None
     if not (args.time_col or args.input_col or args.output_col):  # logs: rotated files joined
@@ -249,7 +251,7 @@ def _identify_each(args: argparse.Namespace, check=None) -> tuple:
         if check is None:
             good, bad = identify_logs(args.files, **kwargs)
         else:
-            good, bad, report = check_logs(args.files, *check, **kwargs)
+            good, bad, report = _check_logs(args.files, *check, keep_fits=keep_fits, **kwargs)
     for n, path in enumerate(args.files if not (good or bad) else ()):
         try:
             good.extend(identify([path], **kwargs).files)
@@ -330,12 +332,13 @@ def _mapped(args: argparse.Namespace):
     )
 
 
-def _identify_or_map(args: argparse.Namespace, check=None) -> tuple:
+def _identify_or_map(args: argparse.Namespace, check=None, keep_fits: bool = True) -> tuple:
     """``(identification, bad files, report)``: a mapped recording's identification,
     else :func:`_identify_each` (on a Dask cluster with --scheduler). With ``check``
     (thresholds, expected ships) each log entity's checks run in its fit's job and
     ``report`` holds them; it is None without ``check``, and for mapped recordings
-    and tables (checked after their fit)."""
+    and tables (checked after their fit). ``keep_fits``: as
+    :func:`ident.logfit.check_logs`, on the local path."""
     args.files = _expand(args.files)
     client = _client(args)
     if client is not None:
@@ -344,7 +347,9 @@ def _identify_or_map(args: argparse.Namespace, check=None) -> tuple:
         result, bad, report = _identify_on(args, client, check)
         return result, bad, report if check is not None else None
     mapped = _mapped(args)
-    return (mapped, [], None) if mapped is not None else _identify_each(args, check)
+    if mapped is not None:
+        return mapped, [], None
+    return _identify_each(args, check, keep_fits)
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
@@ -399,10 +404,12 @@ def _annotate(args: argparse.Namespace, result) -> None:
     write_annotated(args.files[0], args.annotate, result.files[0], t0_ns=t0_ns)
 
 
-def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
+def _checked(args: argparse.Namespace, keep_fits: bool = True) -> tuple[object, object, list]:
     """Identify and check once: ``(identification, validation report, bad files)``.
 
-    ``check`` and ``report`` both call this, so the checks run once per invocation.
+    ``check`` and ``report`` both call this, so the checks run once per invocation;
+    ``check`` prints only the checks, so its log entities' results are stubs without
+    fits or samples (``keep_fits=False``, :func:`ident.logfit._check_logs`).
     Thresholds and the expected catalogue are read first: a bad option fails before
     the (slow) fitting.
     """
@@ -415,7 +422,7 @@ def _checked(args: argparse.Namespace) -> tuple[object, object, list]:
 
         expect = ships.load_catalogue(args.expect)
     try:  # each log entity checked in its fit's job (or task)
-        result, bad, report = _identify_or_map(args, check=(thresholds, expect))
+        result, bad, report = _identify_or_map(args, (thresholds, expect), keep_fits)
     finally:
         _close_client(args)
     if report is None:  # a mapped recording or tables
@@ -435,7 +442,7 @@ def _check_exit(report, bad: Sequence) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    _result, report, bad = _checked(args)
+    _result, report, bad = _checked(args, keep_fits=False)
     if args.format == "json":
         d = report.to_dict()
         d["files"] = _with_error_entries(d["files"], bad)

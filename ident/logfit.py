@@ -170,14 +170,15 @@ class _Checked:
 
 
 def _checked_job(e, timing, tick_s, robust, extra, check) -> tuple:
-    """:func:`_entity_job`, then the entity's checks (``check``: the thresholds and
-    the expected catalogue by name, :func:`ident.validate.catalogue_index`). The
-    checks' warnings and a crash are kept, not raised: the caller issues them after
-    every fit's, as two passes would."""
+    """:func:`_entity_job`, then the entity's checks (``check``: the thresholds, the
+    expected catalogue by name, :func:`ident.validate.catalogue_index`, and whether
+    the result keeps its fit and samples). The checks' warnings and a crash are
+    kept, not raised: the caller issues them after every fit's, as two passes
+    would."""
     from ident.validate import _validate_job, expected_ship
 
     out = _entity_job(e, timing, tick_s, robust, extra)
-    th, catalogue = check
+    th, catalogue, keep_fits = check
     ship, miss = expected_ship(out[0], catalogue)
     validation, crash = None, None
     with warnings.catch_warnings(record=True) as caught:
@@ -186,7 +187,18 @@ def _checked_job(e, timing, tick_s, robust, extra, check) -> tuple:
             validation = _validate_job(out[0], th, ship, None, miss)
         except Exception as exc:  # an InternalError (a bug): raised after the fits
             crash = exc
+    if not keep_fits:
+        out = (_without_fits(out[0]), out[1])
     return out, _Checked(validation, tuple((w.category, str(w.message)) for w in caught), crash)
+
+
+def _without_fits(r: EntityResult) -> EntityResult:
+    """``r`` without its fits (so without its estimates), fitted-sample segments and
+    raw states: a stub for a caller that reads only the checks."""
+    configurations = tuple(dataclasses.replace(c, fit=None) for c in r.configurations)
+    return dataclasses.replace(
+        r, configurations=configurations, fit=None, sample_segment=None, states=None
+    )
 
 
 def _identify_entities(
@@ -317,11 +329,20 @@ def check_logs(
     InternalError
         A check crashed (after every fit: a fit's own crash is raised first).
     """
+    return _check_logs(paths, thresholds, expect, keep_fits=True, **kwargs)
+
+
+def _check_logs(paths, thresholds, expect, *, keep_fits: bool, **kwargs):
+    """:func:`check_logs`; with ``keep_fits`` False, for a caller that reads only the
+    report and the errors (``ident check``): the workers send back each entity's
+    result without its fits, samples and states (:func:`_without_fits`), a small
+    part of the bytes, and the results returned are those stubs."""
     from ident.checkreport import FileValidation, ValidationReport
     from ident.validate import Thresholds, catalogue_index
 
     th = thresholds or Thresholds()
-    results, bad, checked = _logs(paths, check=(th, catalogue_index(expect)), **kwargs)
+    check = (th, catalogue_index(expect), keep_fits)
+    results, bad, checked = _logs(paths, check=check, **kwargs)
     for per_file in checked:  # as the second pass would: in entity order, up to a crash
         for c in per_file:
             for category, message in c.caught:

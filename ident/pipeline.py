@@ -452,12 +452,15 @@ def identify(
     )[0]
 
 
-def _identify(paths, *, check=None, **kwargs) -> tuple[Identification, object]:
+def _identify(
+    paths, *, check=None, keep_fits: bool = True, **kwargs
+) -> tuple[Identification, object]:
     """:func:`identify` (``kwargs`` are its keywords), and with ``check``
     (thresholds, expected ships) the :class:`~ident.checkreport.ValidationReport` of
     what it identified: each log entity's checks run in its fit's job
-    (:func:`ident.logfit.check_logs`), a table's after its fit. Without ``check``
-    the report is None."""
+    (:func:`ident.logfit.check_logs`; without ``keep_fits``, the log results are
+    stubs, :func:`ident.logfit._check_logs`), a table's after its fit.
+    Without ``check`` the report is None."""
     bound = inspect.signature(identify).bind(paths, **kwargs)  # TypeError as identify's
     bound.apply_defaults()
     kw = dict(bound.arguments)
@@ -486,7 +489,7 @@ def _identify(paths, *, check=None, **kwargs) -> tuple[Identification, object]:
                 if owned:
                     client.close()
         elif check is not None:
-            files, bad, report = check_logs(paths, *check, **kw)
+            files, bad, report = _check_logs(paths, *check, keep_fits=keep_fits, **kw)
         else:
             files, bad = identify_logs(paths, **kw)
         if bad:
@@ -511,6 +514,7 @@ _empty_result = empty_result
 
 # the logs' half of the pipeline, importable from here as before
 from ident.logfit import (  # noqa: E402
+    _check_logs,
     check_logs,
     identify_entity_log,
     identify_log,

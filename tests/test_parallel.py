@@ -216,7 +216,7 @@ def test_checks_in_the_fit_jobs_equal_two_passes(disturbed, tmp_path, jobs):
     """``ident check`` runs each entity's checks in its fit's job: the same results,
     report, warnings (the fits' first, then the checks', each in entity order) and bad
     files as fitting everything and then checking everything."""
-    from ident.logfit import check_logs, identify_logs
+    from ident.logfit import _check_logs, check_logs, identify_logs
     from ident.validate import Thresholds
 
     bad = tmp_path / "bad.mcap"
@@ -241,6 +241,20 @@ def test_checks_in_the_fit_jobs_equal_two_passes(disturbed, tmp_path, jobs):
         n_entities = sum(len(f.entities) for f in r2)
         assert n_entities == (8 if not separate else sum(len(f.entities) for f in r1))
         assert sum(len(f.entities) for f in v2.files) == n_entities
+        # without fits (what `ident check` asks for): the same report, and no fit, fitted-sample segment or raw state left in any result
+        (r3, b3, v3), w3 = _recorded(
+            _check_logs, paths, th, None, separate=separate, jobs=jobs, keep_fits=False
+        )
+        assert [[e.entity for e in f.entities] for f in r3] == [
+            [e.entity for e in f.entities] for f in r1
+        ]
+        assert _dumps(v3.to_dict()) == _dumps(v1.to_dict()) and w3 == w1
+        assert [str(e) for _, _, e in b3] == [str(e) for _, _, e in b1]
+        fitted = [e for f in r1 for e in f.entities if e.fit is not None]
+        assert len(fitted) >= 8 and all(e.states is not None for e in fitted)
+        for e in (e for f in r3 for e in f.entities):
+            assert e.fit is None and e.sample_segment is None and e.states is None
+            assert all(c.fit is None for c in e.configurations)
 
 
 def test_a_crashed_check_is_raised_after_every_fit(disturbed, monkeypatch):
