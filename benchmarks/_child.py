@@ -4,12 +4,17 @@
 reads the peak RSS of that process from the OS; the step prints its own timings
 (seconds, excluding interpreter start-up and imports) as one JSON line::
 
-    read  ident|naive LOG        {"seconds": ...}
+    read  ident|ident-jobs2|naive LOG   {"seconds": ...}
     fit   ident|naive LOG        {"read_s": ..., "fit_s": ..., "n_entities": ...}
     smooth ident-core|ident-auto|ident-steady_state|naive N   {"seconds": ..., "samples": N}
 
 A smoother step times one call on its trace after one untimed call on a shorter one
 (imports and first allocations paid on every side alike).
+
+``read ident-jobs2`` is :func:`ident.parallel.read_log` with two worker processes
+(what ``ident check`` does on 2 cores); the pool is started before the clock (its
+start is printed as ``pool_start_s``) and the workers' peak RSS is read from the OS
+(``workers_peak_mb``, the larger of the two workers' VmHWM).
 
 ``fit ident`` is :func:`ident.identify` on the log minus :func:`ident.read.read_log`
 on it (the read, timed separately in the same process).
@@ -79,6 +84,13 @@ def smooth_trace(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return t, x + SMOOTH_NOISE_M * rng.standard_normal(x.shape)
 
 
+def _peak_mb(pid: int) -> float:
+    """Peak RSS of a running process (Linux ``VmHWM``), MB."""
+    with open(f"/proc/{pid}/status") as f:
+        kib = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+    return kib / 1024.0
+
+
 def _columns_mb(log) -> float:
     """The output of ``read_log``: every per-entity table's bytes, MB."""
     total = 0
@@ -111,6 +123,19 @@ def main(argv: list[str]) -> int:
             out["n_entities"] = len(log.entities)
             out["columns_mb"] = _columns_mb(log)
             out["largest_chunk_mb"] = _largest_chunk_mb(arg)
+        elif side == "ident-jobs2":
+            import os
+
+            from ident import parallel
+
+            t0 = time.perf_counter()
+            parallel.run_each(os.getpid, [()] * 2, jobs=2)  # the pool started, untimed
+            out["pool_start_s"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            log = parallel.read_log(arg, jobs=2)
+            out["seconds"] = time.perf_counter() - t0
+            out["n_entities"] = len(log.entities)
+            out["workers_peak_mb"] = max(map(_peak_mb, parallel._POOLS[2]._processes))
         else:
             import naive
 

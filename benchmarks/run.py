@@ -285,7 +285,7 @@ def _run_all(args, size: dict, repeat: int, work: Path, res: Results) -> str:
     print(f"stages, {repeat} repetition(s) per side, interleaved ...", flush=True)
     for r in range(repeat):
         sides = ("ident", "naive") if r % 2 == 0 else ("naive", "ident")
-        for side in sides:
+        for side in (*sides, "ident-jobs2") if r % 2 == 0 else ("ident-jobs2", *sides):
             res.add(f"read/{side}", measure(child("read", side, str(read_path)), timeout))
         for side in sides:
             res.add(f"fit/{side}", measure(child("fit", side, str(fleet_path)), timeout))
@@ -387,6 +387,21 @@ def _tables(res: Results, size: dict, read_info, n_fleet: int, e2e: list, jobs: 
         _mb(res.rss("read/ident")),
         _mb(res.rss("read/naive")),
         "in-process time, excluding start-up",
+    )
+    tj = res.median("read/ident-jobs2", "seconds")
+    start = res.median("read/ident-jobs2", "pool_start_s")
+    workers_mb = res.median("read/ident-jobs2", "workers_peak_mb")
+    row(
+        "read_log, 2 jobs",
+        f"{m:,} msgs, the same log",
+        cell("read/ident-jobs2", f"{m / tj:,.0f} msg/s" if tj else "—"),
+        cell("read/naive", f"{m / tn:,.0f} msg/s" if tn else "—"),
+        _ratio(tn, tj),
+        _mb(res.rss("read/ident-jobs2")),
+        _mb(res.rss("read/naive")),
+        "`ident.parallel.read_log(jobs=2)`, as `ident check` reads on 2 cores: JSON decoded "
+        f"in 2 worker processes (each at most {_mb(workers_mb)}); their pool's start "
+        f"({_n(start, '.2f')} s) not timed, as imports are not",
     )
     # fit per ship
     fi, fn = res.median("fit/ident", "fit_s"), res.median("fit/naive", "fit_s")
@@ -519,7 +534,20 @@ def _targets(res: Results, size: dict, read_info, n_fleet: int, e2e: list, jobs:
     ti, tn = res.median("read/ident", "seconds"), res.median("read/naive", "seconds")
     m = read_info.n_messages
     rate = m / ti if ti else None
-    target("read_log >= 600,000 msg/s", rate, f"{rate or 0:,.0f} msg/s", lambda v: v >= 6e5)
+    target(
+        "read_log >= 600,000 msg/s, one process",
+        rate,
+        f"{rate or 0:,.0f} msg/s",
+        lambda v: v >= 6e5,
+    )
+    tj = res.median("read/ident-jobs2", "seconds")
+    rate2 = m / tj if tj else None
+    target(
+        "read_log >= 600,000 msg/s, 2 jobs (the default on this machine)",
+        rate2,
+        f"{rate2 or 0:,.0f} msg/s",
+        lambda v: v >= 6e5,
+    )
     ratio = tn / ti if ti and tn else None
     target("read_log >= 11x naive", ratio, f"{ratio or 0:.1f}x", lambda v: v >= 11)
     out_mb = res.median("read/ident", "columns_mb")

@@ -16,6 +16,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 ROWS = [
     "read_log",
+    "read_log, 2 jobs",
     "fit per ship",
     "check per ship",
     "report figures per ship",
@@ -30,7 +31,8 @@ ROWS = [
 COLUMNS = 8
 #: the speed issue's targets, one row each, judged by the run
 TARGETS = [
-    "read_log >= 600,000 msg/s",
+    "read_log >= 600,000 msg/s, one process",
+    "read_log >= 600,000 msg/s, 2 jobs (the default on this machine)",
     "read_log >= 11x naive",
     "read_log peak RSS <= output columns + 4 chunks + 300 MB",
     "fit <= 0.012 s per ship",
