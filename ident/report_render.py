@@ -146,9 +146,23 @@ def _encode_png(rgba: np.ndarray, dpi: float, *, opaque: bool, pillow: bool = Fa
         buf = io.BytesIO()
         image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
         return buf.getvalue()
-    pixels = np.ascontiguousarray(rgba[..., :3] if opaque else rgba)
+    pixels = _rgb(rgba) if opaque else np.ascontiguousarray(rgba)
     png = bytes(encode(pixels, level=1, filter=_LIBPNG_FILTER_UP))
     return _with_phys(png, dpi)
+
+
+def _rgb(rgba: np.ndarray) -> np.ndarray:
+    """The ``(h, w, 3)`` RGB bytes of an ``(h, w, 4)`` uint8 image, contiguous.
+
+    Copied as one 3-byte item per pixel (a structured view of each pixel's first
+    three bytes), not byte by byte: the same bytes as ``rgba[..., :3]``, about three
+    times faster (a few ms of a 1440x800 figure).
+    """
+    h, w = rgba.shape[:2]
+    rgba = np.ascontiguousarray(rgba)
+    first3 = np.dtype({"names": ["rgb"], "formats": ["V3"], "offsets": [0], "itemsize": 4})
+    packed = np.ascontiguousarray(rgba.view(first3)["rgb"])
+    return packed.view(np.uint8).reshape(h, w, 3)
 
 
 def _with_phys(png: bytes, dpi: float) -> bytes:
@@ -176,7 +190,7 @@ class _Layers:
     pixels of each legend drawn before, by its content (:func:`_legend`).
     """
 
-    __slots__ = ("background", "key", "legends", "static")
+    __slots__ = ("background", "key", "legends", "static", "xaxes")
 
     def __init__(self, fig: Figure) -> None:
         self.static = [fig.patch]
@@ -185,6 +199,31 @@ class _Layers:
         self.background = None
         self.key: tuple | None = None
         self.legends: OrderedDict[tuple, object] = OrderedDict()
+        self.xaxes: OrderedDict[tuple, object] = OrderedDict()
+
+
+def _xaxis_strips(fig: Figure) -> list:
+    """``[(key, axis, bbox), ...]``: each axes' x axis and the strip of pixels it draws in.
+
+    The strip is the figure's width from the axes' bottom edge (two pixels into
+    it) down to the next axes below, or the figure's bottom: where a bottom x axis
+    draws its ticks and tick labels (and nothing else of the axes does). The key is
+    what the axis's pixels depend on: its view limits and the axes' place (the
+    locator and formatter are fixed, :func:`ident.report_figures._fixed_layout`).
+    """
+    from matplotlib.transforms import Bbox
+
+    out = []
+    boxes = [ax.bbox.frozen() for ax in fig.axes]
+    for ax, box in zip(fig.axes, boxes, strict=True):
+        axis = ax.xaxis
+        if ax.xaxis.get_ticks_position() != "bottom" or not axis.get_visible():
+            continue
+        floor = max([b.y1 for b in boxes if b.y1 <= box.y0], default=fig.bbox.y0)
+        strip = Bbox.from_extents(fig.bbox.x0, floor, fig.bbox.x1, min(box.y0 + 2, box.y1))
+        key = (tuple(map(float, axis.get_view_interval())), tuple(box.bounds), ax.get_label())
+        out.append((key, axis, strip))
+    return out
 
 
 def _render(fig: Figure) -> None:
@@ -219,24 +258,42 @@ def _render(fig: Figure) -> None:
         layers.background = canvas.copy_from_bbox(fig.bbox)
         layers.key = key
         layers.legends.clear()
+        layers.xaxes.clear()
     else:
         canvas.restore_region(layers.background)
     hidden = [a for a in layers.static if a.get_visible()]
     pasted, fresh = [], []
-    for ax in fig.axes:
-        leg = ax.get_legend()
-        lkey = getattr(leg, "_ident_key", None)
-        if leg is None or lkey is None or not leg.get_visible():
-            continue
-        if lkey in layers.legends:
-            layers.legends.move_to_end(lkey)
-            pasted.append(layers.legends[lkey])
-            hidden.append(leg)
-        else:
-            fresh.append((lkey, leg))
-    for artist in hidden:
-        artist.set_visible(False)
     try:
+        for artist in hidden:
+            artist.set_visible(False)
+        # an x axis drawn before with the same limits: its strip restored, not drawn
+        # again; else drawn alone on the background and its strip kept. Either way its
+        # pixels are under all the figure draws next (the strip holds nothing else).
+        xaxes = _xaxis_strips(fig)
+        for xkey, axis, strip in xaxes:
+            if xkey in layers.xaxes:
+                layers.xaxes.move_to_end(xkey)
+            else:
+                axis.draw(renderer)
+                layers.xaxes[xkey] = canvas.copy_from_bbox(strip)
+        for xkey, axis, _strip in xaxes:
+            canvas.restore_region(layers.xaxes[xkey])
+            axis.set_visible(False)
+            hidden.append(axis)
+        while len(layers.xaxes) > _LEGEND_CACHE:
+            layers.xaxes.popitem(last=False)
+        for ax in fig.axes:
+            leg = ax.get_legend()
+            lkey = getattr(leg, "_ident_key", None)
+            if leg is None or lkey is None or not leg.get_visible():
+                continue
+            if lkey in layers.legends:
+                layers.legends.move_to_end(lkey)
+                pasted.append(layers.legends[lkey])
+                leg.set_visible(False)
+                hidden.append(leg)
+            else:
+                fresh.append((lkey, leg))
         fig.draw(renderer)
     finally:
         for artist in hidden:
