@@ -476,7 +476,8 @@ def acf_figure(
 ) -> Figure | None:
     """Residual autocorrelation over lags 1..``nlags`` with the ±2.58/sqrt(N) bounds.
 
-    The bounds are per-lag 99 % limits for white residuals; the whiteness verdict is
+    The bounds (shaded; their value in the title) are per-lag 99 % limits for white
+    residuals; the whiteness verdict is
     the Ljung-Box test over all lags (:mod:`ident.validate`), not a count of bars
     outside them. Each axis's bars are one collection (one artist, not one per lag).
     ``reuse``: as for :func:`fit_figure`.
@@ -522,12 +523,14 @@ def acf_figure(
         )
     ax.update_datalim(np.concatenate(corners))
     b = float(np.max(bound)) if np.ndim(bound) else float(bound)
-    ax.axhspan(-b, b, color="0.85", zorder=0, label=f"±2.58/√N = ±{b:.3g}")
+    # the bound's value in the title: the legend stays the same from entity to entity
+    # (its pixels kept, :func:`_legend`)
+    ax.axhspan(-b, b, color="0.85", zorder=0, label="±2.58/√N")
     ax.autoscale()
     ax.set_xlim(0.3, float(np.max(lags)) + 0.7)
     ax.set_xlabel("lag [samples]")
     ax.set_ylabel("autocorrelation")
-    title = f"{_label(entity)}: residual autocorrelation"
+    title = f"{_label(entity)}: residual autocorrelation, 99 % bounds ±{b:.3g}"
     if _noise_free(entity):
         title += " (noise-free data: residuals are rounding error)"
     _title(ax, title, 10)

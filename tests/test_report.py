@@ -115,7 +115,8 @@ def test_acf_figure_has_the_per_lag_bound(noisy):
     (ax,) = fig.axes
     n = e.experiment.t.size
     label = " ".join(t.get_text() for t in ax.get_legend().get_texts())
-    assert f"{2.58 / np.sqrt(n):.3g}" in label
+    assert "±2.58/√N" in label
+    assert f"99 % bounds ±{2.58 / np.sqrt(n):.3g}" in ax.get_title()
     # the bars (one collection per axis) reach the autocorrelation of the residuals
     from ident.validate import residual_acf
 
