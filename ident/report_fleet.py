@@ -328,26 +328,30 @@ def fleet_figure(identification: Identification, module: str | None = None) -> F
             label=f"fitted, {cls}",
             zorder=3,
         )
-    shown_decl = False
+    # the declared points as one line of markers, and the joins to the fitted points
+    # that moved as one line broken by NaN (two artists, not two per ship)
+    joins = []
     for p in points:
         if p.declared is None:
             continue
         da, dv = p.declared
-        moved = abs(da - p.a) > 0.002 * p.a or abs(dv - p.v) > 0.002 * p.v
+        if abs(da - p.a) > 0.002 * p.a or abs(dv - p.v) > 0.002 * p.v:
+            joins.append([(da, dv), (p.a, p.v), (np.nan, np.nan)])
+    if decl:
         ax.plot(
-            [da],
-            [dv],
+            [d[0] for d in decl],
+            [d[1] for d in decl],
             "o",
             mfc="none",
             mec="0.25",
             mew=1.0,
             ms=10,
             zorder=2,
-            label="declared attributes" if not shown_decl else None,
+            label="declared attributes",
         )
-        shown_decl = True
-        if moved:
-            ax.plot([da, p.a], [dv, p.v], "-", color="0.5", lw=0.7, zorder=1)
+    if joins:
+        xy = np.concatenate(joins)
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="0.5", lw=0.7, zorder=1)
     # margins, then constant-tau guide lines a = VMAX / tau
     lo_a, hi_a = all_a.min(), all_a.max()
     lo_v, hi_v = all_v.min(), all_v.max()
