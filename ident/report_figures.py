@@ -28,6 +28,7 @@ import numpy as np
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.transforms import Bbox
 from numpy.typing import NDArray
 
 from ident import stats
@@ -81,14 +82,15 @@ def _title(ax, text: str, fontsize: float) -> None:
     ax.set_title(text, fontsize=fontsize, y=1.0, pad=5.0)
 
 
-def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
+def _reuse(fig: Figure | None, layout: str, make, *, relim: bool = True) -> tuple[Figure, list]:
     """``fig`` emptied for redrawing when it was made for ``layout``, else ``make()``.
 
     Reusing a figure keeps its axes, ticks, text caches, :class:`_Layers` and the
     artists ``make`` listed in ``fig._ident_parts["keep"]`` (redrawn with new data by
     ``set_data``): most of the cost of a small figure. Every other data artist and
     the titles go (a legend stays until :func:`_legend` replaces it), and the data
-    limits are reset so the next entity's autoscaling starts afresh.
+    limits are reset so the next entity's autoscaling starts afresh (``relim``; else
+    the caller sets them, :func:`_set_datalim`).
     """
     if fig is not None and getattr(fig, "_ident_layout", None) == layout:
         keep = {id(a) for a in getattr(fig, "_ident_parts", {}).get("keep", ())}
@@ -97,7 +99,8 @@ def _reuse(fig: Figure | None, layout: str, make) -> tuple[Figure, list]:
                 if id(artist) not in keep:
                     artist.remove()
             _title(ax, "", 10)
-            ax.relim()
+            if relim:
+                ax.relim()
             ax.set_autoscale_on(True)
         return fig, list(fig.axes)
     fig = make()
@@ -219,7 +222,7 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
     if entity.kind == "table":
         return _table_figure(entity, t, y[:, 0], yhat[:, 0], resid[:, 0], reuse)
 
-    fig, (ax, axr) = _reuse(reuse, "ship_fit", _make_ship_fit)
+    fig, (ax, axr) = _reuse(reuse, "ship_fit", _make_ship_fit, relim=False)
     parts = fig._ident_parts
     position = ex.measured == "position"
     if position:
@@ -257,8 +260,9 @@ def fit_figure(entity: EntityResult, *, reuse: Figure | None = None) -> Figure |
             _set_line(line, t[k], resid[k, j], ms=marker)
         else:
             _set_line(line, None, None)
+    _set_datalim(ax, [*parts["points"], *parts["model"]])
+    _set_datalim(axr, parts["resid"], zero=True)
     for a in (ax, axr):
-        a.relim()
         a.autoscale()
     runit = "m" if position else "m/s"
     axr.set_ylabel(f"residual [{runit}]")
@@ -306,6 +310,26 @@ def _make_ship_fit() -> Figure:
         "keep": [*points, *model, *resid, zero],
     }
     return fig
+
+
+def _set_datalim(ax, lines: Sequence[Line2D], *, zero: bool = False) -> None:
+    """The axes' data limits: the finite points of the visible ``lines`` (and y = 0).
+
+    What :meth:`~matplotlib.axes.Axes.relim` finds for these lines (the only ones
+    that set limits), from their arrays at once instead of artist by artist.
+    """
+    xy = [
+        np.column_stack([np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)])
+        for ln in lines
+        if ln.get_visible()
+    ]
+    ax.dataLim.set_points(Bbox.null().get_points())
+    ax.ignore_existing_data_limits = True
+    if xy:
+        pts = np.concatenate(xy)
+        ax.update_datalim(pts[np.isfinite(pts).all(axis=1)])
+    if zero:
+        ax.update_datalim([(0.0, 0.0)], updatex=False)
 
 
 def _set_line(line: Line2D, x, y, **props) -> None:
@@ -497,10 +521,18 @@ def acf_figure(
         fig = _new_figure(9.0, 2.9, right=1.9, top=0.4)
         ax = fig.subplots()
         zero = ax.axhline(0.0, color="k", lw=0.6)
-        fig._ident_parts = {"keep": [zero]}
+        # the bars of up to three axes, then the bounds' band (the legend's order)
+        bars = [PolyCollection([], edgecolors="none", visible=False) for _ in range(3)]
+        for coll in bars:
+            ax.add_collection(coll, autolim=False)
+        # the bound's value is in the title: the legend stays the same from entity
+        # to entity (its pixels kept, :func:`_legend`)
+        band = ax.axhspan(-1.0, 1.0, color="0.85", zorder=0, label="±2.58/√N")
+        fig._ident_parts = {"bars": bars, "band": band, "keep": [zero, *bars, band]}
         return fig
 
-    fig, (ax,) = _reuse(reuse, "acf", make)
+    fig, (ax,) = _reuse(reuse, "acf", make, relim=False)
+    parts = fig._ident_parts
     if acf.ndim == 1:
         acf = acf[:, None]
         names = ("residuals",)
@@ -508,12 +540,14 @@ def acf_figure(
         names = tuple(_axis_name(entity, a) for a in axes)
     width = 0.8 / acf.shape[1]
     corners = [np.zeros((1, 2))]  # the data limits: every bar, and 0
-    for j in range(acf.shape[1]):
-        if not np.isfinite(acf[:, j]).any():
+    for j, coll in enumerate(parts["bars"]):
+        if j >= acf.shape[1] or not np.isfinite(acf[:, j]).any():
+            coll.set_verts([])
+            coll.set(visible=False, label=None)
             continue
         corners.append(
             _bars(
-                ax,
+                coll,
                 lags + (j - (acf.shape[1] - 1) / 2) * width,
                 acf[:, j],
                 width,
@@ -521,11 +555,12 @@ def acf_figure(
                 label=names[j] if acf.shape[1] > 1 else None,
             )
         )
-    ax.update_datalim(np.concatenate(corners))
     b = float(np.max(bound)) if np.ndim(bound) else float(bound)
-    # the bound's value in the title: the legend stays the same from entity to entity
-    # (its pixels kept, :func:`_legend`)
-    ax.axhspan(-b, b, color="0.85", zorder=0, label="±2.58/√N")
+    parts["band"].set(y=-b, height=2.0 * b)
+    ax.dataLim.set_points(Bbox.null().get_points())
+    ax.ignore_existing_data_limits = True
+    ax.update_datalim(np.concatenate(corners))
+    ax.update_datalim([(0.0, -b), (0.0, b)], updatex=False)  # the band
     ax.autoscale()
     ax.set_xlim(0.3, float(np.max(lags)) + 0.7)
     ax.set_xlabel("lag [samples]")
@@ -538,10 +573,11 @@ def acf_figure(
     return fig
 
 
-def _bars(ax, x: NDArray, height: NDArray, width: float, *, color, label) -> NDArray:
-    """Bars centred on ``x`` from 0 to ``height`` as one PolyCollection; its corners.
+def _bars(coll, x: NDArray, height: NDArray, width: float, *, color, label) -> NDArray:
+    """Bars centred on ``x`` from 0 to ``height`` drawn by the PolyCollection ``coll``.
 
-    The caller adds the corners to the data limits (once for all bars).
+    Returns the bars' corners: the caller adds them to the data limits (once for
+    all bars).
     """
     ok = np.isfinite(height)
     x, h = x[ok], height[ok]
@@ -550,8 +586,8 @@ def _bars(ax, x: NDArray, height: NDArray, width: float, *, color, label) -> NDA
     verts = np.stack(
         [np.c_[left, zero], np.c_[left, h], np.c_[right, h], np.c_[right, zero]], axis=1
     )
-    coll = PolyCollection(verts, facecolors=color, edgecolors="none", label=label)
-    ax.add_collection(coll, autolim=False)
+    coll.set_verts(verts)
+    coll.set(facecolor=color, label=label, visible=True)
     return verts.reshape(-1, 2)
 
 
