@@ -123,7 +123,7 @@ def test_acf_figure_has_the_per_lag_bound(noisy):
     axes = report_figures._moving(np.asarray(e.fit.yhat))
     _lags, acf, _bound = residual_acf(np.asarray(e.fit.residuals)[:, axes], nlags=25)
     acf = np.asarray(acf).reshape(25, -1)
-    colls = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    colls = [c for c in ax.collections if isinstance(c, PolyCollection) and c.get_visible()]
     assert len(colls) == acf.shape[1]
     for j, coll in enumerate(colls):
         paths = coll.get_paths()
@@ -383,25 +383,28 @@ def test_a_long_trace_is_decimated_for_drawing_not_for_statistics(tmp_path):
 
 
 def test_a_reused_figure_has_the_pixels_of_a_full_draw(fleet):
-    """Background drawn once and legends' pixels kept by content: as a full draw."""
+    """Background drawn once, legends' and x axes' pixels kept by content: as a full draw."""
     import matplotlib as mpl
 
     from ident import report_render
 
     result, _ = fleet
     figs: dict = {}
-    pasted = 0
+    pasted = xpasted = 0
     for _, e in result.entities():
         for key, make in (("fit", report.fit_figure), ("acf", report.acf_figure)):
             fig = figs[key] = make(e, reuse=figs.get(key))
             known = set(fig._ident_layers.legends)
+            known_x = set(fig._ident_layers.xaxes)
             report.figure_png(fig)
             pasted += fig.axes[0].get_legend()._ident_key in known
+            xpasted += all(k in known_x for k, _a, _b in report_render._xaxis_strips(fig))
             fast = np.asarray(fig.canvas.buffer_rgba()).copy()
             with mpl.rc_context(report_render._RC):
                 fig.canvas.draw()
             assert np.array_equal(fast, np.asarray(fig.canvas.buffer_rgba())), (e.entity, key)
     assert pasted >= 20  # most legends repeat in a fleet: their pixels were reused
+    assert xpasted >= 19  # the acf figure's x axis is the same for every entity
 
 
 def test_figures_drawn_in_workers_are_the_same(fleet, tmp_path):
