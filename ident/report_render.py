@@ -6,7 +6,7 @@
 - :func:`_new_figure`: a figure on an Agg canvas with fixed margins at that dpi;
 - :class:`_Layers`: what a figure redrawn for every entity
   (:func:`ident.report_figures._reuse`) keeps between renders: its static
-  background and its legends' pixels.
+  background and the pixels of its legends and x axes.
 - :func:`_render_all`: the report's figures as PNGs, drawn in this process or over
   the worker pool of :mod:`ident.parallel` (the fleet figures as the first task,
   then chunks of entities), the same bytes either way.
@@ -180,6 +180,9 @@ def _with_phys(png: bytes, dpi: float) -> bytes:
 _RC = {"text.hinting": "none"}
 #: Legends whose pixels a reused figure keeps (by content), per figure.
 _LEGEND_CACHE = 32
+#: x axes whose pixels a reused figure keeps (by limits), per figure (a strip the
+#: figure's width: about 0.5 MB each).
+_XAXIS_CACHE = 8
 
 
 class _Layers:
@@ -187,7 +190,8 @@ class _Layers:
 
     ``static``: the artists that are the same for every entity (figure and axes
     backgrounds, axis labels), drawn once into ``background``; ``legends``: the
-    pixels of each legend drawn before, by its content (:func:`_legend`).
+    pixels of each legend drawn before, by its content (:func:`_legend`); ``xaxes``:
+    the pixels of each x axis drawn before, by its limits (:func:`_xaxis_strips`).
     """
 
     __slots__ = ("background", "key", "legends", "static", "xaxes")
@@ -231,9 +235,12 @@ def _render(fig: Figure) -> None:
 
     The background (static artists) is drawn once and restored (a copy of the
     buffer) for each entity; a legend drawn before with the same content is not
-    drawn again but its pixels restored. Both lie where nothing else draws (the
-    backgrounds below everything, axis labels and legends in the margins), so the
-    pixels are those of a full draw, bar the order of the overlaps of the axis labels
+    drawn again but its pixels restored, and so is an x axis drawn before with the
+    same limits (its ticks and tick labels: the x axis of the residual
+    autocorrelation is the same for every entity, that of a fit figure for every
+    entity of the same duration). They lie where nothing else draws (the
+    backgrounds below everything, axis labels, x axes and legends in the margins), so
+    the pixels are those of a full draw, bar the order of the overlaps of the axis labels
     with the backgrounds (the same either way). A figure without layers: a full draw.
     """
     from matplotlib.transforms import Bbox
@@ -280,7 +287,7 @@ def _render(fig: Figure) -> None:
             canvas.restore_region(layers.xaxes[xkey])
             axis.set_visible(False)
             hidden.append(axis)
-        while len(layers.xaxes) > _LEGEND_CACHE:
+        while len(layers.xaxes) > _XAXIS_CACHE:
             layers.xaxes.popitem(last=False)
         for ax in fig.axes:
             leg = ax.get_legend()
