@@ -362,21 +362,22 @@ def _fp_forward(data: _Data, q: NDArray, piece: _Piece, prev, out: _Pass) -> Non
 def _innovation_terms(nu: NDArray, S: NDArray, out: _Pass, lo: int, hi: int) -> None:
     """Store normalised innovations, Mahalanobis terms and log-determinants of a piece.
 
-    ``nu`` (k, m, n); ``S`` (k, n, m, m) or, constant over the piece, (k, m, m).
+    ``nu`` (k, m, n), which may be ``out.zn[:, :, lo:hi]`` itself (overwritten);
+    ``S`` (k, n, m, m) or, constant over the piece, (k, m, m).
     """
     const = S.ndim == 3
     sd = np.sqrt(np.diagonal(S, axis1=-2, axis2=-1))  # (k, m) or (k, n, m)
     zn = out.zn[:, :, lo:hi]
-    np.divide(nu, sd[:, :, None] if const else sd.transpose(0, 2, 1), out=zn)
     if nu.shape[1] == 1:  # the squared zn are the Mahalanobis terms
         s00 = S[:, 0, 0, None] if const else S[:, :, 0, 0]
         out.logdet.append((lo, hi, np.log(2.0 * np.pi * s00)))
-    else:
+    else:  # before zn is written: nu may be its memory
         Sinv = np.linalg.inv(S)
         sub = "kin,kij,kjn->kn" if const else "kin,knij,kjn->kn"
         out.mahal[:, lo:hi] = np.einsum(sub, nu, Sinv, nu)
         logdet = np.linalg.slogdet(2.0 * np.pi * S)[1]
         out.logdet.append((lo, hi, logdet[:, None] if const else logdet))
+    np.divide(nu, sd[:, :, None] if const else sd.transpose(0, 2, 1), out=zn)
 
 
 def _rdiag(data: _Data) -> NDArray:

@@ -54,7 +54,6 @@ class _Gains:
     HF: NDArray
     rho: float  # spectral radius of A
     fwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): z -> x_post
-    fwd_hf: NDArray  # (m, m, d+1): z -> H F x_post, the next prediction of z (same den)
     bwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): reversed innovations -> x_s - x_post
     Lam_inf: NDArray  # steady adjoint information (Bryson-Frazier)
     Qm: NDArray  # F' H' S^-1 H F
@@ -256,7 +255,6 @@ def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]
     fnum, fden = _transfer(A, K, A, K)
     bnum, bden = _transfer(At, Bb, -P_post, np.zeros((g, d, m)))
     rho = np.max(np.abs(np.linalg.eigvals(A)), axis=1).tolist()
-    fwd_hf = np.einsum("ri,gjik->gjrk", HF, fnum)
     return [
         _Gains(
             F=F,
@@ -267,7 +265,6 @@ def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]
             HF=HF,
             rho=float(rho[j]),
             fwd=(fnum[j], fden[j]),
-            fwd_hf=fwd_hf[j],
             bwd=(bnum[j], bden[j]),
             Lam_inf=Lam_inf[j],
             Qm=Qm[j],
@@ -461,10 +458,11 @@ def _ss_forward(
     n, d = hi - lo, data.d
     z = _fill_missing(data, lo, hi) if fill else data.zt[:, :, lo:hi]
     x_init = data.poly_state(lo, hi) if prev is None else prev[0]
-    nu = np.empty((data.k, data.m, n))
+    # the innovations are written where their normalised values go (no array of their own)
+    nu = out.zn[:, :, lo:hi]
     for ax, g in _groups(gains):
         x = out.xf[ax, :, lo:hi]  # (ka, d, n), written in place
-        _bank(g.fwd[1], g.fwd[0], z[ax], x, pred=(g.fwd_hf, z[ax], nu[ax]))
+        _bank(g.fwd[1], g.fwd[0], z[ax], x)
         # the free response A^(j+1) x_init, component by component
         x0 = x_init[ax]  # (ka, d)
         head = np.empty((x0.shape[0], d, d))  # (axis, component, j)
@@ -474,33 +472,28 @@ def _ss_forward(
             head[:, :, j] = v
         h = _free_response(g.fwd[1], head, n, g.rho)
         x[:, :, : h.shape[-1]] += h
-        nu[ax, :, 0] = z[ax, :, 0] - x0 @ g.HF.T
-        tail = min(h.shape[-1], n - 1)
-        nu[ax, :, 1 : 1 + tail] -= np.matmul(g.HF, h[:, :, :tail])
+        # innovations: measured less predicted, nu[i] = z[i] - H F x[i - 1]
+        e = nu[ax]
+        np.matmul(g.HF, x[:, :, :-1], out=e[:, :, 1:])
+        e[:, :, 0] = x0 @ g.HF.T
+        np.subtract(z[ax], e, out=e)
     out.P_end[hi - 1] = np.stack([g.P_post for g in gains])
-    piece.store = {"gains": gains, "nu": nu}
     unusable = ~data.usable[lo:hi]
-    if fill and unusable.any():
-        nu = nu.copy()
+    # the smoother reads the innovations back from the normalised ones, unless some
+    # (of interpolated samples) are to be NaN there
+    keep = nu.copy() if fill and unusable.any() else None
+    piece.store = {"gains": gains, "nu": keep}
+    if keep is not None:
         nu[:, :, unusable] = np.nan
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
 
 
-def _bank(
-    den: NDArray,
-    num: NDArray,
-    u: NDArray,
-    out: NDArray,
-    add: bool = False,
-    pred: tuple[NDArray, NDArray, NDArray] | None = None,
-) -> None:
+def _bank(den: NDArray, num: NDArray, u: NDArray, out: NDArray, add: bool = False) -> None:
     """Outputs ``sum_j num[j, i](z) / den(z) u[:, j]`` for inputs ``u`` (ka, m, n), in place.
 
-    Written into (``add``: added to) ``out`` (ka, p, n). ``pred = (hnum, z, nu)``: also
-    the innovations ``nu[:, r, 1:] = z[:, r, 1:] - sum_j hnum[j, r](z) / den(z) u[:, j]``
-    one sample later (``nu[:, :, 0]`` is left to the caller). The all-pole part runs
-    once per input for all axes (:func:`scipy.signal.lfilter`); the numerators, which
-    share it, are short convolutions of its output (:func:`numpy.convolve`).
+    Written into (``add``: added to) ``out`` (ka, p, n). The all-pole part runs once per
+    input for all axes (:func:`scipy.signal.lfilter`); the numerators, which share it,
+    are short convolutions of its output (:func:`numpy.convolve`).
     """
     ka, m, n = u.shape
     for j in range(m):
@@ -512,15 +505,6 @@ def _bank(
                     out[a, i] += c
                 else:
                     out[a, i] = c
-            if pred is None:
-                continue
-            hnum, z, nu = pred  # an innovation: measured less predicted, one sample on
-            for r in range(hnum.shape[1]):
-                c = np.convolve(w[a], hnum[j, r])[: n - 1]
-                if j:
-                    nu[a, r, 1:] -= c
-                else:
-                    np.subtract(z[a, r, 1:], c, out=nu[a, r, 1:])
 
 
 def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) -> NDArray:
@@ -599,7 +583,12 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
     lo, hi = piece.lo, piece.hi
     n, k, d = hi - lo, data.k, data.d
     gains: list[_Gains] = piece.store["gains"]
-    nu = piece.store["nu"]  # including those of interpolated samples
+    # the innovations (including those of interpolated samples), or None: they are the
+    # normalised ones times their standard deviations
+    nu = piece.store["nu"]
+    scaled = nu is None
+    if scaled:
+        nu = fw.zn[:, :, lo:hi]
     first_P = np.empty((k, d, d))
     base = np.empty((k, d))  # steady smoothed variances per axis
     corrs: list[NDArray] = [np.zeros((0, d))] * k  # their corrections, from the end back
@@ -623,7 +612,10 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
         P_post = g.P_post
         # x_s = x_post + (the backward filter over the reversed innovations), in place
         y = fw.xs[ax, :, lo:hi][:, :, ::-1]
-        _bank(g.bwd[1], g.bwd[0], nu[ax, :, ::-1], y, add=True)
+        bnum = g.bwd[0]
+        if scaled:
+            bnum = bnum * np.sqrt(np.diagonal(g.S))[:, None, None]
+        _bank(g.bwd[1], bnum, nu[ax, :, ::-1], y, add=True)
         if nxt is not None:
             # the free response -P_post (A')^j lam, component by component
             head = np.empty((y.shape[0], d, d))
