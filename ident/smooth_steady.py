@@ -400,6 +400,35 @@ def _plan(
     return pieces
 
 
+#: bytes of a transparent huge page (x86-64 and arm64 Linux)
+_HUGE_PAGE = 2 * 2**20
+#: arrays of a pass take this many bytes or more: carved from whole huge pages
+_HUGE_MIN = 2**20
+
+
+def _carved(shapes: list[tuple[int, ...] | None]) -> list[NDArray | None]:
+    """Uninitialised float arrays of these shapes (None: none), as :func:`numpy.empty`.
+
+    Together ``_HUGE_MIN`` bytes or more, they are views of one block whose start is
+    aligned to a huge page: numpy asks the kernel for transparent huge pages on blocks
+    of 4 MiB and more, so a trace's first touch of them costs a few huge-page faults
+    instead of one fault per 4 KiB page (where huge pages are off, the same arrays on
+    small pages). The block lives as long as any of them.
+    """
+    sizes = [0 if s is None else math.prod(s) for s in shapes]
+    total = sum(sizes)
+    if total * 8 < _HUGE_MIN:
+        return [None if s is None else np.empty(s) for s in shapes]
+    span = -(-total * 8 // _HUGE_PAGE) * _HUGE_PAGE  # whole huge pages
+    block = np.empty((max(span + _HUGE_PAGE, 4 * 2**20) + 64) // 8)
+    at = (-block.ctypes.data % _HUGE_PAGE) // 8
+    out: list[NDArray | None] = []
+    for shape, size in zip(shapes, sizes, strict=True):
+        out.append(None if shape is None else block[at : at + size].reshape(shape))
+        at += size
+    return out
+
+
 def _forward(
     data: _Data,
     q: NDArray,
@@ -415,13 +444,9 @@ def _forward(
     if gains is None and method != "filterpy" and not short:
         gains = _all_gains(data, q)
     pieces = _plan(data, gains, method, burn_cap)
-    out = _Pass(
-        xf=np.empty((k, d, n)),
-        # every sample belongs to one piece, which writes these
-        zn=np.empty((k, m, n)),
-        mahal=np.empty((k, n)) if m > 1 else None,
-        pieces=pieces,
-    )
+    # every sample belongs to one piece, which writes these
+    xf, zn, mahal = _carved([(k, d, n), (k, m, n), (k, n) if m > 1 else None])
+    out = _Pass(xf=xf, zn=zn, mahal=mahal, pieces=pieces)
     for piece in pieces:
         prev = None
         if not piece.fresh:
