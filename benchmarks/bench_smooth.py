@@ -91,7 +91,9 @@ def cold(fn):
 @cold
 def core(t: np.ndarray, z: np.ndarray, method: str):
     """Trace preparation, filter and smoother, as :func:`smooth` runs them (noise given)."""
-    zt = (z - z[0]).T[:, None, :].copy()  # (k, m, n), centred: the layout smooth() builds
+    # (k, m, n), centred, built as smooth() builds it (one array, written once)
+    zt = np.empty((z.shape[1], 1, z.shape[0]))
+    np.subtract(z.T, z[0, :, None], out=zt[:, 0])
     zc = zt.transpose(2, 0, 1)
     data = _Data(t, zc, 3, np.eye(1, 3), np.full((3, 1), NOISE_M**2), zc[0, :, :])
     q = np.full(3, Q)
