@@ -40,6 +40,8 @@ _STEADY_MIN = 32
 _RICCATI_TOL = 1e-12
 _DOUBLING_STEPS = 60
 _DOUBLING_TOL = 1e-14
+#: doubling steps run before the first convergence test (a horizon of 2^4 samples)
+_DOUBLING_QUIET = 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,16 +87,17 @@ def _riccati(F: NDArray, H: NDArray, Q: NDArray, R: NDArray) -> NDArray:
     X = Q.copy()
     eye = np.eye(d)
     done = np.zeros(k, dtype=bool)
-    for _ in range(_DOUBLING_STEPS):
+    for step in range(_DOUBLING_STEPS):
         W = np.linalg.inv(eye + G @ X)
         AW = A @ W
         At = A.transpose(0, 2, 1)
-        X_new = X + At @ X @ W @ A
+        change = At @ X @ W @ A
+        X = X + change
         G = G + AW @ G @ At
         A = AW @ A
-        change = np.abs(X_new - X).max(axis=(1, 2))
-        X = X_new
-        done = change <= _DOUBLING_TOL * np.abs(X).max(axis=(1, 2))
+        if step < _DOUBLING_QUIET:  # horizon 2^step: no filter of interest has converged
+            continue
+        done = np.abs(change).max(axis=(1, 2)) <= _DOUBLING_TOL * np.abs(X).max(axis=(1, 2))
         if done.all():
             break
     for a in np.flatnonzero(~done | ~np.all(np.isfinite(X), axis=(1, 2))):
