@@ -545,7 +545,7 @@ def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) ->
     at a time (at most ``n`` rows).
     """
     d = A.shape[0]
-    block = 64
+    block = 128
     rows = []
     Ap = _power_stack(A, block)
     step = Ap[-1] @ A
@@ -553,10 +553,10 @@ def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) ->
     for lo in range(0, n, block):
         stack = Ap[: min(block, n - lo)] @ cur  # A^(lo + j)
         E = np.swapaxes(stack, 1, 2) @ E0 @ stack
-        norms = np.sqrt(np.sum(E**2, axis=(1, 2)))
+        norms = np.sqrt(np.einsum("pij,pij->p", E, E))
         small = np.flatnonzero(norms <= tol)
         stop = int(small[0]) if small.size else stack.shape[0]
-        rows.append(np.einsum("ij,pjk,ki->pi", P, E[:stop], P))
+        rows.append(np.sum((P @ E[:stop]) * P.T, axis=2))  # diag(P E P)
         if small.size:
             break
         cur = step @ cur
