@@ -656,3 +656,29 @@ def test_batched_command_change_screen_claims_only_command_changes(monkeypatch):
             kinds |= {g.kind for g in a.glitches}
     assert {"outlier", "jump"} <= kinds
     assert sum(claimed) > 20
+
+
+def test_pass_arrays_carved_from_one_block_give_the_same_smoothing(long_trace, monkeypatch):
+    """Large passes take their arrays from one huge-page-aligned block: separate,
+    of the right shapes, and smoothing with them is the same as with plain arrays."""
+    from ident import smooth_steady
+
+    shapes = [(3, 3, 50_000), (3, 1, 50_000), None, (3, 50_000)]
+    arrays = smooth_steady._carved(shapes)
+    assert [None if a is None else a.shape for a in arrays] == shapes
+    assert arrays[0].ctypes.data % smooth_steady._HUGE_PAGE == 0
+    a, b, _, c = arrays
+    assert not (np.shares_memory(a, b) or np.shares_memory(a, c) or np.shares_memory(b, c))
+    a.fill(1.0), b.fill(2.0), c.fill(3.0)
+    assert np.all(a == 1.0) and np.all(b == 2.0) and np.all(c == 3.0)
+    small = smooth_steady._carved([(2, 2)])[0]
+    assert small.shape == (2, 2) and small.base is None  # below the size: plain arrays
+
+    t, v, z = long_trace
+    kw = {"position_noise_std": 3.0, "process_noise": 400.0}
+    plain = smooth(t, position=z, method="steady_state", **kw)
+    monkeypatch.setattr(smooth_steady, "_HUGE_MIN", 0)  # every pass carved
+    carved = smooth(t, position=z, method="steady_state", **kw)
+    for name in ("position", "velocity", "acceleration", "velocity_std", "acceleration_std"):
+        np.testing.assert_array_equal(getattr(carved, name), getattr(plain, name), err_msg=name)
+    assert carved.log_likelihood == plain.log_likelihood
