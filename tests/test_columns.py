@@ -288,6 +288,21 @@ def test_no_tick_no_column(tmp_path):
     assert_same_log(fast(path), general(path))
 
 
+def test_an_escaped_tick_key_is_read(tmp_path):
+    """The tick is found whatever the spelling of its key: a JSON escape for every
+    letter (so the batch text holds no 'k') gives the same column as the plain key."""
+    escaped = '{"entity": "a", "velocity": [1, 2, 3], "\\u0074\\u0069\\u0063\\u006b": 7}'
+    records = [
+        (STATE_TOPIC, 1_000_000_000, escaped.encode()),
+        (STATE_TOPIC, 2_000_000_000, {"entity": "a", "velocity": [1, 2, 3]}),
+    ]
+    path = write_mcap(tmp_path / "e.mcap", records)
+    a = fast(path)
+    assert_same_log(a, general(path))
+    tick = a.entities["a"].states["tick"].to_numpy()
+    assert tick[0] == 7 and np.isnan(tick[1])
+
+
 @pytest.mark.parametrize("tick", ["1.5", "-3", "true", '"7"', "3.0"])
 def test_a_bad_tick_is_named(tmp_path, tick):
     records = _ticked_records(20)
