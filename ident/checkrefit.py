@@ -142,6 +142,10 @@ _REFIT_XTOL = 1e-10
 #: difference of two, by more than this many of its standard errors):
 #: :func:`_gn_step_se`.
 _REFIT_GN_SE = 1e-4
+#: A Gauss--Newton step below this many standard errors from the point the
+#: Gauss--Newton start reached is taken on the linear model (:func:`_linear_finish`):
+#: the next step would be of the order of its square.
+_REFIT_LINEAR_SE = 1e-2
 
 
 class _Converged(Exception):
@@ -335,7 +339,12 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     if np.all(unit < cap):  # every parameter determined: the test applies (at the
         model.on_jac = gauss_newton_test  # start too: least squares asks for its J)
         model.eager = True
-        theta = _gauss_newton_start(model, theta, lower, upper)
+        moved = _gauss_newton_start(model, theta, lower, upper)
+        if moved is not theta:
+            done = _linear_finish(ex, lay, model, moved, lower, upper, mask, n_obs)
+            if done is not None:
+                return done
+        theta = moved
     try:
         sol = fit_mod.least_squares_from(
             model.fun,
@@ -363,6 +372,52 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     )
     Jm = model._rows(Jfull)
     Jt = Jm[:, lay.tau]
+    return fit, np.einsum("np,np->p", Jt, Jt)
+
+
+def _linear_finish(ex, lay, model: _Model, theta: NDArray, lower, upper, mask, n_obs):
+    """The refit's result one linearised Gauss--Newton step on from ``theta``, or None.
+
+    ``theta`` is the point :func:`_gauss_newton_start` reached (simulated, with its
+    Jacobian). When the undamped Gauss--Newton step from there is below
+    :data:`_REFIT_GN_SE` standard errors, ``theta`` is the answer (the optimiser's
+    own first test would stop there). When it is below :data:`_REFIT_LINEAR_SE` and
+    stays strictly inside the bounds, the step is taken on the linear model: output
+    ``yhat - J step`` and the Jacobian of ``theta``. Gauss--Newton from the nested
+    model's optimum converges about quadratically (on the simulated fleets the first
+    step is ~1 standard error, the second ~5e-4, the third ~3e-7), so the point is
+    the optimum to far below the test's 1e-4 standard errors, and the output and
+    Jacobian are the optimum's to the square of the step; no second simulation.
+    None otherwise: the optimiser goes on from ``theta``.
+    """
+    r = model.fun(theta)
+    yhat, Jfull = model.output(theta, True)
+    J = model._rows(Jfull)
+    m, p = J.shape
+    sse = float(r @ r)
+    solved = _gn_solve(J, r)
+    if solved is None or m <= p or not (math.isfinite(sse) and sse > 0):
+        return None
+    step, reduction = solved
+    gn_se = math.sqrt(max(reduction, 0.0) * (m - p) / sse)
+    if gn_se <= _REFIT_GN_SE:
+        message = f"the Gauss-Newton step is below {_REFIT_GN_SE:g} standard errors"
+    elif gn_se <= _REFIT_LINEAR_SE:
+        new = theta - step
+        if not (np.all(np.isfinite(new)) and np.all(new > lower) and np.all(new < upper)):
+            return None
+        theta = new
+        yhat = yhat - Jfull @ step
+        message = (
+            f"a linearised Gauss-Newton step of {gn_se:.2g} standard errors "
+            f"(below {_REFIT_LINEAR_SE:g})"
+        )
+    else:
+        return None
+    fit = fit_mod.fit_result(
+        ex, lay, theta, yhat, Jfull, mask, n_obs, True, message, model.count, "auto"
+    )
+    Jt = J[:, lay.tau]
     return fit, np.einsum("np,np->p", Jt, Jt)
 
 
