@@ -209,6 +209,13 @@ def signal_scale(y: ArrayLike) -> float:
     y = np.asarray(y, dtype=float)
     if y.ndim == 1:
         y = y[:, None]
+    if y.size and np.isfinite(np.sum(y)):  # every entry finite (the usual case):
+        # the same sums as below, without the masks
+        dev = y - y.sum(axis=0) / y.shape[0]
+        s = float(np.sqrt(np.sum(dev**2) / y.size))
+        if s == 0.0:
+            s = float(np.sqrt(np.sum(y**2) / y.size))
+        return s or 1.0
     finite = np.isfinite(y)
     if not finite.any():
         return 1.0
