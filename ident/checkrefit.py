@@ -20,6 +20,7 @@ from ident import fit as fit_mod
 from ident.checkmodel import _interval_directions, _relabel
 from ident.covariance import jacobian_covariance
 from ident.fit import Experiment, FitResult
+from ident.fitresult import _idx, _ro
 from ident.response import Layout, simulate_experiment
 
 # --------------------------------------------------------------------------- shared
@@ -235,11 +236,12 @@ def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float,
     return reduction, float(res @ res)
 
 
-def _gn_solve(J: NDArray, r: NDArray) -> tuple[NDArray, float] | None:
+def _gn_solve(J: NDArray, r: NDArray, G: NDArray | None = None) -> tuple[NDArray, float] | None:
     """``(x, ||P_J r||^2)``: the ``x`` minimising ``||r - J x||`` (0 on an all-zero
     column) from the normal equations of the unit-norm columns, or None when ``J``
-    or ``r`` is not finite or the solve fails (:func:`gauss_newton`)."""
-    G = J.T @ J
+    or ``r`` is not finite or the solve fails (:func:`gauss_newton`). ``G``: ``J^T J``
+    when the caller holds it."""
+    G = J.T @ J if G is None else G
     b = J.T @ r
     if not (np.all(np.isfinite(G)) and np.all(np.isfinite(b))):
         return None
@@ -324,13 +326,17 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     seed = None if start is None else (theta, start[0], start[1])
     model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask, seed)
     theta = np.clip(theta, lower, upper)
-    unit, cap = _se_units(model.jac(theta), theta)
+    J0 = model.jac(theta)
+    G0 = J0.T @ J0
+    unit, cap = _se_units(J0, theta, G0)
     if start is not None and not np.all(unit < cap):
         # a parameter the data barely inform: the optimiser's path along it is
         # sensitive to the last bit of the start's Jacobian, so it is simulated here
         # as without a start (the caller's may differ from it by rounding)
         model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask)
-        unit, cap = _se_units(model.jac(theta), theta)
+        J0 = model.jac(theta)
+        G0 = J0.T @ J0
+        unit, cap = _se_units(J0, theta, G0)
 
     def gauss_newton_test(th: NDArray, J: NDArray, r: NDArray) -> None:
         if _gn_step_se(J, r) <= _REFIT_GN_SE:
@@ -339,7 +345,7 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     if np.all(unit < cap):  # every parameter determined: the test applies (at the
         model.on_jac = gauss_newton_test  # start too: least squares asks for its J)
         model.eager = True
-        moved = _gauss_newton_start(model, theta, lower, upper)
+        moved = _gauss_newton_start(model, theta, lower, upper, G0)
         if moved is not theta:
             done = _linear_finish(ex, lay, model, moved, lower, upper, mask, n_obs)
             if done is not None:
@@ -395,7 +401,8 @@ def _linear_finish(ex, lay, model: _Model, theta: NDArray, lower, upper, mask, n
     J = model._rows(Jfull)
     m, p = J.shape
     sse = float(r @ r)
-    solved = _gn_solve(J, r)
+    G = J.T @ J
+    solved = _gn_solve(J, r, G)
     if solved is None or m <= p or not (math.isfinite(sse) and sse > 0):
         return None
     step, reduction = solved
@@ -414,14 +421,59 @@ def _linear_finish(ex, lay, model: _Model, theta: NDArray, lower, upper, mask, n
         )
     else:
         return None
-    fit = fit_mod.fit_result(
-        ex, lay, theta, yhat, Jfull, mask, n_obs, True, message, model.count, "auto"
-    )
+    fit = _refit_result(ex, lay, theta, yhat, Jfull, G, mask, n_obs, message, model.count)
     Jt = J[:, lay.tau]
     return fit, np.einsum("np,np->p", Jt, Jt)
 
 
-def _gauss_newton_start(model: _Model, theta: NDArray, lower: NDArray, upper: NDArray) -> NDArray:
+def _refit_result(ex, lay, theta, yhat, Jfull, G, mask, n_obs, message, nfev) -> FitResult:
+    """:func:`ident.fit.fit_result` of a refit that reached ``theta`` (success).
+
+    The covariance is the fit's choice (``stderr="auto"``); where that is the plain
+    ``sigma^2 (J^T J)^-1`` and the normal matrix of the unit-norm columns has a
+    condition number below :data:`_NORMAL_COND` (the SVD would drop no direction,
+    :func:`_normal_inverse`), it is inverted from the p x p normal matrix ``G`` (of
+    the rows of ``Jfull`` with finite data) instead of the SVD of the tall ``J`` (the
+    two agree to about 1e-8 relative at worst).
+    """
+    resid = ex.y - yhat
+    r = resid[mask]
+    sse = float(r @ r)
+    sigma = math.sqrt(sse / max(n_obs - lay.p, 1))
+    inv = None
+    if math.isfinite(sigma) and fit_mod._widening(ex, r, mask, sigma, "auto") is None:
+        inv = _normal_inverse(G)
+    if inv is None:  # widened, or ill-conditioned: the fit's own path
+        return fit_mod.fit_result(
+            ex, lay, theta, yhat, Jfull, mask, n_obs, True, message, nfev, "auto"
+        )
+    success = bool(np.all(np.isfinite(theta)) and math.isfinite(sse))
+    return FitResult(
+        experiment=ex,
+        x=_ro(theta),
+        names=ex.parameter_names(),
+        cov_array=_ro(inv * sigma**2),
+        yhat=_ro(yhat),
+        residuals=_ro(resid),
+        sigma=sigma,
+        sse=sse,
+        n_obs=n_obs,
+        n_params=lay.p,
+        success=success,
+        message=message if success else "non-finite parameters or residuals",
+        tau_index=_idx(lay.tau),
+        gain_index=_idx(lay.gain),
+        shift_index=_idx(lay.shift),
+        initial_index=_idx(lay.init),
+        nfev=nfev,
+        stderr_method="jacobian",
+        hac_bandwidth=None,
+    )
+
+
+def _gauss_newton_start(
+    model: _Model, theta: NDArray, lower: NDArray, upper: NDArray, G: NDArray | None = None
+) -> NDArray:
     """Where a refit whose parameters the data all determine starts: ``theta``, or the
     undamped Gauss--Newton step from it when that step is not already below
     :data:`_REFIT_GN_SE` standard errors, stays strictly inside the bounds and lowers
@@ -435,7 +487,7 @@ def _gauss_newton_start(model: _Model, theta: NDArray, lower: NDArray, upper: ND
     """
     r = model.fun(theta)
     J = model._rows(model.output(theta, True)[1])
-    solved = _gn_solve(J, r)
+    solved = _gn_solve(J, r, G)
     m, p = J.shape
     sse = float(r @ r)
     if solved is None or m <= p or not (math.isfinite(sse) and sse > 0):
@@ -450,12 +502,12 @@ def _gauss_newton_start(model: _Model, theta: NDArray, lower: NDArray, upper: ND
     return new if float(r_new @ r_new) < sse else theta
 
 
-def _se_units(J: NDArray, theta: NDArray) -> tuple[NDArray, NDArray]:
+def _se_units(J: NDArray, theta: NDArray, G: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Each parameter's standard error per unit residual sigma by ``J`` (a refit's
     step unit); at most ``1e14 max(|theta|, 1)`` (returned as the second array) where
-    the data barely inform it."""
+    the data barely inform it. ``G``: ``J^T J`` when the caller holds it."""
     cap = 1e14 * np.maximum(np.abs(theta), 1.0)
-    se = _normal_se(J)
+    se = _normal_se(J, G)
     if se is None:  # ill-conditioned: the covariance's own rank decisions
         with np.errstate(invalid="ignore"):
             se = np.sqrt(np.diag(jacobian_covariance(J, 1.0)))
@@ -469,14 +521,34 @@ def _se_units(J: NDArray, theta: NDArray) -> tuple[NDArray, NDArray]:
 _NORMAL_COND = 1e8
 
 
-def _normal_se(J: NDArray) -> NDArray | None:
+def _normal_se(J: NDArray, G: NDArray | None = None) -> NDArray | None:
     """``sqrt(diag((J^T J)^-1))`` from the p x p normal matrix, or None.
 
     None when a column is zero or not finite, or the normal matrix of the unit-norm
     columns has a condition number above :data:`_NORMAL_COND`: the SVD of the tall
-    ``J`` decides then.
+    ``J`` decides then. ``G``: ``J^T J`` when the caller holds it.
     """
-    G = J.T @ J
+    eig = _normal_eig(J.T @ J if G is None else G)
+    if eig is None:
+        return None
+    w, V, d = eig
+    return np.sqrt(np.sum(V**2 / w, axis=1)) / d
+
+
+def _normal_inverse(G: NDArray) -> NDArray | None:
+    """``G^-1`` of a normal matrix ``G = J^T J``, or None (as :func:`_normal_se`)."""
+    eig = _normal_eig(G)
+    if eig is None:
+        return None
+    w, V, d = eig
+    inv = (V / w) @ V.T / np.outer(d, d)
+    return 0.5 * (inv + inv.T)
+
+
+def _normal_eig(G: NDArray) -> tuple[NDArray, NDArray, NDArray] | None:
+    """``(w, V, d)``: the eigen-decomposition ``V diag(w) V^T`` of ``G`` scaled to a
+    unit diagonal by ``d = sqrt(diag(G))``, or None when a column is zero or not
+    finite or the condition number is above :data:`_NORMAL_COND`."""
     d = np.sqrt(np.diag(G))
     if not (np.all(np.isfinite(G)) and np.all(d > 0)):
         return None
@@ -486,7 +558,7 @@ def _normal_se(J: NDArray) -> NDArray | None:
         return None
     if not w[0] > w[-1] / _NORMAL_COND:
         return None
-    return np.sqrt(np.sum(V**2 / w, axis=1)) / d
+    return w, V, d
 
 
 def info_se(info: NDArray, sigma: float) -> NDArray:
