@@ -570,6 +570,56 @@ def info_se(info: NDArray, sigma: float) -> NDArray:
 # --------------------------------------------------------------------------- model order
 
 
+class _NotCompressible(Exception):
+    """A point whose normal matrix :class:`_Compressed` does not trust."""
+
+
+class _Compressed:
+    """A :class:`_Model`'s least-squares problem in ``p + 1`` rows at each point.
+
+    At ``theta`` with residuals ``r`` (m) and Jacobian ``J`` (m x p) it answers the
+    residuals ``f = [0, ..., 0, ||r||]`` and the Jacobian ``[R; b^T / ||r||]`` with
+    ``b = J^T r`` and ``R^T R = J^T J - b b^T / ||r||^2`` (``J^T (I - P_r) J``, by
+    Cholesky of its unit-diagonal scaling): the same sum of squares, gradient
+    ``J^T r`` and Gauss--Newton matrix ``J^T J``, which is all that
+    ``least_squares``' trust-region reflective step, scaling and tests use; its SVD
+    is then of a (p + 1) x p matrix instead of the m x p one. The residuals need no
+    Jacobian, so a trial point costs what it costs uncompressed.
+    :class:`_NotCompressible` is raised where the Jacobian is asked for at a point
+    where a column is zero or not finite, or the scaled matrix has a condition number
+    above :data:`_NORMAL_COND` (its Cholesky factor is then accurate to about 1e-8,
+    far from the rank decisions of the trust-region step); the caller then solves on
+    the residuals themselves.
+    """
+
+    def __init__(self, model: _Model) -> None:
+        self.model = model
+
+    def fun(self, theta: NDArray) -> NDArray:
+        r = self.model.fun(theta)
+        f = np.zeros(np.asarray(theta).size + 1)
+        f[-1] = math.sqrt(float(r @ r))
+        return f
+
+    def jac(self, theta: NDArray) -> NDArray:
+        J = self.model.jac(theta)
+        r = self.model.fun(theta)
+        rr = float(r @ r)
+        if not (math.isfinite(rr) and rr > 0):
+            raise _NotCompressible("zero or non-finite residuals")
+        b = J.T @ r
+        H = J.T @ J - np.outer(b, b) / rr
+        eig = _normal_eig(H)
+        if eig is None:
+            raise _NotCompressible("ill-conditioned")
+        d = eig[2]
+        try:
+            L = np.linalg.cholesky(H / np.outer(d, d))
+        except np.linalg.LinAlgError as exc:
+            raise _NotCompressible(str(exc)) from None
+        return np.vstack([L.T * d[None, :], b[None, :] / math.sqrt(rr)])
+
+
 class SecondOrderScreen:
     """Where the model-order screen stopped (:func:`second_order_screen`).
 
@@ -734,15 +784,19 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
         remaining = max_nfev - model.count
         if remaining <= 0:
             break
-        # restarted where the last stage stopped (memoised: no evaluation repeated)
-        sol = fit_mod.least_squares_from(
-            model.fun,
-            model.jac,
-            theta,
-            lower,
-            upper,
-            max_nfev=1 + (remaining if trials is None else min(trials, remaining)),
-        )
+        # restarted where the last stage stopped (memoised: no evaluation repeated);
+        # on the problem compressed to its normal equations where that is exact
+        # enough (_Compressed), else on the residuals themselves
+        nfev = 1 + (remaining if trials is None else min(trials, remaining))
+        try:
+            small = _Compressed(model)
+            sol = fit_mod.least_squares_from(
+                small.fun, small.jac, theta, lower, upper, max_nfev=nfev
+            )
+        except _NotCompressible:
+            sol = fit_mod.least_squares_from(
+                model.fun, model.jac, theta, lower, upper, max_nfev=nfev
+            )
         if sol.status == -1:
             success, message = False, str(sol.message)
             break
