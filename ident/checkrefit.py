@@ -208,7 +208,9 @@ class _Model:
         return J
 
 
-def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float, float]:
+def gauss_newton(
+    J: NDArray, r: NDArray, residual: bool = False, G: NDArray | None = None
+) -> tuple[float, float]:
     """The undamped Gauss--Newton step from residuals ``r`` with Jacobian ``J``.
 
     The step ``x`` minimises ``||r - J x||`` (the linearised model's optimum), solved
@@ -225,8 +227,10 @@ def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float,
         sum of squares after the step. It is stationary in ``x``, so an error ``dx``
         of the solve changes it only by ``||J dx||^2``.
         Both NaN when ``J`` or ``r`` is not finite or the solve fails.
+    G : ndarray, optional
+        ``J^T J`` when the caller holds it.
     """
-    solved = _gn_solve(J, r)
+    solved = _gn_solve(J, r, G)
     if solved is None:
         return math.nan, math.nan
     step, reduction = solved
@@ -592,8 +596,9 @@ class _Compressed:
     the residuals themselves.
     """
 
-    def __init__(self, model: _Model) -> None:
+    def __init__(self, model: _Model, gram=None) -> None:
         self.model = model
+        self.gram = gram if gram is not None else (lambda theta, J: J.T @ J)
 
     def fun(self, theta: NDArray) -> NDArray:
         r = self.model.fun(theta)
@@ -608,7 +613,7 @@ class _Compressed:
         if not (math.isfinite(rr) and rr > 0):
             raise _NotCompressible("zero or non-finite residuals")
         b = J.T @ r
-        H = J.T @ J - np.outer(b, b) / rr
+        H = self.gram(theta, J) - np.outer(b, b) / rr
         eig = _normal_eig(H)
         if eig is None:
             raise _NotCompressible("ill-conditioned")
@@ -759,6 +764,17 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
         return np.r_[th[lay.tau], th[p1 : p1 + nt]]
 
     model = _Model(evaluate, ex.y, mask)
+    grams: dict[bytes, NDArray] = {}
+
+    def gram(th: NDArray, J: NDArray) -> NDArray:
+        """``J^T J`` at ``th`` (the screen and the compressed problem both ask)."""
+        key = np.asarray(th, dtype=float).tobytes()
+        G = grams.get(key)
+        if G is None:
+            if len(grams) >= 4:
+                grams.pop(next(iter(grams)))
+            G = grams[key] = J.T @ J
+        return G
 
     def screen_at(th: NDArray, success: bool, message: str) -> SecondOrderScreen:
         J = model.jac(th)  # first: the residuals come with it (one simulation, not two)
@@ -769,7 +785,7 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
                 sse, math.nan, taus(th), p, model.count, False, "non-finite model"
             )
         # the undamped Gauss--Newton step's sum of squares
-        sse_gn = gauss_newton(J, r, residual=True)[1]
+        sse_gn = gauss_newton(J, r, residual=True, G=gram(th, J))[1]
         if not math.isfinite(sse_gn):
             return SecondOrderScreen(
                 sse, math.nan, taus(th), p, model.count, False, "Gauss-Newton step failed"
@@ -789,7 +805,7 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
         # enough (_Compressed), else on the residuals themselves
         nfev = 1 + (remaining if trials is None else min(trials, remaining))
         try:
-            small = _Compressed(model)
+            small = _Compressed(model, gram)
             sol = fit_mod.least_squares_from(
                 small.fun, small.jac, theta, lower, upper, max_nfev=nfev
             )
