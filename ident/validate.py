@@ -67,8 +67,9 @@ Where things are
 ----------------
 :mod:`ident.thresholds` holds the thresholds and their TOML configuration,
 :mod:`ident.checkreport` the result objects and their output formats (text, JSON,
-pandas, JUnit XML), :mod:`ident.checkmodel` the fitted model as the checks use it, :mod:`ident.checkrefit` the
-refits that start at the fit,
+pandas, JUnit XML), :mod:`ident.checkmodel` the fitted model as the checks use it,
+:mod:`ident.checkrefit` the refits that start at the fit, :mod:`ident.checkorder` the
+model-order screen,
 :mod:`ident.shipchecks` the ship-only checks, and this module the model checks and
 the entry points :func:`check`, :func:`validate_identification` and
 :func:`validate_entity`; every public name is importable from here. The statistics
@@ -91,6 +92,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ident import checkorder as co
 from ident import checkrefit as cr
 from ident import stats as st
 from ident.checkmodel import (  # noqa: F401  (re-exported for tests and reports)
@@ -332,7 +334,7 @@ def _check_model_order(
 
     The decision is ``BIC_1 - BIC_2 > model_order_bic``, i.e. the likelihood-ratio
     statistic ``N ln(SSE_1 / SSE_2)`` above ``model_order_bic + q ln N``. The screen
-    (:func:`ident.checkrefit.second_order_screen`) is least squares on the
+    (:func:`ident.checkorder.second_order_screen`) is least squares on the
     second-order model from one start seeded by the first-order fit, and stops as
     soon as the answer is decided:
 
@@ -392,7 +394,7 @@ def _check_model_order(
                 return True
         return False
 
-    second = cr.second_order_screen(
+    second = co.second_order_screen(
         ex, fit, decided, start=_SCREEN_START, max_nfev=_SCREEN_NFEV, shared=shared
     )
     screened = math.isfinite(second.sse)
