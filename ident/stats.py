@@ -134,8 +134,11 @@ def acf(e: ArrayLike, nlags: int) -> NDArray:
     r0 = float(d @ d)
     if r0 <= 0:
         return out
-    for k in range(1, min(nlags, n - 1) + 1):
-        out[k - 1] = float(d[:-k] @ d[k:]) / r0
+    m = min(nlags, n - 1)
+    if m >= 1:
+        # every lag in one pass: R(k) = sum_t d[t + k] d[t] of d padded with m zeros
+        lagged = np.correlate(np.concatenate([d, np.zeros(m)]), d, "valid")
+        out[:m] = lagged[1:] / r0
     return out
 
 
