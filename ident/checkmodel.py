@@ -39,16 +39,8 @@ def _stretch_response(
     experiment measures position), ``dv``/``dx`` the sensitivities to each time
     constant when asked. With an offset (a table) ``v`` includes it.
     """
-    iv = np.flatnonzero(ex.interval_stretch == s)
-    samples = np.flatnonzero(ex.sample_stretch == s)
+    T, U, iv = _stretch_inputs(ex, fit, s)
     k = ex.k
-    T = ex.change_times[iv].astype(float).copy()
-    sg = ex.shift_group[iv]
-    has = sg >= 0
-    T[has] += fit.shift_s[sg[has]]
-    T[0] = ex.t[samples[0]]
-    T = np.maximum.accumulate(T)
-    U = ex.w[iv] * fit.gain[ex.gain_group[iv]][:, None]
     tg = ex.tau_group[iv]
     pos = ex.measured == "position"
     x0 = None
@@ -75,6 +67,26 @@ def _stretch_response(
     out["U"] = U
     out["iv"] = iv
     return out
+
+
+def _stretch_inputs(ex: Experiment, fit: FitResult, s: int) -> tuple[NDArray, NDArray, NDArray]:
+    """``(T, U, iv)`` of stretch ``s`` as :func:`_stretch_response` returns them.
+
+    ``T`` the times the fitted model's commands act (each change moved by its fitted
+    dead time, the first at the stretch's first sample), s; ``U`` the commanded
+    terminal velocities (the fitted gains times the command directions); ``iv`` the
+    stretch's intervals. No simulation.
+    """
+    iv = np.flatnonzero(ex.interval_stretch == s)
+    samples = np.flatnonzero(ex.sample_stretch == s)
+    T = ex.change_times[iv].astype(float).copy()
+    sg = ex.shift_group[iv]
+    has = sg >= 0
+    T[has] += fit.shift_s[sg[has]]
+    T[0] = ex.t[samples[0]]
+    T = np.maximum.accumulate(T)
+    U = ex.w[iv] * fit.gain[ex.gain_group[iv]][:, None]
+    return T, U, iv
 
 
 def _tau_information_se(ex: Experiment, fit: FitResult, sigma: float) -> NDArray:

@@ -21,6 +21,7 @@ from ident.checkmodel import (
     _identified,
     _moving_axes,
     _sigma_eff,
+    _stretch_inputs,
     _stretch_response,
     _zstat,
 )
@@ -382,8 +383,7 @@ def _scheme_from_positions(
         if samples.size < 3:
             continue
         t = ex.t[samples]
-        first = _stretch_response(ex, fit, s, t[:1])
-        T = first["T"]
+        T = _stretch_inputs(ex, fit, s)[0]
         phase = float(np.median(np.mod(T[1:], tick))) if T.size > 1 else float(t[0] % tick)
         k0 = math.ceil((t[0] - phase) / tick - 1e-9)
         k1 = math.floor((t[-1] - phase) / tick + 1e-9)
@@ -547,10 +547,14 @@ def _check_align(er, ex: Experiment, fit: FitResult, th: Thresholds, expected_sh
         if samples.size < 3:
             continue
         t = ex.t[samples]
-        out = _stretch_response(ex, fit, s, t[:1] if own else t)
-        T, U, iv = out["T"], out["U"], out["iv"]
+        if own:
+            T, U, iv = _stretch_inputs(ex, fit, s)
+            v_model = fit.yhat[samples]
+        else:
+            out = _stretch_response(ex, fit, s, t)
+            T, U, iv, v_model = out["T"], out["U"], out["iv"], out["v"]
         start = _stretch_response(ex, fit, s, np.maximum(T, t[0]))["v"]
-        speed_model = np.linalg.norm(fit.yhat[samples] if own else out["v"], axis=1)
+        speed_model = np.linalg.norm(v_model, axis=1)
         speed_meas = np.linalg.norm(ex.y[samples], axis=1)
         for j in range(T.size):
             frac = float(np.linalg.norm(ex.w[iv[j]]))
