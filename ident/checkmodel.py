@@ -158,8 +158,7 @@ def _interval_directions(ex: Experiment, fit: FitResult) -> NDArray:
         if samples.size == 0:
             continue
         iv = np.flatnonzero(ex.interval_stretch == s)
-        first = _stretch_response(ex, fit, s, ex.t[samples[:1]])
-        T = first["T"]
+        T = _stretch_inputs(ex, fit, s)[0]
         t_eval = np.maximum(T, ex.t[samples[0]])
         out_T = _stretch_response(ex, fit, s, t_eval, want_x=False)
         speed0 = np.linalg.norm(out_T["v"], axis=1)
