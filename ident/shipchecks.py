@@ -556,7 +556,14 @@ def _check_align(er, ex: Experiment, fit: FitResult, th: Thresholds, expected_sh
         start = _stretch_response(ex, fit, s, np.maximum(T, t[0]))["v"]
         speed_model = np.linalg.norm(v_model, axis=1)
         speed_meas = np.linalg.norm(ex.y[samples], axis=1)
-        for j in range(T.size):
+        # intervals that surely fail the first tests below (a margin far above the
+        # rounding by which these norms differ from the ones there), left out at once
+        frac_all = np.linalg.norm(ex.w[iv], axis=1)
+        u_all = np.linalg.norm(U, axis=1)
+        rest_all = np.maximum(0.01 * u_all, th.z_max * sig) * (1.0 + 1e-9)
+        skip = (frac_all < 1.0 - 2e-9) | np.all(U == 0, axis=1)
+        skip |= np.linalg.norm(start, axis=1) > rest_all
+        for j in np.flatnonzero(~skip):
             frac = float(np.linalg.norm(ex.w[iv[j]]))
             u = float(np.linalg.norm(U[j]))
             if frac < 1.0 - 1e-9 or u <= 0:
