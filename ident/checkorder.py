@@ -166,6 +166,7 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
     own2 = np.zeros(p1, dtype=bool)  # columns of mode 1 that mode 2 replaces
     own2[lay.tau] = True
     own2[init2_cols] = True
+    shared_cols = np.flatnonzero(~own2)  # columns both modes share
     onehot = (groups[:, None] == np.arange(nt)[None, :]).astype(float)
     theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
 
@@ -188,7 +189,7 @@ def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrde
         cc = c[..., None]
         c2 = 1.0 - cc
         np.multiply(cc, J1, out=J[..., :p1])
-        J[..., :p1] += J2 * (c2 * ~own2)
+        J[..., shared_cols] += c2 * J2[..., shared_cols]  # mode 2's share of the rest
         np.multiply(c2, J2[..., lay.tau], out=J[..., p1 : p1 + nt])
         np.multiply((y1 - y2)[..., None], onehot[:, None, :], out=J[..., p1 + nt : p1 + 2 * nt])
         np.multiply(c2, J2[..., init2_cols], out=J[..., p1 + 2 * nt :])
