@@ -4,7 +4,7 @@
 per entity, shared by the checks that start there); :func:`refit_from` is the symmetry
 check's refit (separate time constants per direction, or one axis alone), stopped by
 a Gauss--Newton test where the data determine every parameter;
-:func:`second_order_screen` is the model-order check's staged second-order fit.
+the model-order check's staged second-order fit is :mod:`ident.checkorder`'s.
 :mod:`ident.checkmodel` is the model as the checks see it.
 """
 
@@ -20,6 +20,7 @@ from ident import fit as fit_mod
 from ident.checkmodel import _interval_directions, _relabel
 from ident.covariance import jacobian_covariance
 from ident.fit import Experiment, FitResult
+from ident.fitresult import _idx, _ro
 from ident.response import Layout, simulate_experiment
 
 # --------------------------------------------------------------------------- shared
@@ -142,6 +143,10 @@ _REFIT_XTOL = 1e-10
 #: difference of two, by more than this many of its standard errors):
 #: :func:`_gn_step_se`.
 _REFIT_GN_SE = 1e-4
+#: A Gauss--Newton step below this many standard errors from the point the
+#: Gauss--Newton start reached is taken on the linear model (:func:`_linear_finish`):
+#: the next step would be of the order of its square.
+_REFIT_LINEAR_SE = 1e-2
 
 
 class _Converged(Exception):
@@ -203,7 +208,9 @@ class _Model:
         return J
 
 
-def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float, float]:
+def gauss_newton(
+    J: NDArray, r: NDArray, residual: bool = False, G: NDArray | None = None
+) -> tuple[float, float]:
     """The undamped Gauss--Newton step from residuals ``r`` with Jacobian ``J``.
 
     The step ``x`` minimises ``||r - J x||`` (the linearised model's optimum), solved
@@ -220,8 +227,10 @@ def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float,
         sum of squares after the step. It is stationary in ``x``, so an error ``dx``
         of the solve changes it only by ``||J dx||^2``.
         Both NaN when ``J`` or ``r`` is not finite or the solve fails.
+    G : ndarray, optional
+        ``J^T J`` when the caller holds it.
     """
-    solved = _gn_solve(J, r)
+    solved = _gn_solve(J, r, G)
     if solved is None:
         return math.nan, math.nan
     step, reduction = solved
@@ -231,11 +240,12 @@ def gauss_newton(J: NDArray, r: NDArray, residual: bool = False) -> tuple[float,
     return reduction, float(res @ res)
 
 
-def _gn_solve(J: NDArray, r: NDArray) -> tuple[NDArray, float] | None:
+def _gn_solve(J: NDArray, r: NDArray, G: NDArray | None = None) -> tuple[NDArray, float] | None:
     """``(x, ||P_J r||^2)``: the ``x`` minimising ``||r - J x||`` (0 on an all-zero
     column) from the normal equations of the unit-norm columns, or None when ``J``
-    or ``r`` is not finite or the solve fails (:func:`gauss_newton`)."""
-    G = J.T @ J
+    or ``r`` is not finite or the solve fails (:func:`gauss_newton`). ``G``: ``J^T J``
+    when the caller holds it."""
+    G = J.T @ J if G is None else G
     b = J.T @ r
     if not (np.all(np.isfinite(G)) and np.all(np.isfinite(b))):
         return None
@@ -320,13 +330,17 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     seed = None if start is None else (theta, start[0], start[1])
     model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask, seed)
     theta = np.clip(theta, lower, upper)
-    unit, cap = _se_units(model.jac(theta), theta)
+    J0 = model.jac(theta)
+    G0 = J0.T @ J0
+    unit, cap = _se_units(J0, theta, G0)
     if start is not None and not np.all(unit < cap):
         # a parameter the data barely inform: the optimiser's path along it is
         # sensitive to the last bit of the start's Jacobian, so it is simulated here
         # as without a start (the caller's may differ from it by rounding)
         model = _Model(lambda th, jac: simulate_experiment(ex, lay, th, want_jac=jac), ex.y, mask)
-        unit, cap = _se_units(model.jac(theta), theta)
+        J0 = model.jac(theta)
+        G0 = J0.T @ J0
+        unit, cap = _se_units(J0, theta, G0)
 
     def gauss_newton_test(th: NDArray, J: NDArray, r: NDArray) -> None:
         if _gn_step_se(J, r) <= _REFIT_GN_SE:
@@ -335,7 +349,12 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     if np.all(unit < cap):  # every parameter determined: the test applies (at the
         model.on_jac = gauss_newton_test  # start too: least squares asks for its J)
         model.eager = True
-        theta = _gauss_newton_start(model, theta, lower, upper)
+        moved = _gauss_newton_start(model, theta, lower, upper, G0)
+        if moved is not theta:
+            done = _linear_finish(ex, lay, model, moved, lower, upper, mask, n_obs)
+            if done is not None:
+                return done
+        theta = moved
     try:
         sol = fit_mod.least_squares_from(
             model.fun,
@@ -366,7 +385,99 @@ def _refit_from(ex: Experiment, theta: NDArray, start) -> tuple[FitResult, NDArr
     return fit, np.einsum("np,np->p", Jt, Jt)
 
 
-def _gauss_newton_start(model: _Model, theta: NDArray, lower: NDArray, upper: NDArray) -> NDArray:
+def _linear_finish(ex, lay, model: _Model, theta: NDArray, lower, upper, mask, n_obs):
+    """The refit's result one linearised Gauss--Newton step on from ``theta``, or None.
+
+    ``theta`` is the point :func:`_gauss_newton_start` reached (simulated, with its
+    Jacobian). When the undamped Gauss--Newton step from there is below
+    :data:`_REFIT_GN_SE` standard errors, ``theta`` is the answer (the optimiser's
+    own first test would stop there). When it is below :data:`_REFIT_LINEAR_SE` and
+    stays strictly inside the bounds, the step is taken on the linear model: output
+    ``yhat - J step`` and the Jacobian of ``theta``. Gauss--Newton from the nested
+    model's optimum converges about quadratically (on the simulated fleets the first
+    step is ~1 standard error, the second ~5e-4, the third ~3e-7), so the point is
+    the optimum to far below the test's 1e-4 standard errors, and the output and
+    Jacobian are the optimum's to the square of the step; no second simulation.
+    None otherwise: the optimiser goes on from ``theta``.
+    """
+    r = model.fun(theta)
+    yhat, Jfull = model.output(theta, True)
+    J = model._rows(Jfull)
+    m, p = J.shape
+    sse = float(r @ r)
+    G = J.T @ J
+    solved = _gn_solve(J, r, G)
+    if solved is None or m <= p or not (math.isfinite(sse) and sse > 0):
+        return None
+    step, reduction = solved
+    gn_se = math.sqrt(max(reduction, 0.0) * (m - p) / sse)
+    if gn_se <= _REFIT_GN_SE:
+        message = f"the Gauss-Newton step is below {_REFIT_GN_SE:g} standard errors"
+    elif gn_se <= _REFIT_LINEAR_SE:
+        new = theta - step
+        if not (np.all(np.isfinite(new)) and np.all(new > lower) and np.all(new < upper)):
+            return None
+        theta = new
+        yhat = yhat - Jfull @ step
+        message = (
+            f"a linearised Gauss-Newton step of {gn_se:.2g} standard errors "
+            f"(below {_REFIT_LINEAR_SE:g})"
+        )
+    else:
+        return None
+    fit = _refit_result(ex, lay, theta, yhat, Jfull, G, mask, n_obs, message, model.count)
+    Jt = J[:, lay.tau]
+    return fit, np.einsum("np,np->p", Jt, Jt)
+
+
+def _refit_result(ex, lay, theta, yhat, Jfull, G, mask, n_obs, message, nfev) -> FitResult:
+    """:func:`ident.fit.fit_result` of a refit that reached ``theta`` (success).
+
+    The covariance is the fit's choice (``stderr="auto"``); where that is the plain
+    ``sigma^2 (J^T J)^-1`` and the normal matrix of the unit-norm columns has a
+    condition number below :data:`_NORMAL_COND` (the SVD would drop no direction,
+    :func:`_normal_inverse`), it is inverted from the p x p normal matrix ``G`` (of
+    the rows of ``Jfull`` with finite data) instead of the SVD of the tall ``J`` (the
+    two agree to about 1e-8 relative at worst).
+    """
+    resid = ex.y - yhat
+    r = resid[mask]
+    sse = float(r @ r)
+    sigma = math.sqrt(sse / max(n_obs - lay.p, 1))
+    inv = None
+    if math.isfinite(sigma) and fit_mod._widening(ex, r, mask, sigma, "auto") is None:
+        inv = _normal_inverse(G)
+    if inv is None:  # widened, or ill-conditioned: the fit's own path
+        return fit_mod.fit_result(
+            ex, lay, theta, yhat, Jfull, mask, n_obs, True, message, nfev, "auto"
+        )
+    success = bool(np.all(np.isfinite(theta)) and math.isfinite(sse))
+    return FitResult(
+        experiment=ex,
+        x=_ro(theta),
+        names=ex.parameter_names(),
+        cov_array=_ro(inv * sigma**2),
+        yhat=_ro(yhat),
+        residuals=_ro(resid),
+        sigma=sigma,
+        sse=sse,
+        n_obs=n_obs,
+        n_params=lay.p,
+        success=success,
+        message=message if success else "non-finite parameters or residuals",
+        tau_index=_idx(lay.tau),
+        gain_index=_idx(lay.gain),
+        shift_index=_idx(lay.shift),
+        initial_index=_idx(lay.init),
+        nfev=nfev,
+        stderr_method="jacobian",
+        hac_bandwidth=None,
+    )
+
+
+def _gauss_newton_start(
+    model: _Model, theta: NDArray, lower: NDArray, upper: NDArray, G: NDArray | None = None
+) -> NDArray:
     """Where a refit whose parameters the data all determine starts: ``theta``, or the
     undamped Gauss--Newton step from it when that step is not already below
     :data:`_REFIT_GN_SE` standard errors, stays strictly inside the bounds and lowers
@@ -380,7 +491,7 @@ def _gauss_newton_start(model: _Model, theta: NDArray, lower: NDArray, upper: ND
     """
     r = model.fun(theta)
     J = model._rows(model.output(theta, True)[1])
-    solved = _gn_solve(J, r)
+    solved = _gn_solve(J, r, G)
     m, p = J.shape
     sse = float(r @ r)
     if solved is None or m <= p or not (math.isfinite(sse) and sse > 0):
@@ -395,12 +506,12 @@ def _gauss_newton_start(model: _Model, theta: NDArray, lower: NDArray, upper: ND
     return new if float(r_new @ r_new) < sse else theta
 
 
-def _se_units(J: NDArray, theta: NDArray) -> tuple[NDArray, NDArray]:
+def _se_units(J: NDArray, theta: NDArray, G: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Each parameter's standard error per unit residual sigma by ``J`` (a refit's
     step unit); at most ``1e14 max(|theta|, 1)`` (returned as the second array) where
-    the data barely inform it."""
+    the data barely inform it. ``G``: ``J^T J`` when the caller holds it."""
     cap = 1e14 * np.maximum(np.abs(theta), 1.0)
-    se = _normal_se(J)
+    se = _normal_se(J, G)
     if se is None:  # ill-conditioned: the covariance's own rank decisions
         with np.errstate(invalid="ignore"):
             se = np.sqrt(np.diag(jacobian_covariance(J, 1.0)))
@@ -414,14 +525,34 @@ def _se_units(J: NDArray, theta: NDArray) -> tuple[NDArray, NDArray]:
 _NORMAL_COND = 1e8
 
 
-def _normal_se(J: NDArray) -> NDArray | None:
+def _normal_se(J: NDArray, G: NDArray | None = None) -> NDArray | None:
     """``sqrt(diag((J^T J)^-1))`` from the p x p normal matrix, or None.
 
     None when a column is zero or not finite, or the normal matrix of the unit-norm
     columns has a condition number above :data:`_NORMAL_COND`: the SVD of the tall
-    ``J`` decides then.
+    ``J`` decides then. ``G``: ``J^T J`` when the caller holds it.
     """
-    G = J.T @ J
+    eig = _normal_eig(J.T @ J if G is None else G)
+    if eig is None:
+        return None
+    w, V, d = eig
+    return np.sqrt(np.sum(V**2 / w, axis=1)) / d
+
+
+def _normal_inverse(G: NDArray) -> NDArray | None:
+    """``G^-1`` of a normal matrix ``G = J^T J``, or None (as :func:`_normal_se`)."""
+    eig = _normal_eig(G)
+    if eig is None:
+        return None
+    w, V, d = eig
+    inv = (V / w) @ V.T / np.outer(d, d)
+    return 0.5 * (inv + inv.T)
+
+
+def _normal_eig(G: NDArray) -> tuple[NDArray, NDArray, NDArray] | None:
+    """``(w, V, d)``: the eigen-decomposition ``V diag(w) V^T`` of ``G`` scaled to a
+    unit diagonal by ``d = sqrt(diag(G))``, or None when a column is zero or not
+    finite or the condition number is above :data:`_NORMAL_COND`."""
     d = np.sqrt(np.diag(G))
     if not (np.all(np.isfinite(G)) and np.all(d > 0)):
         return None
@@ -431,199 +562,10 @@ def _normal_se(J: NDArray) -> NDArray | None:
         return None
     if not w[0] > w[-1] / _NORMAL_COND:
         return None
-    return np.sqrt(np.sum(V**2 / w, axis=1)) / d
+    return w, V, d
 
 
 def info_se(info: NDArray, sigma: float) -> NDArray:
     """``sigma / sqrt(info)`` (inf where the data give no information), s."""
     with np.errstate(divide="ignore"):
         return np.where(info > 0, sigma / np.sqrt(np.where(info > 0, info, 1.0)), np.inf)
-
-
-# --------------------------------------------------------------------------- model order
-
-
-class SecondOrderScreen:
-    """Where the model-order screen stopped (:func:`second_order_screen`).
-
-    Attributes
-    ----------
-    sse : float
-        Sum of squares of the second-order model at the last accepted point (an upper
-        bound on its optimum), in the output's units squared.
-    sse_gn : float
-        What one undamped Gauss--Newton step from there would leave by the linear
-        model, ``min_x ||r - J x||^2 = sse - ||P_J r||^2`` (:func:`gauss_newton`).
-    tau_s : ndarray
-        ``[tau1..., tau2...]`` at that point, s.
-    n_params : int
-        Parameters of the second-order model (as :func:`ident.fit.fit_second_order`).
-    nfev : int
-        Model evaluations (each one simulates both modes).
-    success : bool
-    message : str
-    """
-
-    __slots__ = ("message", "n_params", "nfev", "sse", "sse_gn", "success", "tau_s")
-
-    def __init__(self, sse, sse_gn, tau_s, n_params, nfev, success, message) -> None:
-        self.sse, self.sse_gn, self.tau_s = sse, sse_gn, tau_s
-        self.n_params, self.nfev, self.success, self.message = n_params, nfev, success, message
-
-
-#: Residual evaluations of each stage of the screen (None: the rest of its budget); the
-#: model-order check decides after each stage.
-_SCREEN_STAGES = (2, None)
-
-
-def second_order_screen(
-    ex: Experiment,
-    first: FitResult,
-    stop,
-    *,
-    start: tuple[float, float] = (0.2, 1.2),
-    max_nfev: int = 30,
-    shared: FitModel | None = None,
-) -> SecondOrderScreen:
-    """Least squares of the second-order model from the first-order fit, in stages.
-
-    The model and its parameters are :func:`ident.fit.fit_second_order`'s
-    (``c m1 + (1 - c) m2``, one ``tau2`` and one ``c`` per time-constant group, a
-    second set of initial states); the start is the first-order fit with
-    ``tau2 = start[0] tau1`` and ``c = start[1]``. The optimiser is
-    :func:`ident.fit.least_squares_from` (trial points simulated without
-    sensitivities), run in stages of :data:`_SCREEN_STAGES` residual evaluations,
-    each restarted where the last stopped; at the start and after each stage
-    ``stop(screen)`` decides whether to go on (the model-order check stops as soon as
-    the BIC difference is decided). The Gauss--Newton prediction ``sse_gn`` is the
-    linear algebra of the Jacobian there.
-
-    Parameters
-    ----------
-    ex : Experiment
-        Velocity-like output.
-    first : FitResult
-        Its first-order fit.
-    stop : callable
-        ``stop(SecondOrderScreen) -> bool``, called at the start and after every
-        stage.
-    start : (float, float)
-        ``(tau2 / tau1, c)`` of the start.
-    max_nfev : int
-        No stage starts once this many model evaluations were made (the last stage
-        stops at it, plus the Jacobians of its accepted steps).
-    shared : FitModel, optional
-        The first-order fit's output and Jacobian (mode 1 at the start), when the
-        caller holds them.
-
-    Returns
-    -------
-    SecondOrderScreen
-    """
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-        return _second_order_screen(ex, first, stop, start, max_nfev, shared)
-
-
-def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrderScreen:
-    from ident.fit import _sample_group
-
-    lay = Layout(ex)
-    nt, k, p1 = ex.n_tau, ex.k, lay.p
-    n_init2 = 0 if (ex.offset and not ex.free_initial) else lay.n_init - (k if ex.offset else 0)
-    p = p1 + 2 * nt + n_init2
-    mask = np.isfinite(ex.y)
-    groups = _sample_group(ex)
-    init2_cols = np.arange(n_init2) + lay.init.start + (k if ex.offset else 0)
-    own2 = np.zeros(p1, dtype=bool)  # columns of mode 1 that mode 2 replaces
-    own2[lay.tau] = True
-    own2[init2_cols] = True
-    onehot = (groups[:, None] == np.arange(nt)[None, :]).astype(float)
-    theta1 = np.r_[first.tau_s, first.gain, first.shift_s, first.initial]
-
-    def evaluate(theta: NDArray, jac: bool) -> tuple[NDArray, NDArray | None]:
-        th1 = theta[:p1]
-        th2 = th1.copy()
-        th2[lay.tau] = theta[p1 : p1 + nt]
-        th2[init2_cols] = theta[p1 + 2 * nt :]
-        c = theta[p1 + nt : p1 + 2 * nt][groups][:, None]
-        if shared is not None and np.array_equal(th1, theta1):  # mode 1 at the fit
-            y1, J1 = shared.joint_output()
-        else:
-            y1, J1 = simulate_experiment(ex, lay, th1, want_jac=jac)
-        y2, J2 = simulate_experiment(ex, lay, th2, want_jac=jac)
-        out = c * y1 + (1.0 - c) * y2
-        if not jac:
-            return out, None
-        # written in place, column block by column block (no (n, k, p) temporaries)
-        J = np.empty(y1.shape + (p,))
-        cc = c[..., None]
-        c2 = 1.0 - cc
-        np.multiply(cc, J1, out=J[..., :p1])
-        J[..., :p1] += J2 * (c2 * ~own2)
-        np.multiply(c2, J2[..., lay.tau], out=J[..., p1 : p1 + nt])
-        np.multiply((y1 - y2)[..., None], onehot[:, None, :], out=J[..., p1 + nt : p1 + 2 * nt])
-        np.multiply(c2, J2[..., init2_cols], out=J[..., p1 + 2 * nt :])
-        return out, J
-
-    duration = float(np.ptp(ex.t)) or 1.0
-    lower = np.full(p, -np.inf)
-    upper = np.full(p, np.inf)
-    for sl in (lay.tau, slice(p1, p1 + nt)):
-        lower[sl], upper[sl] = 1e-6, 1e3 * duration
-    if lay.n_shift:
-        lower[lay.shift] = ex.shift_bounds[:, 0]
-        upper[lay.shift] = ex.shift_bounds[:, 1]
-    init2 = theta1[lay.init.start + (k if ex.offset else 0) :][:n_init2]
-    ratio, c0 = start
-    theta = np.r_[theta1, first.tau_s * ratio, np.full(nt, c0), init2]
-    theta = np.clip(theta, lower + 1e-9, upper - 1e-9)
-
-    def taus(th: NDArray) -> NDArray:
-        return np.r_[th[lay.tau], th[p1 : p1 + nt]]
-
-    model = _Model(evaluate, ex.y, mask)
-
-    def screen_at(th: NDArray, success: bool, message: str) -> SecondOrderScreen:
-        J = model.jac(th)  # first: the residuals come with it (one simulation, not two)
-        r = model.fun(th)
-        sse = float(r @ r)
-        if not (math.isfinite(sse) and np.all(np.isfinite(J))):
-            return SecondOrderScreen(
-                sse, math.nan, taus(th), p, model.count, False, "non-finite model"
-            )
-        # the undamped Gauss--Newton step's sum of squares
-        sse_gn = gauss_newton(J, r, residual=True)[1]
-        if not math.isfinite(sse_gn):
-            return SecondOrderScreen(
-                sse, math.nan, taus(th), p, model.count, False, "Gauss-Newton step failed"
-            )
-        return SecondOrderScreen(sse, sse_gn, taus(th), p, model.count, success, message)
-
-    screen = screen_at(theta, True, "screened")
-    if not screen.success or stop(screen):
-        return screen
-    success, message = False, "stopped"
-    for trials in _SCREEN_STAGES:
-        remaining = max_nfev - model.count
-        if remaining <= 0:
-            break
-        # restarted where the last stage stopped (memoised: no evaluation repeated)
-        sol = fit_mod.least_squares_from(
-            model.fun,
-            model.jac,
-            theta,
-            lower,
-            upper,
-            max_nfev=1 + (remaining if trials is None else min(trials, remaining)),
-        )
-        if sol.status == -1:
-            success, message = False, str(sol.message)
-            break
-        theta = sol.x
-        screen = screen_at(theta, True, "screened")
-        if not screen.success or stop(screen):
-            return screen
-        if sol.status != 0:  # converged before its budget ran out
-            success, message = True, str(sol.message)
-            break
-    return SecondOrderScreen(screen.sse, math.nan, taus(theta), p, model.count, success, message)

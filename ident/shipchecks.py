@@ -21,6 +21,7 @@ from ident.checkmodel import (
     _identified,
     _moving_axes,
     _sigma_eff,
+    _stretch_inputs,
     _stretch_response,
     _zstat,
 )
@@ -382,8 +383,7 @@ def _scheme_from_positions(
         if samples.size < 3:
             continue
         t = ex.t[samples]
-        first = _stretch_response(ex, fit, s, t[:1])
-        T = first["T"]
+        T = _stretch_inputs(ex, fit, s)[0]
         phase = float(np.median(np.mod(T[1:], tick))) if T.size > 1 else float(t[0] % tick)
         k0 = math.ceil((t[0] - phase) / tick - 1e-9)
         k1 = math.floor((t[-1] - phase) / tick + 1e-9)
@@ -547,12 +547,23 @@ def _check_align(er, ex: Experiment, fit: FitResult, th: Thresholds, expected_sh
         if samples.size < 3:
             continue
         t = ex.t[samples]
-        out = _stretch_response(ex, fit, s, t[:1] if own else t)
-        T, U, iv = out["T"], out["U"], out["iv"]
+        if own:
+            T, U, iv = _stretch_inputs(ex, fit, s)
+            v_model = fit.yhat[samples]
+        else:
+            out = _stretch_response(ex, fit, s, t)
+            T, U, iv, v_model = out["T"], out["U"], out["iv"], out["v"]
         start = _stretch_response(ex, fit, s, np.maximum(T, t[0]))["v"]
-        speed_model = np.linalg.norm(fit.yhat[samples] if own else out["v"], axis=1)
+        speed_model = np.linalg.norm(v_model, axis=1)
         speed_meas = np.linalg.norm(ex.y[samples], axis=1)
-        for j in range(T.size):
+        # intervals that surely fail the first tests below (a margin far above the
+        # rounding by which these norms differ from the ones there), left out at once
+        frac_all = np.linalg.norm(ex.w[iv], axis=1)
+        u_all = np.linalg.norm(U, axis=1)
+        rest_all = np.maximum(0.01 * u_all, th.z_max * sig) * (1.0 + 1e-9)
+        skip = (frac_all < 1.0 - 2e-9) | np.all(U == 0, axis=1)
+        skip |= np.linalg.norm(start, axis=1) > rest_all
+        for j in np.flatnonzero(~skip):
             frac = float(np.linalg.norm(ex.w[iv[j]]))
             u = float(np.linalg.norm(U[j]))
             if frac < 1.0 - 1e-9 or u <= 0:

@@ -134,8 +134,11 @@ def acf(e: ArrayLike, nlags: int) -> NDArray:
     r0 = float(d @ d)
     if r0 <= 0:
         return out
-    for k in range(1, min(nlags, n - 1) + 1):
-        out[k - 1] = float(d[:-k] @ d[k:]) / r0
+    m = min(nlags, n - 1)
+    if m >= 1:
+        # every lag in one pass: R(k) = sum_t d[t + k] d[t] of d padded with m zeros
+        lagged = np.correlate(np.concatenate([d, np.zeros(m)]), d, "valid")
+        out[:m] = lagged[1:] / r0
     return out
 
 
@@ -209,6 +212,13 @@ def signal_scale(y: ArrayLike) -> float:
     y = np.asarray(y, dtype=float)
     if y.ndim == 1:
         y = y[:, None]
+    if y.size and np.isfinite(np.sum(y)):  # every entry finite (the usual case):
+        # the same sums as below, without the masks
+        dev = y - y.sum(axis=0) / y.shape[0]
+        s = float(np.sqrt(np.sum(dev**2) / y.size))
+        if s == 0.0:
+            s = float(np.sqrt(np.sum(y**2) / y.size))
+        return s or 1.0
     finite = np.isfinite(y)
     if not finite.any():
         return 1.0
