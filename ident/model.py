@@ -26,6 +26,7 @@ and speed factor ``g`` (a fraction) gives::
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -399,9 +400,10 @@ def piecewise_response(
     sens = sensitivities is not None
 
     # the state at each change time T_j (V[j], X[j], and their sensitivities SV[j],
-    # SX[j]): the exact update across each interval, one interval after the other
+    # SX[j]): the exact update across each interval, all intervals at once
     H = T[1:] - T[:-1]
     E = np.exp(-H / TAU[:-1])
+    blocks = _transfer_blocks(E)
     V = np.empty((m, k))
     V[0] = v0
     X = np.empty((m, k))
@@ -420,14 +422,11 @@ def piecewise_response(
         a0 = (U[0] - V[0]) / TAU[0]
         SV[0] = SV[0] - a0[:, None] * dshift[0][None, :]
         SX[0] = SX[0] - V[0][:, None] * dshift[0][None, :]
-    # velocity: V[j+1] = u_j + (V[j] - u_j) e_j, one interval after the other
-    for j in range(m - 1):
-        V[j + 1] = U[j] + (V[j] - U[j]) * E[j]
-    # what does not depend on the recursion, for every interval at once (the same
-    # operations, element by element, as one interval at a time)
     U0, TAU0 = U[:-1], TAU[:-1]
-    DVU = V[:-1] - U0  # (m - 1, k): v - u at the start of each interval
     OME = 1.0 - E
+    # velocity: V[j+1] = e_j V[j] + (1 - e_j) u_j
+    _propagate(blocks, V, OME[:, None] * U0)
+    DVU = V[:-1] - U0  # (m - 1, k): v - u at the start of each interval
     if want_x:
         # X[j+1] = (X[j] + u_j h_j) + (v_j - u_j) tau_j (1 - e_j): a running sum
         steps = np.empty((2 * (m - 1) + 1, k))
@@ -436,23 +435,16 @@ def piecewise_response(
         steps[2::2] = DVU * TAU0[:, None] * OME[:, None]
         X[:] = np.add.accumulate(steps, axis=0)[::2]
     if sens and m > 1:
-        # de/dp = e h / tau^2 dtau/dp; tau^2 as a scalar power (libm pow, which can differ
-        # from the array square tau * tau in the last bit) as one interval at a time did
-        tau2 = np.array([tj**2 for tj in TAU0], dtype=float)
-        DE = (E * (H / tau2))[:, None] * dTAU[:-1]
-        A_ = dU[:-1] * OME[:, None, None]
-        C_ = DVU[:, :, None] * DE[:, None, :]
+        # de/dp = e h / tau^2 dtau/dp
+        DE = (E * (H / (TAU0 * TAU0)))[:, None] * dTAU[:-1]
         # shifting T_{j+1}: state jump (a_before - a_after) * d T_{j+1}
         a_before = (U0 - V[1:]) / TAU0[:, None]
         a_after = (U[1:] - V[1:]) / TAU[1:, None]
-        D_ = (a_before - a_after)[:, :, None] * dshift[1:][:, None, :]
-        tmp = np.empty((k, p))
-        for j in range(m - 1):
-            # SV[j+1] = ((dU_j (1 - e_j) + SV[j] e_j) + (v_j - u_j) de_j) + jump_j
-            np.multiply(SV[j], E[j], out=tmp)
-            np.add(A_[j], tmp, out=tmp)
-            np.add(tmp, C_[j], out=tmp)
-            np.add(tmp, D_[j], out=SV[j + 1])
+        # SV[j+1] = e_j SV[j] + (dU_j (1 - e_j) + (v_j - u_j) de_j + jump_j)
+        F = dU[:-1] * OME[:, None, None]
+        F += DVU[:, :, None] * DE[:, None, :]
+        F += (a_before - a_after)[:, :, None] * dshift[1:][:, None, :]
+        _propagate(blocks, SV.reshape(m, k * p), F.reshape(m - 1, k * p))
         if want_x:
             # SX[j+1] = ((SX[j] + dU_j h_j) + (SV[j] - dU_j) tau_j (1 - e_j))
             #           + (v_j - u_j) ((1 - e_j) dtau_j - tau_j de_j): a running sum
@@ -468,24 +460,44 @@ def piecewise_response(
     # every sample from the state at the start of its interval (a sample at a change
     # time belongs to the new interval; samples before T_0 to the first)
     edges = np.searchsorted(t, T, side="left")
-    J = np.searchsorted(edges[1:], np.arange(n), side="right")
-    h = t - T[J]
-    tj = TAU[J][:, None]
-    e = np.exp(-h / TAU[J])[:, None]
-    Uj = U[J]
-    dvu = V[J] - Uj
-    out_v = Uj + dvu * e
-    if want_x:
+    edges[0] = 0
+    counts = np.empty(m, dtype=np.intp)
+    np.subtract(edges[1:], edges[:-1], out=counts[:-1])
+    counts[-1] = n - edges[-1]
+    h = t - np.repeat(T, counts)
+    tau_s = np.repeat(TAU, counts)
+    e1 = np.exp(-h / tau_s)
+    if not want_x:
+        # axis-major (k or k p, n): the per-sample factors run along the long axis
+        VU = V - U
+        out_v = _gather_rows((U, VU), counts)
+        out_v[1] *= e1
+        out_v = np.ascontiguousarray((out_v[0] + out_v[1]).T)
+        if sens:
+            # dU (1 - e) + SV e + (v - u) de = dU + e ((SV - dU) + h (v - u) dtau / tau^2)
+            C2 = (VU / (TAU * TAU)[:, None])[:, :, None] * dTAU[:, None, :]
+            g = _gather_rows((C2, SV - dU, dU), counts)
+            acc = g[0]
+            acc *= h
+            acc += g[1]
+            acc *= e1
+            acc += g[2]
+            out_dv = np.ascontiguousarray(acc.T).reshape(n, k, p)
+    else:
+        J = np.repeat(np.arange(m), counts)
+        tj = tau_s[:, None]
+        e = e1[:, None]
+        Uj = U[J]
+        dvu = V[J] - Uj
+        out_v = Uj + dvu * e
         out_x = X[J] + Uj * h[:, None] + dvu * tj * (1.0 - e)
-    if sens:
-        dUj, SVj = np.take(dU, J, axis=0), np.take(SV, J, axis=0)
-        de = (e * (h[:, None] / tj**2))[:, :, None] * np.take(dTAU, J, axis=0)[:, None, :]
-        # (dU (1 - e) + SV e) + (v - u) de, in place (large temporaries cost page faults)
-        out_dv = np.multiply(dUj, (1.0 - e)[:, :, None])
-        buf = np.multiply(SVj, e[:, :, None], out=None if want_x else SVj)
-        np.add(out_dv, buf, out=out_dv)
-        np.add(out_dv, np.multiply(dvu[:, :, None], de, out=buf), out=out_dv)
-        if want_x:
+        if sens:
+            dUj, SVj = np.take(dU, J, axis=0), np.take(SV, J, axis=0)
+            de = (e * (h[:, None] / tj**2))[:, :, None] * np.take(dTAU, J, axis=0)[:, None, :]
+            out_dv = np.multiply(dUj, (1.0 - e)[:, :, None])
+            buf = np.multiply(SVj, e[:, :, None])
+            np.add(out_dv, buf, out=out_dv)
+            np.add(out_dv, np.multiply(dvu[:, :, None], de, out=buf), out=out_dv)
             out_dx = (
                 SX[J]
                 + dUj * h[:, None, None]
@@ -502,3 +514,74 @@ def piecewise_response(
         if want_x:
             result["dx"] = out_dx
     return result
+
+
+#: Largest number of intervals whose transfer matrix is formed at once (longer
+#: command sequences are taken in blocks of this many, one block after the other).
+_BLOCK = 128
+
+
+def _transfer_blocks(E: NDArray) -> list[tuple[int, NDArray]]:
+    """Transfer matrices of the recursion ``s[j+1] = E[j] s[j] + b[j]``, per block.
+
+    Parameters
+    ----------
+    E : ndarray, shape (m - 1,)
+        The per-interval factors, each in [0, 1].
+
+    Returns
+    -------
+    list of (start, L)
+        For each block of states ``start .. start + B``, the lower-triangular
+        ``L[r, i] = E[start + i] ... E[start + r - 1]`` (1 on the diagonal): the
+        states are ``L @ [s[start], b[start], ..., b[start + B - 1]]``. Products of
+        factors <= 1 only (no division, nothing to overflow).
+    """
+    out = []
+    for start in range(0, E.size, _BLOCK):
+        Eb = E[start : start + _BLOCK]
+        b = Eb.size + 1
+        low, tri = _triangles(b)
+        col = np.empty(b)
+        col[0] = 1.0
+        col[1:] = Eb
+        L = np.multiply.accumulate(np.where(low, col[:, None], 1.0), axis=0)
+        L *= tri
+        out.append((start, L))
+    return out
+
+
+def _propagate(blocks: list[tuple[int, NDArray]], S: NDArray, b: NDArray) -> None:
+    """Fill ``S[1:]`` (shape (m, w)) from ``S[0]`` by ``S[j+1] = E[j] S[j] + b[j]``.
+
+    ``blocks`` from :func:`_transfer_blocks`; ``b`` has shape (m - 1, w).
+    """
+    for start, L in blocks:
+        nb = L.shape[0] - 1
+        c = np.empty((nb + 1, S.shape[1]))
+        c[0] = S[start]
+        c[1:] = b[start : start + nb]
+        S[start + 1 : start + nb + 1] = L[1:] @ c
+
+
+@functools.lru_cache(maxsize=64)
+def _triangles(b: int) -> tuple[NDArray, NDArray]:
+    """Strictly lower (bool) and lower with diagonal (float) triangles of size ``b``."""
+    low = np.tri(b, k=-1, dtype=bool)
+    tri = np.tri(b)
+    low.setflags(write=False)
+    tri.setflags(write=False)
+    return low, tri
+
+
+def _gather_rows(arrays: tuple[NDArray, ...], counts: NDArray) -> NDArray:
+    """Per-interval arrays (each (m, ...), same size), ``counts[j]`` times interval j.
+
+    Returns shape (len(arrays), w, n): axis-major, one row per flattened trailing
+    element, so per-sample factors broadcast along the contiguous axis.
+    """
+    m = arrays[0].shape[0]
+    stack = np.empty((len(arrays), arrays[0].size // m, m))
+    for i, a in enumerate(arrays):
+        stack[i] = a.reshape(m, -1).T
+    return np.repeat(stack, counts, axis=2)
