@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.experiment import Experiment
-from ident.response import Layout, linear_design
+from ident.response import Layout, linear_design, linear_design_columns
 
 __all__ = ["initial_guess", "linear_solve"]
 
@@ -61,10 +61,15 @@ def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: N
     explicitly: accurate enough to rank candidates, far cheaper than one ``lstsq``
     each.
     """
-    A = linear_design(ex, lay, tau, shift)
-    G, q = A.shape[0], A.shape[-1]
-    A = A.reshape(G, -1, q) if mask.all() else A[:, mask]  # (G, N, q)
-    b = ex.y[mask]
+    A = linear_design_columns(ex, lay, tau, shift)  # (G, q, k, n)
+    G, q = A.shape[:2]
+    # the columns (G, q, N), samples axis by axis (the order of the sums only)
+    if mask.all():
+        A = A.reshape(G, q, -1)
+        b = ex.y.T.ravel()
+    else:
+        A = A[:, :, mask.T]
+        b = ex.y.T[mask.T]
     sse = np.full(G, math.inf)
     ok = np.all(np.isfinite(A), axis=(1, 2)) & bool(np.all(np.isfinite(b)))
     if not ok.any() or q == 0:
@@ -73,15 +78,15 @@ def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: N
         return sse
     A = A[ok]
     # the Gram matrices and A^T b of every candidate at once (q is small)
-    gram = np.matmul(A.transpose(0, 2, 1), A)
-    c = np.matmul(b, A)
+    gram = np.matmul(A, A.transpose(0, 2, 1))
+    c = np.matmul(A, b)
     norm = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))  # column norms
     norm = np.where(norm == 0, 1.0, norm)
     w, V = np.linalg.eigh(gram / (norm[:, :, None] * norm[:, None, :]))
     keep = w > w[:, -1:] * 1e-13  # normal equations: rounding near eps * w_max
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
     beta = np.einsum("gqr,gr->gq", V, inv * np.einsum("gqr,gq->gr", V, c / norm)) / norm
-    r = b - np.matmul(A, beta[:, :, None])[:, :, 0]  # the residual itself, not b^T b - c^T beta
+    r = b - np.matmul(beta[:, None, :], A)[:, 0]  # the residual itself, not b^T b - c^T beta
     out = np.einsum("gn,gn->g", r, r)
     sse[ok] = out
     sse[~np.isfinite(sse)] = math.inf

@@ -526,42 +526,66 @@ def _transfer_blocks(E: NDArray) -> list[tuple[int, NDArray]]:
 
     Parameters
     ----------
-    E : ndarray, shape (m - 1,)
-        The per-interval factors, each in [0, 1].
+    E : ndarray, shape (..., m - 1)
+        The per-interval factors, each in [0, 1] (leading axes: independent
+        recursions, e.g. candidates).
 
     Returns
     -------
     list of (start, L)
         For each block of states ``start .. start + B``, the lower-triangular
-        ``L[r, i] = E[start + i] ... E[start + r - 1]`` (1 on the diagonal): the
+        ``L[..., r, i] = E[start + i] ... E[start + r - 1]`` (1 on the diagonal): the
         states are ``L @ [s[start], b[start], ..., b[start + B - 1]]``. Products of
         factors <= 1 only (no division, nothing to overflow).
     """
     out = []
-    for start in range(0, E.size, _BLOCK):
-        Eb = E[start : start + _BLOCK]
-        b = Eb.size + 1
+    for start in range(0, E.shape[-1], _BLOCK):
+        Eb = E[..., start : start + _BLOCK]
+        b = Eb.shape[-1] + 1
         low, tri = _triangles(b)
-        col = np.empty(b)
-        col[0] = 1.0
-        col[1:] = Eb
-        L = np.multiply.accumulate(np.where(low, col[:, None], 1.0), axis=0)
+        col = np.empty((*Eb.shape[:-1], b))
+        col[..., 0] = 1.0
+        col[..., 1:] = Eb
+        L = np.multiply.accumulate(np.where(low, col[..., :, None], 1.0), axis=-2)
         L *= tri
         out.append((start, L))
     return out
 
 
 def _propagate(blocks: list[tuple[int, NDArray]], S: NDArray, b: NDArray) -> None:
-    """Fill ``S[1:]`` (shape (m, w)) from ``S[0]`` by ``S[j+1] = E[j] S[j] + b[j]``.
+    """Fill ``S[..., 1:, :]`` from ``S[..., 0, :]`` by ``S[j+1] = E[j] S[j] + b[j]``.
 
-    ``blocks`` from :func:`_transfer_blocks`; ``b`` has shape (m - 1, w).
+    ``S`` has shape (..., m, w), ``b`` (..., m - 1, w) (leading axes broadcast
+    against those of ``E``); ``blocks`` from :func:`_transfer_blocks`.
     """
+    w = S.shape[-1]
     for start, L in blocks:
-        nb = L.shape[0] - 1
-        c = np.empty((nb + 1, S.shape[1]))
-        c[0] = S[start]
-        c[1:] = b[start : start + nb]
-        S[start + 1 : start + nb + 1] = L[1:] @ c
+        nb = L.shape[-1] - 1
+        c = np.empty((*S.shape[:-2], nb + 1, w))
+        c[..., 0, :] = S[..., start, :]
+        c[..., 1:, :] = b[..., start : start + nb, :]
+        S[..., start + 1 : start + nb + 1, :] = L[..., 1:, :] @ c
+
+
+def _affine_scan(E: NDArray, S: NDArray, b: NDArray) -> None:
+    """:func:`_propagate` for many recursions at once, by a parallel-prefix scan.
+
+    ``E`` (G, m - 1), ``S`` (G, m, w), ``b`` (G, m - 1, w). The composition of the
+    maps ``s -> E[j] s + b[j]`` is associative, so all states follow in
+    ``ceil(log2 m)`` whole-array steps (Hillis--Steele), from products of factors
+    <= 1 only; faster than batched transfer matrices when ``G`` > 1.
+    """
+    m = S.shape[-2]
+    c = S
+    c[:, 1:] = b
+    A = np.empty((E.shape[0], m))
+    A[:, 0] = 0.0
+    A[:, 1:] = E
+    d = 1
+    while d < m:
+        c[:, d:] = c[:, d:] + A[:, d:, None] * c[:, :-d]
+        A[:, d:] = A[:, d:] * A[:, :-d]
+        d *= 2
 
 
 @functools.lru_cache(maxsize=64)

@@ -18,9 +18,15 @@ from numpy.typing import NDArray
 
 from ident.errors import UsageError
 from ident.experiment import Experiment
-from ident.model import piecewise_response
+from ident.model import _affine_scan, _propagate, _transfer_blocks, piecewise_response
 
-__all__ = ["Layout", "linear_design", "model_output", "simulate_experiment"]
+__all__ = [
+    "Layout",
+    "linear_design",
+    "linear_design_columns",
+    "model_output",
+    "simulate_experiment",
+]
 
 
 class Layout:
@@ -184,6 +190,15 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
     ndarray, shape (G, n, k, q)
         ``q = n_gain + n_init``: the columns of the gains then the initial states.
     """
+    return np.ascontiguousarray(linear_design_columns(ex, lay, tau, shift).transpose(0, 3, 2, 1))
+
+
+def linear_design_columns(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> NDArray:
+    """:func:`linear_design` column-major: shape (G, q, k, n), samples along the last axis.
+
+    The layout the candidates' normal equations want (each column contiguous);
+    ``linear_design(...)`` is this array transposed to (G, n, k, q).
+    """
     tau = np.atleast_2d(np.asarray(tau, dtype=float))
     shift = np.asarray(shift, dtype=float).reshape(tau.shape[0], -1)
     G, k = tau.shape[0], ex.k
@@ -193,7 +208,7 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
     pos = ex.measured == "position"
     parts = _design_parts(ex, lay)
     whole = len(parts) == 1 and parts[0][0].size == n  # one stretch, every sample
-    A = None if whole else np.zeros((G, n, k, q))
+    A = None if whole else np.zeros((G, q, k, n))
     ax = np.arange(k)
     for samples, ts, tg, sg, has_shift, T0, dU, Sv, Sx in parts:
         m = T0.size
@@ -206,13 +221,13 @@ def linear_design(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray) -> 
         if not pos and np.all(Sv[seeded[:, 0], ng + seeded[:, 1]] == 1.0):
             out = _velocity_design(G, m, k, q, ng, ts, T, TAU, dU, Sv, seeded)
         else:
-            out = _general_design(G, m, k, q, ts, T, TAU, dU, Sv, Sx, pos)
+            out = _general_design(G, m, k, q, ts, T, TAU, dU, Sv, Sx, pos).transpose(0, 3, 2, 1)
         if whole:
             A = out
         else:
-            A[:, samples] = out
+            A[..., samples] = out
     if ex.offset:
-        A[:, :, ax, ng + ax] = 1.0
+        A[:, ng + ax, ax, :] = 1.0
     return A
 
 
@@ -228,38 +243,59 @@ def _sample_interval(G: int, m: int, ts: NDArray, T: NDArray) -> NDArray:
 
 
 def _velocity_design(G, m, k, q, ng, ts, T, TAU, dU, Sv, seeded) -> NDArray:
-    """:func:`linear_design` of one stretch of a velocity output, (G, ns, k, q).
+    """:func:`linear_design_columns` of one stretch of a velocity output, (G, q, k, ns).
 
     The same numbers as :func:`_general_design`, computed only where they are not
     zero: the gain columns through the exact update, and each initial state's
     column, which is its free decay (the product of the interval factors) on its own
     axis, the same for every axis.
     """
-    Vg = np.empty((G, m, k, ng))
-    Vg[:, 0] = Sv[:, :ng]
-    dUg = dU[:, :, :ng]
+    w = k * ng
+    Vg = np.empty((G, m, w))
+    Vg[:, 0] = Sv[:, :ng].reshape(w)
+    dUg = np.ascontiguousarray(dU[:, :, :ng]).reshape(m, w)
     phi = np.ones((G, m))
     if m > 1:
         E = np.exp(-np.diff(T, axis=1) / TAU[:, :-1])
-        for j in range(m - 1):
-            dvu = Vg[:, j] - dUg[j]
-            Vg[:, j + 1] = dUg[j] + dvu * E[:, j, None, None]
+        # Vg[j+1] = e_j Vg[j] + (1 - e_j) dU_j, every interval and candidate at once
+        b = (1.0 - E)[:, :, None] * dUg[None, :-1]
+        if G == 1:
+            _propagate(_transfer_blocks(E), Vg, b)
+        else:
+            _affine_scan(E, Vg, b)
         phi[:, 1:] = np.multiply.accumulate(E, axis=1)
     ns = ts.size
-    if G > 1 and np.all(T[1:] == T[0]):  # no dead time: one interval index for all
-        J = np.broadcast_to(_sample_interval(1, m, ts, T[:1]), (G, ns))
+    # the gain columns, U + (V - U) e, column-major (G, w, ns): the per-sample factor
+    # runs along the long axis
+    DT = (Vg - dUg[None]).transpose(0, 2, 1)  # (G, w, m)
+    UT = dUg.T
+    if G == 1 or np.all(T[1:] == T[0]):  # no dead time: one interval index for all
+        # interval j holds the samples from the first at or after T_j
+        edges = np.searchsorted(ts, T[0], side="left")
+        edges[0] = 0
+        counts = np.empty(m, dtype=np.intp)
+        np.subtract(edges[1:], edges[:-1], out=counts[:-1])
+        counts[-1] = ns - edges[-1]
+        h = ts[None, :] - np.repeat(T, counts, axis=1)
+        e = np.exp(-h / np.repeat(TAU, counts, axis=1))
+        gains = np.repeat(DT, counts, axis=2)
+        gains *= e[:, None, :]
+        gains += np.repeat(UT, counts, axis=1)[None]
+        decay = np.repeat(phi, counts, axis=1)
     else:
         J = _sample_interval(G, m, ts, T)
-    flat = (np.arange(G)[:, None] * m + J).ravel()  # (candidate, interval) of each sample
-    h = ts[None, :] - np.take(T, flat).reshape(G, ns)
-    e = np.exp(-h / np.take(TAU, flat).reshape(G, ns))
-    out = np.zeros((G, ns, k, q))
-    Uj = np.take(dUg.reshape(m, k * ng), J.ravel(), axis=0).reshape(G, ns, k, ng)
-    Vj = np.take(Vg.reshape(G * m, k * ng), flat, axis=0).reshape(G, ns, k, ng)
-    out[..., :ng] = Uj + (Vj - Uj) * e[..., None, None]
-    decay = np.take(phi, flat).reshape(G, ns) * e
+        flat = (np.arange(G)[:, None] * m + J).ravel()  # (candidate, interval) of each sample
+        h = ts[None, :] - np.take(T, flat).reshape(G, ns)
+        e = np.exp(-h / np.take(TAU, flat).reshape(G, ns))
+        gains = np.take_along_axis(DT, J[:, None, :], axis=2)
+        gains *= e[:, None, :]
+        gains += np.take(UT, J, axis=1).transpose(1, 0, 2)
+        decay = np.take(phi, flat).reshape(G, ns)
+    decay *= e
+    out = np.zeros((G, q, k, ns))
+    out[:, :ng] = gains.reshape(G, k, ng, ns).transpose(0, 2, 1, 3)
     for a, c in seeded.tolist():
-        out[:, :, a, ng + c] = decay
+        out[:, ng + c, a] = decay
     return out
 
 
