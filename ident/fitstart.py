@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.experiment import Experiment
-from ident.response import Layout, linear_design, linear_design_columns
+from ident.response import Layout, linear_design_columns
 
 __all__ = ["initial_guess", "linear_solve"]
 
@@ -27,15 +27,19 @@ def _linear_solve(
 
     The model is linear in them (its output at zero gains and zero initial state is
     zero), so they solve a linear least-squares problem with the design matrix of
-    :func:`ident.response.linear_design`: no tau or dead-time sensitivities.
+    :func:`ident.response.linear_design` (taken column-major): no tau or dead-time
+    sensitivities.
     """
     theta = np.zeros(lay.p)
     theta[lay.tau] = tau
     theta[lay.shift] = shift
     cols = _linear_columns(lay)
-    A = linear_design(ex, lay, np.asarray(tau, dtype=float)[None], np.asarray(shift)[None])[0]
-    A = A[mask]
-    b = ex.y[mask]
+    design = linear_design_columns(
+        ex, lay, np.asarray(tau, dtype=float)[None], np.asarray(shift)[None]
+    )[0]
+    # (N, q), the samples axis by axis (the row order changes only the rounding)
+    A = design.reshape(design.shape[0], -1)[:, mask.T.ravel()].T
+    b = ex.y.T[mask.T]
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
         return theta, math.inf
     try:
@@ -71,22 +75,29 @@ def _grid_sse(ex: Experiment, lay: Layout, tau: NDArray, shift: NDArray, mask: N
         A = A[:, :, mask.T]
         b = ex.y.T[mask.T]
     sse = np.full(G, math.inf)
-    ok = np.all(np.isfinite(A), axis=(1, 2)) & bool(np.all(np.isfinite(b)))
-    if not ok.any() or q == 0:
-        if q == 0 and ok.any():
-            sse[ok] = float(b @ b)
+    if not np.all(np.isfinite(b)):
         return sse
-    A = A[ok]
-    # the Gram matrices and A^T b of every candidate at once (q is small)
+    if q == 0:
+        sse[:] = float(b @ b)
+        return sse
+    # the Gram matrices and A^T b of every candidate at once (q is small); a
+    # candidate's design is finite exactly when its columns' sums of squares are
     gram = np.matmul(A, A.transpose(0, 2, 1))
     c = np.matmul(A, b)
+    ok = np.all(np.isfinite(np.diagonal(gram, axis1=1, axis2=2)), axis=1)
+    if not ok.any():
+        return sse
+    if not ok.all():
+        A, gram, c = A[ok], gram[ok], c[ok]
     norm = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))  # column norms
     norm = np.where(norm == 0, 1.0, norm)
     w, V = np.linalg.eigh(gram / (norm[:, :, None] * norm[:, None, :]))
     keep = w > w[:, -1:] * 1e-13  # normal equations: rounding near eps * w_max
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
     beta = np.einsum("gqr,gr->gq", V, inv * np.einsum("gqr,gq->gr", V, c / norm)) / norm
-    r = b - np.matmul(beta[:, None, :], A)[:, 0]  # the residual itself, not b^T b - c^T beta
+    # the residual itself, not b^T b - c^T beta
+    r = np.einsum("gq,gqn->gn", beta, A)
+    np.subtract(b, r, out=r)
     out = np.einsum("gn,gn->g", r, r)
     sse[ok] = out
     sse[~np.isfinite(sse)] = math.inf
