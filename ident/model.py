@@ -556,9 +556,21 @@ def _propagate(blocks: list[tuple[int, NDArray]], S: NDArray, b: NDArray) -> Non
     """Fill ``S[..., 1:, :]`` from ``S[..., 0, :]`` by ``S[j+1] = E[j] S[j] + b[j]``.
 
     ``S`` has shape (..., m, w), ``b`` (..., m - 1, w) (leading axes broadcast
-    against those of ``E``); ``blocks`` from :func:`_transfer_blocks`.
+    against those of ``E``); ``blocks`` from :func:`_transfer_blocks`. A non-finite
+    offset would reach the earlier states through the zeros of ``L`` (0 * inf);
+    then the states are stepped one interval after the other instead.
     """
     w = S.shape[-1]
+    if not blocks:
+        return
+    if not (np.all(np.isfinite(b)) and np.all(np.isfinite(S[..., 0, :]))):
+        E = np.concatenate(
+            [L[..., np.arange(1, L.shape[-1]), np.arange(L.shape[-1] - 1)] for _, L in blocks],
+            axis=-1,
+        )
+        for j in range(S.shape[-2] - 1):
+            S[..., j + 1, :] = E[..., j, None] * S[..., j, :] + b[..., j, :]
+        return
     for start, L in blocks:
         nb = L.shape[-1] - 1
         c = np.empty((*S.shape[:-2], nb + 1, w))

@@ -103,3 +103,19 @@ def test_scan_and_transfer_blocks_agree_with_the_plain_recursion():
         blk[0] = S0[g]
         model._propagate(model._transfer_blocks(E[g]), blk, b[g])
         np.testing.assert_allclose(blk, ref[g], rtol=0, atol=1e-13)
+
+
+def test_a_non_finite_command_leaves_the_earlier_samples_alone():
+    # as stepping interval by interval: a NaN command spoils only what follows it
+    m = 40
+    t, times, u, tau = _long_command(m, 4)
+    v0, x0 = np.array([5.0, 0.0]), np.zeros(2)
+    ref = model.piecewise_response(t, times, u, tau, v0)["v"]
+    bad = u.copy()
+    bad[30] = np.nan
+    out = model.piecewise_response(t, times, bad, tau, v0)["v"]
+    before = t < times[30]
+    assert before.sum() > 10 and np.all(np.isnan(out[~before]))
+    np.testing.assert_allclose(out[before], ref[before], rtol=1e-13, atol=0)
+    with_x = model.piecewise_response(t, times, bad, tau, v0, x0)
+    assert np.all(np.isfinite(with_x["v"][before])) and np.all(np.isfinite(with_x["x"][before]))
