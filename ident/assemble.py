@@ -347,14 +347,26 @@ def segment_results(
         )
     excluded_t = t_all[~keep]
     sigma = max(res.sigma, floor)
+    gains = res.gain
+    # the samples of each segment in index order (a stable sort: as flatnonzero gives
+    # them), and the squared residuals with NaN as 0 beside their counts (nanmean's
+    # own sum and count, once for all segments)
+    order = np.argsort(sample_seg, kind="stable")
+    edges = np.searchsorted(sample_seg[order], np.arange(len(segments) + 1))
+    r2 = np.asarray(res.residuals, dtype=float) ** 2
+    missing = np.isnan(r2)
+    r2[missing] = 0.0
     for j, s in enumerate(segments):
-        idx = np.flatnonzero(sample_seg == j)
+        idx = order[edges[j] : edges[j + 1]]
         n = idx.size
         last = j + 1 == len(segments)
         bad = int(((excluded_t >= s.t_start_s) & ((excluded_t < s.t_end_s) | last)).sum())
-        rms = float(np.sqrt(np.nanmean(res.residuals[idx] ** 2))) if n else None
+        rms = None
+        if n:
+            count = int(idx.size * r2.shape[1] - missing[idx].sum())
+            rms = math.sqrt(float(np.sum(r2[idx]) / count)) if count else math.nan
         status, detail = "ok", ""
-        finite_cmd = np.all(np.isfinite(s.direction)) and math.isfinite(s.speed_fraction)
+        finite_cmd = all(map(math.isfinite, s.direction)) and math.isfinite(s.speed_fraction)
         if not finite_cmd:
             n = int(((t_keep >= s.t_start_s) & ((t_keep < s.t_end_s) | last)).sum())
             status = "bad_command"
@@ -376,7 +388,7 @@ def segment_results(
             detail = f"{bad} invalid sample(s) excluded, {n} fitted"
         else:
             g = s.configuration
-            gain = res.gain[g] if g < res.gain.size else np.nan
+            gain = gains[g] if g < gains.size else np.nan
             u = np.asarray(s.direction) * s.speed_fraction * gain
             if ex.measured == "velocity":
                 start = res.yhat[idx[0]]

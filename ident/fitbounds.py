@@ -54,31 +54,50 @@ def tau_profile_bounds(
     (lower, upper) : float
         ``upper`` is ``inf`` when the data cannot bound tau from above.
     """
-    lay = Layout(ex)
-    mask = np.isfinite(ex.y)
-    s2 = max(result.sigma, sigma_floor) ** 2
-    limit = result.sse + stats.chi2.ppf(level, 1) * s2
-    taus = result.tau_s.copy()
-    shifts = result.shift_s
+    prof = _Profile(ex, result, group, level, sigma_floor)
+    return prof.lower(), prof.upper()
 
-    root_rise = math.sqrt(max(limit - result.sse, 0.0))
-    seen: dict[float, float] = {}
 
-    def sse_at(tau: float) -> float:
-        if tau not in seen:
-            tt = taus.copy()
-            tt[group] = tau
-            seen[tau] = _linear_solve(ex, lay, tt, shifts, mask)[1]
-        return seen[tau]
+class _Profile:
+    """The profile sum of squares of one time constant and its crossings of the limit.
 
-    def crossing(a: float, b: float, above_at_b: bool) -> float:
-        """Where the profile crosses ``limit`` between ``a`` and ``b`` (s).
+    ``lower()`` and ``upper()`` are the ends of :func:`tau_profile_bounds`;
+    ``lower_is_zero()`` and ``upper_is_finite()`` say only which side of 0 and of
+    ``inf`` they fall (the same tests, without the root finding), which is all
+    :func:`tau_estimate` needs when the interval turns out finite on both sides.
+    """
+
+    def __init__(
+        self, ex: Experiment, result: FitResult, group: int, level: float, sigma_floor: float
+    ) -> None:
+        self.ex, self.result, self.group = ex, result, group
+        self.lay = Layout(ex)
+        self.mask = np.isfinite(ex.y)
+        s2 = max(result.sigma, sigma_floor) ** 2
+        self.limit = result.sse + stats.chi2.ppf(level, 1) * s2
+        self.taus = result.tau_s.copy()
+        self.shifts = result.shift_s
+        self.root_rise = math.sqrt(max(self.limit - result.sse, 0.0))
+        self.seen: dict[float, float] = {}
+        self.tau_hat = self.taus[group]
+
+    def sse_at(self, tau: float) -> float:
+        """Sum of squares with this time constant at ``tau`` s, the linear rest re-solved."""
+        if tau not in self.seen:
+            tt = self.taus.copy()
+            tt[self.group] = tau
+            self.seen[tau] = _linear_solve(self.ex, self.lay, tt, self.shifts, self.mask)[1]
+        return self.seen[tau]
+
+    def crossing(self, a: float, b: float, above_at_b: bool) -> float:
+        """Where the profile crosses the limit between ``a`` and ``b`` (s).
 
         ``above_at_b``: the sum of squares exceeds the limit at ``b`` (the upper end),
         else at ``a`` (the lower end). When it does not cross (exceeds at both ends,
         e.g. an estimate that is not a minimum of the profile), the geometric
         bisection of before, which ends at the inside end.
         """
+        sse_at, limit = self.sse_at, self.limit
         fa, fb = sse_at(a) - limit, sse_at(b) - limit
         if (fa > 0) == (fb > 0):
             for _ in range(60):
@@ -89,10 +108,12 @@ def tau_profile_bounds(
                     a = mid
             return b
 
+        sse_hat, root_rise = self.result.sse, self.root_rise
+
         def excess(log_tau: float) -> float:
             # the rise of the profile, square-rooted: near the minimum nearly linear
             # in tau (Brent's secant steps converge in a few), same sign and zero
-            rise = max(sse_at(math.exp(log_tau)) - result.sse, 0.0)
+            rise = max(sse_at(math.exp(log_tau)) - sse_hat, 0.0)
             return math.sqrt(rise) - root_rise
 
         root = optimize.brentq(
@@ -100,25 +121,38 @@ def tau_profile_bounds(
         )
         return math.exp(root)
 
-    tau_hat = taus[group]
-    # lower end
-    lower = 0.0
-    if sse_at(_TAU_MIN) > limit:
+    def lower_is_zero(self) -> bool:
+        """Whether the lower end is 0 (a vanishing time constant fits as well)."""
+        return not self.sse_at(_TAU_MIN) > self.limit
+
+    def lower(self) -> float:
+        """The lower end, s (0: the data only bound tau from above)."""
+        if self.lower_is_zero():
+            return 0.0
         # bracketed by halving tau from the estimate, as the upper end by doubling
-        a, b = max(0.5 * tau_hat, _TAU_MIN), tau_hat
-        while a > _TAU_MIN and not sse_at(a) > limit:
+        a, b = max(0.5 * self.tau_hat, _TAU_MIN), self.tau_hat
+        while a > _TAU_MIN and not self.sse_at(a) > self.limit:
             a, b = max(0.5 * a, _TAU_MIN), a
-        lower = crossing(a, b, above_at_b=False)
-    # upper end
-    duration = float(np.ptp(ex.t)) or 1.0
-    a, b = tau_hat, max(2.0 * tau_hat, 1e-3)
-    upper = math.inf
-    while b < 1e4 * duration:
-        if sse_at(b) > limit:
-            upper = crossing(a, b, above_at_b=True)
-            break
-        a, b = b, b * 2.0
-    return lower, upper
+        return self.crossing(a, b, above_at_b=False)
+
+    def _upper_bracket(self) -> tuple[float, float] | None:
+        """``(a, b)`` around the upper crossing (tau doubled from the estimate), or None."""
+        duration = float(np.ptp(self.ex.t)) or 1.0
+        a, b = self.tau_hat, max(2.0 * self.tau_hat, 1e-3)
+        while b < 1e4 * duration:
+            if self.sse_at(b) > self.limit:
+                return a, b
+            a, b = b, b * 2.0
+        return None
+
+    def upper_is_finite(self) -> bool:
+        """Whether the data bound tau from above."""
+        return self._upper_bracket() is not None
+
+    def upper(self) -> float:
+        """The upper end, s (``inf``: the data cannot bound tau from above)."""
+        bracket = self._upper_bracket()
+        return math.inf if bracket is None else self.crossing(*bracket, above_at_b=True)
 
 
 def tau_estimate(
@@ -130,7 +164,10 @@ def tau_estimate(
     (no finite error, below three sample intervals, error above 30 %, or longer
     than half the record); then its profile-likelihood interval
     (:func:`tau_profile_bounds`) decides: only an upper bound when a vanishing tau
-    fits as well, nothing when the data cannot bound it from above.
+    fits as well, nothing when the data cannot bound it from above. An interval
+    finite on both sides keeps the value, so then only its sides are tested (one
+    profile evaluation at :data:`TAU_MIN`, the doubling above the estimate), not
+    its ends found.
 
     Parameters
     ----------
@@ -158,7 +195,12 @@ def tau_estimate(
     )
     if not suspicious:
         return Estimate(tau, se), notes
-    lower, upper = tau_profile_bounds(ex, res, group, sigma_floor=floor)
+    prof = _Profile(ex, res, group, 0.95, floor)
+    if not prof.lower_is_zero() and prof.upper_is_finite() and math.isfinite(se):
+        # the interval is finite on both sides: the value stands (the ends themselves,
+        # a root finding each, would not be reported)
+        return Estimate(tau, se), notes
+    lower, upper = prof.lower(), prof.upper()  # (the sums of squares seen are reused)
     if lower <= 0.0 and math.isfinite(upper):
         notes.append(
             f"tau ({label}) far below the {dt:.3g} s sample interval: < {upper:.2g} s "

@@ -375,23 +375,25 @@ def build_experiment(
     m = T.size
     segments: list[Segment] = []
     t_end_data = float(t[-1]) if t.size else 0.0
-    for j in range(m):
-        end = float(T[j + 1]) if j + 1 < m else max(t_end_data, float(T[j]))
-        d = timeline.w[j]
-        with np.errstate(invalid="ignore", over="ignore"):
-            f = float(np.linalg.norm(d))
-            unit = tuple(float(c) for c in (d / f if f > 0 and np.isfinite(f) else d))
-        segments.append(
-            Segment(
-                t_start_s=float(T[j]),
-                t_end_s=end,
-                t_issued_s=float(timeline.t_issued_s[j]),
-                direction=unit,
-                speed_fraction=f,
-                mode=timeline.modes[j],
-                configuration=int(timeline.configuration[j]),
+    starts, issued = T.tolist(), timeline.t_issued_s.tolist()
+    configuration = timeline.configuration.tolist()
+    with np.errstate(invalid="ignore", over="ignore"):
+        for j in range(m):
+            end = starts[j + 1] if j + 1 < m else max(t_end_data, starts[j])
+            d = timeline.w[j]
+            f = math.sqrt(float(np.dot(d, d)))  # np.linalg.norm of a vector
+            unit = tuple((d / f if f > 0 and math.isfinite(f) else d).tolist())
+            segments.append(
+                Segment(
+                    t_start_s=starts[j],
+                    t_end_s=end,
+                    t_issued_s=issued[j],
+                    direction=unit,
+                    speed_fraction=f,
+                    mode=timeline.modes[j],
+                    configuration=configuration[j],
+                )
             )
-        )
     if m == 0:
         return None, np.zeros(t.size, dtype=bool), segments
     # a break inside an interval splits it: the same command from the break on, in a
