@@ -168,8 +168,15 @@ def _cannot_beat(f: NDArray, J: NDArray, n_obs: int, p: int, bic_above: float) -
         return False
     if not np.all(np.isfinite(J)):
         return False
-    q = np.linalg.qr(J)[0]
-    d = float(np.sum((q.T @ f) ** 2))
+    # |Q^T f|^2 = |R^-T J^T f|^2 from the triangular factor alone (Q never formed)
+    r = np.linalg.qr(J, mode="r")
+    try:
+        d = float(np.sum(np.linalg.solve(r.T, J.T @ f) ** 2))
+    except np.linalg.LinAlgError:  # a rank-deficient J: the orthonormal basis itself
+        q = np.linalg.qr(J)[0]
+        d = float(np.sum((q.T @ f) ** 2))
+    if not math.isfinite(d):
+        return False
     floor = sse - 10.0 * d
     return d < STOP_DECREMENT * sse and floor > 0 and st.bic(floor, n_obs, p) > bic_above
 
@@ -208,6 +215,12 @@ def _fit_experiment(
     theta0 = np.where(theta0 >= upper, upper - 1e-9 * span, theta0)
 
     every = bool(mask.all())  # no missing sample: the residuals need no gathering
+    # the Jacobian handed to the optimiser: without missing samples a view of the
+    # simulated one (no copy), except for a robust loss, which scales it in place
+    view = every and not robust
+
+    def rows(J: NDArray) -> NDArray:
+        return J.reshape(-1, J.shape[-1]) if view else J[mask]
 
     # the residuals come with their Jacobian (the same output, bit for bit, as
     # without it): an accepted step asks for the Jacobian where it has just
@@ -227,7 +240,7 @@ def _fit_experiment(
         else:
             yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
             last[:] = [theta.copy(), yhat, J]
-        return last[2][mask]
+        return rows(last[2])
 
     kwargs = dict(
         jac=jac,
@@ -247,7 +260,7 @@ def _fit_experiment(
             nonlocal stopped
             x, f = intermediate_result.x, intermediate_result.fun
             if last and np.array_equal(last[0], x):
-                stopped = _cannot_beat(f, last[2][mask], n_obs, lay.p, bic_above)
+                stopped = _cannot_beat(f, rows(last[2]), n_obs, lay.p, bic_above)
             if stopped:
                 raise StopIteration
 

@@ -34,6 +34,7 @@ smooth and imports neither.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,7 +188,13 @@ def simulation_time(states: pd.DataFrame, *, tick_s: float | None = None) -> Tim
         return _from_ticks(t[good], tick[good], tick_s)
     kin = None
     if all(c in states for c in _KINEMATICS):
-        kin = states[list(_KINEMATICS)].to_numpy(dtype=float)[ok]
+
+        def kin() -> NDArray:
+            # taken only for a run of whole multiples of a tick (rare): column by
+            # column, cheaper than a sub-frame copy
+            cols = [states[c].to_numpy(dtype=float) for c in _KINEMATICS]
+            return np.column_stack(cols)[ok]
+
     return _from_spacing(t[ok], tick_s, kin)
 
 
@@ -228,7 +235,11 @@ def _from_ticks(w: NDArray, k: NDArray, tick_s: float | None) -> TimeBase | None
     return _build(w, k, tick_s, dilated, "tick", 1)
 
 
-def _from_spacing(w: NDArray, tick_s: float | None, kin: NDArray | None) -> TimeBase | None:
+def _from_spacing(
+    w: NDArray, tick_s: float | None, kin: Callable[[], NDArray] | None
+) -> TimeBase | None:
+    """The TimeBase from the sample spacing alone; ``kin()`` gives the samples'
+    ``x, y, z, vx, vy, vz`` (rows of ``w``) when asked, None: not in the log."""
     order = np.argsort(w, kind="stable")
     w = w[order]
     dw = np.diff(w)
@@ -237,7 +248,6 @@ def _from_spacing(w: NDArray, tick_s: float | None, kin: NDArray | None) -> Time
         return None
     first = np.r_[True, pos]
     w = w[first]
-    kin = kin[order][first] if kin is not None else None
     dw = dw[pos]
     nominal = tick_s if tick_s is not None else _nice(float(np.quantile(dw, 0.1)))
     r = dw / nominal
@@ -260,9 +270,11 @@ def _from_spacing(w: NDArray, tick_s: float | None, kin: NDArray | None) -> Time
     for a, b in _short_stretches(dw, r, whole, dilated):
         dilated[a:b] = True
         n[a:b] = np.maximum(np.round(dw[a:b] / float(np.median(dw[a:b]))), 1.0)
-    if kin is not None:
-        for a, b, m in _whole_runs(r, whole, dilated):
-            if _ticks_moved(kin[a : b + 1], dw[a:b], m) == 1:
+    runs = _whole_runs(r, whole, dilated) if kin is not None else []
+    if runs:
+        moves = kin()[order][first]
+        for a, b, m in runs:
+            if _ticks_moved(moves[a : b + 1], dw[a:b], m) == 1:
                 dilated[a:b] = True  # the ship moved m times less than the log time
                 n[a:b] = np.round(r[a:b]) / m
     k = np.r_[0.0, np.cumsum(n)]
