@@ -56,7 +56,7 @@ from ident.smooth import (
     estimate_noise,
     smooth,
 )
-from ident.smooth_noise import _difference_residuals, shared_estimates
+from ident.smooth_noise import shared_estimates
 
 __all__ = [
     "EVENT_KINDS",
@@ -267,17 +267,6 @@ def _warps(
     return inside, events
 
 
-def _level_not_nan(t: NDArray, col: NDArray, order: int) -> bool:
-    """Whether :func:`_noise_level` of ``col`` is not NaN, from its divided differences.
-
-    The robust scale of residuals without a NaN is finite or infinite, never NaN.
-    """
-    keep = np.all(np.isfinite(col), axis=1)
-    if keep.sum() < order + 2:
-        return True  # the level is 0.0
-    return not np.isnan(_difference_residuals(t[keep], col[keep], order)).any()
-
-
 def _noise_level(t: NDArray, col: NDArray | None, order: int) -> float:
     if col is None:
         return 0.0
@@ -412,13 +401,20 @@ def _events(
     vel_level = _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3)
 
     @functools.cache
+    def pos_level() -> float:
+        """The position's noise level (0.0 without positions)."""
+        return _noise_level(tt, pos_tt, 4)
+
+    @functools.cache
     def noise() -> float:
         """The larger noise level (position's first), taken when a gap asks for it."""
-        return max(_noise_level(tt, pos_tt, 4), vel_level)
+        return max(pos_level(), vel_level)
 
     # noise > 0 is the velocity's when the position's level is not NaN (a NaN first
-    # would win): its divided differences say so without its robust scale
-    if pos_tt is not None and vel_level > 0.0 and _level_not_nan(tt, pos_tt, 4):
+    # would win). The level itself, not only its divided differences: the jump test
+    # below takes it on the same samples (shared_estimates then returns it) whenever
+    # a position step beats the distance the speeds allow, as noise alone makes one
+    if pos_tt is not None and vel_level > 0.0 and not math.isnan(pos_level()):
         has_noise = True
     else:
         has_noise = noise() > 0.0
