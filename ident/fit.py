@@ -149,7 +149,7 @@ FIT_TOL = 1e-15
 #: bounds the minimum by ten times that decrement below the current sum.
 STOP_DECREMENT = 1e-4
 #: Whether ``least_squares`` takes a ``callback`` (scipy >= 1.16); without it,
-#: :func:`fit_unless_worse` always completes.
+#: :func:`fit_unless_worse` always completes and no fit ends on :func:`_settled`.
 _HAS_CALLBACK = "callback" in inspect.signature(optimize.least_squares).parameters
 
 
@@ -168,17 +168,43 @@ def _cannot_beat(f: NDArray, J: NDArray, n_obs: int, p: int, bic_above: float) -
         return False
     if not np.all(np.isfinite(J)):
         return False
-    # |Q^T f|^2 = |R^-T J^T f|^2 from the triangular factor alone (Q never formed)
-    r = np.linalg.qr(J, mode="r")
-    try:
-        d = float(np.sum(np.linalg.solve(r.T, J.T @ f) ** 2))
-    except np.linalg.LinAlgError:  # a rank-deficient J: the orthonormal basis itself
-        q = np.linalg.qr(J)[0]
-        d = float(np.sum((q.T @ f) ** 2))
+    d = _gn_decrement(f, J)  # |Q^T f|^2 = |R^-T J^T f|^2 (Q never formed)
     if not math.isfinite(d):
         return False
     floor = sse - 10.0 * d
     return d < STOP_DECREMENT * sse and floor > 0 and st.bic(floor, n_obs, p) > bic_above
+
+
+#: The fit ends at an accepted step once that step lowered the cost by less than
+#: this fraction of it and a Gauss--Newton step from there would lower the sum of
+#: squares by less than :data:`SETTLED_DECREMENT` of it: below its rounding, so trf
+#: would only try steps it rejects, shrinking its radius to ``xtol``. On the seed
+#: and 3600-sample fleets this saved 13 % of the simulations and moved the reported
+#: estimates by at most 5e-10 relative, their standard errors by 8e-10 (issue 10;
+#: 1e-16 moved them by 9e-9, 1e-20 saved 2 %).
+SETTLED = 1e-8
+SETTLED_DECREMENT = 1e-18
+
+
+def _gn_decrement(f: NDArray, J: NDArray) -> float:
+    """``|Q^T f|^2`` (``Q`` an orthonormal basis of ``J``'s columns): what a
+    Gauss--Newton step from residuals ``f`` would take off the sum of squares."""
+    r = np.linalg.qr(J, mode="r")
+    try:
+        return float(np.sum(np.linalg.solve(r.T, J.T @ f) ** 2))
+    except np.linalg.LinAlgError:  # a rank-deficient J: the orthonormal basis itself
+        q = np.linalg.qr(J)[0]
+        return float(np.sum((q.T @ f) ** 2))
+
+
+def _settled(f: NDArray, J: NDArray) -> bool:
+    """Whether no step from residuals ``f`` (Jacobian ``J``) can lower the sum of squares
+    by more than its rounding (:data:`SETTLED_DECREMENT`)."""
+    sse = float(f @ f)
+    if not (math.isfinite(sse) and sse > 0 and np.all(np.isfinite(J))):
+        return False
+    d = _gn_decrement(f, J)
+    return math.isfinite(d) and d < SETTLED_DECREMENT * sse
 
 
 def _fit_experiment(
@@ -252,23 +278,33 @@ def _fit_experiment(
         max_nfev=500,
         method="trf",
     )
-    stopped = False
-    if bic_above is not None and _HAS_CALLBACK:
+    stopped = converged = False
+    prev_cost = [math.inf]
+    first = dict(kwargs)
+    if _HAS_CALLBACK:
 
         def callback(intermediate_result: optimize.OptimizeResult) -> None:
             # (scipy passes the OptimizeResult only to a parameter of this name)
-            nonlocal stopped
+            nonlocal stopped, converged
             x, f = intermediate_result.x, intermediate_result.fun
+            cost, prev_cost[0] = float(intermediate_result.cost), prev_cost[0]
             if last and np.array_equal(last[0], x):
-                stopped = _cannot_beat(f, rows(last[2]), n_obs, lay.p, bic_above)
-            if stopped:
+                if bic_above is not None:
+                    stopped = _cannot_beat(f, rows(last[2]), n_obs, lay.p, bic_above)
+                if not stopped and prev_cost[0] - cost <= SETTLED * prev_cost[0]:
+                    converged = _settled(f, rows(last[2]))
+            prev_cost[0] = cost
+            if stopped or converged:
                 raise StopIteration
 
-        kwargs["callback"] = callback
+        first["callback"] = callback
     try:
-        sol = optimize.least_squares(fun, theta0, **kwargs)
+        sol = optimize.least_squares(fun, theta0, **first)
         if stopped:
             return None
+        if converged:  # stopped by the callback at the minimum: the fit converged
+            sol.success = True
+            sol.message = "a Gauss-Newton step would lower the sum of squares by its rounding"
         if robust:
             r = sol.fun
             scale = st.robust_scale(r) or 1.0
