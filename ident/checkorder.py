@@ -154,7 +154,7 @@ def second_order_screen(
 
 
 def _second_order_screen(ex, first, stop, start, max_nfev, shared) -> SecondOrderScreen:
-    from ident.fit import _sample_group
+    from ident.fitchecks import _sample_group
 
     lay = Layout(ex)
     nt, k, p1 = ex.n_tau, ex.k, lay.p
