@@ -34,11 +34,13 @@ Stages
   each timed after one untimed call, against filterpy's ``batch_filter`` +
   ``rts_smoother`` per axis, 3-axis samples per second.
 - end to end: ``ident check`` on a 1000-ship, 1-hour, 1 Hz recording (3.6 M state
-  messages) against ``python benchmarks/naive.py`` (read and fit, no checks), and at
-  0.5x and 2x the ships (ident only: linearity in messages), wall time, state messages
-  per second, peak RSS.
+  messages) against ``python benchmarks/naive.py`` (read and fit, no checks; once),
+  and at 0.5x and 2x the ships (ident only: linearity in messages), wall time, state
+  messages per second, peak RSS. ident runs twice per size, the sizes in one order
+  and then the reverse, and the table gives medians: the machine's speed can drift
+  by tens of per cent over a run, and this spreads a drift over every size.
 - ``--jobs`` scaling: ``ident check --jobs 1`` against ``--jobs 2`` on the 1x
-  recording, where ``ident check --help`` offers ``--jobs``.
+  recording, each twice (1, 2, 2, 1), where ``ident check --help`` offers ``--jobs``.
 
 The exit code is 0 when every measured command succeeded (``ident check`` may exit
 1, a failed check, without failing the benchmark), 1 otherwise (the table is still
@@ -305,8 +307,12 @@ def _run_all(args, size: dict, repeat: int, work: Path, res: Results) -> str:
         for side in smooth_sides if r % 2 == 0 else smooth_sides[::-1]:
             res.add(f"smooth/{side}", measure(child("smooth", side, str(size["smooth"])), timeout))
 
-    print("end to end (ident check against naive.py), one run per side and size ...", flush=True)
-    for i, (factor, path, _info) in enumerate(e2e):
+    print("end to end (ident check against naive.py) ...", flush=True)
+    # ident twice per size, the second pass in the reverse order (0.5, 1, 2, then
+    # 2, 1, 0.5), so that a drift of the machine's speed during the run falls on
+    # every size alike; medians. The baseline once, at 1x.
+    order = list(enumerate(e2e))
+    for pass_, (i, (factor, path, _info)) in enumerate(order + order[::-1]):
         runs = {
             "ident": lambda p=path: measure(
                 ident_cli("check", str(p), "-q", "-o", js), timeout, (0, 1)
@@ -318,14 +324,14 @@ def _run_all(args, size: dict, repeat: int, work: Path, res: Results) -> str:
         # the baseline at the 1x size only (about 11 minutes there): the other sizes
         # measure ident's linearity, not a ratio
         sides = ("ident", "naive") if i % 2 == 0 else ("naive", "ident")
-        for side in sides if factor == 1 else ("ident",):
+        for side in sides if factor == 1 and pass_ < len(order) else ("ident",):
             res.add(f"e2e{factor}/{side}", runs[side](), (0, 1) if side == "ident" else (0,))
 
     jobs = has_jobs()
     if jobs:
         print("--jobs scaling on the 1x recording ...", flush=True)
         path = e2e[1][1]
-        for j in (1, 2):
+        for j in (1, 2, 2, 1):  # each twice, ABBA (a drift falls on both alike); medians
             res.add(
                 f"jobs{j}",
                 measure(
@@ -634,8 +640,10 @@ def _header(mode, repeat, started, load_start, load_end, args) -> str:
         "# ident benchmarks",
         "",
         f"Written by `python benchmarks/run.py{' --quick' if mode == 'quick' else ''}` "
-        f"({mode} sizes, {repeat} repetition(s) per side of every stage; one run per side and "
-        "size end to end; medians; peak RSS is the largest over the runs, from the OS per process).",
+        f"({mode} sizes, {repeat} repetition(s) per side of every stage; end to end, ident "
+        "twice per size (the sizes in one order, then the reverse) and naive.py once, --jobs 1 "
+        "and 2 twice each (1, 2, 2, 1); medians; peak RSS is the largest over the runs, from "
+        "the OS per process).",
         "",
         f"- started {started:%Y-%m-%d %H:%M} UTC; machine: {cores} cores, "
         f"{platform.machine()}, {platform.system()} {platform.release()}, "
