@@ -20,7 +20,6 @@ from ident import fit as fit_mod
 from ident.checkmodel import _interval_directions, _relabel
 from ident.covariance import jacobian_covariance
 from ident.fit import Experiment, FitResult
-from ident.fitresult import _idx, _ro
 from ident.response import Layout, simulate_experiment
 
 # --------------------------------------------------------------------------- shared
@@ -440,38 +439,19 @@ def _refit_result(ex, lay, theta, yhat, Jfull, G, mask, n_obs, message, nfev) ->
     the rows of ``Jfull`` with finite data) instead of the SVD of the tall ``J`` (the
     two agree to about 1e-8 relative at worst).
     """
-    resid = ex.y - yhat
-    r = resid[mask]
-    sse = float(r @ r)
-    sigma = math.sqrt(sse / max(n_obs - lay.p, 1))
-    inv = None
-    if math.isfinite(sigma) and fit_mod._widening(ex, r, mask, sigma, "auto") is None:
-        inv = _normal_inverse(G)
-    if inv is None:  # widened, or ill-conditioned: the fit's own path
-        return fit_mod.fit_result(
-            ex, lay, theta, yhat, Jfull, mask, n_obs, True, message, nfev, "auto"
-        )
-    success = bool(np.all(np.isfinite(theta)) and math.isfinite(sse))
-    return FitResult(
-        experiment=ex,
-        x=_ro(theta),
-        names=ex.parameter_names(),
-        cov_array=_ro(inv * sigma**2),
-        yhat=_ro(yhat),
-        residuals=_ro(resid),
-        sigma=sigma,
-        sse=sse,
-        n_obs=n_obs,
-        n_params=lay.p,
-        success=success,
-        message=message if success else "non-finite parameters or residuals",
-        tau_index=_idx(lay.tau),
-        gain_index=_idx(lay.gain),
-        shift_index=_idx(lay.shift),
-        initial_index=_idx(lay.init),
-        nfev=nfev,
-        stderr_method="jacobian",
-        hac_bandwidth=None,
+    return fit_mod.fit_result(
+        ex,
+        lay,
+        theta,
+        yhat,
+        Jfull,
+        mask,
+        n_obs,
+        True,
+        message,
+        nfev,
+        "auto",
+        plain_inverse=_normal_inverse(G),
     )
 
 

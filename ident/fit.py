@@ -337,14 +337,21 @@ def fit_result(
     message: str,
     nfev: int,
     stderr: str,
+    *,
+    plain_inverse: NDArray | None = None,
 ) -> FitResult:
-    """The FitResult at ``theta``: residuals, sigma and the chosen covariance."""
+    """The FitResult at ``theta``: residuals, sigma and the chosen covariance.
+
+    ``plain_inverse``: ``(J^T J)^-1`` where the caller already has it (a refit's,
+    from its p x p normal matrix), used for the plain covariance in place of the
+    SVD of ``J``; a widened covariance is chosen as without it.
+    """
     resid = ex.y - yhat
     r = resid[mask]
     sse = float(r @ r)
     dof = max(n_obs - lay.p, 1)
     sigma = math.sqrt(sse / dof)
-    cov, method, bandwidth = _choose_covariance(ex, J[mask], r, mask, sigma, stderr)
+    cov, method, bandwidth = _choose_covariance(ex, J[mask], r, mask, sigma, stderr, plain_inverse)
     if not (np.all(np.isfinite(theta)) and math.isfinite(sse)):
         success, message = False, "non-finite parameters or residuals"
     return FitResult(
@@ -428,9 +435,16 @@ def _widening(
 
 
 def _choose_covariance(
-    ex: Experiment, J: NDArray, r: NDArray, mask: NDArray, sigma: float, stderr: str
+    ex: Experiment,
+    J: NDArray,
+    r: NDArray,
+    mask: NDArray,
+    sigma: float,
+    stderr: str,
+    plain_inverse: NDArray | None = None,
 ) -> tuple[NDArray, str, float | None]:
-    """``(cov, stderr_method, bandwidth)`` per the ``stderr`` choice."""
+    """``(cov, stderr_method, bandwidth)`` per the ``stderr`` choice (the plain one
+    ``sigma^2 plain_inverse`` when that is given and ``sigma`` finite)."""
     groups = _widening(ex, r, mask, sigma, stderr)
     if groups is not None:
         cov, bw = covmod.newey_west_covariance(J, r, groups)
@@ -441,6 +455,8 @@ def _choose_covariance(
             if jk is not None:
                 return jk, "segment_jackknife", None
         return cov, "newey_west", bw
+    if plain_inverse is not None and math.isfinite(sigma):
+        return plain_inverse * sigma**2, "jacobian", None
     return _covariance(J, sigma), "jacobian", None
 
 
