@@ -338,7 +338,7 @@ def _identify_or_map(args: argparse.Namespace, check=None, keep_fits: bool = Tru
     (thresholds, expected ships) each log entity's checks run in its fit's job and
     ``report`` holds them; it is None without ``check``, and for mapped recordings
     and tables (checked after their fit). ``keep_fits``: as
-    :func:`ident.logfit.check_logs`, on the local path."""
+    :func:`ident.logfit._check_logs`, on the local path."""
     args.files = _expand(args.files)
     client = _client(args)
     if client is not None:
