@@ -270,6 +270,9 @@ class _Pass:
     logdet: list = field(default_factory=list)
     P_end: dict = field(default_factory=dict)  # last index of a piece -> (k, d, d) covariance
     pieces: list = field(default_factory=list)
+    # the steady-state path's working memory for both passes (its blocked recursions'
+    # inputs and outputs), carved with the arrays above; None: none (allocated as needed)
+    scratch: NDArray | None = None
     xs: NDArray | None = None  # (k, d, n) smoothed mean
     # smoothed variances piece by piece, ``(lo, hi, base, tail)``: the last ``p =
     # tail.shape[-1]`` samples of the piece have the variances ``tail`` (k, d, p), the

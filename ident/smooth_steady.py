@@ -4,8 +4,9 @@ On a regularly sampled stretch the Kalman filter's covariance converges within a
 filter time constants; from then on filter and smoother are linear time-invariant.
 The Riccati equation is solved once (by structured doubling, which agrees with
 :func:`scipy.linalg.solve_discrete_are` and is its fallback) and the forward filter
-and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
-(:func:`scipy.signal.lfilter`), all axes at once. :func:`_plan` cuts a trace into
+and the backward (Bryson-Frazier form of the RTS) smoother run as linear
+time-invariant recursions over blocks of samples (matrix products and a scan over
+the blocks, :func:`_run_blocks`), all axes at once. :func:`_plan` cuts a trace into
 pieces: regular stretches, after a burn-in through the exact filter until the covariance has
 converged, take this path; the rest goes through :mod:`ident.smooth_kalman`; the
 pieces are chained state to state, so the result is the filterpy result to rounding.
@@ -21,6 +22,14 @@ from numpy.typing import NDArray
 from scipy import linalg, signal
 
 from ident.errors import InsufficientDataError
+from ident.smooth_blocks import (
+    _BLOCK,
+    _block_operators,
+    _horizon,
+    _power_stack,
+    _run_blocks,
+    _scratch_size,
+)
 from ident.smooth_kalman import (
     _Data,
     _ex_backward,
@@ -53,10 +62,9 @@ class _Gains:
     S: NDArray
     S_inv: NDArray
     A: NDArray  # (I - K H) F: x_post[k] = A x_post[k-1] + K z[k]
+    K: NDArray  # (d, m) Kalman gain
     HF: NDArray
     rho: float  # spectral radius of A
-    fwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): z -> x_post
-    bwd: tuple[NDArray, NDArray]  # (num (m, d, d+1), den): reversed innovations -> x_s - x_post
     Lam_inf: NDArray  # steady adjoint information (Bryson-Frazier)
     Qm: NDArray  # F' H' S^-1 H F
     # what the smoother derives from these alone, kept once computed (see _steady_variances)
@@ -239,8 +247,8 @@ def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]
 
     ``Lam_inf`` solves ``Lam = A' Lam A + Qm`` as the d^2 x d^2 linear system (what
     scipy's ``solve_discrete_lyapunov`` solves for small systems, without its
-    overheads); the backward pass runs ``lambda[k-1] = A' lambda[k] + Bb nu[k]``."""
-    d, m = F.shape[0], H.shape[0]
+    overheads)."""
+    d = F.shape[0]
     S = H @ P @ H.T + R
     S_inv = np.linalg.inv(S)
     K = P @ H.T @ S_inv
@@ -254,9 +262,6 @@ def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]
     g = P.shape[0]
     kron = np.eye(d * d) - np.einsum("gij,gkl->gikjl", At, At).reshape(g, d * d, d * d)
     Lam_inf = np.linalg.solve(kron, Qm.reshape(g, d * d, 1)).reshape(g, d, d)
-    Bb = -HF.T @ S_inv
-    fnum, fden = _transfer(A, K, A, K)
-    bnum, bden = _transfer(At, Bb, -P_post, np.zeros((g, d, m)))
     rho = np.max(np.abs(np.linalg.eigvals(A)), axis=1).tolist()
     return [
         _Gains(
@@ -265,90 +270,14 @@ def _gains_stack(F: NDArray, H: NDArray, R: NDArray, P: NDArray) -> list[_Gains]
             S=S[j],
             S_inv=S_inv[j],
             A=A[j],
+            K=K[j],
             HF=HF,
             rho=float(rho[j]),
-            fwd=(fnum[j], fden[j]),
-            bwd=(bnum[j], bden[j]),
             Lam_inf=Lam_inf[j],
             Qm=Qm[j],
         )
         for j in range(g)
     ]
-
-
-def _transfer(A: NDArray, B: NDArray, C: NDArray, D: NDArray) -> tuple[NDArray, NDArray]:
-    """Transfer functions of ``s[k+1] = A s[k] + B u[k]``, ``y[k] = C s[k] + D u[k]``.
-
-    Returns ``num`` of shape (q, p, d + 1) (input, output, coefficients) and ``den``
-    (d + 1), in descending powers of ``z`` as :func:`scipy.signal.lfilter` takes them
-    (the layout of :func:`scipy.signal.ss2tf`, one input at a time, which this
-    replaces: its characteristic polynomials cost milliseconds per call).
-
-    Notes
-    -----
-    Faddeev-LeVerrier: ``det(zI - A) = z^d + c_1 z^(d-1) + ... + c_d`` and
-    ``adj(zI - A) = sum_k N_k z^(d-1-k)`` with ``N_0 = I``,
-    ``c_k = -tr(A N_(k-1)) / k``, ``N_k = A N_(k-1) + c_k I``; so
-    ``C adj(zI - A) B + D det(zI - A)`` is the numerator.
-    """
-    d = A.shape[-1]
-    lead = A.shape[:-2]  # a stack of systems: leading dimensions of every argument
-    eye = np.eye(d)
-    den = np.empty((*lead, d + 1))
-    den[..., 0] = 1.0
-    num = np.empty((*lead, B.shape[-1], C.shape[-2], d + 1))
-    num[..., 0] = np.swapaxes(D, -1, -2)
-    N = eye
-    for k in range(1, d + 1):
-        AN = A @ N
-        c = -np.trace(AN, axis1=-2, axis2=-1) / k
-        den[..., k] = c
-        num[..., k] = np.swapaxes(C @ N @ B + D * c[..., None, None], -1, -2)
-        N = AN + c[..., None, None] * eye
-    return num, den
-
-
-def _power_stack(A: NDArray, count: int) -> NDArray:
-    """``A^j`` for ``j = 0 .. count - 1``, shape (count, d, d), by doubling."""
-    d = A.shape[0]
-    out = np.empty((count, d, d))
-    out[0] = np.eye(d)
-    have, Ah = 1, A
-    while have < count:
-        take = min(have, count - have)
-        out[have : have + take] = out[:take] @ Ah
-        have += take
-        Ah = Ah @ Ah
-    return out
-
-
-def _free_response(den: NDArray, head: NDArray, n: int, rho: float) -> NDArray:
-    """Free response of a system with characteristic polynomial ``den``, shape (..., L).
-
-    ``head`` (..., d) holds its first ``d`` values (``C A^j x0`` for ``j < d``); by
-    Cayley-Hamilton the rest follow ``den``'s recurrence, which
-    :func:`scipy.signal.lfilter` runs from the equivalent initial conditions (direct
-    form II transposed: ``zi[r] = sum_(s <= r) den[s] head[r - s]``). ``L`` is ``n`` or
-    fewer: after it the response has fallen below ``1e-20`` of its start (spectral
-    radius ``rho``), zero to rounding.
-    """
-    d = den.size - 1
-    if not np.any(head):
-        return np.zeros((*head.shape[:-1], 0))
-    if rho <= 0.0:
-        length = d
-    elif rho >= 1.0:
-        length = n
-    else:
-        length = d + math.ceil(math.log(1e-20) / math.log(rho)) + 16
-    length = min(n, length)
-    lead = head.shape[:-1]
-    head = head.reshape(-1, d)
-    zi = np.empty(head.shape)
-    for r in range(d):
-        zi[:, r] = head[:, r::-1] @ den[: r + 1]
-    y = signal.lfilter([1.0], den, np.zeros((head.shape[0], length)), axis=-1, zi=zi)[0]
-    return y.reshape(*lead, length)
 
 
 def _groups(gains: list[_Gains]) -> list[tuple[slice, _Gains]]:
@@ -448,8 +377,16 @@ def _forward(
         gains = _all_gains(data, q)
     pieces = _plan(data, gains, method, burn_cap)
     # every sample belongs to one piece, which writes these
-    xf, zn, mahal = _carved([(k, d, n), (k, m, n), (k, n) if m > 1 else None])
-    out = _Pass(xf=xf, zn=zn, mahal=mahal, pieces=pieces)
+    steady = any(p.kind == "steady" for p in pieces)
+    xf, zn, mahal, scratch = _carved(
+        [
+            (k, d, n),
+            (k, m, n),
+            (k, n) if m > 1 else None,
+            (_scratch_size(k, d, m, d, n),) if steady else None,
+        ]
+    )
+    out = _Pass(xf=xf, zn=zn, mahal=mahal, pieces=pieces, scratch=scratch)
     for piece in pieces:
         prev = None
         if not piece.fresh:
@@ -483,27 +420,18 @@ def _ss_forward(
     data: _Data, gains: list[_Gains], piece: _Piece, prev, out: _Pass, fill: bool
 ) -> None:
     lo, hi = piece.lo, piece.hi
-    n, d = hi - lo, data.d
     z = _fill_missing(data, lo, hi) if fill else data.zt[:, :, lo:hi]
     x_init = data.poly_state(lo, hi) if prev is None else prev[0]
     # the innovations are written where their normalised values go (no array of their own)
     nu = out.zn[:, :, lo:hi]
     for ax, g in _groups(gains):
         x = out.xf[ax, :, lo:hi]  # (ka, d, n), written in place
-        _bank(g.fwd[1], g.fwd[0], z[ax], x)
-        # the free response A^(j+1) x_init, component by component
-        x0 = x_init[ax]  # (ka, d)
-        head = np.empty((x0.shape[0], d, d))  # (axis, component, j)
-        v = x0
-        for j in range(d):
-            v = v @ g.A.T
-            head[:, :, j] = v
-        h = _free_response(g.fwd[1], head, n, g.rho)
-        x[:, :, : h.shape[-1]] += h
+        # x_post[i] = A x_post[i - 1] + K z[i] from x_post[lo - 1] = x_init
+        _run_blocks(_operators(g, "forward"), z[ax], x_init[ax], x, scratch=out.scratch)
         # innovations: measured less predicted, nu[i] = z[i] - H F x[i - 1]
         e = nu[ax]
         np.matmul(g.HF, x[:, :, :-1], out=e[:, :, 1:])
-        e[:, :, 0] = x0 @ g.HF.T
+        e[:, :, 0] = x_init[ax] @ g.HF.T
         np.subtract(z[ax], e, out=e)
     out.P_end[hi - 1] = np.stack([g.P_post for g in gains])
     unusable = ~data.usable[lo:hi]
@@ -516,23 +444,28 @@ def _ss_forward(
     _innovation_terms(nu, np.stack([g.S for g in gains]), out, lo, hi)
 
 
-def _bank(den: NDArray, num: NDArray, u: NDArray, out: NDArray, add: bool = False) -> None:
-    """Outputs ``sum_j num[j, i](z) / den(z) u[:, j]`` for inputs ``u`` (ka, m, n), in place.
+def _operators(g: _Gains, which: str) -> tuple[NDArray, NDArray, NDArray, int]:
+    """:func:`_block_operators` of the steady filter (``"forward"``: measurements to
+    filtered means) or smoother (``"backward"``: innovations to ``x_s - x_post``;
+    ``"backward_scaled"``: normalised innovations to the same), kept on the gains.
 
-    Written into (``add``: added to) ``out`` (ka, p, n). The all-pole part runs once per
-    input for all axes (:func:`scipy.signal.lfilter`); the numerators, which share it,
-    are short convolutions of its output (:func:`numpy.convolve`).
+    The backward pass runs the adjoint ``lambda[i - 1] = A' lambda[i] + Bb nu[i]``
+    (``Bb = -(H F)' S^-1``) from the end, and ``x_s[i] = x_post[i] - P_post lambda[i]``.
     """
-    ka, m, n = u.shape
-    for j in range(m):
-        w = signal.lfilter([1.0], den, u[:, j], axis=-1)
-        for a in range(ka):
-            for i in range(num.shape[1]):
-                c = np.convolve(w[a], num[j, i])[:n]
-                if j or add:
-                    out[a, i] += c
-                else:
-                    out[a, i] = c
+    key = ("blocks", which)
+    ops = g.memo.get(key)
+    if ops is None:
+        horizon = _horizon(g.A.shape[0], g.rho)
+        if which == "forward":
+            ops = _block_operators(g.A, g.K, g.A, g.K, _BLOCK, False, horizon)
+        else:
+            Bb = -g.HF.T @ g.S_inv
+            if which == "backward_scaled":
+                Bb = Bb * np.sqrt(np.diagonal(g.S))[None, :]
+            D = np.zeros(Bb.shape)
+            ops = _block_operators(g.A.T, Bb, -g.P_post, D, _BLOCK, True, horizon)
+        g.memo[key] = ops
+    return ops
 
 
 def _decay_diagonals(A: NDArray, E0: NDArray, P: NDArray, n: int, tol: float) -> NDArray:
@@ -582,7 +515,7 @@ def _steady_variances(g: _Gains, n: int | None) -> tuple[NDArray, float, NDArray
     corr = memo.get(n)
     if corr is None:
         if len(memo) > 8:  # the oldest length out
-            del memo[next(k for k in memo if k != "steady")]
+            del memo[next(k for k in memo if isinstance(k, int))]
         P = g.P_post
         corr = memo[n] = _decay_diagonals(g.A, np.zeros_like(P) - g.Lam_inf, P, n, tol)
         corr.setflags(write=False)
@@ -638,21 +571,10 @@ def _ss_backward(data: _Data, q: NDArray, piece: _Piece, nxt, fw: _Pass):
             Lam[a] = 0.5 * (La + La.T)
     for ax, g in _groups(gains):
         P_post = g.P_post
-        # x_s = x_post + (the backward filter over the reversed innovations), in place
-        y = fw.xs[ax, :, lo:hi][:, :, ::-1]
-        bnum = g.bwd[0]
-        if scaled:
-            bnum = bnum * np.sqrt(np.diagonal(g.S))[:, None, None]
-        _bank(g.bwd[1], bnum, nu[ax, :, ::-1], y, add=True)
-        if nxt is not None:
-            # the free response -P_post (A')^j lam, component by component
-            head = np.empty((y.shape[0], d, d))
-            v = lam[ax]
-            for j in range(d):
-                head[:, :, j] = -v @ P_post.T
-                v = v @ g.A
-            h = _free_response(g.bwd[1], head, n, g.rho)
-            y[:, :, : h.shape[-1]] += h
+        # x_s = x_post - P_post lambda, the adjoint run back from lam at the end, in place
+        y = fw.xs[ax, :, lo:hi]
+        ops = _operators(g, "backward_scaled" if scaled else "backward")
+        _run_blocks(ops, nu[ax], lam[ax], y, reverse=True, add=True, scratch=fw.scratch)
         # smoothed covariance: exact from the end until it reaches its steady value
         steady, tol, corr = _steady_variances(g, n if nxt is None else None)
         for a in range(ax.start, ax.stop):

@@ -407,48 +407,52 @@ def test_a_full_unit_filter_cache_keeps_working(monkeypatch):
     np.testing.assert_allclose(full.velocity, fresh.velocity, rtol=0, atol=1e-9)
 
 
-def test_closed_form_transfer_functions_match_scipy():
-    from scipy.signal import ss2tf
+@pytest.mark.parametrize("reverse", [False, True])
+@pytest.mark.parametrize(("d", "m", "p"), [(3, 1, 3), (3, 2, 3), (2, 1, 2), (3, 1, 1)])
+def test_block_recursion_equals_the_plain_recursion(d, m, p, reverse):
+    # s[j+1] = M s[j] + B u[j], y[j] = C s[j] + D u[j], sample by sample (reverse: from
+    # the last sample back), against the blocked run, at lengths below, at and around
+    # multiples of the block, from a given state, written and added
+    from ident.smooth_blocks import (
+        _block_operators,
+        _horizon,
+        _power_stack,
+        _run_blocks,
+        _scratch_size,
+    )
 
-    from ident.smooth_steady import _power_stack, _transfer
-
-    rng = np.random.default_rng(17)
-    for d, m in ((3, 1), (3, 2), (2, 1)):
-        A = 0.5 * rng.standard_normal((d, d))
-        B, C, D = (
-            rng.standard_normal((d, m)),
-            rng.standard_normal((d, d)),
-            rng.standard_normal((d, m)),
-        )
-        num, den = _transfer(A, B, C, D)
-        for j in range(m):
-            ref_num, ref_den = ss2tf(A, B, C, D, input=j)
-            np.testing.assert_allclose(num[j], ref_num, atol=1e-12)
-            np.testing.assert_allclose(den, ref_den, atol=1e-12)
+    rng = np.random.default_rng(17 + d + m + p + reverse)
+    M = rng.standard_normal((d, d))
+    M *= 0.97 / np.max(np.abs(np.linalg.eigvals(M)))  # slow decay: the scan runs long
+    B, C, D = (
+        rng.standard_normal((d, m)),
+        rng.standard_normal((p, d)),
+        rng.standard_normal((p, m)),
+    )
+    rho = float(np.max(np.abs(np.linalg.eigvals(M))))
+    for L in (4, 16):
+        ops = _block_operators(M, B, C, D, L, reverse, _horizon(d, rho))
+        for n in (1, 3, L, L + 1, 5 * L - 1, 40 * L + 3):
+            u = rng.standard_normal((2, m, n))
+            s0 = rng.standard_normal((2, d))
+            ref = np.empty((2, p, n))
+            for a in range(2):
+                s = s0[a]
+                for j in range(n)[::-1] if reverse else range(n):
+                    ref[a, :, j] = C @ s + D @ u[a, :, j]
+                    s = M @ s + B @ u[a, :, j]
+            got = np.full((2, p, n), np.nan)
+            _run_blocks(ops, u, s0, got, reverse=reverse)
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+            base = rng.standard_normal((2, p, n))
+            added = base.copy()
+            scratch = np.full(_scratch_size(2, d, m, p, n, L), np.nan)
+            _run_blocks(ops, u, s0, added, reverse=reverse, add=True, scratch=scratch)
+            np.testing.assert_allclose(added, base + ref, rtol=0, atol=1e-12 * np.abs(ref).max())
     A = 0.5 * rng.standard_normal((3, 3))
     P = _power_stack(A, 70)
     for j in (0, 1, 2, 33, 69):
         np.testing.assert_allclose(P[j], np.linalg.matrix_power(A, j), atol=1e-12)
-
-
-def test_free_response_from_initial_conditions_matches_matrix_powers():
-    from ident.smooth_steady import _free_response, _transfer
-
-    rng = np.random.default_rng(18)
-    for d in (2, 3):
-        A = 0.3 * rng.standard_normal((d, d))
-        A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))  # spectral radius 0.9
-        C = rng.standard_normal((4, d))
-        x0 = rng.standard_normal(d)
-        den = _transfer(A, np.eye(d), np.eye(d), np.zeros((d, d)))[1]
-        powers = [np.linalg.matrix_power(A, j) for j in range(600)]
-        ref = np.array([C @ P @ x0 for P in powers]).T  # (4, 600)
-        head = ref[:, :d]
-        h = _free_response(den, head[None], 600, 0.9)[0]
-        assert 0 < h.shape[-1] < 600  # stops once the response is zero to rounding
-        np.testing.assert_allclose(h, ref[:, : h.shape[-1]], atol=1e-12 * np.abs(ref).max())
-        assert np.abs(ref[:, h.shape[-1] :]).max() < 1e-18 * np.abs(ref).max()
-        assert _free_response(den, np.zeros((1, 4, d)), 600, 0.9).shape == (1, 4, 0)
 
 
 def test_median_by_partition_equals_numpy():
