@@ -12,6 +12,7 @@ starting state. No third-party library is needed beyond numpy.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -55,23 +56,29 @@ def _block_operators(
     p = C.shape[0]
     Mp = _power_stack(M, L + 1)  # M^0 .. M^L
     CM = C @ Mp[:L]  # (L, p, d): C M^j
-    h = np.empty((L, p, m))  # impulse responses: D, C B, C M B, ...
+    h = np.empty((L + 1, p, m))  # impulse responses D, C B, C M B, ..., then zero
     h[0] = D
-    h[1:] = CM[:-1] @ B
-    lag = np.arange(L)[None, :] - np.arange(L)[:, None]  # (i, j): j - i
-    hh = h[np.maximum(lag, 0)]  # (i, j, p, m)
-    hh[lag < 0] = 0.0
+    h[1:L] = CM[:-1] @ B
+    h[L] = 0.0
     T = np.empty((p, m * L + d, L))
-    T[:, : m * L] = hh.transpose(2, 3, 0, 1).reshape(p, m * L, L)
-    T[:, m * L :] = CM.transpose(1, 2, 0)
+    # (p, m, i, j): the response at sample j to the input at sample i
+    T[:, : m * L] = h[_lags(L, reverse)].transpose(2, 3, 0, 1).reshape(p, m * L, L)
+    T[:, m * L :] = (CM[::-1] if reverse else CM).transpose(1, 2, 0)
     MB = Mp[:L] @ B  # (L, d, m): M^q B
-    G = MB[::-1].transpose(2, 0, 1)  # (m, i, d): M^(L-1-i) B
-    if reverse:
-        T[:, : m * L] = T[:, : m * L].reshape(p, m, L, L)[:, :, ::-1, ::-1].reshape(p, m * L, L)
-        T[:, m * L :] = T[:, m * L :, ::-1].copy()
-        G = G[:, ::-1]
-    G = np.ascontiguousarray(G.reshape(m * L, d).T)
+    G = (MB if reverse else MB[::-1]).transpose(1, 2, 0).reshape(d, m * L)
     return G, T, Mp[L], horizon
+
+
+@functools.lru_cache(maxsize=8)
+def _lags(L: int, reverse: bool) -> NDArray:
+    """(i, j) -> the lag ``j - i`` (``reverse``: ``i - j``) of an output at sample ``j``
+    behind an input at sample ``i`` of a block, ``L`` where it does not depend on it."""
+    lag = np.arange(L)[None, :] - np.arange(L)[:, None]
+    if reverse:
+        lag = -lag
+    lag[lag < 0] = L
+    lag.setflags(write=False)
+    return lag
 
 
 def _run_blocks(
