@@ -7,7 +7,8 @@ smooths synthetic position traces (3 axes, 10 Hz, 3 m noise, a new command every
 - core: the forward filter and backward smoother as :func:`ident.smooth.smooth` runs
   them (trace preparation, filter, smoother; noise given), filterpy's
   ``batch_filter`` + ``rts_smoother`` over every sample against the steady-state path
-  (Riccati equation solved once, :func:`scipy.signal.lfilter` forward and backward);
+  (Riccati equation solved once, the filter and smoother as blocked state-space
+  recursions forward and backward, :mod:`ident.smooth_blocks`);
 - ``smooth()``: the public function with the noise given (input checks and the
   result object added), method ``"filterpy"`` against ``"steady_state"``;
 - the steady-state path alone at other sizes, and ``smooth()`` end to end with the
@@ -193,7 +194,7 @@ def main() -> int:
         "core: filter + smoother",
         n,
         runs,
-        ("filterpy batch_filter + rts_smoother", "steady state (Riccati once, lfilter)"),
+        ("filterpy batch_filter + rts_smoother", "steady state (Riccati once, blocked)"),
     )
     core_rate = n / med(runs["fast"], 0)
 
