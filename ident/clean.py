@@ -9,11 +9,52 @@ and noted. Nothing is dropped silently.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-__all__ = ["MAX_ABS_VALUE", "clean_samples", "sample_segments", "state_arrays", "usable_commands"]
+__all__ = [
+    "MAX_ABS_VALUE",
+    "clean_samples",
+    "float_columns",
+    "sample_segments",
+    "state_arrays",
+    "usable_commands",
+]
+
+#: the state columns :func:`state_arrays` reads: time, velocity, position
+_STATE_COLUMNS = ("t_s", "vx", "vy", "vz", "x", "y", "z")
+
+
+def float_columns(frame: pd.DataFrame, names: Sequence[str]) -> NDArray:
+    """The named columns of a table as floats, one column of the array each.
+
+    The values of ``frame[c].to_numpy(dtype=float)`` for each name ``c``, without a
+    column-by-column walk through pandas: a table whose columns are all numeric (a
+    state table) is converted once as a whole; another (a string column) column by
+    column.
+
+    Parameters
+    ----------
+    frame : DataFrame
+    names : sequence of str
+        Column names (KeyError for one the table lacks).
+
+    Returns
+    -------
+    ndarray, shape (len(frame), len(names))
+        A new array (its own, writable), in the columns' units.
+    """
+    if not frame.columns.is_unique:
+        return frame[list(names)].to_numpy(dtype=float)
+    at = [frame.columns.get_loc(c) for c in names]
+    try:
+        whole = frame.to_numpy(dtype=float)
+    except (TypeError, ValueError):  # a column that is not numeric
+        return np.column_stack([frame[c].to_numpy(dtype=float) for c in names])
+    return whole[:, at]
 
 
 def state_arrays(states: pd.DataFrame) -> tuple[NDArray, NDArray, str, str]:
@@ -30,9 +71,8 @@ def state_arrays(states: pd.DataFrame) -> tuple[NDArray, NDArray, str, str]:
     measured : {"velocity", "position"}
     units : {"m/s", "m"}
     """
-    t = states["t_s"].to_numpy(dtype=float)
-    vel = states[["vx", "vy", "vz"]].to_numpy(dtype=float)
-    pos = states[["x", "y", "z"]].to_numpy(dtype=float)
+    cols = float_columns(states, _STATE_COLUMNS)
+    t, vel, pos = cols[:, 0], cols[:, 1:4], cols[:, 4:7]
     if np.isfinite(vel).any(axis=1).any():
         return t, vel, "velocity", "m/s"
     return t, pos, "position", "m"
@@ -110,7 +150,8 @@ def usable_commands(commands: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     if len(commands) == 0:
         return commands, []
     f = commands["speed_fraction"].to_numpy(dtype=float)
-    d = commands[["dx", "dy", "dz"]].to_numpy(dtype=float)
+    # column by column: a list of names would build a frame first
+    d = np.column_stack([commands[c].to_numpy(dtype=float) for c in ("dx", "dy", "dz")])
     t = commands["t_s"].to_numpy(dtype=float)
     bad_f = ~np.isfinite(f) | (f < 0.0) | (f > 1.0)
     bad_d = ~np.all(np.isfinite(d), axis=1)
@@ -138,7 +179,7 @@ def usable_commands(commands: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
         )
     if (bad_f & ~same_t).any():
         idx = np.flatnonzero(bad_f & ~same_t)
-        shown = ", ".join(f"{f[i]!r} at t={t[i]:.6g} s" for i in idx[:3])
+        shown = ", ".join(f"{float(f[i])!r} at t={t[i]:.6g} s" for i in idx[:3])
         notes.append(
             f"{idx.size} command(s) with speed_fraction outside [0, 1] ({shown}"
             + (" ..." if idx.size > 3 else "")
@@ -151,5 +192,6 @@ def usable_commands(commands: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
             "their segments are not modelled"
         )
     out = commands.copy()
-    out.loc[bad, ["dx", "dy", "dz"]] = np.nan
+    for j, c in enumerate(("dx", "dy", "dz")):
+        out[c] = np.where(bad, np.nan, d[:, j])
     return out, notes

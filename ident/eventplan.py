@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
+from ident.clean import float_columns
 from ident.errors import InsufficientDataError
 from ident.events import EVENT_KINDS, Event, detect_events
 from ident.experiment import Experiment
@@ -165,10 +166,8 @@ def entity_events(
     and a note.
     """
     cols = {}
-    for name, c in (("velocity", ["vx", "vy", "vz"]), ("position", ["x", "y", "z"])):
-        # column by column: what ``states[c].to_numpy(dtype=float)`` gives, without the
-        # frame ``states[c]`` would build
-        a = np.column_stack([states[name].to_numpy(dtype=float) for name in c])[keep]
+    both = float_columns(states, ("vx", "vy", "vz", "x", "y", "z"))[keep]
+    for name, a in (("velocity", both[:, :3]), ("position", both[:, 3:])):
         if np.isfinite(a).any():
             cols[name] = np.where(np.isfinite(a), a, np.nan)
     vmax = attributes.get("max_velocity_mps")

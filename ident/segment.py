@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from ident.clean import (
     MAX_ABS_VALUE,
     clean_samples,
+    float_columns,
     sample_segments,
     state_arrays,
     usable_commands,
@@ -60,6 +61,7 @@ __all__ = [
     "clean_samples",
     "command_timeline",
     "detect_tick",
+    "float_columns",
     "fopdt_experiment",
     "quantise_to_tick",
     "sample_segments",

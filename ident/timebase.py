@@ -39,8 +39,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
+from ident.clean import float_columns
 from ident.events import Event
 
 #: the state columns the motion check of whole-tick spacing reads
@@ -180,8 +182,10 @@ def simulation_time(states: pd.DataFrame, *, tick_s: float | None = None) -> Tim
     TimeBase or None
         None when nothing is dilated (or the log is not tick-rate): fit log time.
     """
-    t = states["t_s"].to_numpy(dtype=float)
-    tick = states["tick"].to_numpy(dtype=float) if "tick" in states else None
+    if "tick" in states:
+        t, tick = float_columns(states, ("t_s", "tick")).T
+    else:
+        t, tick = states["t_s"].to_numpy(dtype=float), None
     ok = np.isfinite(t)
     if tick is not None and np.isfinite(tick[ok]).sum() >= 3:
         good = ok & np.isfinite(tick)
@@ -190,10 +194,8 @@ def simulation_time(states: pd.DataFrame, *, tick_s: float | None = None) -> Tim
     if all(c in states for c in _KINEMATICS):
 
         def kin() -> NDArray:
-            # taken only for a run of whole multiples of a tick (rare): column by
-            # column, cheaper than a sub-frame copy
-            cols = [states[c].to_numpy(dtype=float) for c in _KINEMATICS]
-            return np.column_stack(cols)[ok]
+            # taken only for a run of whole multiples of a tick (rare)
+            return float_columns(states, _KINEMATICS)[ok]
 
     return _from_spacing(t[ok], tick_s, kin)
 
@@ -255,7 +257,7 @@ def _from_spacing(
     whole = np.abs(r - np.round(r)) <= 0.01 * np.maximum(np.round(r), 1)
     if whole.mean() < 0.5:
         return None
-    local = pd.Series(dw).rolling(WINDOW, center=True, min_periods=1).median().to_numpy()
+    local = running_median(dw, WINDOW)
     local = np.maximum(local, nominal)
     n = np.maximum(np.round(dw / local), 1.0)
     # a local spacing of whole ticks is dropped samples, not dilation (so a factor of
@@ -279,6 +281,21 @@ def _from_spacing(
                 n[a:b] = np.round(r[a:b]) / m
     k = np.r_[0.0, np.cumsum(n)]
     return _build(w, k, nominal, dilated, "spacing", 1)
+
+
+def running_median(x: NDArray, window: int) -> NDArray:
+    """Median of each value's centred window of ``window`` (odd) values, as many as
+    there are at the ends: what pandas' ``Series(x).rolling(window, center=True,
+    min_periods=1).median()`` gives for finite ``x``, in the units of ``x``."""
+    x = np.asarray(x, dtype=float)
+    half = window // 2
+    out = np.empty(x.size)
+    if x.size >= window:  # the full windows: the middle of each sorted one
+        out[half : x.size - half] = np.sort(sliding_window_view(x, window), axis=1)[:, half]
+    # the windows cut short by an end (an even count: the mean of its two middles)
+    for i in sorted({*range(min(half, x.size)), *range(max(x.size - half, 0), x.size)}):
+        out[i] = np.median(x[max(i - half, 0) : i + half + 1])
+    return out
 
 
 def _short_stretches(

@@ -33,6 +33,62 @@ def test_clean_samples_reports_every_fault_by_index():
     assert "1 sample(s) with duplicate timestamps excluded (sample 3" in text
 
 
+def test_float_columns_are_each_columns_floats_in_the_order_asked():
+    n = np.array([1.5, np.nan, -2.0])
+    numeric = pd.DataFrame(
+        {
+            "a": n,
+            "b": np.array([1, 2, 3], np.int64),
+            "c": n.astype(np.float32),
+            "d": [True, False, True],
+        }
+    )
+    mixed = numeric.assign(name=["x", "y", "z"])
+    for frame in (numeric, mixed):
+        got = seg.float_columns(frame, ("d", "a", "c", "b"))
+        want = np.column_stack([frame[k].to_numpy(dtype=float) for k in ("d", "a", "c", "b")])
+        assert got.shape == (3, 4) and got.flags.writeable
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(KeyError):
+        seg.float_columns(numeric, ("a", "missing"))
+
+
+def test_state_arrays_fit_velocity_where_any_sample_has_it():
+    t = np.array([0.0, 1.0, 2.0])
+    states = pd.DataFrame({"t_s": t, "vx": [np.nan, 2.0, 3.0], "vy": 0.0, "vz": 1.0})
+    states = states.assign(x=[4.0, 5.0, 6.0], y=7.0, z=8.0, tick=[0.0, 1.0, 2.0])
+    tt, y, measured, units = seg.state_arrays(states)
+    assert (measured, units) == ("velocity", "m/s")
+    np.testing.assert_array_equal(tt, t)
+    np.testing.assert_array_equal(y, [[np.nan, 0.0, 1.0], [2.0, 0.0, 1.0], [3.0, 0.0, 1.0]])
+    tt, y, measured, units = seg.state_arrays(states.assign(vx=np.nan, vy=np.nan, vz=np.nan))
+    assert (measured, units) == ("position", "m")
+    np.testing.assert_array_equal(y, [[4.0, 7.0, 8.0], [5.0, 7.0, 8.0], [6.0, 7.0, 8.0]])
+
+
+def test_usable_commands_mark_only_the_bad_ones():
+    cmds = commands(
+        [
+            [0.0, 1.0, 0.0, 0.0, 0.5, "goto"],
+            [5.0, 0.0, 1.0, 0.0, 1.5, "goto"],  # fraction outside [0, 1]
+            [9.0, np.inf, 0.0, 0.0, 1.0, "goto"],  # non-finite direction
+            [12.0, 0.0, 0.0, 1.0, 1.0, "goto"],
+        ]
+    )
+    good = cmds.iloc[[0, 3]]
+    out, notes = seg.usable_commands(good)
+    assert out is good and notes == []
+    out, notes = seg.usable_commands(cmds)
+    assert len(notes) == 2 and "1.5 at t=5 s" in notes[0] and "t=9 s" in notes[1]
+    want = cmds[["dx", "dy", "dz"]].to_numpy(dtype=float, copy=True)
+    want[[1, 2]] = np.nan
+    np.testing.assert_array_equal(out[["dx", "dy", "dz"]].to_numpy(), want)
+    pd.testing.assert_frame_equal(
+        out.drop(columns=["dx", "dy", "dz"]), cmds.drop(columns=["dx", "dy", "dz"])
+    )
+    assert np.isinf(cmds["dx"].iloc[2])  # the caller's table is left as it was
+
+
 def test_detect_tick_on_tick_data_with_gaps():
     t = np.array([0.0, 1.0, 2.0, 4.0, 5.0, 6.0, 9.0]) + 0.25
     tick, phase = seg.detect_tick(t)

@@ -138,3 +138,13 @@ def test_whole_tick_spacing_of_a_ship_at_rest_is_left_as_dropped_samples():
     for c in ("x", "y", "z", "vx", "vy", "vz"):
         st[c] = rng.standard_normal(t.size)
     assert simulation_time(st) is None
+
+
+def test_running_median_is_pandas_centred_rolling_median():
+    from ident.timebase import running_median
+
+    rng = np.random.default_rng(3)
+    for n in [*range(0, 13), 3600]:
+        for x in (rng.random(n) + 1.0, np.round(rng.random(n) * 3.0) + 1.0):  # ties too
+            want = pd.Series(x).rolling(5, center=True, min_periods=1).median().to_numpy()
+            np.testing.assert_array_equal(running_median(x, 5), want)
