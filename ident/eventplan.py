@@ -175,7 +175,10 @@ def entity_events(
     if isinstance(vmax, (int, float)) and math.isfinite(vmax) and vmax > 0:
         factor = 0.0
         if len(modules) and "speed_factor" in modules:
-            sf = pd.to_numeric(modules["speed_factor"], errors="coerce").to_numpy(dtype=float)
+            col = modules["speed_factor"]
+            if col.dtype.kind not in "fiub":  # not numeric already (the reader's floats)
+                col = pd.to_numeric(col, errors="coerce")
+            sf = col.to_numpy(dtype=float)
             sf = sf[np.isfinite(sf)]
             factor = float(sf.max()) if sf.size else 0.0
         limit = float(vmax) * (1.0 + max(factor, 0.0))
