@@ -283,18 +283,31 @@ def _from_spacing(
     return _build(w, k, nominal, dilated, "spacing", 1)
 
 
+#: a sorting network of five values (compare-exchange pairs, Knuth's 9-comparator one)
+_SORT5 = ((0, 1), (3, 4), (2, 4), (2, 3), (0, 3), (0, 2), (1, 4), (1, 3), (1, 2))
+
+
 def running_median(x: NDArray, window: int) -> NDArray:
     """Median of each value's centred window of ``window`` (odd) values, as many as
     there are at the ends: what pandas' ``Series(x).rolling(window, center=True,
     min_periods=1).median()`` gives for finite ``x``, in the units of ``x``."""
     x = np.asarray(x, dtype=float)
-    half = window // 2
-    out = np.empty(x.size)
-    if x.size >= window:  # the full windows: the middle of each sorted one
-        out[half : x.size - half] = np.sort(sliding_window_view(x, window), axis=1)[:, half]
+    n, half = x.size, window // 2
+    out = np.empty(n)
+    if n >= window:  # the full windows: the middle of each sorted one
+        rows = sliding_window_view(x, window)
+        if window == 5:  # element-wise through the network, not a sort per window
+            v = [rows[:, j] for j in range(5)]
+            for a, b in _SORT5:
+                v[a], v[b] = np.minimum(v[a], v[b]), np.maximum(v[a], v[b])
+            out[half : n - half] = v[2]
+        else:
+            out[half : n - half] = np.sort(rows, axis=1)[:, half]
     # the windows cut short by an end (an even count: the mean of its two middles)
-    for i in sorted({*range(min(half, x.size)), *range(max(x.size - half, 0), x.size)}):
-        out[i] = np.median(x[max(i - half, 0) : i + half + 1])
+    for i in sorted({*range(min(half, n)), *range(max(n - half, 0), n)}):
+        v = sorted(x[max(i - half, 0) : i + half + 1].tolist())
+        m = len(v) // 2
+        out[i] = v[m] if len(v) % 2 else (v[m - 1] + v[m]) / 2
     return out
 
 

@@ -144,7 +144,8 @@ def test_running_median_is_pandas_centred_rolling_median():
     from ident.timebase import running_median
 
     rng = np.random.default_rng(3)
-    for n in [*range(0, 13), 3600]:
-        for x in (rng.random(n) + 1.0, np.round(rng.random(n) * 3.0) + 1.0):  # ties too
-            want = pd.Series(x).rolling(5, center=True, min_periods=1).median().to_numpy()
-            np.testing.assert_array_equal(running_median(x, 5), want)
+    for window in (3, 5, 7):
+        for n in [*range(0, 13), 3600]:
+            for x in (rng.random(n) + 1.0, np.round(rng.random(n) * 3.0) + 1.0):  # ties too
+                want = pd.Series(x).rolling(window, center=True, min_periods=1).median()
+                np.testing.assert_array_equal(running_median(x, window), want.to_numpy())
