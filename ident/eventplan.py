@@ -183,10 +183,12 @@ def entity_events(
             factor = float(sf.max()) if sf.size else 0.0
         limit = float(vmax) * (1.0 + max(factor, 0.0))
     # command and module times (a module change is a step in the command too)
-    ct = np.r_[
-        commands["t_s"].to_numpy(dtype=float) if len(commands) else [],
-        modules["t_s"].to_numpy(dtype=float) if len(modules) else [],
-    ]
+    ct = np.concatenate(
+        (
+            commands["t_s"].to_numpy(dtype=float) if len(commands) else np.zeros(0),
+            modules["t_s"].to_numpy(dtype=float) if len(modules) else np.zeros(0),
+        )
+    )
     modes = [""] * ct.size
     if len(commands) and "mode" in commands:
         modes[: len(commands)] = [str(m) if isinstance(m, str) else "" for m in commands["mode"]]

@@ -238,7 +238,7 @@ class ChangePoints:
             t_eff = t_issued.copy()
         # several changes acting at the same instant: the last one wins
         if t_eff.size:
-            last = np.r_[t_eff[1:] != t_eff[:-1], True]
+            last = np.append(t_eff[1:] != t_eff[:-1], True)
         else:
             last = np.zeros(0, dtype=bool)
         return Timeline(
@@ -268,8 +268,8 @@ def change_points(commands: pd.DataFrame, modules: pd.DataFrame) -> ChangePoints
     mod_t = modules["t_s"].to_numpy(dtype=float) if n_mod else np.zeros(0)
     # events in time order: commands (kind 0) before module changes (kind 1) at the
     # same time, each in table order (what a stable sort by (t, kind, index) gives)
-    ev_t = np.r_[cmd_t, mod_t]
-    ev_kind = np.r_[np.zeros(n_cmd, dtype=np.int8), np.ones(n_mod, dtype=np.int8)]
+    ev_t = np.concatenate((cmd_t, mod_t))  # (np.r_ costs ~10 us a call)
+    ev_kind = np.concatenate((np.zeros(n_cmd, dtype=np.int8), np.ones(n_mod, dtype=np.int8)))
     order = np.lexsort((ev_kind, ev_t))  # ties keep the index order
     is_cmd = order < n_cmd
     first = int(np.argmax(is_cmd)) if n_cmd else order.size  # first command's event
@@ -430,7 +430,7 @@ def build_experiment(
             used[samples] = False
             continue
         ts = t[samples[0]]
-        ends = np.r_[T[1:], np.inf][ivs]
+        ends = np.append(T[1:], np.inf)[ivs]
         ivs = ivs[ends > ts]  # drop intervals that ended before the stretch's first sample
         t_list.append(t[samples])
         y_list.append(y[samples])
@@ -439,7 +439,7 @@ def build_experiment(
         w_list.append(W[ivs])
         cfg_list.append(cfg_iv[ivs])
         is_list.append(np.full(ivs.size, n_stretch))
-        first_list.append(np.r_[True, np.zeros(ivs.size - 1, dtype=bool)])
+        first_list.append(np.append(True, np.zeros(ivs.size - 1, dtype=bool)))
         n_stretch += 1
     if n_stretch == 0:
         return None, used, segments

@@ -161,7 +161,9 @@ def _nice(x: float) -> float:
 
 def _runs(mask: NDArray) -> list[tuple[int, int]]:
     """``[a, b)`` index ranges where ``mask`` is True."""
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    padded = np.zeros(mask.size + 2, dtype=np.int8)
+    padded[1:-1] = mask
+    edges = np.diff(padded)
     starts, ends = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
     return list(zip(starts, ends, strict=True))
 
@@ -204,7 +206,7 @@ def _monotone(w: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
     """Knots sorted by log time with strictly increasing log and tick values."""
     order = np.argsort(w, kind="stable")
     w, k = w[order], k[order]
-    keep = np.r_[True, (np.diff(w) > 0) & (np.diff(k) > 0)]
+    keep = np.append(True, (np.diff(w) > 0) & (np.diff(k) > 0))
     return w[keep], k[keep]
 
 
@@ -248,7 +250,7 @@ def _from_spacing(
     pos = dw > 0
     if pos.sum() < 2 * MIN_RUN:
         return None
-    first = np.r_[True, pos]
+    first = np.append(True, pos)
     w = w[first]
     dw = dw[pos]
     nominal = tick_s if tick_s is not None else _nice(float(np.quantile(dw, 0.1)))
@@ -279,7 +281,7 @@ def _from_spacing(
             if _ticks_moved(moves[a : b + 1], dw[a:b], m) == 1:
                 dilated[a:b] = True  # the ship moved m times less than the log time
                 n[a:b] = np.round(r[a:b]) / m
-    k = np.r_[0.0, np.cumsum(n)]
+    k = np.append(0.0, np.cumsum(n))
     return _build(w, k, nominal, dilated, "spacing", 1)
 
 
