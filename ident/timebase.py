@@ -285,7 +285,8 @@ def _from_spacing(
     return _build(w, k, nominal, dilated, "spacing", 1)
 
 
-#: a sorting network of five values (compare-exchange pairs, Knuth's 9-comparator one)
+#: a sorting network of five values: nine compare-exchange pairs (it sorts every 0-1
+#: input, hence every input)
 _SORT5 = ((0, 1), (3, 4), (2, 4), (2, 3), (0, 3), (0, 2), (1, 4), (1, 3), (1, 2))
 
 

@@ -149,3 +149,15 @@ def test_running_median_is_pandas_centred_rolling_median():
             for x in (rng.random(n) + 1.0, np.round(rng.random(n) * 3.0) + 1.0):  # ties too
                 want = pd.Series(x).rolling(window, center=True, min_periods=1).median()
                 np.testing.assert_array_equal(running_median(x, window), want.to_numpy())
+
+
+def test_the_five_value_network_sorts_every_zero_one_input():
+    import itertools
+
+    from ident.timebase import _SORT5
+
+    for bits in itertools.product([0, 1], repeat=5):
+        v = list(bits)
+        for a, b in _SORT5:
+            v[a], v[b] = min(v[a], v[b]), max(v[a], v[b])
+        assert v == sorted(bits)
