@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
+from ident.clean import float_columns
 from ident.errors import InsufficientDataError
 from ident.events import EVENT_KINDS, Event, detect_events
 from ident.experiment import Experiment
@@ -165,10 +166,8 @@ def entity_events(
     and a note.
     """
     cols = {}
-    for name, c in (("velocity", ["vx", "vy", "vz"]), ("position", ["x", "y", "z"])):
-        # column by column: what ``states[c].to_numpy(dtype=float)`` gives, without the
-        # frame ``states[c]`` would build
-        a = np.column_stack([states[name].to_numpy(dtype=float) for name in c])[keep]
+    both = float_columns(states, ("vx", "vy", "vz", "x", "y", "z"))[keep]
+    for name, a in (("velocity", both[:, :3]), ("position", both[:, 3:])):
         if np.isfinite(a).any():
             cols[name] = np.where(np.isfinite(a), a, np.nan)
     vmax = attributes.get("max_velocity_mps")
@@ -176,15 +175,20 @@ def entity_events(
     if isinstance(vmax, (int, float)) and math.isfinite(vmax) and vmax > 0:
         factor = 0.0
         if len(modules) and "speed_factor" in modules:
-            sf = pd.to_numeric(modules["speed_factor"], errors="coerce").to_numpy(dtype=float)
+            col = modules["speed_factor"]
+            if col.dtype.kind not in "fiub":  # not numeric already (the reader's floats)
+                col = pd.to_numeric(col, errors="coerce")
+            sf = col.to_numpy(dtype=float)
             sf = sf[np.isfinite(sf)]
             factor = float(sf.max()) if sf.size else 0.0
         limit = float(vmax) * (1.0 + max(factor, 0.0))
     # command and module times (a module change is a step in the command too)
-    ct = np.r_[
-        commands["t_s"].to_numpy(dtype=float) if len(commands) else [],
-        modules["t_s"].to_numpy(dtype=float) if len(modules) else [],
-    ]
+    ct = np.concatenate(
+        (
+            commands["t_s"].to_numpy(dtype=float) if len(commands) else np.zeros(0),
+            modules["t_s"].to_numpy(dtype=float) if len(modules) else np.zeros(0),
+        )
+    )
     modes = [""] * ct.size
     if len(commands) and "mode" in commands:
         modes[: len(commands)] = [str(m) if isinstance(m, str) else "" for m in commands["mode"]]

@@ -39,8 +39,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
+from ident.clean import float_columns
 from ident.events import Event
 
 #: the state columns the motion check of whole-tick spacing reads
@@ -159,7 +161,9 @@ def _nice(x: float) -> float:
 
 def _runs(mask: NDArray) -> list[tuple[int, int]]:
     """``[a, b)`` index ranges where ``mask`` is True."""
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    padded = np.zeros(mask.size + 2, dtype=np.int8)
+    padded[1:-1] = mask
+    edges = np.diff(padded)
     starts, ends = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
     return list(zip(starts, ends, strict=True))
 
@@ -180,8 +184,10 @@ def simulation_time(states: pd.DataFrame, *, tick_s: float | None = None) -> Tim
     TimeBase or None
         None when nothing is dilated (or the log is not tick-rate): fit log time.
     """
-    t = states["t_s"].to_numpy(dtype=float)
-    tick = states["tick"].to_numpy(dtype=float) if "tick" in states else None
+    if "tick" in states:
+        t, tick = float_columns(states, ("t_s", "tick")).T
+    else:
+        t, tick = states["t_s"].to_numpy(dtype=float), None
     ok = np.isfinite(t)
     if tick is not None and np.isfinite(tick[ok]).sum() >= 3:
         good = ok & np.isfinite(tick)
@@ -190,10 +196,8 @@ def simulation_time(states: pd.DataFrame, *, tick_s: float | None = None) -> Tim
     if all(c in states for c in _KINEMATICS):
 
         def kin() -> NDArray:
-            # taken only for a run of whole multiples of a tick (rare): column by
-            # column, cheaper than a sub-frame copy
-            cols = [states[c].to_numpy(dtype=float) for c in _KINEMATICS]
-            return np.column_stack(cols)[ok]
+            # taken only for a run of whole multiples of a tick (rare)
+            return float_columns(states, _KINEMATICS)[ok]
 
     return _from_spacing(t[ok], tick_s, kin)
 
@@ -202,7 +206,7 @@ def _monotone(w: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
     """Knots sorted by log time with strictly increasing log and tick values."""
     order = np.argsort(w, kind="stable")
     w, k = w[order], k[order]
-    keep = np.r_[True, (np.diff(w) > 0) & (np.diff(k) > 0)]
+    keep = np.append(True, (np.diff(w) > 0) & (np.diff(k) > 0))
     return w[keep], k[keep]
 
 
@@ -246,7 +250,7 @@ def _from_spacing(
     pos = dw > 0
     if pos.sum() < 2 * MIN_RUN:
         return None
-    first = np.r_[True, pos]
+    first = np.append(True, pos)
     w = w[first]
     dw = dw[pos]
     nominal = tick_s if tick_s is not None else _nice(float(np.quantile(dw, 0.1)))
@@ -255,7 +259,7 @@ def _from_spacing(
     whole = np.abs(r - np.round(r)) <= 0.01 * np.maximum(np.round(r), 1)
     if whole.mean() < 0.5:
         return None
-    local = pd.Series(dw).rolling(WINDOW, center=True, min_periods=1).median().to_numpy()
+    local = running_median(dw, WINDOW)
     local = np.maximum(local, nominal)
     n = np.maximum(np.round(dw / local), 1.0)
     # a local spacing of whole ticks is dropped samples, not dilation (so a factor of
@@ -277,8 +281,37 @@ def _from_spacing(
             if _ticks_moved(moves[a : b + 1], dw[a:b], m) == 1:
                 dilated[a:b] = True  # the ship moved m times less than the log time
                 n[a:b] = np.round(r[a:b]) / m
-    k = np.r_[0.0, np.cumsum(n)]
+    k = np.append(0.0, np.cumsum(n))
     return _build(w, k, nominal, dilated, "spacing", 1)
+
+
+#: a sorting network of five values: nine compare-exchange pairs (it sorts every 0-1
+#: input, hence every input)
+_SORT5 = ((0, 1), (3, 4), (2, 4), (2, 3), (0, 3), (0, 2), (1, 4), (1, 3), (1, 2))
+
+
+def running_median(x: NDArray, window: int) -> NDArray:
+    """Median of each value's centred window of ``window`` (odd) values, as many as
+    there are at the ends: what pandas' ``Series(x).rolling(window, center=True,
+    min_periods=1).median()`` gives for finite ``x``, in the units of ``x``."""
+    x = np.asarray(x, dtype=float)
+    n, half = x.size, window // 2
+    out = np.empty(n)
+    if n >= window:  # the full windows: the middle of each sorted one
+        rows = sliding_window_view(x, window)
+        if window == 5:  # element-wise through the network, not a sort per window
+            v = [rows[:, j] for j in range(5)]
+            for a, b in _SORT5:
+                v[a], v[b] = np.minimum(v[a], v[b]), np.maximum(v[a], v[b])
+            out[half : n - half] = v[2]
+        else:
+            out[half : n - half] = np.sort(rows, axis=1)[:, half]
+    # the windows cut short by an end (an even count: the mean of its two middles)
+    for i in sorted({*range(min(half, n)), *range(max(n - half, 0), n)}):
+        v = sorted(x[max(i - half, 0) : i + half + 1].tolist())
+        m = len(v) // 2
+        out[i] = v[m] if len(v) % 2 else (v[m - 1] + v[m]) / 2
+    return out
 
 
 def _short_stretches(

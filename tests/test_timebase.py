@@ -138,3 +138,26 @@ def test_whole_tick_spacing_of_a_ship_at_rest_is_left_as_dropped_samples():
     for c in ("x", "y", "z", "vx", "vy", "vz"):
         st[c] = rng.standard_normal(t.size)
     assert simulation_time(st) is None
+
+
+def test_running_median_is_pandas_centred_rolling_median():
+    from ident.timebase import running_median
+
+    rng = np.random.default_rng(3)
+    for window in (3, 5, 7):
+        for n in [*range(0, 13), 3600]:
+            for x in (rng.random(n) + 1.0, np.round(rng.random(n) * 3.0) + 1.0):  # ties too
+                want = pd.Series(x).rolling(window, center=True, min_periods=1).median()
+                np.testing.assert_array_equal(running_median(x, window), want.to_numpy())
+
+
+def test_the_five_value_network_sorts_every_zero_one_input():
+    import itertools
+
+    from ident.timebase import _SORT5
+
+    for bits in itertools.product([0, 1], repeat=5):
+        v = list(bits)
+        for a, b in _SORT5:
+            v[a], v[b] = min(v[a], v[b]), max(v[a], v[b])
+        assert v == sorted(bits)
