@@ -19,12 +19,13 @@ figures, then per entity its parameters, figures, checks and numbered notes. It
 writes atomically (a temporary file renamed into place) and, with ``png_dir``, each
 figure as a PNG file too (:func:`ident.atomic.write_atomic`).
 
-The stage is four modules: :mod:`ident.report_figures` (the figures of one entity),
+The stage is five modules: :mod:`ident.report_figures` (the figures of one entity),
 :mod:`ident.report_fleet` (the fleet figure), :mod:`ident.report_render` (drawing and
-PNG encoding, fast for a figure redrawn per entity) and this one (the HTML assembly
-and writing), which re-exports every public name of the others (imported, with
-matplotlib, on first use). matplotlib is imported in these four modules and nowhere
-else in the package. With ``jobs``, the fleet figures and the entities' figures (in
+PNG encoding, fast for a figure redrawn per entity), :mod:`ident.report_text` (the
+figures' canvas: text at whole pixels, a repeated text's pixels pasted) and this one
+(the HTML assembly and writing), which re-exports every public name of the others
+(imported, with matplotlib, on first use). matplotlib is imported in these five
+modules and nowhere else in the package. With ``jobs``, the fleet figures and the entities' figures (in
 chunks) are drawn over the worker pool of :mod:`ident.parallel` and this process
 never imports matplotlib (the same PNGs as in one process).
 """

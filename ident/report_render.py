@@ -3,7 +3,9 @@
 - :func:`figure_png`: a figure as PNG bytes at ``DPI * PIXEL_RATIO``, drawn by
   :func:`_render` and encoded by :func:`_encode_png` (imagecodecs' libpng where it is
   installed, else Pillow);
-- :func:`_new_figure`: a figure on an Agg canvas with fixed margins at that dpi;
+- :func:`_new_figure`: a figure on an Agg canvas with fixed margins at that dpi
+  (:class:`ident.report_text.TextCanvas`: text at whole pixels, a repeated text's
+  pixels pasted);
 - :class:`_Layers`: what a figure redrawn for every entity
   (:func:`ident.report_figures._reuse`) keeps between renders: its static
   background and the pixels of its legends and x axes.
@@ -68,15 +70,18 @@ def _new_figure(
     top: float = 0.35,
     hspace: float = 0.45,
 ) -> Figure:
-    """A figure on an Agg canvas with fixed margins in inches (fast: no layout engine).
+    """A figure on a :class:`~ident.report_text.TextCanvas` with fixed margins in inches.
+
+    Fast: no layout engine, and repeated texts (tick labels) pasted, not drawn again.
 
     Its dpi is the one the report renders at, so saving it needs no second layout.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from ident.report_text import TextCanvas
+
     fig = Figure(figsize=(width_in, height_in), dpi=DPI * PIXEL_RATIO)
-    FigureCanvasAgg(fig)
+    TextCanvas(fig)
     fig.subplots_adjust(
         left=left / width_in,
         right=1 - right / width_in,

@@ -383,7 +383,10 @@ def test_a_long_trace_is_decimated_for_drawing_not_for_statistics(tmp_path):
 
 
 def test_a_reused_figure_has_the_pixels_of_a_full_draw(fleet):
-    """Background drawn once, legends' and x axes' pixels kept by content: as a full draw."""
+    """Background drawn once, legends', x axes' and texts' pixels kept: as a full draw.
+
+    The full draw keeps no text's pixels (each text drawn by matplotlib).
+    """
     import matplotlib as mpl
 
     from ident import report_render
@@ -399,12 +402,17 @@ def test_a_reused_figure_has_the_pixels_of_a_full_draw(fleet):
             report.figure_png(fig)
             pasted += fig.axes[0].get_legend()._ident_key in known
             xpasted += all(k in known_x for k, _a, _b in report_render._xaxis_strips(fig))
+            renderer = fig.canvas.get_renderer()
             fast = np.asarray(fig.canvas.buffer_rgba()).copy()
+            renderer.keep_texts = False
             with mpl.rc_context(report_render._RC):
                 fig.canvas.draw()
+            renderer.keep_texts = True
             assert np.array_equal(fast, np.asarray(fig.canvas.buffer_rgba())), (e.entity, key)
     assert pasted >= 20  # most legends repeat in a fleet: their pixels were reused
     assert xpasted >= 19  # the acf figure's x axis is the same for every entity
+    # tick labels repeat: most were pasted (some 15 a ship)
+    assert sum(f.canvas.get_renderer().pasted for f in figs.values()) >= 10 * len(result.entities())
 
 
 def test_figures_drawn_in_workers_are_the_same(fleet, tmp_path):
