@@ -15,16 +15,20 @@
 
 Where the time of one ship's two figures goes (1440x800 and 1440x464 pixels): PNG
 encoding and text (each glyph laid out and rendered by FreeType at every draw) are
-most of it; what a reused figure keeps saves the drawing of what does not change.
+most of it; what a reused figure keeps saves the drawing of what does not change, and
+a repeated text (a tick label) is pasted, not drawn (:mod:`ident.report_text`).
 Pillow's PNG writer chooses a filter per row by trying four of them (about 20 ms
-of CPU per figure, whatever the zlib level); libpng with one filter (``up``) at
-zlib level 1 writes the same pixels in about 6 ms, a few per cent larger.
+of CPU per figure, whatever the zlib level); libpng with no filter (type 0: the
+figures are mostly runs of one colour, which deflate finds unfiltered) at zlib level 1
+writes the same pixels in about 6 ms, a few per cent larger (``up``, type 2, wrote
+the seed fleet's figures a little slower and larger than no filter).
 matplotlib, Pillow and imagecodecs are imported on demand (this module's constants
 cost no import), in the report modules only; Pillow and imagecodecs in this one only.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import re
@@ -101,10 +105,8 @@ def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
     bytes to filter and compress). At another dpi: ``savefig``. Text is drawn
     without FreeType's hinting (:data:`_RC`).
     """
-    import matplotlib as mpl
-
     dpi = float(dpi or DPI * PIXEL_RATIO)
-    with mpl.rc_context(_RC):
+    with _drawing_rc():
         if dpi != fig.dpi:
             buf = io.BytesIO()
             fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})
@@ -112,6 +114,19 @@ def figure_png(fig: Figure, dpi: float | None = None) -> bytes:
         _render(fig)
     rgba = np.asarray(fig.canvas.buffer_rgba())
     return _encode_png(rgba, dpi, opaque=fig.get_facecolor()[3] == 1.0)
+
+
+def _drawing_rc():
+    """``rc_context(_RC)``, or nothing where the rcParams hold :data:`_RC` already.
+
+    Entered once around a chunk of figures (:func:`_render_chunk`) rather than per
+    figure: a context copies every rcParam (about 0.3 ms).
+    """
+    import matplotlib as mpl
+
+    if all(mpl.rcParams[k] == v for k, v in _RC.items()):
+        return contextlib.nullcontext()
+    return mpl.rc_context(_RC)
 
 
 def _png_writer():
@@ -129,14 +144,14 @@ def _png_writer():
 
 #: imagecodecs' PNG encoder once looked for (False: not installed).
 _PNG_ENCODE = None
-#: libpng's filter for every row: ``up`` (PNG filter type 2; PNG_FILTER_UP is its flag).
-_LIBPNG_FILTER_UP = 0x20
+#: libpng's filter for every row: none (PNG filter type 0; PNG_FILTER_NONE is its flag).
+_LIBPNG_FILTER_NONE = 0x08
 
 
 def _encode_png(rgba: np.ndarray, dpi: float, *, opaque: bool, pillow: bool = False) -> bytes:
     """PNG bytes of an ``(h, w, 4)`` uint8 image, RGB when ``opaque``, at zlib level 1.
 
-    With imagecodecs (and not ``pillow``): libpng, every row filtered ``up``, and a
+    With imagecodecs (and not ``pillow``): libpng, no row filtered, and a
     ``pHYs`` chunk of ``dpi`` as Pillow writes one. Else Pillow (its filter chosen per
     row). Both are lossless: the same pixels, as decoded.
     """
@@ -152,7 +167,7 @@ def _encode_png(rgba: np.ndarray, dpi: float, *, opaque: bool, pillow: bool = Fa
         image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
         return buf.getvalue()
     pixels = _rgb(rgba) if opaque else np.ascontiguousarray(rgba)
-    png = bytes(encode(pixels, level=1, filter=_LIBPNG_FILTER_UP))
+    png = bytes(encode(pixels, level=1, filter=_LIBPNG_FILTER_NONE))
     return _with_phys(png, dpi)
 
 
@@ -361,21 +376,18 @@ def _render_chunk(entries: Sequence[tuple[int, str, EntityResult]], dpi: float, 
     from ident.report_figures import entity_figures
 
     out = []
-    for n, path, e in entries:
-        figs = entity_figures(e, reuse=_REUSE)
-        prefix = f"{n:03d}_{_slug(Path(path).stem)}_{_slug(e.entity)}"
-        out.append(
-            (
-                n,
-                [
-                    _render_one(f"{prefix}_{key}.png", f"{e.entity} {key}", fig, dpi)
-                    for key, fig in figs.items()
-                ],
-            )
-        )
-        _REUSE.update(figs)
-        if bar is not None:
-            bar.update(1)
+    with _drawing_rc():
+        for n, path, e in entries:
+            figs = entity_figures(e, reuse=_REUSE)
+            prefix = f"{n:03d}_{_slug(Path(path).stem)}_{_slug(e.entity)}"
+            rendered = [
+                _render_one(f"{prefix}_{key}.png", f"{e.entity} {key}", fig, dpi)
+                for key, fig in figs.items()
+            ]
+            out.append((n, rendered))
+            _REUSE.update(figs)
+            if bar is not None:
+                bar.update(1)
     return out
 
 
