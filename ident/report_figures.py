@@ -78,8 +78,16 @@ def _fixed_layout(fig: Figure) -> None:
 
 
 def _title(ax, text: str, fontsize: float) -> None:
-    """A title at a fixed height above the axes (no tick-label measuring)."""
+    """A title at a fixed height above the axes (no tick-label measuring).
+
+    Set in full once per size; a reused axes' title at the same size has its text
+    replaced only (what ``set_title`` would set again is already so).
+    """
+    if getattr(ax, "_ident_title_size", None) == fontsize:
+        ax.title.set_text(text)
+        return
     ax.set_title(text, fontsize=fontsize, y=1.0, pad=5.0)
+    ax._ident_title_size = fontsize
 
 
 def _reuse(fig: Figure | None, layout: str, make, *, relim: bool = True) -> tuple[Figure, list]:
@@ -98,7 +106,7 @@ def _reuse(fig: Figure | None, layout: str, make, *, relim: bool = True) -> tupl
             for artist in [*ax.lines, *ax.collections, *ax.patches, *ax.texts]:
                 if id(artist) not in keep:
                     artist.remove()
-            _title(ax, "", 10)
+            ax.title.set_text("")
             if relim:
                 ax.relim()
             ax.set_autoscale_on(True)

@@ -397,12 +397,14 @@ def fleet_figure(identification: Identification, module: str | None = None) -> F
         mods = list(dict.fromkeys(p.module for p in points))
         what = f"{mods[0]} active" if len(mods) == 1 else f"{module} active\n({', '.join(mods)})"
     title = f"VMAX against maximum acceleration, {what}; {len(points)} ships"
-    ax.set_title(title, fontsize=10)
+    # y given: not placed by measuring every tick label at each draw (nothing of the
+    # axes is above it, where matplotlib's placement would put it: the same place)
+    ax.set_title(title, fontsize=10, y=1.0)
     ax.grid(True, which="major", color="0.92", lw=0.6)
     ax.legend(fontsize=7.5, loc="lower right", framealpha=0.9)
     labelled = _place_labels(fig, ax, points)
     if labelled < len(points):
-        ax.set_title(f"{title} ({labelled} most isolated labelled)", fontsize=10)
+        ax.set_title(f"{title} ({labelled} most isolated labelled)", fontsize=10, y=1.0)
     return fig
 
 
