@@ -1,15 +1,14 @@
 """Text of the report's figures drawn at whole pixels, and its pixels kept by content.
 
 matplotlib's Agg renderer (3.11) lays out and rasterises every text glyph by glyph at
-every draw (about 0.1 ms of layout per string plus 0.05-0.15 ms per glyph): a tick
-label "0.25" costs about 0.7 ms, and a ship's two figures draw some fifteen of them.
-The canvas of this module (:class:`TextCanvas`, every report figure's) draws them with
-a renderer that
+every draw (a layout per string, then FreeType per glyph): text was the largest part
+of drawing a ship's figures, which hold some fifteen tick labels. The canvas of this
+module (:class:`TextCanvas`, every report figure's) draws them with a renderer that
 
 - places each text's origin on a whole device pixel (matplotlib up to 3.10 placed a
   text's bitmap so; 3.11 places glyphs to 1/64 pixel). The text moves by at most half
-  a device pixel (a quarter of a CSS pixel at ``PIXEL_RATIO`` 2); its glyphs are the
-  same, and nothing else of a figure changes;
+  a device pixel (a quarter of a CSS pixel at ``PIXEL_RATIO`` 2), its glyphs'
+  antialiased edges rasterised there; nothing else of a figure changes;
 - keeps the pixels of a text drawn a second time (a tick label seen before) with
   their offset from that whole-pixel origin, when they were drawn on a plain
   background (every pixel of their box and a 2-pixel margin one colour, as the figure's
