@@ -69,21 +69,32 @@ _TRIM_CORR = 1.0 - 2.0 * _TRIM_C * math.exp(-0.5 * _TRIM_C**2) / math.sqrt(2.0 *
 
 
 def _difference_residuals(t: NDArray, z: NDArray, order: int) -> NDArray:
-    """Divided differences of ``order``, scaled to unit noise gain, shape (n - order, k)."""
-    n = t.size
-    m = n - order
-    # w[s, j] = 1 / prod_{i != j} (t[s + j] - t[s + i]), divided in the order of i (a
+    """Divided differences of ``order``, scaled to unit noise gain, shape (k, n - order).
+
+    Axis-major (one contiguous row per axis of ``z``, shape (n, k)): every pass runs
+    along the samples.
+    """
+    m = t.size - order
+    # w[j, s] = 1 / prod_{i != j} (t[s + j] - t[s + i]), divided in the order of i (a
     # division by the 1.0 put at i = j leaves it as it is): one pass per i, all j at once
-    win = sliding_window_view(t, order + 1)  # (m, order + 1): win[s, j] = t[s + j]
-    w = np.ones((m, order + 1))
+    win = sliding_window_view(t, m)  # (order + 1, m): win[j, s] = t[s + j]
+    w = np.ones((order + 1, m))
     for i in range(order + 1):
-        den = win - win[:, i : i + 1]
-        den[:, i] = 1.0
+        den = win - win[i]
+        den[i] = 1.0
         w /= den
-    w /= np.linalg.norm(w, axis=1, keepdims=True)
-    r = np.zeros((m, z.shape[1]))
+    if order < 7:  # the norm summed in order, as numpy's reduction of so few terms does
+        norm = w[0] * w[0]
+        for j in range(1, order + 1):
+            norm += w[j] * w[j]
+        np.sqrt(norm, out=norm)
+    else:
+        norm = np.linalg.norm(np.ascontiguousarray(w.T), axis=1)
+    w /= norm
+    zt = np.ascontiguousarray(z.T)  # (k, n)
+    r = np.zeros((z.shape[1], m))
     for j in range(order + 1):
-        r += w[:, j, None] * z[j : j + m]
+        r += w[j] * zt[:, j : j + m]
     return r
 
 
@@ -101,18 +112,21 @@ def _robust_std(r: NDArray) -> float:
     return s
 
 
-def _robust_std_columns(r: NDArray) -> NDArray:
-    """:func:`_robust_std` of each column of a finite ``r`` (m, k), all at once."""
+def _robust_std_rows(r: NDArray) -> NDArray:
+    """:func:`_robust_std` of each row of a finite ``r`` (k, m), all at once."""
     ra = np.abs(r)
-    s = MAD_TO_SIGMA * np.median(ra, axis=0)
+    s = MAD_TO_SIGMA * np.median(ra, axis=1)
     with np.errstate(over="ignore"):  # an absurd sample (1e308) squares to inf: trimmed below
         r2 = r * r
     for _ in range(2):
         live = s > 0.0
         if not live.any():
             break
-        kept = ra < _TRIM_C * s
-        mean = np.sum(np.where(kept, r2, 0.0), axis=0) / np.maximum(np.sum(kept, axis=0), 1)
+        kept = ra < (_TRIM_C * s)[:, None]
+        # summed in sample order (as a reduction over the samples of (m, k) columns
+        # does: the estimate stays the same to the bit)
+        total = np.cumsum(np.where(kept, r2, 0.0), axis=1)[:, -1]
+        mean = total / np.maximum(np.count_nonzero(kept, axis=1), 1)
         s = np.where(live, np.sqrt(mean / _TRIM_CORR), s)
     return s
 
@@ -216,7 +230,7 @@ def _estimate(t: NDArray, z2: NDArray, order: int, one_d: bool) -> NDArray | flo
     """:func:`estimate_noise` of checked inputs (``z2``: shape (n, k))."""
     out = np.empty(z2.shape[1])
     if z2.shape[0] >= order + 2 and np.isfinite(z2).all():  # every axis at once
-        out[:] = _robust_std_columns(_difference_residuals(t, z2, order))
+        out[:] = _robust_std_rows(_difference_residuals(t, z2, order))
         return float(out[0]) if one_d else out
     for a in range(z2.shape[1]):
         keep = np.isfinite(z2[:, a])
@@ -226,7 +240,7 @@ def _estimate(t: NDArray, z2: NDArray, order: int, one_d: bool) -> NDArray | flo
                 f"{int(keep.sum())}"
             )
         r = _difference_residuals(t[keep], z2[keep, a : a + 1], order)
-        out[a] = _robust_std(r[:, 0])
+        out[a] = _robust_std(r[0])
     return float(out[0]) if one_d else out
 
 
@@ -379,23 +393,66 @@ def _steady_scores(data: _Data, runs: list[NDArray], rows: list[NDArray], cap: f
     """
     k, d = data.k, data.d
     flat = np.concatenate(rows)  # (rows x axes): row-major
+    vals = flat.tolist()
+    if not all(map(math.isfinite, vals)):  # (np.unique's order of NaN)
+        return _steady_scores_general(data, runs, rows, cap)
+    uniq_vals = sorted(set(vals))  # np.unique's values, in its order
+    slot = {v: u for u, v in enumerate(uniq_vals)}
+    inverse = [slot[v] for v in vals]
+    den, s_unit = _unit_steady(d, np.array(uniq_vals))
+    S = (s_unit[inverse].reshape(len(rows), k) * data.r_var[:, 0]).ravel()
+    members: list[list[int]] = [[] for _ in uniq_vals]
+    for f, u in enumerate(inverse):
+        members[u].append(f)
+    # a group of all the axes in order (a grid point shared by every axis) is a slice
+    # filtered from the differences themselves
+    groups = [np.array(sel) for sel in members]
+    whole = [
+        slice(sel[0], sel[0] + k)
+        if len(sel) == k and sel[0] % k == 0 and sel[-1] == sel[0] + k - 1
+        else None
+        for sel in members
+    ]
+    return _steady_totals(runs, groups, whole, den, S, k, cap)
+
+
+def _steady_scores_general(data: _Data, runs: list[NDArray], rows: list[NDArray], cap: float):
+    """:func:`_steady_scores` of any rows (NaN too), grouped by :func:`numpy.unique`."""
+    k, d = data.k, data.d
+    flat = np.concatenate(rows)
     uniq, inverse = np.unique(flat, return_inverse=True)
     den, s_unit = _unit_steady(d, uniq)
     S = np.tile(data.r_var[:, 0], len(rows)) * s_unit[inverse]
-    total = np.zeros(flat.size)
     groups = [np.flatnonzero(inverse == u) for u in range(uniq.size)]
-    # a group of all the axes in order (a grid point shared by every axis) is a slice
-    # filtered from the differences themselves
     whole = [
         slice(int(sel[0]), int(sel[0]) + k)
         if sel.size == k and np.array_equal(sel, sel[0] + np.arange(k)) and sel[0] % k == 0
         else None
         for sel in groups
     ]
+    return _steady_totals(runs, groups, whole, den, S, k, cap)
+
+
+def _steady_totals(
+    runs: list[NDArray],
+    groups: list[NDArray],
+    whole: list[slice | None],
+    den: NDArray,
+    S: NDArray,
+    k: int,
+    cap: float,
+) -> list:
+    """:func:`_steady_scores`' sums: each group's rows of innovations, capped and summed.
+
+    ``groups``: the flat (row x axis) entries of each distinct bandwidth (``whole``:
+    their slice when they are one row's axes in order), ``den``: its filter, ``S``:
+    the steady innovation variance of each entry.
+    """
+    total = np.zeros(S.size)
     log_term = np.log(2.0 * np.pi * S)
     S_col = S[:, None]
     for w in runs:
-        nu = np.empty((flat.size, w.shape[1]))
+        nu = np.empty((S.size, w.shape[1]))
         for u, sel in enumerate(groups):
             if whole[u] is not None:
                 nu[whole[u]] = _allpole(den[u], w)
@@ -406,7 +463,28 @@ def _steady_scores(data: _Data, runs: list[NDArray], rows: list[NDArray], cap: f
         np.divide(nu, S_col, out=nu)
         np.minimum(nu, cap, out=nu)
         total -= 0.5 * (np.sum(nu, axis=1) + w.shape[1] * log_term)
-    return list(total.reshape(len(rows), k))
+    return list(total.reshape(-1, k))
+
+
+def _parabola_step(x: list[float], y: list[float]) -> float:
+    """The next bandwidth of one axis: the vertex of the parabola through the best point.
+
+    ``x``, ``y``: the bandwidths evaluated so far and their log-likelihoods (``-inf``
+    where not finite). The parabola runs through the best point (the first of equal
+    ones, the points ordered by bandwidth, stably) and its neighbours, its vertex
+    clipped to them; at a bound of the search, the bound; where the parabola is
+    degenerate, the best point.
+    """
+    pts = sorted(zip(x, y, strict=True), key=lambda p: p[0])
+    j = max(range(len(pts)), key=lambda i: pts[i][1])
+    if not 0 < j < len(pts) - 1:  # at a bound of the search: stay there
+        return pts[j][0]
+    (x0, y0), (x1, y1), (x2, y2) = pts[j - 1 : j + 2]
+    den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
+    if not (math.isfinite(den) and den != 0.0):
+        return x1
+    num = (x1 - x0) * (x1 - x0) * (y1 - y2) - (x1 - x2) * (x1 - x2) * (y1 - y0)
+    return min(max(x1 - 0.5 * num / den, x0), x2)
 
 
 def _search_q(data: _Data, method: str) -> NDArray:
@@ -441,23 +519,12 @@ def _search_q(data: _Data, method: str) -> NDArray:
     grid = np.arange(lo_b, hi_b + 1e-9, _GRID_STEP)
     xs = [np.full(k, g) for g in grid]
     ll = scores(xs)
-    # then parabolic steps through the best point and its nearest evaluated neighbours
+    # then parabolic steps through the best point and its nearest evaluated neighbours,
+    # per axis (a dozen points each: plain floats)
     for _ in range(_PARABOLA_STEPS):
-        X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)  # (e, k)
-        order = np.argsort(X, axis=0, kind="stable")
-        x, y = np.take_along_axis(X, order, 0), np.take_along_axis(Y, order, 0)
-        j = np.argmax(y, axis=0)
-        inner = (j > 0) & (j < x.shape[0] - 1)  # at a bound of the search: stay there
-        jj = np.clip(j, 1, x.shape[0] - 2)
-        cols = np.arange(k)
-        x0, x1, x2 = x[jj - 1, cols], x[jj, cols], x[jj + 1, cols]
-        y0, y1, y2 = y[jj - 1, cols], y[jj, cols], y[jj + 1, cols]
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
-            num = (x1 - x0) ** 2 * (y1 - y2) - (x1 - x2) ** 2 * (y1 - y0)
-            step = np.clip(x1 - 0.5 * num / den, x0, x2)
-        ok = np.isfinite(den) & (den != 0.0)
-        new = np.where(inner, np.where(ok, step, x1), x[j, cols])
+        X = np.array(xs).T.tolist()  # (k, e)
+        Y = np.where(np.isfinite(ll), np.array(ll), -np.inf).T.tolist()
+        new = np.array([_parabola_step(x, y) for x, y in zip(X, Y, strict=True)])
         xs.append(new)
         ll.append(score(new))
     X, Y = np.array(xs), np.where(np.isfinite(ll), np.array(ll), -np.inf)
