@@ -42,7 +42,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
@@ -56,7 +55,7 @@ from ident.smooth import (
     estimate_noise,
     smooth,
 )
-from ident.smooth_noise import shared_estimates
+from ident.smooth_noise import _all_rows, _finite_rows, _row_norms, shared_estimates
 
 __all__ = [
     "EVENT_KINDS",
@@ -120,13 +119,20 @@ class Event:
         }
 
 
-def _duplicates(t: NDArray, cols: list[NDArray], noisy: bool) -> tuple[NDArray, list[Event]]:
-    """Samples to keep, and the duplicate events (repeats of the sample before)."""
+def _duplicates(
+    t: NDArray, cols: list[NDArray], noisy: bool, ok: NDArray
+) -> tuple[NDArray, list[Event]]:
+    """Samples to keep, and the duplicate events (repeats of the sample before).
+
+    ``ok``: the samples whose columns are all finite.
+    """
     same_t = np.r_[False, np.diff(t) == 0.0]
     same_v = np.zeros(t.size, dtype=bool)
     if noisy:
-        same_v[1:] = np.all([np.all(c[1:] == c[:-1], axis=1) for c in cols], axis=0)
-        same_v &= np.all([np.all(np.isfinite(c), axis=1) for c in cols], axis=0)
+        same_v[1:] = _all_rows(cols[0][1:] == cols[0][:-1])
+        for c in cols[1:]:
+            same_v[1:] &= _all_rows(c[1:] == c[:-1])
+        same_v &= ok
     dup = same_t | same_v
     events = []
     for i in np.flatnonzero(dup).tolist():
@@ -172,7 +178,7 @@ def _noisy(t: NDArray, cols: list[NDArray]) -> bool:
     if not step.any():
         return False
     same = np.concatenate([c[1:] == c[:-1] for c in cols], axis=1)[step]
-    whole = np.all(same, axis=1)
+    whole = _all_rows(same)
     partial = same[~whole]
     if partial.size == 0 or float(whole.mean()) >= 0.05:
         return False
@@ -186,11 +192,11 @@ def _speeds(t: NDArray, vel: NDArray | None, pos: NDArray | None) -> NDArray:
     """
     if vel is not None:
         with np.errstate(over="ignore", invalid="ignore"):
-            return np.linalg.norm(vel, axis=1)
+            return _row_norms(vel)
     s = np.zeros(t.size)
     steps = np.diff(t)
     with np.errstate(over="ignore", invalid="ignore"):
-        s[1:] = np.linalg.norm(np.diff(pos, axis=0), axis=1) / steps
+        s[1:] = _row_norms(np.diff(pos, axis=0)) / steps
     # a move across a gap is judged as a session change, not as a speed
     s[1:][steps > GAP_FACTOR * float(np.median(steps))] = np.nan
     s[0] = s[1] if t.size > 1 else 0.0
@@ -267,13 +273,15 @@ def _warps(
     return inside, events
 
 
-def _noise_level(t: NDArray, col: NDArray | None, order: int) -> float:
+def _noise_level(t: NDArray, col: NDArray | None, order: int, keep: NDArray | None) -> float:
+    """Largest noise level of ``col``'s axes over its samples ``keep`` (None: all finite)."""
     if col is None:
         return 0.0
-    keep = np.all(np.isfinite(col), axis=1)
-    if keep.sum() < order + 2:
+    if keep is not None:
+        t, col = t[keep], col[keep]
+    if t.size < order + 2:
         return 0.0
-    return float(np.max(np.atleast_1d(estimate_noise(t[keep], col[keep], order=order))))
+    return float(np.max(np.atleast_1d(estimate_noise(t, col, order=order))))
 
 
 def detect_events(
@@ -390,7 +398,9 @@ def _events(
 ) -> tuple[Event, ...]:
     """:func:`detect_events` of checked columns (``cols``: the measured ones)."""
     # duplicates (exactly repeated values are impossible on noisy data only)
-    ok = np.all([np.all(np.isfinite(c), axis=1) for c in cols], axis=0)
+    pos_ok = _finite_rows(pos) if pos is not None else None  # each column's finite samples
+    vel_ok = _finite_rows(vel) if vel is not None else None
+    ok = vel_ok if pos_ok is None else pos_ok if vel_ok is None else pos_ok & vel_ok
     if int(ok.sum()) < MIN_SAMPLES:
         raise InsufficientDataError(
             f"event detection needs at least {MIN_SAMPLES} finite samples, got {int(ok.sum())}"
@@ -398,12 +408,12 @@ def _events(
     distinct = np.r_[True, np.diff(t) > 0.0]
     tt = t[distinct & ok]
     pos_tt = pos[distinct & ok] if pos is not None else None
-    vel_level = _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3)
+    vel_level = _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3, None)
 
     @functools.cache
     def pos_level() -> float:
         """The position's noise level (0.0 without positions)."""
-        return _noise_level(tt, pos_tt, 4)
+        return _noise_level(tt, pos_tt, 4, None)
 
     @functools.cache
     def noise() -> float:
@@ -418,14 +428,16 @@ def _events(
         has_noise = True
     else:
         has_noise = noise() > 0.0
-    keep, events = _duplicates(t, cols, noisy=has_noise and _noisy(t, cols))
+    keep, events = _duplicates(t, cols, has_noise and _noisy(t, cols), ok)
+    pos_fin = pos_ok[keep] if pos_ok is not None else None
     t, vel, pos = t[keep], None if vel is None else vel[keep], None if pos is None else pos[keep]
+    ok = ok[keep]
     idx = np.flatnonzero(keep)  # original sample of each kept one (for messages)
 
     @functools.cache
     def pos_noise() -> float:
         """Position noise of the kept samples, taken when a step may be a jump."""
-        return _noise_level(t, pos, 4) if pos is not None and vel is not None else 0.0
+        return _noise_level(t, pos, 4, pos_fin) if pos is not None and vel is not None else 0.0
 
     # warps: from the speeds and the warp commands
     speed = _speeds(t, vel, pos)
@@ -478,9 +490,7 @@ def _events(
         # the piece ends at its first sample inside a warp
         b = a + int(np.argmax(np.r_[in_warp[a:b_next], True]))
         piece = slice(a, b)
-        finite = np.all(
-            [np.all(np.isfinite(c[piece]), axis=1) for c in (pos, vel) if c is not None], axis=0
-        )
+        finite = ok[piece]
         if int(finite.sum()) < MIN_SAMPLES:
             continue
         # velocity measured: the smoother runs on it (a kick shows there, not in the
@@ -502,7 +512,9 @@ def _events(
             if g.shape != "undecided"  # too few samples after it to say what it is
         ]
         if vel is not None and pos is not None:
-            events += _position_jumps(t[piece], vel[piece], pos[piece], idx[a:b], dt0, pos_noise)
+            events += _position_jumps(
+                t[piece], vel[piece], pos[piece], finite, idx[a:b], dt0, pos_noise
+            )
         if vel is not None:
             seen = {g.index for g in sm.glitches if g.kind in ("outlier", "jump")}
             events += _kick_events(t[piece], vel[piece], finite, idx[a:b], ct, modes, seen)
@@ -571,6 +583,7 @@ def _position_jumps(
     t: NDArray,
     vel: NDArray,
     pos: NDArray,
+    ok: NDArray,
     idx: NDArray,
     dt0: float,
     noise: Callable[[], float],
@@ -580,18 +593,20 @@ def _position_jumps(
     Each step is compared with the trapezoid of the velocities at its ends; a step off
     by more than 1.5 times the distance the fastest speed around it covers (plus the
     position noise, ``noise()``, >= 0 or NaN: taken only when a step is off by more
-    than that distance alone) is a jump.
+    than that distance alone) is a jump. ``ok``: the samples whose velocity and position
+    are finite.
     """
-    ok = np.all(np.isfinite(vel), axis=1) & np.all(np.isfinite(pos), axis=1)
     if t.size < 2:
         return []
     steps = np.diff(t)
     dpos = np.diff(pos, axis=0)
-    off = np.linalg.norm(dpos - 0.5 * (vel[1:] + vel[:-1]) * steps[:, None], axis=1)
+    off = _row_norms(dpos - 0.5 * (vel[1:] + vel[:-1]) * steps[:, None])
     # the fastest usable speed over samples i-4 .. i+1 of each step's end sample i
-    speed = np.where(ok, np.linalg.norm(vel, axis=1), -np.inf)
+    speed = np.where(ok, _row_norms(vel), -np.inf)
     padded = np.r_[np.full(4, -np.inf), speed, -np.inf]
-    fastest = sliding_window_view(padded, 6).max(axis=1)[1:]
+    fastest = np.maximum(padded[1:-5], padded[2:-4])  # windows of 6 from the second
+    for j in range(3, 7):
+        np.maximum(fastest, padded[j : padded.size - 6 + j], out=fastest)
     usable = ok[1:] & ok[:-1] & (steps <= GAP_FACTOR * dt0)
     travel = 1.5 * fastest * steps
     with np.errstate(invalid="ignore"):

@@ -77,7 +77,14 @@ from ident.smooth_kalman import (  # noqa: F401  (internal names kept importable
     _Data,
     _transition,
 )
-from ident.smooth_noise import _loglik, _noise_std, _search_q, estimate_noise
+from ident.smooth_noise import (
+    _finite_rows,
+    _loglik,
+    _noise_std,
+    _row_norms,
+    _search_q,
+    estimate_noise,
+)
 from ident.smooth_steady import _backward, _forward, _riccati  # noqa: F401
 
 __all__ = [
@@ -266,9 +273,9 @@ def _as_columns(name: str, a: ArrayLike | None, n: int) -> NDArray | None:
     a = _shaped(name, a, n)
     if a is None:
         return None
-    bad = np.argwhere(np.isinf(a))
-    if bad.size:
-        i, c = bad[0]
+    inf = np.isinf(a)
+    if inf.any():
+        i, c = np.argwhere(inf)[0]
         raise InvalidDataError(f"{name} at sample {i}, axis {c} is infinite ({a[i, c]})")
     return a
 
@@ -371,7 +378,7 @@ def smooth(
         )
     _check_time(t)
     cols = [c for c in (pos, vel) if c is not None]
-    ok = np.all([np.all(np.isfinite(c), axis=1) for c in cols], axis=0)
+    ok = _finite_rows(*cols)
     if int(ok.sum()) < MIN_SAMPLES:
         raise InsufficientDataError(
             f"smoothing needs at least {MIN_SAMPLES} finite samples, got {int(ok.sum())} of {n}"
@@ -454,7 +461,7 @@ def smooth(
         position_std=fw.sd_column(0) if d == 3 else None,
         velocity_std=fw.sd_column(d - 2),
         acceleration_std=fw.sd_column(d - 1),
-        speed=np.linalg.norm(velocity_s, axis=1),
+        speed=_row_norms(velocity_s),
         position_noise_std=sp,
         velocity_noise_std=sv,
         process_noise=q,

@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from numpy.lib.stride_tricks import as_strided
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
@@ -68,6 +68,39 @@ _TRIM_CORR = 1.0 - 2.0 * _TRIM_C * math.exp(-0.5 * _TRIM_C**2) / math.sqrt(2.0 *
 )
 
 
+def _all_rows(m: NDArray) -> NDArray:
+    """``np.all(m, axis=1)`` of a boolean (n, k) array, a column at a time (k small).
+
+    numpy reduces a short last axis row by row; a few whole-column passes are faster.
+    """
+    if m.shape[1] == 0:
+        return np.ones(m.shape[0], dtype=bool)
+    out = m[:, 0].copy()
+    for j in range(1, m.shape[1]):
+        out &= m[:, j]
+    return out
+
+
+def _finite_rows(*cols: NDArray) -> NDArray:
+    """Rows (samples) where every column of every array (n, k) is finite, shape (n,)."""
+    out = _all_rows(np.isfinite(cols[0]))
+    for c in cols[1:]:
+        out &= _all_rows(np.isfinite(c))
+    return out
+
+
+def _row_norms(x: NDArray) -> NDArray:
+    """``np.linalg.norm(x, axis=1)`` of (n, k), to the bit (k < 8: summed in order)."""
+    k = x.shape[1]
+    if not 0 < k < 8:
+        return np.linalg.norm(x, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = x[:, 0] * x[:, 0]
+        for j in range(1, k):
+            out += x[:, j] * x[:, j]
+        return np.sqrt(out, out=out)
+
+
 def _difference_residuals(t: NDArray, z: NDArray, order: int) -> NDArray:
     """Divided differences of ``order``, scaled to unit noise gain, shape (k, n - order).
 
@@ -77,7 +110,8 @@ def _difference_residuals(t: NDArray, z: NDArray, order: int) -> NDArray:
     m = t.size - order
     # w[j, s] = 1 / prod_{i != j} (t[s + j] - t[s + i]), divided in the order of i (a
     # division by the 1.0 put at i = j leaves it as it is): one pass per i, all j at once
-    win = sliding_window_view(t, m)  # (order + 1, m): win[j, s] = t[s + j]
+    step = t.strides[0]  # win[j, s] = t[s + j], shape (order + 1, m)
+    win = as_strided(t, shape=(order + 1, m), strides=(step, step), writeable=False)
     w = np.ones((order + 1, m))
     for i in range(order + 1):
         den = win - win[i]
@@ -112,10 +146,21 @@ def _robust_std(r: NDArray) -> float:
     return s
 
 
+def _median_rows(x: NDArray) -> NDArray:
+    """``np.median(x, axis=1)`` of ``x`` (k, m), from one partition (NaN rows: NaN)."""
+    m = x.shape[1]
+    h = m // 2
+    kth = [h, m - 1] if m % 2 else [h - 1, h, m - 1]
+    part = np.partition(x, kth, axis=1)
+    # the mean of the middle two as np.median takes it: their sum, halved
+    med = part[:, h] if m % 2 else (part[:, h - 1] + part[:, h]) / 2.0
+    return np.where(np.isnan(part[:, -1]), np.nan, med)
+
+
 def _robust_std_rows(r: NDArray) -> NDArray:
     """:func:`_robust_std` of each row of a finite ``r`` (k, m), all at once."""
     ra = np.abs(r)
-    s = MAD_TO_SIGMA * np.median(ra, axis=1)
+    s = MAD_TO_SIGMA * _median_rows(ra)
     with np.errstate(over="ignore"):  # an absurd sample (1e308) squares to inf: trimmed below
         r2 = r * r
     for _ in range(2):
@@ -213,13 +258,14 @@ def estimate_noise(t: ArrayLike, z: ArrayLike, *, order: int = 3) -> NDArray | f
         raise InvalidDataError(
             f"time has shape {t.shape} and measurements {z.shape}: expected (n,) and (n,) or (n, k)"
         )
-    _check_time(t)
     shared = _SHARED.get()
     if shared is None:
+        _check_time(t)
         return _estimate(t, z2, order, one_d)
-    for st, sz, so, res in shared:
+    for st, sz, so, res in shared:  # (st passed the time check)
         if so == (order, one_d) and _same_bits(st, t) and _same_bits(sz, z2):
             return res if one_d else res.copy()
+    _check_time(t)
     res = _estimate(t, z2, order, one_d)
     if len(shared) < _SHARED_MAX:
         shared.append((t.copy(), z2.copy(), (order, one_d), res if one_d else res.copy()))
@@ -544,7 +590,7 @@ def _noise_std(name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order
         if not np.all(np.isfinite(s) & (s > 0)):
             raise InvalidDataError(f"{name} must be finite and > 0, got {given!r}")
         return s
-    keep = np.all(np.isfinite(z), axis=1)
+    keep = _finite_rows(z)
     order = min(order, int(keep.sum()) - 2)  # very short traces: what they allow
     s = np.atleast_1d(estimate_noise(t[keep], z[keep], order=order)).astype(float)
     # noise-free data: the noise floor (ident.stats, one definition) keeps the filter
