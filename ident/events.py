@@ -126,7 +126,7 @@ def _duplicates(
 
     ``ok``: the samples whose columns are all finite.
     """
-    same_t = np.r_[False, np.diff(t) == 0.0]
+    same_t = np.concatenate(([False], np.diff(t) == 0.0))
     same_v = np.zeros(t.size, dtype=bool)
     if noisy:
         same_v[1:] = _all_rows(cols[0][1:] == cols[0][:-1])
@@ -205,7 +205,7 @@ def _speeds(t: NDArray, vel: NDArray | None, pos: NDArray | None) -> NDArray:
 
 def _runs(mask: NDArray) -> list[tuple[int, int]]:
     """[start, end) index runs where ``mask`` holds."""
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
     on, off = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
     return list(zip(on, off, strict=True))
 
@@ -405,7 +405,7 @@ def _events(
         raise InsufficientDataError(
             f"event detection needs at least {MIN_SAMPLES} finite samples, got {int(ok.sum())}"
         )
-    distinct = np.r_[True, np.diff(t) > 0.0]
+    distinct = np.concatenate(([True], np.diff(t) > 0.0))
     tt = t[distinct & ok]
     pos_tt = pos[distinct & ok] if pos is not None else None
     vel_level = _noise_level(tt, vel[distinct & ok] if vel is not None else None, 3, None)
@@ -443,7 +443,7 @@ def _events(
     speed = _speeds(t, vel, pos)
     limit = WARP_FACTOR * float(vmax_mps) if vmax_mps is not None else WARP_SPEED_MPS
     warp = np.array([m == "warp" for m in modes], dtype=bool)
-    next_t = np.r_[ct[1:], np.inf] if ct.size else ct
+    next_t = np.concatenate((ct[1:], [np.inf])) if ct.size else ct
     in_warp, warp_events = _warps(
         t, speed, limit, ct[warp], next_t[warp], one_step_jumps=vel is None
     )
@@ -488,7 +488,8 @@ def _events(
     # each piece through the smoother's innovation test
     for a, b_next in zip(starts, [*starts[1:], t.size], strict=True):
         # the piece ends at its first sample inside a warp
-        b = a + int(np.argmax(np.r_[in_warp[a:b_next], True]))
+        inside = np.flatnonzero(in_warp[a:b_next])
+        b = a + int(inside[0]) if inside.size else b_next
         piece = slice(a, b)
         finite = ok[piece]
         if int(finite.sum()) < MIN_SAMPLES:
@@ -603,7 +604,7 @@ def _position_jumps(
     off = _row_norms(dpos - 0.5 * (vel[1:] + vel[:-1]) * steps[:, None])
     # the fastest usable speed over samples i-4 .. i+1 of each step's end sample i
     speed = np.where(ok, _row_norms(vel), -np.inf)
-    padded = np.r_[np.full(4, -np.inf), speed, -np.inf]
+    padded = np.concatenate((np.full(4, -np.inf), speed, [-np.inf]))
     fastest = np.maximum(padded[1:-5], padded[2:-4])  # windows of 6 from the second
     for j in range(3, 7):
         np.maximum(fastest, padded[j : padded.size - 6 + j], out=fastest)

@@ -378,7 +378,8 @@ def smooth(
         )
     _check_time(t)
     cols = [c for c in (pos, vel) if c is not None]
-    ok = _finite_rows(*cols)
+    fin = [_finite_rows(c) for c in cols]  # each measured quantity's finite samples
+    ok = fin[0] & fin[-1]
     if int(ok.sum()) < MIN_SAMPLES:
         raise InsufficientDataError(
             f"smoothing needs at least {MIN_SAMPLES} finite samples, got {int(ok.sum())} of {n}"
@@ -391,10 +392,14 @@ def smooth(
         d, measured = 2, "velocity"
     H = np.eye(len(cols), d)
     sp = (
-        _noise_std("position_noise_std", position_noise_std, t, pos, 4) if pos is not None else None
+        _noise_std("position_noise_std", position_noise_std, t, pos, 4, fin[0])
+        if pos is not None
+        else None
     )
     sv = (
-        _noise_std("velocity_noise_std", velocity_noise_std, t, vel, 3) if vel is not None else None
+        _noise_std("velocity_noise_std", velocity_noise_std, t, vel, 3, fin[-1])
+        if vel is not None
+        else None
     )
     r_std = np.stack([s for s in (sp, sv) if s is not None], axis=1)  # (k, m)
     first = int(np.flatnonzero(ok)[0])

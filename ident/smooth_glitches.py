@@ -540,7 +540,9 @@ def _structural_glitches(t: NDArray, ok: NDArray, dt0: float) -> list[Glitch]:
             )
         )
     bad = ~ok
-    starts = np.flatnonzero(bad & ~np.r_[False, bad[:-1]])
+    first = bad.copy()  # the first of each run of them
+    first[1:] &= ~bad[:-1]
+    starts = np.flatnonzero(first)
     for s in starts:
         e = s
         while e + 1 < t.size and bad[e + 1]:

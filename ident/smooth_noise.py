@@ -409,17 +409,20 @@ def _steady_runs(data: _Data) -> list[NDArray] | None:
     if data.m != 1:
         return None
     d, use = data.d, data.usable
-    joined = use & np.r_[False, use[:-1]] & data.regular
+    joined = use & data.regular
+    joined[0] = False
+    joined[1:] &= use[:-1]
     for i in (*data.inflate, *data.reset):
         if 0 <= i < data.n:
             joined[i] = False
     starts = np.flatnonzero(use & ~joined)
-    ends = np.r_[starts[1:], data.n]
+    ends = [*starts[1:].tolist(), data.n]
     runs, counted = [], 0
     z = data.zt[:, 0, :]  # (k, n)
-    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+    for a, b in zip(starts.tolist(), ends, strict=True):
         # a run ends at the first sample not joined to its predecessor
-        stop = a + 1 + int(np.argmin(np.r_[joined[a + 1 : b], False]))
+        cut = np.flatnonzero(~joined[a + 1 : b])
+        stop = a + 1 + (int(cut[0]) if cut.size else b - a - 1)
         if stop - a > d:
             runs.append(np.diff(z[:, a:stop], d, axis=1))
             counted += stop - a - d
@@ -584,16 +587,23 @@ def _search_q(data: _Data, method: str) -> NDArray:
     return q
 
 
-def _noise_std(name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order: int) -> NDArray:
+def _noise_std(
+    name: str, given: ArrayLike | None, t: NDArray, z: NDArray, order: int, keep: NDArray
+) -> NDArray:
+    """Measurement noise per axis of ``z``: ``given`` (checked), else estimated.
+
+    ``keep``: the samples whose ``z`` is finite (the estimate's samples).
+    """
     if given is not None:
         s = np.broadcast_to(np.asarray(given, dtype=float), (z.shape[1],)).copy()
         if not np.all(np.isfinite(s) & (s > 0)):
             raise InvalidDataError(f"{name} must be finite and > 0, got {given!r}")
         return s
-    keep = _finite_rows(z)
-    order = min(order, int(keep.sum()) - 2)  # very short traces: what they allow
-    s = np.atleast_1d(estimate_noise(t[keep], z[keep], order=order)).astype(float)
+    if not keep.all():
+        t, z = t[keep], z[keep]
+    order = min(order, t.size - 2)  # very short traces: what they allow
+    s = np.atleast_1d(estimate_noise(t, z, order=order)).astype(float)
     # noise-free data: the noise floor (ident.stats, one definition) keeps the filter
     # well posed (one scale for all axes: an axis that never moves is as precise as
     # the others)
-    return np.maximum(np.nan_to_num(s, nan=0.0), noise_floor(z[keep]))
+    return np.maximum(np.nan_to_num(s, nan=0.0), noise_floor(z))
