@@ -682,3 +682,70 @@ def test_pass_arrays_carved_from_one_block_give_the_same_smoothing(long_trace, m
     for name in ("position", "velocity", "acceleration", "velocity_std", "acceleration_std"):
         np.testing.assert_array_equal(getattr(carved, name), getattr(plain, name), err_msg=name)
     assert carved.log_likelihood == plain.log_likelihood
+
+
+def test_row_helpers_equal_numpy_to_the_bit():
+    # the per-sample masks, norms and medians taken a column (or one partition) at a time
+    # are numpy's results exactly, NaN and overflow included
+    from ident.smooth_noise import _all_rows, _finite_rows, _median_rows, _row_norms
+
+    rng = np.random.default_rng(11)
+    for k in range(0, 10):
+        x = rng.standard_normal((300, k)) * np.exp(4.0 * rng.standard_normal((300, k)))
+        if k:
+            x[rng.integers(300, size=5), rng.integers(k, size=5)] = np.nan
+            x[7, 0] = 1e200  # squares to inf
+        with np.errstate(over="ignore", invalid="ignore"):
+            np.testing.assert_array_equal(_row_norms(x), np.linalg.norm(x, axis=1))
+        np.testing.assert_array_equal(_finite_rows(x), np.all(np.isfinite(x), axis=1))
+        b = x > 0.0
+        np.testing.assert_array_equal(_all_rows(b), np.all(b, axis=1))
+    for m in (1, 2, 3, 4, 121, 122):
+        a = np.abs(rng.standard_normal((3, m)))
+        a[1, m // 2] = np.nan
+        np.testing.assert_array_equal(_median_rows(a), np.median(a, axis=1))
+
+
+def test_divided_differences_match_their_definition():
+    # each residual is sum_j w_j z_j over a window, w_j = 1 / prod_{i != j} (t_j - t_i)
+    # scaled to unit norm: it cancels polynomials of lower degree
+    from ident.smooth_noise import _difference_residuals, _robust_std, _robust_std_rows
+
+    rng = np.random.default_rng(12)
+    t = np.cumsum(rng.uniform(0.5, 1.5, 60))
+    z = rng.standard_normal((60, 2))
+    for order in (1, 3, 4, 8):
+        r = _difference_residuals(t, z, order)
+        assert r.shape == (2, 60 - order)
+        for s in (0, 17, 60 - order - 1):
+            tw = t[s : s + order + 1]
+            w = np.array(
+                [
+                    1.0 / np.prod([tw[j] - tw[i] for i in range(order + 1) if i != j])
+                    for j in range(order + 1)
+                ]
+            )
+            w /= np.linalg.norm(w)
+            np.testing.assert_allclose(r[:, s], w @ z[s : s + order + 1], rtol=1e-9)
+        poly = np.polyval(rng.standard_normal(order), t - t[0])  # degree order - 1
+        cancelled = _difference_residuals(t, poly[:, None], order)
+        assert np.max(np.abs(cancelled)) < 1e-6 * np.max(np.abs(poly))
+        rows = _robust_std_rows(r)
+        np.testing.assert_allclose(rows, [_robust_std(row) for row in r], rtol=1e-12)
+
+
+def test_parabola_step_finds_the_vertex_and_stays_at_bounds():
+    from ident.smooth_noise import _parabola_step
+
+    x = [-1.0, 0.5, 0.0, 1.0, -0.5]  # in any order
+    y = [-((v - 0.3) ** 2) for v in x]
+    assert abs(_parabola_step(x, y) - 0.3) < 1e-12
+    # the vertex clipped to the neighbours of the best point
+    y = [-((v - 0.3) ** 2) + (5.0 if v == 0.5 else 0.0) for v in x]
+    assert 0.0 <= _parabola_step(x, y) <= 1.0
+    # best at a bound of the search: the bound; -inf (not finite) never best
+    assert _parabola_step(x, [-abs(v - 2.0) for v in x]) == 1.0
+    assert _parabola_step([0.0, 1.0, 2.0], [-np.inf, -np.inf, 0.0]) == 2.0
+    assert _parabola_step([0.0, 1.0, 2.0, 3.0], [0.0, 1.0, 1.0, 0.0]) == 1.5
+    # a degenerate parabola (a point evaluated twice next to the best): the best point
+    assert _parabola_step([0.0, 1.0, 1.0, 2.0], [0.0, 1.0, 1.0, 0.0]) == 1.0
