@@ -12,10 +12,11 @@ fit: tau and VMAX are fitted to the raw samples by :mod:`ident.fit`.
 
 :func:`estimate_noise` is the measurement-noise estimate on its own.
 
-The stage is four modules under this one, in the order the data flows:
+The stage is five modules under this one, in the order the data flows:
 :mod:`ident.smooth_kalman` (the model, the prepared trace, filterpy's Kalman filter and
 RTS smoother: filterpy is imported there only), :mod:`ident.smooth_steady` (the
-steady-state path: Riccati equation once, :func:`scipy.signal.lfilter` both ways),
+steady-state path: Riccati equation once, then linear recursions both ways, run over
+blocks of samples by :mod:`ident.smooth_blocks`),
 :mod:`ident.smooth_noise` (noise from the data: divided differences, innovations
 likelihood) and :mod:`ident.smooth_glitches` (the innovation test and the glitch
 classifier). :mod:`ident.events` names an entity's events on top of :func:`smooth`.
@@ -47,8 +48,10 @@ all-pole filter of the measurements' d-th differences, one
 Regularly sampled stretches take a steady-state fast path: the Riccati equation is
 solved once (by structured doubling, which agrees with
 :func:`scipy.linalg.solve_discrete_are` and is its fallback) and the forward filter
-and the backward (Bryson-Frazier form of the RTS) smoother run as linear filters
-(:func:`scipy.signal.lfilter`). Stretches of irregular steps, missing samples and
+and the backward (Bryson-Frazier form of the RTS) smoother run as linear recursions
+over blocks of samples (:mod:`ident.smooth_blocks`: matrix products per block, a scan
+over the blocks; the state-space form keeps the digits a transfer function's
+polynomials lose when the poles are near 1). Stretches of irregular steps, missing samples and
 glitches, and a burn-in at the start of each regular stretch (until the filter's
 covariance has converged), go through the exact filter and smoother: filterpy
 computes their gains and covariances (which depend on the steps, the samples used and
