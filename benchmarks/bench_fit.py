@@ -126,10 +126,10 @@ def experiments(path):
         seen.append((ex, kwargs))
         return original(ex, **kwargs)
 
-    def capture_unless(ex, bic_above):
+    def capture_unless(ex, bic_above, guess=None):
         # a candidate the pipeline may give up early: compared fitted in full
         seen.append((ex, {"stderr": "jacobian"}))
-        return original_unless(ex, bic_above)
+        return original_unless(ex, bic_above, guess)
 
     pipeline_mod.fit_experiment = capture
     pipeline_mod.fit_unless_worse = capture_unless

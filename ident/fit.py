@@ -121,7 +121,9 @@ def fit_experiment(
         return _fit_experiment(ex, tau_bounds, robust, tau_grid, stderr)
 
 
-def fit_unless_worse(ex: Experiment, bic_above: float) -> FitResult | None:
+def fit_unless_worse(
+    ex: Experiment, bic_above: float, guess: NDArray | None = None
+) -> FitResult | None:
     """:func:`fit_experiment` (plain errors), or None once it cannot beat ``bic_above``.
 
     For choosing between models by BIC: the fit runs as :func:`fit_experiment` runs it
@@ -134,6 +136,12 @@ def fit_unless_worse(ex: Experiment, bic_above: float) -> FitResult | None:
     ex : Experiment
     bic_above : float
         The BIC to beat (a competing model's).
+    guess : ndarray, optional
+        Time constants then dead times (s) near this model's minimum, e.g. from the
+        competing model's fit: a few Gauss--Newton steps from there (the linear
+        parameters solved exactly at it) may show :func:`_cannot_beat` before the
+        grid start and the full fit are paid for (:func:`_screen`). When they do not,
+        the fit runs as without it.
 
     Returns
     -------
@@ -141,7 +149,72 @@ def fit_unless_worse(ex: Experiment, bic_above: float) -> FitResult | None:
         None when stopped: the model's BIC stays above ``bic_above``.
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        if guess is not None and _screen(ex, np.asarray(guess, dtype=float), bic_above):
+            return None
         return _fit_experiment(ex, None, False, None, "jacobian", bic_above=bic_above)
+
+
+#: Most Gauss--Newton steps :func:`_screen` takes before leaving the choice to the fit.
+SCREEN_STEPS = 6
+
+
+def _screen(ex: Experiment, guess: NDArray, bic_above: float) -> bool:
+    """Whether Gauss--Newton steps from ``guess`` reach a point where :func:`_cannot_beat`.
+
+    ``guess``: the time constants then the dead times. The linear parameters are
+    solved exactly there (:func:`ident.fitstart.linear_solve`); each step is the
+    Gauss--Newton step within the bounds, halved until it lowers the sum of squares.
+    False (the full fit decides) once a point could beat ``bic_above``, after
+    :data:`SCREEN_STEPS` steps, or on any numerical trouble.
+    """
+    lay = Layout(ex)
+    if guess.size != lay.n_tau + lay.n_shift or not math.isfinite(bic_above):
+        return False
+    mask = np.isfinite(ex.y)
+    n_obs = int(mask.sum())
+    if n_obs <= lay.p:
+        return False
+    duration = float(np.ptp(ex.t)) if ex.t.size else 1.0
+    lower = np.full(lay.p, -np.inf)
+    upper = np.full(lay.p, np.inf)
+    lower[lay.tau], upper[lay.tau] = _TAU_MIN, max(1e3 * duration, 1.0)
+    if lay.n_shift:
+        lower[lay.shift] = ex.shift_bounds[:, 0]
+        upper[lay.shift] = ex.shift_bounds[:, 1]
+    span = np.where(np.isfinite(upper - lower), upper - lower, 1.0)
+    inner_lo, inner_hi = lower + 1e-9 * span, upper - 1e-9 * span
+    tau = np.clip(guess[: lay.n_tau], inner_lo[lay.tau], inner_hi[lay.tau])
+    shift = np.clip(guess[lay.n_tau :], inner_lo[lay.shift], inner_hi[lay.shift])
+    theta, _ = _linear_solve(ex, lay, tau, shift, mask)
+
+    def residuals(theta: NDArray) -> tuple[NDArray, NDArray]:
+        yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        return (yhat - ex.y)[mask], J[mask]
+
+    f, J = residuals(theta)
+    sse = float(f @ f)
+    for _ in range(SCREEN_STEPS):
+        if not (math.isfinite(sse) and sse > 0 and np.all(np.isfinite(J))):
+            return False
+        if st.bic(sse, n_obs, lay.p) <= bic_above:
+            return False  # this model could win: the fit decides
+        if _cannot_beat(f, J, n_obs, lay.p, bic_above):
+            return True
+        try:
+            step = np.linalg.lstsq(J, -f, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            return False
+        for _ in range(8):  # halve the step until it lowers the sum of squares
+            trial = np.clip(theta + step, inner_lo, inner_hi)
+            f_new, J_new = residuals(trial)
+            sse_new = float(f_new @ f_new)
+            if sse_new < sse:
+                break
+            step = 0.5 * step
+        else:
+            return False
+        theta, f, J, sse = trial, f_new, J_new, sse_new
+    return False
 
 
 #: Tolerances of the fit (``ftol``, ``xtol``, ``gtol`` of ``least_squares``).

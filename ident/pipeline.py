@@ -108,7 +108,7 @@ def _fit_candidates(
         # must not cost an autocorrelation-consistent refit; once one model is
         # fitted, the next is given up as soon as it cannot beat it
         if best is not None and not robust and math.isfinite(best[0]):
-            res = fit_unless_worse(ex, best[0] - 1e-9 * abs(best[0]))
+            res = fit_unless_worse(ex, best[0] - 1e-9 * abs(best[0]), _guess(ex, best))
             if res is None:
                 continue
         else:
@@ -124,6 +124,19 @@ def _fit_candidates(
     if many and res.success:  # the winner's errors, widened where needed (no refit)
         res = refine_errors(res)
     return tl, ex, used, segments, res
+
+
+def _guess(ex: Experiment, best: tuple) -> NDArray:
+    """Time constants and dead times near ``ex``'s minimum, from the best fit so far.
+
+    Its time constants, and for each dead time the mean delay from command to
+    effect of its timeline (zero when it has none): a start for
+    :func:`ident.fit.fit_unless_worse`'s screen.
+    """
+    tl, res = best[1], best[5]
+    delay = tl.t_effective_s - tl.t_issued_s
+    mean = float(np.mean(delay)) if delay.size else 0.0
+    return np.r_[res.tau_s, np.full(ex.n_shift, mean if math.isfinite(mean) else 0.0)]
 
 
 def identify_entity(
