@@ -198,11 +198,16 @@ def _screen(ex: Experiment, guess: NDArray, bic_above: float) -> bool:
             return False
         if st.bic(sse, n_obs, lay.p) <= bic_above:
             return False  # this model could win: the fit decides
-        if _cannot_beat(f, J, n_obs, lay.p, bic_above):
+        # one QR for the decrement |Q^T f|^2 and the step -R^-1 Q^T f
+        q, r = np.linalg.qr(J)
+        qtf = q.T @ f
+        if _cannot_beat(f, J, n_obs, lay.p, bic_above, d=float(qtf @ qtf)):
             return True
         try:
-            step = np.linalg.lstsq(J, -f, rcond=None)[0]
-        except np.linalg.LinAlgError:
+            step = -np.linalg.solve(r, qtf)
+        except np.linalg.LinAlgError:  # a rank-deficient J: the full fit decides
+            return False
+        if not np.all(np.isfinite(step)):
             return False
         for _ in range(8):  # halve the step until it lowers the sum of squares
             trial = np.clip(theta + step, inner_lo, inner_hi)
@@ -228,13 +233,16 @@ STOP_DECREMENT = 1e-4
 _HAS_CALLBACK = "callback" in inspect.signature(optimize.least_squares).parameters
 
 
-def _cannot_beat(f: NDArray, J: NDArray, n_obs: int, p: int, bic_above: float) -> bool:
+def _cannot_beat(
+    f: NDArray, J: NDArray, n_obs: int, p: int, bic_above: float, d: float | None = None
+) -> bool:
     """Whether a fit at residuals ``f`` (Jacobian ``J``) must end with a BIC above ``bic_above``.
 
     Near a minimum the sum of squares falls by at most about the Gauss--Newton
     decrement ``d = |Q^T f|^2`` (``Q`` an orthonormal basis of ``J``'s columns); the
     fit is given up when ``d`` is below ``STOP_DECREMENT`` of the sum and even
-    ``sse - 10 d`` (and ``sse (1 - 1e-3)``) gives a BIC above ``bic_above``.
+    ``sse - 10 d`` (and ``sse (1 - 1e-3)``) gives a BIC above ``bic_above``. ``d``
+    is computed from ``J`` unless given.
     """
     sse = float(f @ f)
     if not (math.isfinite(sse) and sse > 0 and math.isfinite(bic_above)):
@@ -243,7 +251,8 @@ def _cannot_beat(f: NDArray, J: NDArray, n_obs: int, p: int, bic_above: float) -
         return False
     if not np.all(np.isfinite(J)):
         return False
-    d = _gn_decrement(f, J)  # |Q^T f|^2 = |R^-T J^T f|^2 (Q never formed)
+    if d is None:
+        d = _gn_decrement(f, J)  # |Q^T f|^2 = |R^-T J^T f|^2 (Q never formed)
     if not math.isfinite(d):
         return False
     floor = sse - 10.0 * d
