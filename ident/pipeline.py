@@ -106,7 +106,8 @@ def _fit_candidates(
             continue
         # plain errors while choosing: a losing timing model's structured residuals
         # must not cost an autocorrelation-consistent refit; once one model is
-        # fitted, the next is given up as soon as it cannot beat it
+        # fitted, the next is given up as soon as it cannot beat it (first by a few
+        # Gauss-Newton steps from the best fit's time constants, before its own start)
         if best is not None and not robust and math.isfinite(best[0]):
             res = fit_unless_worse(ex, best[0] - 1e-9 * abs(best[0]), _guess(ex, best))
             if res is None:
