@@ -140,14 +140,17 @@ def decode_batch(topic: str, text, n: int, rows: np.ndarray | None = None) -> Ba
         # vx vy vz, x y z
         if rows is None:
             rows = np.empty((n, 7))
-        if not _packed_vectors(objs, n, rows):  # a None among them
+        fields["rows"] = rows
+        # mostly every state has both vectors and none has a tick (the first one tells)
+        if n and objs[0].tick is None and _packed_vectors(objs, n, rows, with_tick=True):
+            return Batch(keys, codes, fields, declared)
+        if not _packed_vectors(objs, n, rows, with_tick=False):  # a None among them
             velocity = list(map(_VELOCITY, objs))
             position = list(map(_POSITION, objs))
             if any(v is None and p is None for v, p in zip(velocity, position, strict=True)):
                 raise Fallback("a state has neither velocity nor position")
             rows[:, 1:4] = _vectors([_NAN3 if v is None else v for v in velocity], n)
             rows[:, 4:7] = _vectors([_NAN3 if p is None else p for p in position], n)
-        fields["rows"] = rows
         # the optional tick (format 1.1), kept only where some message has one
         ticks = list(map(_TICK, objs))
         if ticks.count(None) != n:
@@ -297,37 +300,48 @@ def decode_pieces(
     return batch
 
 
-#: the states' vectors as msgpack (:func:`_packed_vectors`): per state a 2-array of
-#: 3-arrays of float64, 1 + 2 * (1 + 3 * 9) bytes
-_PAIR_BYTES = 57
+_VECTORS_TICK = operator.attrgetter("velocity", "position", "tick")
 _PACKER = msgspec.msgpack.Encoder()
 #: a packed float: its type byte (0xcb) and the big-endian value
 _PACKED_FLOAT = np.dtype([("code", "u1"), ("value", ">f8")])
+_ARRAY_OF_3, _NIL = 0x93, 0xC0
 
 
-def _packed_vectors(objs: list, n: int, rows: np.ndarray) -> bool:
+def _packed_vectors(objs: list, n: int, rows: np.ndarray, with_tick: bool) -> bool:
     """Write every state's velocity and position into ``rows[:, 1:7]``, or return
-    False (nothing written) where some state lacks one.
+    False (nothing written) where some state lacks one -- or, ``with_tick``, has a
+    tick.
 
-    The (velocity, position) pairs are packed by msgspec's msgpack encoder (C, no
-    Python step per float) and the floats read back from its output by one strided
-    numpy copy: every vector is 3 Python floats (the decoder's type), each packed as
-    float64 (9 bytes), so the pairs lie at a fixed stride; a missing vector (None,
-    1 byte) only shortens the output. The same floats as ``np.fromiter`` over the
-    tuples gives, at 40 % of its instructions (valgrind: 2.2 k instead of 3.5 k per
-    state, of ~9 k for the whole decode).
+    Each state's (velocity, position) -- or (velocity, position, tick) -- is packed
+    by msgspec's msgpack encoder (C, no Python step per float) and the floats are
+    read back from its output by one strided numpy copy. Every vector is 3 Python
+    floats (the decoder's type), each packed as a float64 (9 bytes), so a state
+    with both vectors (and a tick of None: 1 byte) packs to 57 (58) bytes: where
+    the output has that size for every state and each state's vectors and tick
+    are where they must be (checked; a state before them that is not so would
+    move them), the floats are those of every state. The same floats as
+    ``np.fromiter`` over the tuples gives, in fewer instructions (valgrind, per
+    state: the whole decode 8.1 k instead of 9.4 k).
     """
-    packed = _PACKER.encode(list(map(_VELOCITY_POSITION, objs)))
-    head = 1 if n < 16 else 3 if n < 1 << 16 else 5  # the list's header, bytes
-    if len(packed) != head + _PAIR_BYTES * n:
+    packed = _PACKER.encode(list(map(_VECTORS_TICK if with_tick else _VELOCITY_POSITION, objs)))
+    size = 58 if with_tick else 57  # one state's bytes
+    head = 1 if n < 16 else 3 if n < 1 << 16 else 5  # the list's header
+    if len(packed) != head + size * n:
         return False
-    floats = np.ndarray(
-        (n, 2, 3), _PACKED_FLOAT, buffer=packed, offset=head + 2, strides=(_PAIR_BYTES, 28, 9)
-    )
-    if not (floats["code"] == 0xCB).all():  # not float64s (cannot happen; checked anyway)
+    states = np.frombuffer(packed, np.uint8, offset=head).reshape(n, size)
+    if not (
+        (states[:, 0] == _ARRAY_OF_3 - 1 + with_tick).all()
+        and (states[:, 1] == _ARRAY_OF_3).all()
+        and (states[:, 29] == _ARRAY_OF_3).all()
+        and (not with_tick or (states[:, 57] == _NIL).all())
+    ):
         return False
-    rows[:, 1:4] = floats["value"][:, 0]
-    rows[:, 4:7] = floats["value"][:, 1]
+    velocity = states[:, 2:29].view(_PACKED_FLOAT)
+    position = states[:, 30:57].view(_PACKED_FLOAT)
+    if not ((velocity["code"] == 0xCB).all() and (position["code"] == 0xCB).all()):
+        return False  # not float64s (cannot happen; checked anyway)
+    rows[:, 1:4] = velocity["value"]
+    rows[:, 4:7] = position["value"]
     return True
 
 
