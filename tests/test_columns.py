@@ -324,6 +324,51 @@ def test_a_bad_tick_is_named(tmp_path, tick):
         read_log(path)
 
 
+@pytest.mark.parametrize(
+    "case", ["full", "later ticks", "first ticked", "a vector missing", "missing and ticks"]
+)
+def test_state_batch_decodes_to_the_payload_values(case):
+    """decode_batch's states (packed by msgspec, read back at a fixed stride; anything
+    else by the tuples) give the payloads' numbers. "missing and ticks": one state
+    without a velocity (27 bytes shorter packed) and ticks that pack 27 bytes longer,
+    so the packed size is that of states with both vectors and no tick."""
+    from ident.jsonbatch import decode_batch
+
+    rng = np.random.default_rng(11)
+    n = 40
+    vel, pos = rng.normal(size=(n, 3)) * 50, rng.normal(size=(n, 3)) * 1e4
+    vel[3] = [1, -2, 0]  # integers in the text: read as floats
+    ticks = [None] * n
+    if case in ("later ticks", "first ticked"):
+        ticks[0 if case == "first ticked" else 5] = 0
+        ticks[9] = 1 << 53
+    if case == "missing and ticks":
+        ticks[7:12] = [1 << 40, 1 << 41, 1 << 42, 300, 200]  # 8 + 8 + 8 + 2 + 1 bytes more
+    missing = 20 if case in ("a vector missing", "missing and ticks") else None
+    texts = []
+    for i in range(n):
+        state = {"entity": f"s{i % 3}", "position": pos[i].tolist()}
+        if i != missing:
+            state["velocity"] = [int(x) for x in vel[i]] if i == 3 else vel[i].tolist()
+        if ticks[i] is not None:
+            state["tick"] = ticks[i]
+        texts.append(json.dumps(state))
+    batch = decode_batch(STATE_TOPIC, ("[" + ",".join(texts) + "]").encode(), n)
+    rows = batch.fields["rows"]
+    expected_vel = vel.copy()
+    if missing is not None:
+        expected_vel[missing] = np.nan
+    assert np.array_equal(rows[:, 1:4], expected_vel, equal_nan=True)
+    assert np.array_equal(rows[:, 4:7], pos)
+    assert batch.keys == ["s0", "s1", "s2"]
+    assert np.array_equal(batch.codes, np.arange(n) % 3)
+    if all(t is None for t in ticks):
+        assert "tick" not in batch.fields
+    else:
+        expected = np.array([np.nan if t is None else float(t) for t in ticks])
+        assert np.array_equal(batch.fields["tick"], expected, equal_nan=True)
+
+
 def test_joined_payloads_are_the_json_array_of_the_payloads():
     """The in-place join (headers blanked, commas before payloads) reads as the
     payloads joined by commas, whatever lies between them."""
