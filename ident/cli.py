@@ -484,7 +484,7 @@ def _prestart_pool(words: Sequence[str]) -> None:
         return  # the parser reports it
     from ident.parallel import prestart
 
-    prestart(None if jobs is None else int(jobs))
+    prestart(None if jobs is None else int(jobs), figures=words[0] == "report")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

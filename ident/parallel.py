@@ -17,7 +17,8 @@ Design
   ``spawn`` (Windows). Not ``fork``: the parent may hold threads (BLAS pools, tqdm's
   monitor) and forking a threaded process can deadlock. The fork server imports
   :mod:`ident.pipeline` and :mod:`ident.validate` once (``set_forkserver_preload``),
-  so each worker starts by a cheap fork of an already-imported interpreter.
+  and for ``ident report`` the drawing modules (matplotlib) too, so each worker
+  starts by a cheap fork of an already-imported interpreter.
 - **BLAS**: each worker is pinned to one BLAS/OpenMP thread (threadpoolctl) in its
   initializer, so N workers use N cores instead of fighting over them. ``jobs=1``
   pins this process too while it runs the items (restored after): a threaded BLAS
@@ -63,6 +64,15 @@ from ident.errors import ConfigError, InternalError
 __all__ = ["default_jobs", "prestart", "read_log", "resolve_jobs", "run_each"]
 
 _PRELOAD = ["ident.pipeline", "ident.validate", "ident.jsonbatch"]
+#: What :func:`prestart` adds for ``figures``: the report's drawing modules (matplotlib,
+#: about 0.6 s of CPU per worker otherwise) and its PNG writer (a missing optional
+#: module is skipped by the fork server).
+_PRELOAD_FIGURES = [
+    "ident.report_figures",
+    "ident.report_fleet",
+    "ident.report_text",
+    "imagecodecs",
+]
 _POOLS: dict[int, cf.ProcessPoolExecutor] = {}
 _PINNED: Any = None  # the worker's threadpoolctl limits, kept alive
 
@@ -142,13 +152,15 @@ def _pool(workers: int) -> cf.ProcessPoolExecutor:
     return pool
 
 
-def prestart(jobs: int | None) -> None:
+def prestart(jobs: int | None, figures: bool = False) -> None:
     """Start the pool's fork server now, where there will be one for ``jobs``.
 
     The server imports :data:`_PRELOAD` (about 1.5 s of CPU) before it can fork a
     worker; started while this process is still importing and reading, the two run
-    side by side instead of one after the other. Nothing is started for one job, a
-    bad ``jobs`` (the caller reports it) or a platform without ``forkserver``."""
+    side by side instead of one after the other. ``figures``: the workers will draw a
+    report, and the server imports its drawing modules too (once, instead of once
+    per worker). Nothing is started for one job, a bad ``jobs`` (the caller reports
+    it) or a platform without ``forkserver``."""
     try:
         workers = resolve_jobs(jobs)
     except ConfigError:
@@ -156,7 +168,9 @@ def prestart(jobs: int | None) -> None:
     if workers > 1 and "forkserver" in mp.get_all_start_methods():
         from multiprocessing import forkserver
 
-        _context()  # the preload list
+        ctx = _context()
+        if figures:
+            ctx.set_forkserver_preload(_PRELOAD + _PRELOAD_FIGURES)
         forkserver.ensure_running()
 
 

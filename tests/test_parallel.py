@@ -122,6 +122,44 @@ def test_no_pool_for_one_item_or_one_job():
     assert parallel._POOLS == before
 
 
+_PROBE = """
+import sys
+
+def loaded(name):
+    return name in sys.modules
+"""
+
+_PRESTART = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import probe
+from ident import parallel
+
+if __name__ == "__main__":
+    parallel.prestart(2, figures=sys.argv[2] == "figures")
+    print(parallel.run_each(probe.loaded, [("matplotlib",)] * 4, jobs=2))
+"""
+
+
+@pytest.mark.parametrize("figures", [True, False])
+def test_prestart_preloads_the_drawing_modules_only_for_figures(tmp_path, figures):
+    import subprocess
+    import sys
+
+    (tmp_path / "probe.py").write_text(_PROBE)
+    (tmp_path / "run.py").write_text(_PRESTART)
+    arg = "figures" if figures else "fits"
+    done = subprocess.run(
+        [sys.executable, str(tmp_path / "run.py"), str(tmp_path), arg],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    # the workers, forked from the server, hold matplotlib before any figure is drawn
+    assert done.stdout.strip() == str([figures] * 4)
+
+
 class _Bar:
     def __init__(self) -> None:
         self.n = 0
