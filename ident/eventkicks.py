@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ident.numeric import finite_rows, row_dots, row_max, row_norms
 from ident.smooth import JUMP_SIGMA
 
 __all__ = ["KICK_SIGMA", "Kick", "first_order_kicks"]
@@ -91,8 +92,16 @@ def _runs_of(g: NDArray) -> tuple[NDArray, NDArray]:
     (sorted times and command times)."""
     if g.size == 0 or not bool(np.all(g[1:] >= g[:-1])):
         return np.unique(g, return_counts=True)
-    first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
-    return g[first], np.diff(np.r_[first, g.size])
+    first = _run_starts(g)
+    return g[first], np.diff(np.append(first, g.size))
+
+
+def _run_starts(g: NDArray) -> NDArray:
+    """Indices where a run of equal values of ``g`` starts (``[0]`` when ``g`` is empty)."""
+    change = np.empty(max(g.size, 1), dtype=bool)
+    change[0] = True
+    np.not_equal(g[1:], g[:-1], out=change[1:])
+    return np.flatnonzero(change)
 
 
 def _fit(x: NDArray, y: NDArray, use: NDArray) -> tuple[float, NDArray]:
@@ -106,11 +115,6 @@ def _fit(x: NDArray, y: NDArray, use: NDArray) -> tuple[float, NDArray]:
     k = float(np.add.reduce(xc * yc, axis=None)) / den if den > 0.0 else 0.0
     k = min(max(k, 0.0), 1.0)
     return k, ym - k * xm
-
-
-def _row_norms(a: NDArray) -> NDArray:
-    """Euclidean norm of each row of ``a`` (what ``np.linalg.norm(a, axis=1)`` computes)."""
-    return np.sqrt(np.add.reduce(a * a, axis=1))
 
 
 #: The screen's allowance for rounding (:func:`_calm`), in multiples of its error bound.
@@ -139,26 +143,27 @@ def _calm_stretches(x: NDArray, y: NDArray, usable: NDArray, group: NDArray, gs:
     listed[listed] = gs[at[listed]] == group[listed]
     idx = np.flatnonzero(usable & listed)
     seg = at[idx]  # stretch of each step, 0 .. len(gs) - 1
-    starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
-    m = np.diff(np.r_[starts, idx.size]).astype(float)
-    X, Y = x[idx], y[idx]
+    starts = _run_starts(seg)
+    m = np.diff(np.append(starts, idx.size)).astype(float)
+    # np.take: the rows x[idx] are, gathered whole (indexing copies a short row at a time)
+    X, Y = np.take(x, idx, axis=0), np.take(y, idx, axis=0)
     xm = np.add.reduceat(X, starts, axis=0) / m[:, None]
     ym = np.add.reduceat(Y, starts, axis=0) / m[:, None]
-    xc, yc = X - xm[seg], Y - ym[seg]
-    sxx = np.add.reduceat(np.sum(xc * xc, axis=1), starts)
-    sxy = np.add.reduceat(np.sum(xc * yc, axis=1), starts)
-    syy = np.add.reduceat(np.sum(yc * yc, axis=1), starts)
+    xc, yc = X - np.take(xm, seg, axis=0), Y - np.take(ym, seg, axis=0)
+    sxx = np.add.reduceat(row_dots(xc, xc), starts)
+    sxy = np.add.reduceat(row_dots(xc, yc), starts)
+    syy = np.add.reduceat(row_dots(yc, yc), starts)
     k_raw = np.where(sxx > 0.0, sxy / sxx, 0.0)
     k = np.clip(k_raw, 0.0, 1.0)
     c = ym - k[:, None] * xm
-    r = Y - k[seg, None] * X - c[seg]
-    score = np.sqrt(np.sum(r * r, axis=1)) / np.sqrt(1.0 + k * k)[seg]
+    r = Y - np.take(k, seg)[:, None] * X - np.take(c, seg, axis=0)
+    score = np.sqrt(row_dots(r, r)) / np.take(np.sqrt(1.0 + k * k), seg)
     top = np.maximum.reduceat(score, starts)
     # rounding: the centred values are off by at most e (a sum of m terms of size at
     # most `size`, then a difference), the sums of products by ds, k by dk (clipping
     # does not widen it), c by dc; a step's score then by `bound`
     eps = np.finfo(float).eps
-    size = np.maximum.reduceat(np.maximum(np.abs(X), np.abs(Y)).max(axis=1), starts)
+    size = np.maximum.reduceat(row_max(np.maximum(np.abs(X), np.abs(Y))), starts)
     e = (m + 2.0) * eps * size
     n3 = 3.0 * m
     ds = 2.0 * np.sqrt(n3) * e * (np.sqrt(sxx) + np.sqrt(syy)) + n3 * e * e
@@ -211,10 +216,10 @@ def first_order_kicks(
     n = t.size
     if command_t.size == 0 or n < MIN_STEPS + 1:
         return []
-    finite = np.all(np.isfinite(vel), axis=1)
+    finite = finite_rows(vel)
     dt0 = float(np.median(np.diff(t)))
     usable, group = _usable_steps(t, finite, command_t, command_mode, dt0)
-    z = np.where(finite[:, None], vel, 0.0) / noise[None, :]
+    z = (vel if finite.all() else np.where(finite[:, None], vel, 0.0)) / noise[None, :]
     x, y = z[:-1], z[1:]
     # t and the command times are sorted, so the stretch of each step never decreases:
     # a stretch is one run of steps [lo, hi), and only its rows are looked at
@@ -231,7 +236,7 @@ def first_order_kicks(
         used, refit = int(np.count_nonzero(use)), True
         for _ in range(_MAX_TRIM):
             k, c = _fit(xs, ys, use)
-            score = _row_norms(ys - k * xs - c) / math.sqrt(1.0 + k * k)
+            score = row_norms(ys - k * xs - c) / math.sqrt(1.0 + k * k)
             worst = int(np.argmax(np.where(use, score, -1.0)))
             if score[worst] <= KICK_SIGMA or used <= MIN_STEPS:
                 refit = False  # the fit is over the steps still in use
@@ -243,7 +248,7 @@ def first_order_kicks(
         if refit:
             k, c = _fit(xs, ys, use)
         r = (ys - k * xs - c) / math.sqrt(1.0 + k * k)
-        score = _row_norms(r)
+        score = row_norms(r)
         if float(score[use].max()) > KICK_SIGMA:
             continue  # more jumps than kicks: not first-order motion here
         dropped = np.flatnonzero(steps & ~use & (score > KICK_SIGMA))

@@ -21,6 +21,9 @@ from numpy.lib.stride_tricks import as_strided
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
+from ident.numeric import all_rows as _all_rows  # noqa: F401 (re-exported: events, smooth)
+from ident.numeric import finite_rows as _finite_rows  # noqa: F401
+from ident.numeric import row_norms as _row_norms  # noqa: F401
 from ident.smooth_kalman import (
     JUMP_SIGMA,
     _check_time,
@@ -66,39 +69,6 @@ _TRIM_C = 3.0
 _TRIM_CORR = 1.0 - 2.0 * _TRIM_C * math.exp(-0.5 * _TRIM_C**2) / math.sqrt(2.0 * math.pi) / (
     math.erf(_TRIM_C / math.sqrt(2.0))
 )
-
-
-def _all_rows(m: NDArray) -> NDArray:
-    """``np.all(m, axis=1)`` of a boolean (n, k) array, a column at a time (k small).
-
-    numpy reduces a short last axis row by row; a few whole-column passes are faster.
-    """
-    if m.shape[1] == 0:
-        return np.ones(m.shape[0], dtype=bool)
-    out = m[:, 0].copy()
-    for j in range(1, m.shape[1]):
-        out &= m[:, j]
-    return out
-
-
-def _finite_rows(*cols: NDArray) -> NDArray:
-    """Rows (samples) where every column of every array (n, k) is finite, shape (n,)."""
-    out = _all_rows(np.isfinite(cols[0]))
-    for c in cols[1:]:
-        out &= _all_rows(np.isfinite(c))
-    return out
-
-
-def _row_norms(x: NDArray) -> NDArray:
-    """``np.linalg.norm(x, axis=1)`` of (n, k), to the bit (k < 8: summed in order)."""
-    k = x.shape[1]
-    if not 0 < k < 8:
-        return np.linalg.norm(x, axis=1)
-    with np.errstate(over="ignore", invalid="ignore"):
-        out = x[:, 0] * x[:, 0]
-        for j in range(1, k):
-            out += x[:, j] * x[:, j]
-        return np.sqrt(out, out=out)
 
 
 def _difference_residuals(t: NDArray, z: NDArray, order: int) -> NDArray:

@@ -45,3 +45,30 @@ def test_require_positive_finite_names_the_value():
         require_positive_finite(-1, "mass_kg of 'rifter'")
     with pytest.raises(CatalogueError, match="got nan"):
         require_positive_finite(math.nan, "tau_s", CatalogueError)
+
+
+def test_row_reductions_equal_numpy_to_the_bit():
+    # the per-sample masks, sums, norms and maxima taken a column at a time are numpy's
+    # results exactly, NaN, infinities and overflow included, for every width
+
+    from ident.numeric import all_rows, finite_rows, row_dots, row_max, row_norms, row_sums
+
+    rng = np.random.default_rng(11)
+    for k in range(0, 10):
+        x = rng.standard_normal((300, k)) * np.exp(4.0 * rng.standard_normal((300, k)))
+        y = rng.standard_normal((300, k))
+        if k:
+            x[rng.integers(300, size=5), rng.integers(k, size=5)] = np.nan
+            x[7, 0] = 1e200  # squares to inf
+            y[9, k - 1] = -np.inf
+        with np.errstate(over="ignore", invalid="ignore"):
+            np.testing.assert_array_equal(row_norms(x), np.linalg.norm(x, axis=1))
+            np.testing.assert_array_equal(row_dots(x, y), np.sum(x * y, axis=1))
+            np.testing.assert_array_equal(row_sums(x), np.sum(x, axis=1))
+        np.testing.assert_array_equal(finite_rows(x), np.all(np.isfinite(x), axis=1))
+        np.testing.assert_array_equal(finite_rows(x, y), np.all(np.isfinite(x + y), axis=1))
+        b = x > 0.0
+        np.testing.assert_array_equal(all_rows(b), np.all(b, axis=1))
+        if k:
+            np.testing.assert_array_equal(row_max(x), x.max(axis=1))
+            np.testing.assert_array_equal(row_max(y), y.max(axis=1))

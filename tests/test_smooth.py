@@ -688,22 +688,12 @@ def test_pass_arrays_carved_from_one_block_give_the_same_smoothing(long_trace, m
     assert carved.log_likelihood == plain.log_likelihood
 
 
-def test_row_helpers_equal_numpy_to_the_bit():
-    # the per-sample masks, norms and medians taken a column (or one partition) at a time
-    # are numpy's results exactly, NaN and overflow included
-    from ident.smooth_noise import _all_rows, _finite_rows, _median_rows, _row_norms
+def test_median_rows_equals_numpy_to_the_bit():
+    # the per-sample medians taken one partition at a time are numpy's, NaN included
+    # (the row masks and norms: tests/test_numeric.py)
+    from ident.smooth_noise import _median_rows
 
     rng = np.random.default_rng(11)
-    for k in range(0, 10):
-        x = rng.standard_normal((300, k)) * np.exp(4.0 * rng.standard_normal((300, k)))
-        if k:
-            x[rng.integers(300, size=5), rng.integers(k, size=5)] = np.nan
-            x[7, 0] = 1e200  # squares to inf
-        with np.errstate(over="ignore", invalid="ignore"):
-            np.testing.assert_array_equal(_row_norms(x), np.linalg.norm(x, axis=1))
-        np.testing.assert_array_equal(_finite_rows(x), np.all(np.isfinite(x), axis=1))
-        b = x > 0.0
-        np.testing.assert_array_equal(_all_rows(b), np.all(b, axis=1))
     for m in (1, 2, 3, 4, 121, 122):
         a = np.abs(rng.standard_normal((3, m)))
         a[1, m // 2] = np.nan
