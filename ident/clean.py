@@ -15,6 +15,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from ident.numeric import finite_rows
+
 __all__ = [
     "MAX_ABS_VALUE",
     "clean_samples",
@@ -98,7 +100,7 @@ def clean_samples(t: NDArray, y: NDArray) -> tuple[NDArray, list[str]]:
     n = t.size
     keep = np.ones(n, dtype=bool)
     notes: list[str] = []
-    bad = ~np.all(np.isfinite(y), axis=1) | ~np.isfinite(t)
+    bad = ~(finite_rows(y) & np.isfinite(t))
     if bad.any():
         idx = np.flatnonzero(bad)
         notes.append(

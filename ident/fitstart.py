@@ -116,7 +116,9 @@ def _grid_argmin(sse_at, n: int) -> tuple[int, float]:
     stride = max(1, math.ceil(n / 6))
     lo, hi = 0, n - 1
     while True:
-        idx = np.unique(np.r_[np.arange(lo, hi + 1, stride), hi])
+        idx = np.arange(lo, hi + 1, stride)  # sorted, distinct; then hi if not in it
+        if idx[-1] != hi:
+            idx = np.append(idx, hi)
         idx = idx[np.isnan(values[idx])]
         if idx.size:
             values[idx] = sse_at(idx)

@@ -48,9 +48,9 @@ class Layout:
         self.init = slice(a + self.n_shift, a + self.n_shift + self.n_init)
         self.p = a + self.n_shift + self.n_init
         #: indices of the parameters the output is linear in: gains, initial states
-        self.linear = np.r_[
-            np.arange(self.gain.start, self.gain.stop), np.arange(*self.init.indices(self.p))
-        ]
+        self.linear = np.concatenate(
+            (np.arange(self.gain.start, self.gain.stop), np.arange(*self.init.indices(self.p)))
+        )
 
 
 def simulate_experiment(

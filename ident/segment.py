@@ -46,6 +46,7 @@ from ident.clean import (
 )
 from ident.errors import InsufficientDataError
 from ident.experiment import Experiment
+from ident.numeric import finite_rows
 
 __all__ = [
     "MAX_ABS_VALUE",
@@ -416,16 +417,19 @@ def build_experiment(
     m = T.size
     # a command that cannot be modelled (non-finite direction or fraction) breaks the
     # data: its samples are left out and the state after it starts a new stretch
-    iv_ok = np.all(np.isfinite(W), axis=1)
+    iv_ok = finite_rows(W)
     j_of = np.searchsorted(T, t, side="right") - 1
-    used = (j_of >= 0) & iv_ok[np.clip(j_of, 0, m - 1)]
+    j_in = np.clip(j_of, 0, m - 1)  # j_of where used
+    used = (j_of >= 0) & iv_ok[j_in]
     stretch_of_iv = np.cumsum(~iv_ok) + np.cumsum(brk)  # bumps at every break
     t_list, y_list, ss_list = [], [], []
     T_list, w_list, cfg_list, is_list, first_list = [], [], [], [], []
     n_stretch = 0
     for sid in np.unique(stretch_of_iv[iv_ok]):
         ivs = np.flatnonzero(iv_ok & (stretch_of_iv == sid))
-        samples = np.flatnonzero(used & np.isin(j_of, ivs))
+        in_ivs = np.zeros(m, dtype=bool)
+        in_ivs[ivs] = True
+        samples = np.flatnonzero(used & in_ivs[j_in])  # np.isin(j_of, ivs), a lookup
         if samples.size < 2:
             used[samples] = False
             continue
@@ -433,7 +437,7 @@ def build_experiment(
         ends = np.append(T[1:], np.inf)[ivs]
         ivs = ivs[ends > ts]  # drop intervals that ended before the stretch's first sample
         t_list.append(t[samples])
-        y_list.append(y[samples])
+        y_list.append(np.take(y, samples, axis=0))  # y[samples], whole rows at a time
         ss_list.append(np.full(samples.size, n_stretch))
         T_list.append(T[ivs])
         w_list.append(W[ivs])

@@ -311,9 +311,11 @@ def _plan(
     for i in data.inflate:
         clean[i] = False
     # runs [a, b): clean samples joined by regular steps
-    joined = clean & np.r_[False, clean[:-1]] & data.regular
+    joined = np.zeros(n, dtype=bool)  # clean after a clean sample (np.r_: ~10 us a call)
+    np.logical_and(clean[1:], clean[:-1], out=joined[1:])
+    joined &= data.regular
     starts = np.flatnonzero(clean & ~joined)
-    breaks = np.r_[np.flatnonzero(~joined), n]
+    breaks = np.append(np.flatnonzero(~joined), n)
     ends = breaks[np.searchsorted(breaks, starts, side="right")]
     pieces: list[_Piece] = []
     cursor = 0

@@ -50,7 +50,6 @@ def test_require_positive_finite_names_the_value():
 def test_row_reductions_equal_numpy_to_the_bit():
     # the per-sample masks, sums, norms and maxima taken a column at a time are numpy's
     # results exactly, NaN, infinities and overflow included, for every width
-
     from ident.numeric import all_rows, finite_rows, row_dots, row_max, row_norms, row_sums
 
     rng = np.random.default_rng(11)
