@@ -4,8 +4,8 @@
 - :func:`is_positive_finite` / :func:`require_positive_finite`: the one test of a
   physical quantity that must be a finite number above zero (a mass, a time
   constant, a tick length);
-- :func:`all_rows`, :func:`finite_rows`, :func:`row_sums`, :func:`row_dots`,
-  :func:`row_norms`, :func:`row_max`: numpy's reductions over the short last axis of
+- :func:`all_rows`, :func:`finite_rows`, :func:`row_dots`, :func:`row_norms`,
+  :func:`row_max`: numpy's reductions over the short last axis of
   an (n, k) array (a sample's axes), to the bit, a column at a time (numpy reduces a
   short last axis row by row, 10-60x slower than a few whole-column passes).
 """
@@ -27,7 +27,6 @@ __all__ = [
     "row_dots",
     "row_max",
     "row_norms",
-    "row_sums",
 ]
 
 #: Widest last axis the column-at-a-time helpers handle themselves (numpy sums fewer
@@ -158,17 +157,6 @@ def row_dots(a: NDArray, b: NDArray) -> NDArray:
     out = a[:, 0] * b[:, 0]
     for j in range(1, k):
         out += a[:, j] * b[:, j]
-    return out
-
-
-def row_sums(a: NDArray) -> NDArray:
-    """``np.sum(a, axis=1)`` of a float (n, k) array, to the bit (k < 8: summed in order)."""
-    k = a.shape[1]
-    if not 0 < k < _NARROW:
-        return np.sum(a, axis=1)
-    out = a[:, 0].copy()
-    for j in range(1, k):
-        out += a[:, j]
     return out
 
 

@@ -48,9 +48,9 @@ def test_require_positive_finite_names_the_value():
 
 
 def test_row_reductions_equal_numpy_to_the_bit():
-    # the per-sample masks, sums, norms and maxima taken a column at a time are numpy's
+    # the per-sample masks, dot products, norms and maxima taken a column at a time are numpy's
     # results exactly, NaN, infinities and overflow included, for every width
-    from ident.numeric import all_rows, finite_rows, row_dots, row_max, row_norms, row_sums
+    from ident.numeric import all_rows, finite_rows, row_dots, row_max, row_norms
 
     rng = np.random.default_rng(11)
     for k in range(0, 10):
@@ -63,7 +63,6 @@ def test_row_reductions_equal_numpy_to_the_bit():
         with np.errstate(over="ignore", invalid="ignore"):
             np.testing.assert_array_equal(row_norms(x), np.linalg.norm(x, axis=1))
             np.testing.assert_array_equal(row_dots(x, y), np.sum(x * y, axis=1))
-            np.testing.assert_array_equal(row_sums(x), np.sum(x, axis=1))
         np.testing.assert_array_equal(finite_rows(x), np.all(np.isfinite(x), axis=1))
         np.testing.assert_array_equal(finite_rows(x, y), np.all(np.isfinite(x + y), axis=1))
         b = x > 0.0
