@@ -257,6 +257,8 @@ def _identify_entity(
     floor = evp.stretch_floor(ex)
     seg_cfg = np.array([s.configuration for s in segments])
     sample_seg = seg.sample_segments(ex.t, np.array([s.t_start_s for s in segments]))
+    # samples per segment (-1: before the first start, counted in none)
+    seg_samples = np.bincount(sample_seg + 1, minlength=len(segments) + 1)[1:]
     configs = [
         asm.configuration_result(
             ex,
@@ -267,7 +269,7 @@ def _identify_entity(
             tau_group=g,
             gain_group=g,
             n_segments=int((seg_cfg == g).sum()),
-            n_samples=int(np.isin(sample_seg, np.flatnonzero(seg_cfg == g)).sum()),
+            n_samples=int(seg_samples[seg_cfg == g].sum()),
             source=c,
         )
         for g, c in enumerate(tl.configurations)
