@@ -252,8 +252,6 @@ def _cannot_beat(
     if not np.all(np.isfinite(J)):
         return False
     if d is None:
-        if _decrement_above(f, J, STOP_DECREMENT * sse):
-            return False  # the quadratic model does not hold yet (no QR to tell)
         d = _gn_decrement(f, J)  # |Q^T f|^2 = |R^-T J^T f|^2 (Q never formed)
     if not math.isfinite(d):
         return False
@@ -283,32 +281,12 @@ def _gn_decrement(f: NDArray, J: NDArray) -> float:
         return float(np.sum((q.T @ f) ** 2))
 
 
-def _decrement_above(f: NDArray, J: NDArray, level: float) -> bool:
-    """Whether the Gauss--Newton decrement ``|Q^T f|^2`` is surely above ``level``
-    (four times over), told without a QR.
-
-    The projection of ``f`` on one column of ``J`` is at most its projection on
-    all of them, so ``max_j (J_j . f)^2 / |J_j|^2`` bounds the decrement from
-    below; two matrix-vector products in place of the QR, which only a bound below
-    ``4 level`` still needs (:func:`_gn_decrement`: the decision is its own).
-    """
-    g = f @ J
-    norm2 = np.einsum("ij,ij->j", J, J)
-    ok = norm2 > 0
-    if not ok.any():
-        return False
-    bound = float(np.max(g[ok] ** 2 / norm2[ok]))
-    return math.isfinite(bound) and bound > 4.0 * level
-
-
 def _settled(f: NDArray, J: NDArray) -> bool:
     """Whether no step from residuals ``f`` (Jacobian ``J``) can lower the sum of squares
     by more than its rounding (:data:`SETTLED_DECREMENT`)."""
     sse = float(f @ f)
     if not (math.isfinite(sse) and sse > 0 and np.all(np.isfinite(J))):
         return False
-    if _decrement_above(f, J, SETTLED_DECREMENT * sse):
-        return False  # a step can still lower it (no QR needed to tell)
     d = _gn_decrement(f, J)
     return math.isfinite(d) and d < SETTLED_DECREMENT * sse
 
