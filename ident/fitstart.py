@@ -37,9 +37,13 @@ def _linear_solve(
     design = linear_design_columns(
         ex, lay, np.asarray(tau, dtype=float)[None], np.asarray(shift)[None]
     )[0]
-    # (N, q), the samples axis by axis (the row order changes only the rounding)
-    A = design.reshape(design.shape[0], -1)[:, mask.T.ravel()].T
-    b = ex.y.T[mask.T]
+    # (N, q), the samples axis by axis (the row order changes only the rounding); with
+    # no sample missing a view of the design (lstsq copies it as it would the gather)
+    A = design.reshape(design.shape[0], -1)
+    if mask.all():
+        A, b = A.T, ex.y.T.ravel()
+    else:
+        A, b = A[:, mask.T.ravel()].T, ex.y.T[mask.T]
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
         return theta, math.inf
     try:
