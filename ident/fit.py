@@ -198,12 +198,13 @@ def _screen(ex: Experiment, guess: NDArray, bic_above: float) -> bool:
             return False
         if st.bic(sse, n_obs, lay.p) <= bic_above:
             return False  # this model could win: the fit decides
-        # one QR for the decrement |Q^T f|^2 and the step -R^-1 Q^T f
-        q, r = np.linalg.qr(J)
-        qtf = q.T @ f
-        if _cannot_beat(f, J, n_obs, lay.p, bic_above, d=float(qtf @ qtf)):
-            return True
+        # one QR (R only: Q is never formed) for the decrement |Q^T f|^2 and the step
+        # -R^-1 Q^T f, with Q^T f = R^-T J^T f
+        r = np.linalg.qr(J, mode="r")
         try:
+            qtf = np.linalg.solve(r.T, J.T @ f)
+            if _cannot_beat(f, J, n_obs, lay.p, bic_above, d=float(qtf @ qtf)):
+                return True
             step = -np.linalg.solve(r, qtf)
         except np.linalg.LinAlgError:  # a rank-deficient J: the full fit decides
             return False
