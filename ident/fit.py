@@ -187,8 +187,12 @@ def _screen(ex: Experiment, guess: NDArray, bic_above: float) -> bool:
     shift = np.clip(guess[lay.n_tau :], inner_lo[lay.shift], inner_hi[lay.shift])
     theta, _ = _linear_solve(ex, lay, tau, shift, mask)
 
+    every = bool(mask.all())  # no missing sample: views, no gathered copies
+
     def residuals(theta: NDArray) -> tuple[NDArray, NDArray]:
         yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        if every:
+            return (yhat - ex.y).ravel(), J.reshape(-1, J.shape[-1])
         return (yhat - ex.y)[mask], J[mask]
 
     f, J = residuals(theta)
