@@ -187,8 +187,12 @@ def _screen(ex: Experiment, guess: NDArray, bic_above: float) -> bool:
     shift = np.clip(guess[lay.n_tau :], inner_lo[lay.shift], inner_hi[lay.shift])
     theta, _ = _linear_solve(ex, lay, tau, shift, mask)
 
+    every = bool(mask.all())  # no missing sample: views, no gathered copies
+
     def residuals(theta: NDArray) -> tuple[NDArray, NDArray]:
         yhat, J = simulate_experiment(ex, lay, theta, want_jac=True)
+        if every:
+            return (yhat - ex.y).ravel(), J.reshape(-1, J.shape[-1])
         return (yhat - ex.y)[mask], J[mask]
 
     f, J = residuals(theta)
@@ -198,12 +202,13 @@ def _screen(ex: Experiment, guess: NDArray, bic_above: float) -> bool:
             return False
         if st.bic(sse, n_obs, lay.p) <= bic_above:
             return False  # this model could win: the fit decides
-        # one QR for the decrement |Q^T f|^2 and the step -R^-1 Q^T f
-        q, r = np.linalg.qr(J)
-        qtf = q.T @ f
-        if _cannot_beat(f, J, n_obs, lay.p, bic_above, d=float(qtf @ qtf)):
-            return True
+        # one QR (R only: Q is never formed) for the decrement |Q^T f|^2 and the step
+        # -R^-1 Q^T f, with Q^T f = R^-T J^T f
+        r = np.linalg.qr(J, mode="r")
         try:
+            qtf = np.linalg.solve(r.T, J.T @ f)
+            if _cannot_beat(f, J, n_obs, lay.p, bic_above, d=float(qtf @ qtf)):
+                return True
             step = -np.linalg.solve(r, qtf)
         except np.linalg.LinAlgError:  # a rank-deficient J: the full fit decides
             return False
