@@ -175,13 +175,7 @@ def _screen(ex: Experiment, guess: NDArray, bic_above: float) -> bool:
     if n_obs <= lay.p:
         return False
     duration = float(np.ptp(ex.t)) if ex.t.size else 1.0
-    lower = np.full(lay.p, -np.inf)
-    upper = np.full(lay.p, np.inf)
-    lower[lay.tau], upper[lay.tau] = _TAU_MIN, max(1e3 * duration, 1.0)
-    if lay.n_shift:
-        lower[lay.shift] = ex.shift_bounds[:, 0]
-        upper[lay.shift] = ex.shift_bounds[:, 1]
-    span = np.where(np.isfinite(upper - lower), upper - lower, 1.0)
+    lower, upper, span = _bounds(ex, lay, _TAU_MIN, max(1e3 * duration, 1.0))
     inner_lo, inner_hi = lower + 1e-9 * span, upper - 1e-9 * span
     tau = np.clip(guess[: lay.n_tau], inner_lo[lay.tau], inner_hi[lay.tau])
     shift = np.clip(guess[lay.n_tau :], inner_lo[lay.shift], inner_hi[lay.shift])
@@ -296,6 +290,22 @@ def _settled(f: NDArray, J: NDArray) -> bool:
     return math.isfinite(d) and d < SETTLED_DECREMENT * sse
 
 
+def _bounds(
+    ex: Experiment, lay: Layout, lo_tau: float, hi_tau: float
+) -> tuple[NDArray, NDArray, NDArray]:
+    """The fit's bounds on every parameter: time constants in ``[lo_tau, hi_tau]`` s,
+    dead times in the experiment's ``shift_bounds``, the rest free; and each bound
+    pair's span (1 where a side is open), for stepping strictly inside them."""
+    lower = np.full(lay.p, -np.inf)
+    upper = np.full(lay.p, np.inf)
+    lower[lay.tau], upper[lay.tau] = lo_tau, hi_tau
+    if lay.n_shift:
+        lower[lay.shift] = ex.shift_bounds[:, 0]
+        upper[lay.shift] = ex.shift_bounds[:, 1]
+    span = np.where(np.isfinite(upper - lower), upper - lower, 1.0)
+    return lower, upper, span
+
+
 def _fit_experiment(
     ex: Experiment,
     tau_bounds: tuple[float, float] | None,
@@ -317,15 +327,9 @@ def _fit_experiment(
         tau_grid = tau_grid[(tau_grid >= lo_tau) & (tau_grid <= hi_tau)]
     theta0 = _initial_guess(ex, lay, mask, tau_grid)
 
-    lower = np.full(lay.p, -np.inf)
-    upper = np.full(lay.p, np.inf)
-    lower[lay.tau], upper[lay.tau] = lo_tau, hi_tau
-    if lay.n_shift:
-        lower[lay.shift] = ex.shift_bounds[:, 0]
-        upper[lay.shift] = ex.shift_bounds[:, 1]
+    lower, upper, span = _bounds(ex, lay, lo_tau, hi_tau)
     theta0 = np.clip(theta0, lower, upper)
     # strictly inside the bounds for trf
-    span = np.where(np.isfinite(upper - lower), upper - lower, 1.0)
     theta0 = np.where(theta0 <= lower, lower + 1e-9 * span, theta0)
     theta0 = np.where(theta0 >= upper, upper - 1e-9 * span, theta0)
 
