@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
 from ident.eventkicks import first_order_kicks
+from ident.numeric import all_rows, finite_rows, row_norms
 from ident.smooth import (
     GAP_FACTOR,
     JUMP_SIGMA,
@@ -55,7 +56,7 @@ from ident.smooth import (
     estimate_noise,
     smooth,
 )
-from ident.smooth_noise import _all_rows, _finite_rows, _row_norms, shared_estimates
+from ident.smooth_noise import shared_estimates
 
 __all__ = [
     "EVENT_KINDS",
@@ -129,9 +130,9 @@ def _duplicates(
     same_t = np.concatenate(([False], np.diff(t) == 0.0))
     same_v = np.zeros(t.size, dtype=bool)
     if noisy:
-        same_v[1:] = _all_rows(cols[0][1:] == cols[0][:-1])
+        same_v[1:] = all_rows(cols[0][1:] == cols[0][:-1])
         for c in cols[1:]:
-            same_v[1:] &= _all_rows(c[1:] == c[:-1])
+            same_v[1:] &= all_rows(c[1:] == c[:-1])
         same_v &= ok
     dup = same_t | same_v
     events = []
@@ -178,7 +179,7 @@ def _noisy(t: NDArray, cols: list[NDArray]) -> bool:
     if not step.any():
         return False
     same = np.concatenate([c[1:] == c[:-1] for c in cols], axis=1)[step]
-    whole = _all_rows(same)
+    whole = all_rows(same)
     partial = same[~whole]
     if partial.size == 0 or float(whole.mean()) >= 0.05:
         return False
@@ -192,11 +193,11 @@ def _speeds(t: NDArray, vel: NDArray | None, pos: NDArray | None) -> NDArray:
     """
     if vel is not None:
         with np.errstate(over="ignore", invalid="ignore"):
-            return _row_norms(vel)
+            return row_norms(vel)
     s = np.zeros(t.size)
     steps = np.diff(t)
     with np.errstate(over="ignore", invalid="ignore"):
-        s[1:] = _row_norms(np.diff(pos, axis=0)) / steps
+        s[1:] = row_norms(np.diff(pos, axis=0)) / steps
     # a move across a gap is judged as a session change, not as a speed
     s[1:][steps > GAP_FACTOR * float(np.median(steps))] = np.nan
     s[0] = s[1] if t.size > 1 else 0.0
@@ -398,8 +399,8 @@ def _events(
 ) -> tuple[Event, ...]:
     """:func:`detect_events` of checked columns (``cols``: the measured ones)."""
     # duplicates (exactly repeated values are impossible on noisy data only)
-    pos_ok = _finite_rows(pos) if pos is not None else None  # each column's finite samples
-    vel_ok = _finite_rows(vel) if vel is not None else None
+    pos_ok = finite_rows(pos) if pos is not None else None  # each column's finite samples
+    vel_ok = finite_rows(vel) if vel is not None else None
     ok = vel_ok if pos_ok is None else pos_ok if vel_ok is None else pos_ok & vel_ok
     if int(ok.sum()) < MIN_SAMPLES:
         raise InsufficientDataError(
@@ -601,9 +602,9 @@ def _position_jumps(
         return []
     steps = np.diff(t)
     dpos = np.diff(pos, axis=0)
-    off = _row_norms(dpos - 0.5 * (vel[1:] + vel[:-1]) * steps[:, None])
+    off = row_norms(dpos - 0.5 * (vel[1:] + vel[:-1]) * steps[:, None])
     # the fastest usable speed over samples i-4 .. i+1 of each step's end sample i
-    speed = np.where(ok, _row_norms(vel), -np.inf)
+    speed = np.where(ok, row_norms(vel), -np.inf)
     padded = np.concatenate((np.full(4, -np.inf), speed, [-np.inf]))
     fastest = np.maximum(padded[1:-5], padded[2:-4])  # windows of 6 from the second
     for j in range(3, 7):

@@ -72,6 +72,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
+from ident.numeric import finite_rows, row_norms
 from ident.smooth_glitches import GAP_FACTOR, Glitch, _detect, _structural_glitches
 from ident.smooth_kalman import (  # noqa: F401  (internal names kept importable from here)
     JUMP_SIGMA,
@@ -81,10 +82,8 @@ from ident.smooth_kalman import (  # noqa: F401  (internal names kept importable
     _transition,
 )
 from ident.smooth_noise import (
-    _finite_rows,
     _loglik,
     _noise_std,
-    _row_norms,
     _search_q,
     estimate_noise,
 )
@@ -381,7 +380,7 @@ def smooth(
         )
     _check_time(t)
     cols = [c for c in (pos, vel) if c is not None]
-    fin = [_finite_rows(c) for c in cols]  # each measured quantity's finite samples
+    fin = [finite_rows(c) for c in cols]  # each measured quantity's finite samples
     ok = fin[0] & fin[-1]
     if int(ok.sum()) < MIN_SAMPLES:
         raise InsufficientDataError(
@@ -469,7 +468,7 @@ def smooth(
         position_std=fw.sd_column(0) if d == 3 else None,
         velocity_std=fw.sd_column(d - 2),
         acceleration_std=fw.sd_column(d - 1),
-        speed=_row_norms(velocity_s),
+        speed=row_norms(velocity_s),
         position_noise_std=sp,
         velocity_noise_std=sv,
         process_noise=q,

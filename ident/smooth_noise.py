@@ -21,9 +21,6 @@ from numpy.lib.stride_tricks import as_strided
 from numpy.typing import ArrayLike, NDArray
 
 from ident.errors import InsufficientDataError, InvalidDataError
-from ident.numeric import all_rows as _all_rows  # noqa: F401 (re-exported: events, smooth)
-from ident.numeric import finite_rows as _finite_rows  # noqa: F401
-from ident.numeric import row_norms as _row_norms  # noqa: F401
 from ident.smooth_kalman import (
     JUMP_SIGMA,
     _check_time,
